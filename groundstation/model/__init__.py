@@ -1,0 +1,1 @@
+"""Pure model of the two-layer network: link law, Laplacian, attacks, planning, game."""
