@@ -1,0 +1,310 @@
+"""Versioned JSON payloads of the Zenoh key spaces ``swarm/**`` and ``sim/**`` (pure).
+
+Every payload is one UTF-8 JSON object ``{"v": 1, "kind": KIND, ...fields}``.
+Decoding is strict: wrong version or kind, a missing or unknown field, a wrong
+type, a NaN or infinity, a vector of the wrong length all raise
+:class:`PayloadError` (a ``ValueError``) naming the reason; nothing else is
+ever raised. A new field means a new version.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+VERSION = 1
+COMMANDS = ("arm", "disarm", "hold", "offboard")
+Vec3 = tuple[float, float, float]
+
+
+class PayloadError(ValueError):
+    """A payload cannot be decoded (or encoded); the message says why."""
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """Telemetry of one vehicle (``swarm/<team>/<id>/state``), what the vehicle BELIEVES.
+
+    ``position_enu_m`` and ``lat_deg``/``lon_deg``/``alt_m`` are its navigation
+    estimate (GNSS fix; spoofable), ``velocity_enu_m_s`` its velocity,
+    ``fix_type`` MAVLink GPS_FIX_TYPE (3 = 3D, 6 = RTK fixed), ``neighbours``
+    the radios it heard recently ``{vehicle_id: link quality in [0, 1]}``,
+    ``mode`` one of hold/offboard/takeoff/land/landed, ``dropped`` the number
+    of malformed payloads its simulator has dropped so far.
+    """
+
+    vehicle_id: str
+    team: str
+    t_s: float
+    position_enu_m: Vec3
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    velocity_enu_m_s: Vec3
+    fix_type: int
+    satellites: int
+    hdop: float
+    neighbours: dict[str, float]
+    mode: str
+    armed: bool
+    dropped: int = 0
+
+    KIND = "state"
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """Position setpoint, ENU metres (``swarm/<team>/<id>/setpoint``); ``t_s`` sender's
+    mission time. The vehicle judges freshness by its own receipt time."""
+
+    position_enu_m: Vec3
+    t_s: float
+
+    KIND = "setpoint"
+
+
+@dataclass(frozen=True)
+class Command:
+    """Vehicle command (``swarm/<team>/<id>/cmd``): ``command`` in :data:`COMMANDS`."""
+
+    command: str
+    t_s: float
+
+    KIND = "cmd"
+
+
+@dataclass(frozen=True)
+class Truth:
+    """TRUE state of a vehicle on the physics bus (``sim/truth/<id>``); planners never read it."""
+
+    vehicle_id: str
+    team: str
+    t_s: float
+    position_enu_m: Vec3
+    velocity_enu_m_s: Vec3
+
+    KIND = "truth"
+
+
+@dataclass(frozen=True)
+class Beacon:
+    """A radio beacon (``sim/beacon/<id>``): the transmitter's TRUE position, so that each
+    receiver computes the link quality where physics puts it, at the receiver."""
+
+    vehicle_id: str
+    team: str
+    t_s: float
+    position_enu_m: Vec3
+
+    KIND = "beacon"
+
+
+@dataclass(frozen=True)
+class Jam:
+    """Jamming noise (``sim/jam/<jammer>``): ``links`` (id pairs) and/or flooded ``nodes``,
+    in force until mission time ``until_t_s`` (None: until a later order; a past
+    time ends it)."""
+
+    links: tuple[tuple[str, str], ...] = ()
+    nodes: tuple[str, ...] = ()
+    until_t_s: float | None = None
+    t_s: float = 0.0
+
+    KIND = "jam"
+
+
+@dataclass(frozen=True)
+class GnssSpoof:
+    """A counterfeit GNSS signal on one vehicle's antenna (``sim/gnss/<id>``).
+
+    ``source`` names the spoofer, ``power_dbm`` its power at the antenna (the sky
+    is about -130 dBm), ``position_enu_m`` the position it claims. It replaces
+    the same source's earlier signal and lasts until ``until_t_s`` (None: until
+    replaced; a past time removes it).
+    """
+
+    vehicle_id: str
+    source: str
+    power_dbm: float
+    position_enu_m: Vec3
+    until_t_s: float | None = None
+    t_s: float = 0.0
+
+    KIND = "gnss"
+
+
+PAYLOADS: dict[str, type] = {c.KIND: c for c in
+                             (VehicleState, Setpoint, Command, Truth, Beacon, Jam, GnssSpoof)}
+
+# Field types: the validator of each field, by name.
+_STR, _NUM, _INT, _BOOL, _VEC3, _OPTNUM = "str", "num", "int", "bool", "vec3", "optnum"
+_NEIGH, _PAIRS, _STRS, _CMD = "neighbours", "pairs", "strs", "command"
+_SPEC: dict[type, dict[str, str]] = {
+    VehicleState: {"vehicle_id": _STR, "team": _STR, "t_s": _NUM, "position_enu_m": _VEC3,
+                   "lat_deg": _NUM, "lon_deg": _NUM, "alt_m": _NUM,
+                   "velocity_enu_m_s": _VEC3, "fix_type": _INT, "satellites": _INT,
+                   "hdop": _NUM, "neighbours": _NEIGH, "mode": _STR, "armed": _BOOL,
+                   "dropped": _INT},
+    Setpoint: {"position_enu_m": _VEC3, "t_s": _NUM},
+    Command: {"command": _CMD, "t_s": _NUM},
+    Truth: {"vehicle_id": _STR, "team": _STR, "t_s": _NUM, "position_enu_m": _VEC3,
+            "velocity_enu_m_s": _VEC3},
+    Beacon: {"vehicle_id": _STR, "team": _STR, "t_s": _NUM, "position_enu_m": _VEC3},
+    Jam: {"links": _PAIRS, "nodes": _STRS, "until_t_s": _OPTNUM, "t_s": _NUM},
+    GnssSpoof: {"vehicle_id": _STR, "source": _STR, "power_dbm": _NUM,
+                "position_enu_m": _VEC3, "until_t_s": _OPTNUM, "t_s": _NUM},
+}
+
+
+def _num(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise PayloadError(f"{name}: expected a number, got {type(value).__name__}")
+    try:
+        x = float(value)
+    except OverflowError:
+        raise PayloadError(f"{name}: number out of range") from None
+    if not math.isfinite(x):
+        raise PayloadError(f"{name}: expected a finite number, got {x}")
+    return x
+
+
+def _str(value: Any, name: str) -> str:
+    if not isinstance(value, str) or not value:
+        raise PayloadError(f"{name}: expected a non-empty string, got {value!r:.40}")
+    return value
+
+
+def _check(kind: str, value: Any, name: str) -> Any:
+    """Validate and normalise one field (lists -> tuples, ints -> floats)."""
+    if kind == _STR:
+        return _str(value, name)
+    if kind == _NUM:
+        return _num(value, name)
+    if kind == _OPTNUM:
+        return None if value is None else _num(value, name)
+    if kind == _INT:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise PayloadError(f"{name}: expected an integer, got {value!r:.40}")
+        return value
+    if kind == _BOOL:
+        if not isinstance(value, bool):
+            raise PayloadError(f"{name}: expected true or false, got {value!r:.40}")
+        return value
+    if kind == _VEC3:
+        if not isinstance(value, list | tuple) or len(value) != 3:
+            raise PayloadError(f"{name}: expected [x, y, z], got {value!r:.60}")
+        return tuple(_num(c, f"{name}[{i}]") for i, c in enumerate(value))
+    if kind == _NEIGH:
+        if not isinstance(value, dict):
+            raise PayloadError(f"{name}: expected an object {{id: quality}}")
+        out = {}
+        for k, q in value.items():
+            _str(k, f"{name} key")
+            q = _num(q, f"{name}[{k!r:.30}]")
+            if not 0.0 <= q <= 1.0:
+                raise PayloadError(f"{name}[{k!r:.30}]: quality {q} outside [0, 1]")
+            out[k] = q
+        return out
+    if kind == _STRS:
+        if not isinstance(value, list | tuple):
+            raise PayloadError(f"{name}: expected a list of ids")
+        return tuple(_str(v, f"{name}[{i}]") for i, v in enumerate(value))
+    if kind == _PAIRS:
+        if not isinstance(value, list | tuple):
+            raise PayloadError(f"{name}: expected a list of [id, id] pairs")
+        pairs = []
+        for i, p in enumerate(value):
+            if not isinstance(p, list | tuple) or len(p) != 2:
+                raise PayloadError(f"{name}[{i}]: expected [id, id], got {p!r:.40}")
+            a, b = _str(p[0], f"{name}[{i}][0]"), _str(p[1], f"{name}[{i}][1]")
+            if a == b:
+                raise PayloadError(f"{name}[{i}]: a link needs two different vehicles")
+            pairs.append((a, b))
+        return tuple(pairs)
+    if kind == _CMD:
+        if value not in COMMANDS:
+            raise PayloadError(f"{name}: expected one of {COMMANDS}, got {value!r:.40}")
+        return value
+    raise AssertionError(kind)
+
+
+def _build(cls: type, doc: Any) -> Any:
+    if not isinstance(doc, dict):
+        raise PayloadError(f"{cls.KIND}: expected a JSON object")
+    v = doc.get("v")
+    if type(v) is not int or v != VERSION:
+        raise PayloadError(f"{cls.KIND}: unsupported version {v!r:.20} (expected {VERSION})")
+    if doc.get("kind") != cls.KIND:
+        raise PayloadError(f"expected kind {cls.KIND!r}, got {doc.get('kind')!r:.40}")
+    spec = _SPEC[cls]
+    unknown = sorted(k for k in doc if k not in spec and k not in ("v", "kind"))
+    if unknown:
+        raise PayloadError(f"{cls.KIND}: unknown field {str(unknown[0])[:40]!r}")
+    values = {}
+    for f in fields(cls):
+        if f.name not in doc:
+            raise PayloadError(f"{cls.KIND}: missing field {f.name!r}")
+        values[f.name] = _check(spec[f.name], doc[f.name], f"{cls.KIND}.{f.name}")
+    return cls(**values)
+
+
+def _kind_class(kind: str | type) -> type:
+    if isinstance(kind, type) and kind in _SPEC:
+        return kind
+    if isinstance(kind, str) and kind in PAYLOADS:
+        return PAYLOADS[kind]
+    raise PayloadError(f"unknown payload kind {kind!r}")
+
+
+def _to_json(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return [_to_json(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _to_json(v) for k, v in value.items()}
+    return value
+
+
+def encode(obj: Any) -> bytes:
+    """Payload object -> UTF-8 JSON bytes; raises PayloadError if it would not decode."""
+    cls = _kind_class(type(obj))
+    doc = {"v": VERSION, "kind": cls.KIND}
+    doc.update({f.name: _to_json(getattr(obj, f.name)) for f in fields(cls)})
+    _build(cls, doc)  # the same checks as decode: never send what a receiver refuses
+    return json.dumps(doc, separators=(",", ":"), allow_nan=False).encode()
+
+
+def _reject_constant(name: str) -> float:
+    raise PayloadError(f"non-finite number {name} in payload")
+
+
+def decode(kind: str | type, data: bytes | bytearray | memoryview) -> Any:
+    """Bytes -> payload object of ``kind`` (a ``KIND`` string or a payload class).
+
+    Raises
+    ------
+    PayloadError
+        On anything malformed, and on nothing else.
+    """
+    cls = _kind_class(kind)
+    try:
+        text = bytes(data).decode("utf-8")
+    except (TypeError, ValueError):
+        raise PayloadError(f"{cls.KIND}: payload is not UTF-8 bytes") from None
+    try:
+        doc = json.loads(text, parse_constant=_reject_constant)
+    except PayloadError:
+        raise
+    except (ValueError, RecursionError, OverflowError) as exc:
+        raise PayloadError(f"{cls.KIND}: malformed JSON: {str(exc)[:80]}") from None
+    try:
+        return _build(cls, doc)
+    except PayloadError:
+        raise
+    except (TypeError, ValueError, RecursionError) as exc:  # defensive: never leak others
+        raise PayloadError(f"{cls.KIND}: invalid payload: {str(exc)[:80]}") from None
+
+
+__all__ = ["VERSION", "COMMANDS", "PayloadError", "VehicleState", "Setpoint", "Command",
+           "Truth", "Beacon", "Jam", "GnssSpoof", "PAYLOADS", "encode", "decode"]

@@ -1,0 +1,111 @@
+"""Zenoh sessions for the project: peer mode, loopback, no multicast scouting; thin helpers."""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable, Sequence
+
+import zenoh
+
+#: Listen endpoint when none is given: loopback, a free port chosen by the OS.
+DEFAULT_LISTEN = "tcp/127.0.0.1:0"
+
+
+class ZenohLinkError(RuntimeError):
+    """A Zenoh session could not be configured or opened; the message says why."""
+
+
+def zenoh_config(listen: Sequence[str] | None = None,
+                 connect: Sequence[str] | None = None) -> zenoh.Config:
+    """Configuration of a project session.
+
+    Parameters
+    ----------
+    listen : sequence of str or None
+        Endpoints to listen on (e.g. ``tcp/127.0.0.1:7447``); None or empty:
+        :data:`DEFAULT_LISTEN` (loopback, random free port; read the real one
+        with :func:`listen_locators`).
+    connect : sequence of str or None
+        Endpoints to connect to (other peers or a zenohd router).
+
+    Returns
+    -------
+    zenoh.Config
+        Peer mode, multicast scouting off, the admin space readable (for
+        :func:`listen_locators`) but not writable.
+    """
+    cfg = zenoh.Config()
+    try:
+        cfg.insert_json5("mode", json.dumps("peer"))
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+        cfg.insert_json5("listen/endpoints", json.dumps(list(listen or [DEFAULT_LISTEN])))
+        cfg.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
+        cfg.insert_json5("adminspace/enabled", "true")
+        cfg.insert_json5("adminspace/permissions", json.dumps({"read": True, "write": False}))
+    except zenoh.ZError as exc:
+        raise ZenohLinkError(f"invalid Zenoh endpoint in listen={listen} connect={connect}: "
+                             f"{exc}") from None
+    return cfg
+
+
+def open_session(listen: Sequence[str] | None = None,
+                 connect: Sequence[str] | None = None) -> zenoh.Session:
+    """Open a session configured by :func:`zenoh_config`; raises :class:`ZenohLinkError`."""
+    try:
+        return zenoh.open(zenoh_config(listen, connect))
+    except zenoh.ZError as exc:
+        raise ZenohLinkError(f"cannot open Zenoh session (listen={list(listen or [])}, "
+                             f"connect={list(connect or [])}): {exc}") from None
+
+
+def listen_locators(session: zenoh.Session, timeout_s: float = 2.0) -> list[str]:
+    """The locators the session actually listens on (real ports, also for port 0).
+
+    Read from the session's own admin space (``@/<zid>/peer``).
+    """
+    zid = str(session.zid())
+    for kind in ("peer", "router", "client"):
+        for reply in session.get(f"@/{zid}/{kind}", timeout=timeout_s):
+            if reply.ok is None:
+                continue
+            try:
+                doc = json.loads(reply.ok.payload.to_bytes())
+            except ValueError:
+                continue
+            locators = doc.get("locators") if isinstance(doc, dict) else None
+            if isinstance(locators, list):
+                return [str(x) for x in locators]
+    return []
+
+
+def put(session: zenoh.Session, key: str, payload: bytes) -> None:
+    """Publish ``payload`` once on ``key``."""
+    session.put(key, payload)
+
+
+def _report(key: str, exc: BaseException) -> None:
+    print(f"zenoh subscriber on {key}: {type(exc).__name__}: {exc}", file=sys.stderr)
+
+
+def subscribe(session: zenoh.Session, key: str, callback: Callable[[str, bytes], None], *,
+              remote_only: bool = False,
+              on_error: Callable[[str, BaseException], None] = _report) -> zenoh.Subscriber:
+    """Subscribe ``callback(key, payload_bytes)`` to ``key`` (a key expression).
+
+    The callback runs on a Zenoh thread: keep it short (decode, enqueue). An
+    exception it raises goes to ``on_error(key, exc)`` (default: one line on
+    stderr) so that a bad sample can never break the subscription.
+    ``remote_only``: ignore this session's own publications. Keep the returned
+    subscriber alive for as long as you want samples.
+    """
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        key_expr = str(sample.key_expr)
+        try:
+            callback(key_expr, sample.payload.to_bytes())
+        except Exception as exc:  # a callback error must not kill the Zenoh thread
+            on_error(key_expr, exc)
+
+    origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+    return session.declare_subscriber(key, on_sample, allowed_origin=origin)

@@ -1,0 +1,233 @@
+"""The physics bus ``sim/**`` on Zenoh: truth, radio beacons, jamming and counterfeit GNSS.
+
+Key space (payloads in :mod:`groundstation.transport.zenoh_codec`):
+
+- ``sim/truth/<id>``  :class:`Truth`, published by the vehicle's simulator;
+- ``sim/beacon/<id>`` :class:`Beacon` (TRUE position), published at ``beacon_rate_hz``;
+- ``sim/jam/<jammer>`` :class:`Jam`, read by every simulator into its :class:`JamState`;
+- ``sim/gnss/<id>``   :class:`GnssSpoof`, read by the simulator hosting ``<id>``.
+
+Each simulator process hosting vehicles owns one :class:`PhysicsBus`. Zenoh
+callbacks only enqueue bytes; all decoding and model updates happen in
+:meth:`PhysicsBus.poll` on the simulator's own thread, so the vehicles need no
+locks. Beacons between vehicles of the same process are delivered directly
+(no network hop); remote ones arrive over Zenoh.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter, deque
+from collections.abc import Mapping
+
+import numpy as np
+import zenoh
+
+from groundstation.model.links import LinkModel, weight
+from groundstation.transport.zenoh_codec import (
+    Beacon,
+    GnssSpoof,
+    Jam,
+    PayloadError,
+    Truth,
+    decode,
+    encode,
+)
+from groundstation.transport.zenoh_link import subscribe
+from sim_vehicles.clock import MissionClock
+from sim_vehicles.gnss import GnssSignal
+from sim_vehicles.radio import JamState, NeighbourTable
+from sim_vehicles.vehicle import SimVehicle
+
+#: Upper bound of queued, unprocessed bus samples; beyond it samples are dropped (counted).
+INBOX_MAX = 20000
+
+
+def truth_key(vehicle_id: str) -> str:
+    return f"sim/truth/{vehicle_id}"
+
+
+def beacon_key(vehicle_id: str) -> str:
+    return f"sim/beacon/{vehicle_id}"
+
+
+def gnss_key(vehicle_id: str) -> str:
+    return f"sim/gnss/{vehicle_id}"
+
+
+def jam_key(jammer: str) -> str:
+    return f"sim/jam/{jammer}"
+
+
+class PhysicsBus:
+    """One simulator's side of the physics bus. Stable API, used by the UGV and UAV sims.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+        An open session (see :func:`groundstation.transport.zenoh_link.open_session`).
+    vehicles : dict of str to SimVehicle
+        The vehicles this process hosts, by id. The bus reads their TRUE
+        ``position_enu_m``/``velocity_enu_m_s``; it never moves them.
+    links : LinkModel
+        The mission's link laws (the radio model).
+    clock : MissionClock
+        Mission clock (used only where a method's ``t_s`` is omitted).
+    beacon_rate_hz, truth_rate_hz : float
+        Mission-time rates of the beacon and truth streams.
+    neighbour_window_s : float
+        A neighbour is listed while its latest beacon is at most this old.
+
+    Use, once per simulator tick at mission time ``t_s`` (after ticking the vehicles):
+    ``bus.publish(t_s)`` (processes received samples, then publishes truth and
+    beacons when due); read ``bus.neighbours(id, t_s)`` for telemetry and pass
+    ``bus.counterfeit_for(id, t_s)`` to ``SimVehicle.tick``. Counters:
+    ``bus.dropped`` (malformed or overflowing samples, total) and
+    ``bus.dropped_by_kind`` (a Counter). ``bus.jam`` is the JamState in force.
+    Call ``bus.close()`` before closing the session.
+    """
+
+    def __init__(self, session: zenoh.Session, vehicles: Mapping[str, SimVehicle],
+                 links: LinkModel, clock: MissionClock, *, beacon_rate_hz: float = 5.0,
+                 truth_rate_hz: float = 10.0, neighbour_window_s: float = 1.0) -> None:
+        if not (beacon_rate_hz > 0 and truth_rate_hz > 0):
+            raise ValueError("beacon_rate_hz and truth_rate_hz must be > 0")
+        self.session = session
+        self.vehicles = dict(vehicles)
+        self.links = links
+        self.clock = clock
+        self.beacon_period_s = 1.0 / beacon_rate_hz
+        self.truth_period_s = 1.0 / truth_rate_hz
+        self.jam = JamState()
+        self.tables = {v: NeighbourTable(neighbour_window_s) for v in self.vehicles}
+        self.dropped = 0
+        self.dropped_by_kind: Counter[str] = Counter()
+        self.received = 0
+        self._ids = list(self.vehicles)
+        self._teams = np.array([self.vehicles[v].team for v in self._ids])
+        self._spoof: dict[str, dict[str, tuple[GnssSignal, float | None]]] = {
+            v: {} for v in self.vehicles}
+        self._next_beacon_t = -np.inf
+        self._next_truth_t = -np.inf
+        self._inbox: deque[tuple[str, bytes]] = deque()
+        self._lock = threading.Lock()
+        self._truth_pub = {v: session.declare_publisher(truth_key(v)) for v in self._ids}
+        self._beacon_pub = {v: session.declare_publisher(beacon_key(v)) for v in self._ids}
+        self._subs = [
+            subscribe(session, "sim/beacon/*", self._enqueue, remote_only=True),
+            subscribe(session, "sim/jam/**", self._enqueue),
+            subscribe(session, "sim/gnss/*", self._enqueue),
+        ]
+
+    # Zenoh thread -----------------------------------------------------------------------
+
+    def _enqueue(self, key: str, payload: bytes) -> None:
+        if key.startswith("sim/gnss/") and key[len("sim/gnss/"):] not in self.vehicles:
+            return
+        if len(self._inbox) >= INBOX_MAX:
+            with self._lock:
+                self.dropped += 1
+                self.dropped_by_kind["overflow"] += 1
+            return
+        self._inbox.append((key, payload))
+
+    # Simulator thread -------------------------------------------------------------------
+
+    def poll(self, t_s: float) -> int:
+        """Apply every queued sample at mission time ``t_s``; returns how many were valid."""
+        n = 0
+        while self._inbox:
+            key, payload = self._inbox.popleft()
+            kind = key.split("/", 2)[1]
+            try:
+                self._apply(kind, key, payload, t_s)
+                n += 1
+            except PayloadError:
+                with self._lock:
+                    self.dropped += 1
+                    self.dropped_by_kind[kind] += 1
+        self.received += n
+        return n
+
+    def _apply(self, kind: str, key: str, payload: bytes, t_s: float) -> None:
+        if kind == "beacon":
+            b = decode(Beacon, payload)
+            if key != beacon_key(b.vehicle_id):
+                raise PayloadError(f"beacon of {b.vehicle_id!r} on key {key!r}")
+            self._hear(b.vehicle_id, b.team, np.array(b.position_enu_m), t_s)
+        elif kind == "jam":
+            j = decode(Jam, payload)
+            for a, b in j.links:
+                self.jam.jam_link(a, b, j.until_t_s)
+            for node in j.nodes:
+                self.jam.flood(node, j.until_t_s)
+        elif kind == "gnss":
+            g = decode(GnssSpoof, payload)
+            if key != gnss_key(g.vehicle_id):
+                raise PayloadError(f"GNSS signal for {g.vehicle_id!r} on key {key!r}")
+            signal = GnssSignal(g.source, g.power_dbm, g.position_enu_m)
+            self._spoof[g.vehicle_id][g.source] = (signal, g.until_t_s)
+        else:
+            raise PayloadError(f"unexpected key {key!r}")
+
+    def _hear(self, tx_id: str, tx_team: str, tx_pos: np.ndarray, t_s: float) -> None:
+        """Every hosted receiver hears a beacon with the model quality at TRUE positions."""
+        rx_pos = np.array([self.vehicles[v].position_enu_m for v in self._ids])
+        d = np.linalg.norm(rx_pos - tx_pos[None, :], axis=1)
+        same = self._teams == tx_team
+        q = np.where(same, weight(d, self.links.same_team), weight(d, self.links.cross_team))
+        jam_any = bool(self.jam.links or self.jam.nodes)
+        for rx, quality in zip(self._ids, q, strict=True):
+            if rx == tx_id or quality <= 0.0:
+                continue
+            if jam_any and not self.jam.heard(rx, tx_id, t_s):
+                continue
+            self.tables[rx].observe(tx_id, float(quality), t_s)
+
+    def publish(self, t_s: float) -> None:
+        """Process received samples, then publish truth and beacons if due at ``t_s``."""
+        self.poll(t_s)
+        if t_s >= self._next_truth_t:
+            self._next_truth_t = max(self._next_truth_t + self.truth_period_s, t_s)
+            for v in self._ids:
+                veh = self.vehicles[v]
+                msg = Truth(v, veh.team, float(t_s), _vec(veh.position_enu_m),
+                            _vec(veh.velocity_enu_m_s))
+                self._truth_pub[v].put(encode(msg))
+        if t_s >= self._next_beacon_t:
+            self._next_beacon_t = max(self._next_beacon_t + self.beacon_period_s, t_s)
+            for v in self._ids:
+                veh = self.vehicles[v]
+                self._beacon_pub[v].put(encode(Beacon(v, veh.team, float(t_s),
+                                                      _vec(veh.position_enu_m))))
+                self._hear(v, veh.team, np.asarray(veh.position_enu_m, dtype=float), t_s)
+
+    def neighbours(self, vehicle_id: str, t_s: float | None = None) -> dict[str, float]:
+        """``{tx_id: quality}`` heard by ``vehicle_id`` within the window (a flooded
+        vehicle hears nobody, also not what it heard before being flooded)."""
+        t = self.clock.now_s() if t_s is None else t_s
+        if self.jam.flooded(vehicle_id, t):
+            return {}
+        return {k: q for k, q in self.tables[vehicle_id].neighbours(t).items()
+                if not self.jam.link_jammed(vehicle_id, k, t) and not self.jam.flooded(k, t)}
+
+    def counterfeit_for(self, vehicle_id: str, t_s: float | None = None) -> list[GnssSignal]:
+        """Counterfeit GNSS signals on ``vehicle_id``'s antenna at ``t_s`` (expired: removed)."""
+        t = self.clock.now_s() if t_s is None else t_s
+        signals = self._spoof[vehicle_id]
+        for source in [s for s, (_, u) in signals.items() if u is not None and t >= u]:
+            del signals[source]
+        return [sig for sig, _ in signals.values()]
+
+    def close(self) -> None:
+        """Undeclare the bus's subscribers and publishers (the session stays open)."""
+        for s in self._subs:
+            s.undeclare()
+        for p in (*self._truth_pub.values(), *self._beacon_pub.values()):
+            p.undeclare()
+        self._subs = []
+
+
+def _vec(a: np.ndarray) -> tuple[float, float, float]:
+    x, y, z = (float(c) for c in np.asarray(a, dtype=float))
+    return (x, y, z)
