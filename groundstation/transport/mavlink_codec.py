@@ -1,0 +1,369 @@
+"""MAVLink 2 codec: the one adapter around pymavlink's common dialect; pure, bytes in and out."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import struct
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as C  # noqa: N812 - the dialect's constants, re-exported
+
+from groundstation.model.geodesy import enu_to_geodetic, geodetic_to_enu
+
+__all__ = ["C", "MavlinkCodec", "Received", "CodecCounters", "SigningKeyError",
+           "parse_signing_key", "load_signing_key", "signing_timestamp", "enu_to_ned", "ned_to_enu",
+           "local_position_ned", "global_position_int", "enu_from_local_position_ned",
+           "enu_from_global_position_int", "encode_neighbours", "NeighbourAssembler",
+           "px4_custom_mode", "px4_mode_name", "PX4_MODES"]
+
+#: Messages accepted without a signature even when a key is configured (harmless, read-only).
+UNSIGNED_ALLOWED = frozenset({C.MAVLINK_MSG_ID_HEARTBEAT, C.MAVLINK_MSG_ID_RADIO_STATUS})
+#: MAVLink signing timestamps count 10 microsecond units since 2015-01-01T00:00:00Z.
+SIGNING_EPOCH_UNIX_S = 1420070400
+#: A new signed stream may lag our own timestamp by at most one minute (MAVLink spec).
+_NEW_STREAM_LAG = 60 * 100_000
+_SIG_LEN = C.MAVLINK_SIGNATURE_BLOCK_LEN
+
+
+class SigningKeyError(ValueError):
+    """A signing key file or string is not 64 hexadecimal characters (32 bytes)."""
+
+
+def parse_signing_key(text: str, source: str = "<key>") -> bytes:
+    """64 hex characters (surrounding whitespace ignored) -> the 32-byte MAVLink 2 secret key."""
+    s = text.strip()
+    if len(s) != 64:
+        raise SigningKeyError(f"{source}: signing key must be 64 hex characters, got {len(s)}")
+    try:
+        return bytes.fromhex(s)
+    except ValueError:
+        raise SigningKeyError(f"{source}: signing key is not hexadecimal") from None
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """Read a key file holding 64 hex characters; raises :class:`SigningKeyError`."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="ascii")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SigningKeyError(f"{p}: cannot read signing key: {exc}") from None
+    return parse_signing_key(text, str(p))
+
+
+def signing_timestamp(unix_s: float) -> int:
+    """MAVLink 2 signing timestamp (10 us units since 2015-01-01) of a Unix time."""
+    return max(0, int((unix_s - SIGNING_EPOCH_UNIX_S) * 100_000))
+
+
+@dataclass(frozen=True)
+class Received:
+    """One accepted frame: the decoded pymavlink message and who sent it, how it was signed."""
+
+    message: Any
+    system_id: int
+    component_id: int
+    signed: bool
+
+    @property
+    def name(self) -> str:
+        """Message name, e.g. ``"COMMAND_LONG"``."""
+        return self.message.get_type()
+
+    @property
+    def msg_id(self) -> int:
+        return self.message.get_msgId()
+
+
+@dataclass
+class CodecCounters:
+    """What the parser did with incoming frames (mutable running totals)."""
+
+    accepted: int = 0
+    malformed: int = 0
+    unknown: int = 0
+    rejected_unsigned: int = 0
+    rejected_bad_signature: int = 0
+
+    @property
+    def rejected(self) -> int:
+        return self.rejected_unsigned + self.rejected_bad_signature
+
+
+class MavlinkCodec:
+    """Encoder and datagram parser for one MAVLink 2 endpoint, with optional signing.
+
+    Parameters
+    ----------
+    system_id, component_id : int
+        Our MAVLink address, stamped on every encoded frame.
+    key : bytes or None
+        32-byte secret key. With a key every outgoing frame is signed and incoming
+        frames must carry a valid signature, except ``unsigned_allowed`` ids.
+    link_id : int
+        Signing link id (0-255) of our outgoing stream.
+    timestamp : int
+        Initial signing timestamp (see :func:`signing_timestamp`); it only grows.
+    """
+
+    def __init__(self, system_id: int, component_id: int, *, key: bytes | None = None,
+                 link_id: int = 0, timestamp: int = 0,
+                 unsigned_allowed: Iterable[int] = UNSIGNED_ALLOWED) -> None:
+        if key is not None and len(key) != 32:
+            raise SigningKeyError(f"signing key must be 32 bytes, got {len(key)}")
+        self.key = key
+        self.unsigned_allowed = frozenset(unsigned_allowed)
+        self.counters = CodecCounters()
+        self._tx = C.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        if key is not None:
+            self._tx.signing.secret_key = key
+            self._tx.signing.link_id = link_id & 0xFF
+            self._tx.signing.timestamp = timestamp
+            self._tx.signing.sign_outgoing = True
+        self._rx = C.MAVLink(None)
+        self._rx.robust_parsing = True
+        self._streams: dict[tuple[int, int, int], int] = {}
+
+    @property
+    def system_id(self) -> int:
+        return self._tx.srcSystem
+
+    @staticmethod
+    def build(name: str, **fields: Any) -> Any:
+        """A message of the common dialect by name: ``build("HEARTBEAT", type=..., ...)``."""
+        cls = getattr(C, f"MAVLink_{name.lower()}_message", None)
+        if cls is None:
+            raise ValueError(f"no MAVLink message {name!r} in the common dialect")
+        return cls(**fields)
+
+    def encode(self, message: Any, now_unix_s: float | None = None) -> bytes:
+        """Frame ``message`` (MAVLink 2, signed when a key is set); ``now`` advances the stamp."""
+        if self.key is not None and now_unix_s is not None:
+            s = self._tx.signing
+            s.timestamp = max(s.timestamp, signing_timestamp(now_unix_s))
+        buf = message.pack(self._tx)
+        self._tx.seq = (self._tx.seq + 1) % 256
+        return bytes(buf)
+
+    def parse(self, datagram: bytes) -> list[Received]:
+        """Decode every frame in one datagram; bad frames are counted and dropped, never raised."""
+        out: list[Received] = []
+        try:
+            msgs = self._rx.parse_buffer(bytes(datagram)) or []
+        except Exception:  # noqa: BLE001 - a parser must survive any input
+            msgs = []
+            self.counters.malformed += 1
+        if self._rx.buf_len() > 0:  # a frame cut short by the datagram's end
+            self.counters.malformed += 1
+        self._rx.buf = bytearray()
+        self._rx.buf_index = 0
+        self._rx.expected_length = C.HEADER_LEN_V1 + 2
+        self._rx.have_prefix_error = False
+        for m in msgs:
+            r = self._accept(m)
+            if r is not None:
+                out.append(r)
+        return out
+
+    def _accept(self, m: Any) -> Received | None:
+        if isinstance(m, C.MAVLink_bad_data):
+            self.counters.malformed += 1
+            return None
+        if isinstance(m, C.MAVLink_unknown):
+            self.counters.unknown += 1
+            return None
+        hdr = m.get_header()
+        signed = bool(hdr.incompat_flags & C.MAVLINK_IFLAG_SIGNED)
+        if self.key is not None:
+            if signed:
+                if not self._verify(bytes(m.get_msgbuf()), hdr.srcSystem, hdr.srcComponent):
+                    self.counters.rejected_bad_signature += 1
+                    return None
+            elif m.get_msgId() not in self.unsigned_allowed:
+                self.counters.rejected_unsigned += 1
+                return None
+        self.counters.accepted += 1
+        return Received(m, hdr.srcSystem, hdr.srcComponent, signed and self.key is not None)
+
+    def _verify(self, buf: bytes, system_id: int, component_id: int) -> bool:
+        """Check a signed frame's signature, then its timestamp (replay protection)."""
+        if len(buf) < _SIG_LEN + 12:
+            return False
+        digest = hashlib.sha256(self.key + buf[:-6]).digest()[:6]
+        if digest != buf[-6:]:
+            return False  # checked first, so a forged frame cannot poison the stream's stamp
+        link_id = buf[-_SIG_LEN]
+        lo, hi = struct.unpack("<IH", buf[-12:-6])
+        stamp = lo + (hi << 32)
+        key = (link_id, system_id, component_id)
+        last = self._streams.get(key)
+        if last is not None and stamp <= last:
+            return False
+        if last is None and stamp + _NEW_STREAM_LAG < self._tx.signing.timestamp:
+            return False
+        self._streams[key] = stamp
+        self._tx.signing.timestamp = max(self._tx.signing.timestamp, stamp)
+        return True
+
+
+# --- frames: mission ENU (x east, y north, z up) <-> MAVLink local NED ---------------------
+
+def enu_to_ned(v_enu: Sequence[float]) -> tuple[float, float, float]:
+    """ENU vector -> NED: north = y, east = x, down = -z."""
+    x, y, z = (float(c) for c in v_enu)
+    return y, x, -z
+
+
+def ned_to_enu(v_ned: Sequence[float]) -> tuple[float, float, float]:
+    """NED vector -> ENU: x = east, y = north, z = -down."""
+    n, e, d = (float(c) for c in v_ned)
+    return e, n, -d
+
+
+def local_position_ned(time_boot_ms: int, position_enu_m: Sequence[float],
+                       velocity_enu_m_s: Sequence[float]) -> Any:
+    """LOCAL_POSITION_NED of a mission ENU position and velocity (about the mission origin)."""
+    n, e, d = enu_to_ned(position_enu_m)
+    vn, ve, vd = enu_to_ned(velocity_enu_m_s)
+    return C.MAVLink_local_position_ned_message(time_boot_ms & 0xFFFFFFFF, n, e, d, vn, ve, vd)
+
+
+def enu_from_local_position_ned(msg: Any) -> tuple[float, float, float]:
+    """Mission ENU position (m) of a LOCAL_POSITION_NED message."""
+    return ned_to_enu((msg.x, msg.y, msg.z))
+
+
+def _clamp_i16(v: float) -> int:
+    return int(max(-32768, min(32767, round(v))))
+
+
+def global_position_int(time_boot_ms: int, position_enu_m: Sequence[float],
+                        velocity_enu_m_s: Sequence[float], origin: Any,
+                        heading_deg: float | None = None) -> Any:
+    """GLOBAL_POSITION_INT of a mission ENU point: WGS-84 about ``origin`` (lat/lon/alt fields).
+
+    ``alt`` is the origin's altitude plus z and ``relative_alt`` is z, both in mm;
+    velocities are NED cm/s; heading in cdeg, or UINT16_MAX when unknown.
+    """
+    lat, lon, alt = enu_to_geodetic(np.asarray(position_enu_m, dtype=float),
+                                    origin.lat_deg, origin.lon_deg, origin.alt_m)
+    vn, ve, vd = enu_to_ned(velocity_enu_m_s)
+    hdg = 65535 if heading_deg is None else int(round(heading_deg % 360.0 * 100)) % 36000
+    return C.MAVLink_global_position_int_message(
+        time_boot_ms & 0xFFFFFFFF, int(round(lat * 1e7)), int(round(lon * 1e7)),
+        int(round(alt * 1000)), int(round(float(position_enu_m[2]) * 1000)),
+        _clamp_i16(vn * 100), _clamp_i16(ve * 100), _clamp_i16(vd * 100), hdg)
+
+
+def enu_from_global_position_int(msg: Any, origin: Any) -> tuple[float, float, float]:
+    """Mission ENU position (m) of a GLOBAL_POSITION_INT message about ``origin``."""
+    p = geodetic_to_enu(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0,
+                        origin.lat_deg, origin.lon_deg, origin.alt_m)
+    return float(p[0]), float(p[1]), float(p[2])
+
+
+# --- PX4 flight modes in HEARTBEAT.custom_mode ------------------------------------------
+
+#: PX4 (main_mode, sub_mode) by MAVSDK/QGC flight-mode name.
+PX4_MODES: Mapping[str, tuple[int, int]] = {
+    "MANUAL": (1, 0), "ALTCTL": (2, 0), "POSCTL": (3, 0), "ACRO": (5, 0), "OFFBOARD": (6, 0),
+    "STABILIZED": (7, 0), "READY": (4, 1), "TAKEOFF": (4, 2), "HOLD": (4, 3),
+    "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6),
+}
+
+
+def px4_custom_mode(name: str) -> int:
+    """HEARTBEAT.custom_mode of a PX4 mode: ``main << 16 | sub << 24``."""
+    main, sub = PX4_MODES[name]
+    return (main << 16) | (sub << 24)
+
+
+def px4_mode_name(main_mode: int, sub_mode: int = 0) -> str | None:
+    """The PX4 mode name of a (main, sub) pair, as DO_SET_MODE's param2/param3 carry it."""
+    for name, (m, s) in PX4_MODES.items():
+        if m == main_mode and (s == sub_mode or (m != 4 and sub_mode == 0)):
+            return name
+    if main_mode == 4 and sub_mode == 0:
+        return "HOLD"  # bare AUTO: PX4 picks loiter
+    return None
+
+
+# --- neighbour table over NAMED_VALUE_FLOAT -----------------------------------------------
+
+#: Name of the entry ``nb_<vehicle id>`` = link quality; ``nb#<k>`` uses the 1-based mission index
+#: when ``nb_<id>`` would not fit NAMED_VALUE_FLOAT's 10 characters.
+NEIGHBOUR_PREFIX = "nb_"
+NEIGHBOUR_INDEX_PREFIX = "nb#"
+#: Sent last: the number of entries of the snapshot (same ``time_boot_ms`` for all).
+NEIGHBOUR_COUNT = "nb_n"
+
+
+def _neighbour_name(vehicle_id: str, vehicle_ids: Sequence[str]) -> str:
+    name = NEIGHBOUR_PREFIX + vehicle_id
+    if len(name) <= 10:
+        return name
+    return f"{NEIGHBOUR_INDEX_PREFIX}{list(vehicle_ids).index(vehicle_id) + 1}"
+
+
+def encode_neighbours(time_boot_ms: int, table: Mapping[str, float],
+                      vehicle_ids: Sequence[str]) -> list[Any]:
+    """NAMED_VALUE_FLOAT messages of one neighbour table ``{id: quality}``, count last."""
+    t = time_boot_ms & 0xFFFFFFFF
+    msgs = [C.MAVLink_named_value_float_message(t, _neighbour_name(v, vehicle_ids).encode(),
+                                                float(q)) for v, q in sorted(table.items())]
+    msgs.append(C.MAVLink_named_value_float_message(t, NEIGHBOUR_COUNT.encode(), float(len(table))))
+    return msgs
+
+
+def _text(name: Any) -> str:
+    if isinstance(name, bytes | bytearray):
+        return bytes(name).split(b"\0", 1)[0].decode("ascii", "replace")
+    return str(name).split("\0", 1)[0]
+
+
+@dataclass
+class NeighbourAssembler:
+    """Rebuilds neighbour tables from NAMED_VALUE_FLOAT messages, per sender system id.
+
+    Feed every NAMED_VALUE_FLOAT; :meth:`feed` returns the complete table
+    ``{neighbour id: quality}`` when a snapshot's ``nb_n`` arrives with all of its
+    entries, else None. Snapshots missing entries (lost datagrams) are counted.
+    """
+
+    vehicle_ids: Sequence[str]
+    incomplete: int = 0
+    _pending: dict[int, tuple[int, dict[str, float]]] = field(default_factory=dict)
+
+    def feed(self, system_id: int, msg: Any) -> dict[str, float] | None:
+        name = _text(msg.name)
+        if not name.startswith((NEIGHBOUR_PREFIX, NEIGHBOUR_INDEX_PREFIX)):
+            return None
+        t = int(msg.time_boot_ms)
+        stamp, entries = self._pending.get(system_id, (t, {}))
+        if stamp != t:
+            if entries:
+                self.incomplete += 1
+            stamp, entries = t, {}
+        if name == NEIGHBOUR_COUNT:
+            self._pending.pop(system_id, None)
+            if not math.isfinite(msg.value) or int(msg.value) != len(entries):
+                self.incomplete += 1
+                return None
+            return dict(sorted(entries.items()))
+        vid = self._vehicle(name)
+        if vid is not None and math.isfinite(msg.value):
+            entries[vid] = float(msg.value)
+        self._pending[system_id] = (stamp, entries)
+        return None
+
+    def _vehicle(self, name: str) -> str | None:
+        if name.startswith(NEIGHBOUR_INDEX_PREFIX):
+            k = name[len(NEIGHBOUR_INDEX_PREFIX):]
+            if k.isdigit() and 1 <= int(k) <= len(self.vehicle_ids):
+                return self.vehicle_ids[int(k) - 1]
+            return None
+        return name[len(NEIGHBOUR_PREFIX):] or None

@@ -1,0 +1,108 @@
+"""Thin UDP link for MAVLink: udpin://HOST:PORT listens, udpout://HOST:PORT sends; bytes only."""
+
+from __future__ import annotations
+
+import socket
+from dataclasses import dataclass
+
+MAX_DATAGRAM = 65535
+
+
+class LinkAddressError(ValueError):
+    """A MAVLink address string is not ``udpin://HOST:PORT`` or ``udpout://HOST:PORT``."""
+
+
+@dataclass(frozen=True)
+class UdpAddress:
+    """Where a link listens (``udpin``) or sends (``udpout``)."""
+
+    mode: str
+    host: str
+    port: int
+
+    def __str__(self) -> str:
+        return f"{self.mode}://{self.host}:{self.port}"
+
+    def with_port(self, port: int) -> UdpAddress:
+        return UdpAddress(self.mode, self.host, port)
+
+
+def parse_address(text: str) -> UdpAddress:
+    """``udpin://HOST:PORT`` or ``udpout://HOST:PORT`` -> :class:`UdpAddress`."""
+    scheme, sep, rest = text.strip().partition("://")
+    if not sep or scheme not in ("udpin", "udpout"):
+        raise LinkAddressError(f"{text!r}: expected udpin://HOST:PORT or udpout://HOST:PORT")
+    host, colon, port_s = rest.rpartition(":")
+    if not colon or not host or not port_s.isdigit() or not 0 < int(port_s) < 65536:
+        raise LinkAddressError(f"{text!r}: expected HOST:PORT with a port in 1..65535")
+    if scheme == "udpout" and host in ("0.0.0.0", ""):
+        raise LinkAddressError(f"{text!r}: udpout needs a destination host, e.g. 127.0.0.1")
+    return UdpAddress(scheme, host, int(port_s))
+
+
+class UdpLink:
+    """One UDP socket. ``udpin`` binds the address and replies to the latest sender;
+    ``udpout`` binds an ephemeral port on the same interface and sends to the address.
+
+    Only moves bytes: :meth:`send` one datagram, :meth:`receive` every waiting datagram.
+    """
+
+    def __init__(self, address: UdpAddress | str) -> None:
+        self.address = parse_address(address) if isinstance(address, str) else address
+        self.send_errors = 0
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            if self.address.mode == "udpin":
+                self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                self._sock.bind((self.address.host, self.address.port))
+                self.peer: tuple[str, int] | None = None
+            else:
+                local = "127.0.0.1" if self.address.host.startswith("127.") else "0.0.0.0"
+                self._sock.bind((local, 0))
+                self.peer = (self.address.host, self.address.port)
+            self._sock.setblocking(False)
+        except OSError:
+            self._sock.close()
+            raise
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        return self._sock.getsockname()
+
+    def fileno(self) -> int:
+        return self._sock.fileno()
+
+    def send(self, data: bytes) -> bool:
+        """Send one datagram to the peer; False (and counted) if there is none or it failed."""
+        if self.peer is None:
+            return False
+        try:
+            self._sock.sendto(data, self.peer)
+            return True
+        except OSError:
+            self.send_errors += 1
+            return False
+
+    def receive(self, limit: int = 1000) -> list[bytes]:
+        """Datagrams waiting now, at most ``limit`` (non-blocking); udpin remembers the sender."""
+        out: list[bytes] = []
+        while len(out) < limit:
+            try:
+                data, addr = self._sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except OSError:  # e.g. ICMP port unreachable surfaced by the kernel
+                return out
+            if self.address.mode == "udpin":
+                self.peer = addr
+            out.append(data)
+        return out
+
+    def close(self) -> None:
+        self._sock.close()
+
+    def __enter__(self) -> UdpLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
