@@ -40,6 +40,7 @@ class GameConfig:
     slot_s: float
     tolerance: float
     retries: int = 4
+    edm_condition: bool = True
 
 
 @dataclass(frozen=True)
@@ -279,7 +280,8 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
     lk = r.table(doc["links"], "links", {"same_team", "cross_team"}, {"same_team", "cross_team"})
     links = LinkModel(r.link(lk["same_team"], "links.same_team"),
                       r.link(lk["cross_team"], "links.cross_team"))
-    g = r.table(doc["game"], "game", {"updates", "max_step_m", "slot_s", "tolerance", "retries"},
+    g = r.table(doc["game"], "game", {"updates", "max_step_m", "slot_s", "tolerance", "retries",
+                 "edm_condition"},
                 {"updates", "max_step_m", "slot_s", "tolerance"})
     game = GameConfig(
         updates=r.integer(g, "updates", "game", minimum=1),
@@ -287,7 +289,10 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
         slot_s=r.number(g, "slot_s", "game", positive=True),
         tolerance=r.number(g, "tolerance", "game", minimum=0.0),
         retries=r.integer(g, "retries", "game", default=4, minimum=0),
+        edm_condition=g.get("edm_condition", True),
     )
+    if not isinstance(game.edm_condition, bool):
+        raise r.fail("game.edm_condition", f"expected true or false, got {game.edm_condition!r}")
     if not isinstance(doc["teams"], list) or not doc["teams"]:
         raise r.fail("teams", "expected at least one [[teams]] table")
     teams = tuple(_team(r, t, i) for i, t in enumerate(doc["teams"]))

@@ -1,0 +1,191 @@
+"""The paper's best-response SDP (problem Q-bar), built once per topology with Parameters.
+
+Variables: the moving robots' displacements ``D`` (m, 3), ``alpha`` and the squared
+distance matrix ``Z`` (n, n). With x(k+1) = x(k) + S D:
+
+* weights linearised at x(k) (eq. `weight`): ``w_ij(k+1) = w_ij(k) + w'(d_ij) e_ij^T
+  (dx_i - dx_j)`` with ``e_ij`` the unit vector from j to i;
+* the LMI ``L(k+1) >= alpha C``, imposed on the complement of the all-ones vector
+  (``Q^T L Q >= alpha I`` with Q an orthonormal basis of 1-perp; equivalent, since
+  L1 = C1 = 0, and better conditioned);
+* squared distances linearised (eq. `discretedistance`): ``Zlin_ij = Z_ij(k) +
+  2 (x_i - x_j)(k)^T (dx_i - dx_j)``; own-team ``Z_ij >= d``; the EDM condition
+  ``-C Z C >= 0`` (again on 1-perp), ``Z_ii = 0``.
+
+The paper states ``Z = Zlin`` for every pair. Together with the EDM condition that
+equality only admits displacements that are a linear map of the whole current
+configuration (the Gram matrix of n > 4 points in 3-D is singular, and its
+first-order change must stay PSD), which freezes any team whose partner team is
+fixed. We therefore impose ``Z <= Zlin``: since ``||.||^2`` is convex, ``Zlin`` is a
+lower bound of the true squared distance, so ``Z_ij >= d`` still guarantees the
+true separation, and ``Z`` remains a Euclidean distance matrix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+
+SOLVER = cp.CLARABEL
+
+
+def complement_basis(n: int) -> np.ndarray:
+    """Orthonormal basis Q (n, n - 1) of the complement of the all-ones vector."""
+    ones = np.ones((n, 1)) / np.sqrt(n)
+    q, _ = np.linalg.qr(np.hstack([ones, np.eye(n)[:, : n - 1]]))
+    return q[:, 1:]
+
+
+@dataclass(frozen=True)
+class Topology:
+    """What fixes the problem's structure: n active robots, which move, who is separated.
+
+    ``moving`` are local indices (0..n-1) of the robots that move; ``separated``
+    are local index pairs (i < j, both moving, same team) with their minimum
+    squared distance ``d`` in ``separation_m2``.
+    """
+
+    n: int
+    moving: tuple[int, ...]
+    separated: tuple[tuple[int, int], ...]
+    separation_m2: tuple[float, ...]
+
+
+class BestResponseSdp:
+    """One compiled SDP; :meth:`solve` sets the Parameters and re-solves.
+
+    Parameters
+    ----------
+    topology : Topology
+        Sizes and index sets; a new topology needs a new instance.
+    edm : bool
+        Impose the paper's EDM condition on Z (the default). Without it Z is
+        only bounded by the linearised distances; the separation guarantee is
+        the same and the solve is about three times faster.
+    regularisation : float
+        Weight of ``sum ||D_i||^2`` subtracted from alpha, so that robots with
+        nothing to gain stay where they are instead of drifting inside the step
+        bound (lambda_2 per square metre; small against lambda_2 gains).
+    """
+
+    def __init__(self, topology: Topology, regularisation: float = 1e-5,
+                 edm: bool = True) -> None:
+        self.topology = topology
+        n, moving = topology.n, np.array(topology.moving, dtype=int)
+        m = len(moving)
+        is_moving = np.zeros(n, dtype=bool)
+        is_moving[moving] = True
+        iu, ju = np.triu_indices(n, 1)
+        touch = is_moving[iu] | is_moving[ju]
+        self.pair_i, self.pair_j = iu[touch], ju[touch]
+        self.rest_i, self.rest_j = iu[~touch], ju[~touch]
+        pm = len(self.pair_i)
+        local = -np.ones(n, dtype=int)
+        local[moving] = np.arange(m)
+        # P maps displacements D (m, 3) to pair differences dx_i - dx_j (pm, 3).
+        p = np.zeros((pm, m))
+        for r, (i, j) in enumerate(zip(self.pair_i, self.pair_j, strict=True)):
+            if local[i] >= 0:
+                p[r, local[i]] += 1.0
+            if local[j] >= 0:
+                p[r, local[j]] -= 1.0
+        q = complement_basis(n)
+        b = q[self.pair_i] - q[self.pair_j]  # (pm, n-1): Q^T a_e per pair
+
+        self.D = cp.Variable((m, 3), name="D")
+        self.alpha = cp.Variable(name="alpha")
+        self.Z = cp.Variable((n, n), symmetric=True, name="Z")
+        self.lap_q = cp.Parameter((n - 1, n - 1), symmetric=True, name="QtLQ")
+        self.grad = cp.Parameter((pm, 3), name="slope_unit")
+        self.diff = cp.Parameter((pm, 3), name="x_diff")
+        self.z_pairs = cp.Parameter(pm, name="Z_moving_pairs")
+        self.z_rest = cp.Parameter(len(self.rest_i), name="Z_fixed_pairs")
+        self.step = cp.Parameter(m, nonneg=True, name="step_m")
+        self.z_low = cp.Parameter(m, name="dz_low")
+        self.z_high = cp.Parameter(m, name="dz_high")
+
+        dpair = p @ self.D
+        dw = cp.sum(cp.multiply(self.grad, dpair), axis=1)
+        lmi = self.lap_q + b.T @ cp.diag(dw) @ b - self.alpha * np.eye(n - 1)
+        zlin = self.z_pairs + 2.0 * cp.sum(cp.multiply(self.diff, dpair), axis=1)
+        cons = [
+            lmi >> 0,
+            self.Z[self.pair_i, self.pair_j] <= zlin,
+            cp.norm(self.D, 2, axis=1) <= self.step,
+            self.D[:, 2] >= self.z_low,
+            self.D[:, 2] <= self.z_high,
+        ]
+        if edm:
+            cons += [-(q.T @ self.Z @ q) >> 0, cp.diag(self.Z) == 0]
+        if len(self.rest_i):
+            cons.append(self.Z[self.rest_i, self.rest_j] <= self.z_rest)
+        if topology.separated:
+            si = np.array([s[0] for s in topology.separated])
+            sj = np.array([s[1] for s in topology.separated])
+            cons.append(self.Z[si, sj] >= np.array(topology.separation_m2))
+        objective = cp.Maximize(self.alpha - regularisation * cp.sum_squares(self.D))
+        self.problem = cp.Problem(objective, cons)
+        self._q = q
+
+    def is_dpp(self) -> bool:
+        """True if re-solving with new Parameter values skips recompilation."""
+        return self.problem.is_dcp(dpp=True)
+
+    def solve(self, positions_m: np.ndarray, weights: np.ndarray, slopes: np.ndarray,
+              step_m: np.ndarray, dz_low_m: np.ndarray, dz_high_m: np.ndarray
+              ) -> tuple[str, np.ndarray | None, float, float]:
+        """Solve for the moving robots' displacements.
+
+        Parameters
+        ----------
+        positions_m : numpy.ndarray
+            (n, 3) positions x(k) of the active robots.
+        weights : numpy.ndarray
+            (n, n) link weights w(k) as the planner believes them (cut links 0).
+        slopes : numpy.ndarray
+            (n, n) ``dw/dd`` at x(k) (0 where a link is cut).
+        step_m : numpy.ndarray
+            (m,) per-robot step bound of the moving robots.
+        dz_low_m, dz_high_m : numpy.ndarray
+            (m,) allowed vertical displacement (altitude band minus current z).
+
+        Returns
+        -------
+        status : str
+            cvxpy's status, or "solver_error".
+        displacement : numpy.ndarray or None
+            (m, 3) displacements when a solution was found.
+        alpha : float
+            The SDP's objective alpha (nan without a solution).
+        solver_s : float
+            The solver's own time in seconds.
+        """
+        x = np.asarray(positions_m, dtype=float)
+        lap = np.diag(weights.sum(axis=1)) - weights
+        self.lap_q.value = _sym(self._q.T @ lap @ self._q)
+        dvec = x[self.pair_i] - x[self.pair_j]
+        dist = np.linalg.norm(dvec, axis=1)
+        unit = np.divide(dvec, dist[:, None], out=np.zeros_like(dvec), where=dist[:, None] > 0)
+        self.grad.value = slopes[self.pair_i, self.pair_j][:, None] * unit
+        self.diff.value = dvec
+        self.z_pairs.value = dist**2
+        if len(self.rest_i):
+            self.z_rest.value = np.sum((x[self.rest_i] - x[self.rest_j]) ** 2, axis=1)
+        self.step.value = np.asarray(step_m, dtype=float)
+        self.z_low.value = np.minimum(np.asarray(dz_low_m, dtype=float), 0.0)
+        self.z_high.value = np.maximum(np.asarray(dz_high_m, dtype=float), 0.0)
+        try:
+            self.problem.solve(solver=SOLVER)
+        except cp.error.SolverError:
+            return "solver_error", None, float("nan"), 0.0
+        stats = self.problem.solver_stats
+        solver_s = float(stats.solve_time or 0.0) if stats is not None else 0.0
+        if self.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.D.value is None:
+            return str(self.problem.status), None, float("nan"), solver_s
+        return str(self.problem.status), np.array(self.D.value), float(self.alpha.value), solver_s
+
+
+def _sym(a: np.ndarray) -> np.ndarray:
+    return 0.5 * (a + a.T)
