@@ -15,6 +15,8 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 VERSION = 1
+#: Larger payloads are refused unread (no valid payload comes near this).
+MAX_PAYLOAD_BYTES = 65536
 COMMANDS = ("arm", "disarm", "hold", "offboard")
 Vec3 = tuple[float, float, float]
 
@@ -289,7 +291,11 @@ def decode(kind: str | type, data: bytes | bytearray | memoryview) -> Any:
     """
     cls = _kind_class(kind)
     try:
+        if len(data) > MAX_PAYLOAD_BYTES:
+            raise PayloadError(f"{cls.KIND}: payload too large ({len(data)} bytes)")
         text = bytes(data).decode("utf-8")
+    except PayloadError:
+        raise
     except (TypeError, ValueError):
         raise PayloadError(f"{cls.KIND}: payload is not UTF-8 bytes") from None
     try:
@@ -306,5 +312,6 @@ def decode(kind: str | type, data: bytes | bytearray | memoryview) -> Any:
         raise PayloadError(f"{cls.KIND}: invalid payload: {str(exc)[:80]}") from None
 
 
-__all__ = ["VERSION", "COMMANDS", "PayloadError", "VehicleState", "Setpoint", "Command",
-           "Truth", "Beacon", "Jam", "GnssSpoof", "PAYLOADS", "encode", "decode"]
+__all__ = ["VERSION", "MAX_PAYLOAD_BYTES", "COMMANDS", "PayloadError", "VehicleState",
+           "Setpoint", "Command", "Truth", "Beacon", "Jam", "GnssSpoof", "PAYLOADS", "encode",
+           "decode"]

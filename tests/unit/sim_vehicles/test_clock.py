@@ -1,0 +1,39 @@
+"""Mission clock with speedup."""
+
+import pytest
+
+from sim_vehicles.clock import MissionClock
+
+
+class FakeWall:
+    def __init__(self):
+        self.t = 100.0
+        self.slept = []
+
+    def __call__(self):
+        return self.t
+
+    def sleep(self, s):
+        self.slept.append(s)
+        self.t += s
+
+
+def test_speedup_scales_mission_time_and_sleep():
+    wall = FakeWall()
+    clock = MissionClock(speedup=4.0, wall=wall, sleep=wall.sleep)
+    assert clock.now_s() == 0.0
+    wall.t += 0.5
+    assert clock.now_s() == pytest.approx(2.0)
+    assert clock.sleep_until(6.0) == pytest.approx(6.0)
+    assert wall.slept == [pytest.approx(1.0)]
+    clock.sleep_until(1.0)  # in the past: no sleep
+    assert len(wall.slept) == 1
+
+
+def test_explicit_t0_and_validation():
+    wall = FakeWall()
+    clock = MissionClock(2.0, t0_wall=90.0, wall=wall)
+    assert clock.now_s() == pytest.approx(20.0)
+    assert clock.wall_at(30.0) == pytest.approx(105.0)
+    with pytest.raises(ValueError):
+        MissionClock(0.0)
