@@ -1,0 +1,1 @@
+"""Results and logs -> arrays -> metrics -> plots (the only matplotlib user)."""

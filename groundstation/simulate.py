@@ -1,0 +1,148 @@
+"""`groundstation simulate`: the whole game in one process, with results and plots."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+from groundstation.analysis import plots
+from groundstation.analysis.results import results_dict, write_results
+from groundstation.mission import ATTACK_KINDS, AttackConfig, Mission, MissionError, load_mission
+from groundstation.model.game import UpdateRecord, planner_for, play
+
+ATTACK_CHOICES = ("mission", "none", *ATTACK_KINDS, "all")
+
+
+@dataclass(frozen=True)
+class SimulateConfig:
+    """What `simulate` was asked to do."""
+
+    mission_path: Path
+    out_dir: Path | None = None
+    attack: str = "mission"
+    updates: int | None = None
+    attack_start: int = 6
+    attack_duration: int = 2  # 0: until the end
+    team_optimal: bool = True
+    quiet: bool = False
+
+
+def scenarios(mission: Mission, cfg: SimulateConfig) -> dict[str, Mission]:
+    """The runs to play: name -> mission with the attacks of that run."""
+    if cfg.attack == "mission":
+        return {"mission": mission}
+    if cfg.attack == "none":
+        return {"none": mission.with_attacks(())}
+    kinds = ATTACK_KINDS if cfg.attack == "all" else (cfg.attack,)
+    runs = {"none": mission.with_attacks(())} if cfg.attack == "all" else {}
+    last = cfg.updates or mission.game.updates
+    for kind in kinds:
+        own = tuple(a for a in mission.attacks if a.kind == kind)
+        if not own:
+            if cfg.attack_start > last:
+                raise MissionError(f"--attack-start {cfg.attack_start} is after the last update "
+                                   f"({last})")
+            duration = cfg.attack_duration or None
+            own = (AttackConfig(kind, cfg.attack_start, duration, "worst"),)
+        runs[kind] = mission.with_attacks(own)
+    return runs
+
+
+def default_out(mission: Mission) -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    base = Path("runs") / f"{mission.name}-{stamp}"
+    out, i = base, 1
+    while out.exists():
+        i += 1
+        out = Path(f"{base}-{i}")
+    return out
+
+
+def _row(rec: UpdateRecord) -> str:
+    alpha = "-" if math.isnan(rec.sdp_alpha) else f"{rec.sdp_alpha:.4f}"
+    attack = ",".join(a.kind for a in rec.attacks) or "-"
+    return (f"{rec.k:>3} {rec.team or '-':>5} {rec.lambda2:>9.4f} {alpha:>9} {rec.status:>10} "
+            f"{rec.solve_ms:>8.1f} {attack:>8}")
+
+
+def run(cfg: SimulateConfig) -> int:
+    """Play every requested scenario, write results.json and the plots; 0 on success."""
+    console = Console(highlight=False, quiet=cfg.quiet, soft_wrap=True)
+    mission = load_mission(cfg.mission_path)
+    runs = scenarios(mission, cfg)
+    out = cfg.out_dir or default_out(mission)
+    out.mkdir(parents=True, exist_ok=True)
+    planner = planner_for(mission)
+    docs: dict[str, dict] = {}
+    n = cfg.updates or mission.game.updates
+    for i, (name, m) in enumerate(runs.items()):
+        console.print(f"[bold]{m.name}[/bold] run '{name}': {len(m.vehicle_ids)} robots, "
+                      f"{n} updates, attacks: "
+                      + (", ".join(f"{a.kind}@{a.start_update}" for a in m.attacks) or "none"))
+        console.print("  k  team   lambda2     alpha     status solve_ms   attack")
+        progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                            console=console, transient=True, disable=cfg.quiet)
+        with progress:
+            task = progress.add_task(f"run {name}", total=n)
+
+            def show(rec: UpdateRecord, progress: Progress = progress, task: int = task) -> None:
+                progress.console.print(_row(rec))
+                progress.advance(task)
+
+            t0 = time.perf_counter()
+            result = play(m, planner, cfg.updates, show, cfg.team_optimal)
+        doc = results_dict(result, m, {"run": name, "wall_s": time.perf_counter() - t0})
+        run_dir = out if i == 0 else out / name
+        write_results(run_dir / "results.json", doc)
+        plots.configuration_figure(doc, m.links, run_dir / "fig2a_configuration.png")
+        plots.lambda2_figure(doc, run_dir / "fig2b_lambda2.png")
+        docs[name] = doc
+        _summary(console, doc)
+    if "none" in docs and len(docs) > 1:
+        comparison = compare_to_baseline(docs)
+        write_results(out / "comparison.json", comparison)
+        for row in comparison["ranking"]:
+            console.print(f"  vs no attack: {row['run']:>4} max loss {row['max_loss']:.4f} "
+                          f"at update {row['max_loss_update']}, final loss {row['final_loss']:.4f}")
+    if any(d["attack_analysis"] for d in docs.values()):
+        title = f"{mission.name}: lambda_2 under worst-case attacks (Fig. 3)"
+        plots.attacks_figure(docs, out / "fig3_attacks.png", title)
+    console.print(f"results and plots in {out}/")
+    return 0
+
+
+def compare_to_baseline(docs: dict[str, dict]) -> dict:
+    """Each attacked run's lambda_2 loss against the attack-free run, worst first."""
+    base = [u["lambda2"] for u in docs["none"]["updates"]]
+    rows = []
+    for name, doc in docs.items():
+        if name == "none":
+            continue
+        loss = [b - u["lambda2"] for b, u in zip(base, doc["updates"], strict=True)]
+        worst = max(range(len(loss)), key=lambda i: loss[i])
+        rows.append({"run": name, "max_loss": loss[worst], "max_loss_update": worst + 1,
+                     "final_loss": loss[-1], "loss_per_update": loss})
+    rows.sort(key=lambda r: -r["max_loss"])
+    return {"baseline": "none", "ranking": rows}
+
+
+def _summary(console: Console, doc: dict) -> None:
+    conv = doc["converged_at"]
+    opt = doc["team_optimal_lambda2"]
+    line = (f"  initial lambda2 {doc['initial_lambda2']:.4f} -> final {doc['final_lambda2']:.4f}; "
+            f"equilibrium at update {conv if conv is not None else 'not reached'}")
+    if opt:
+        line += f"; team optimum {opt:.4f} ({100 * doc['final_lambda2'] / opt:.1f}%)"
+    console.print(line)
+    for a in doc["attack_analysis"]:
+        r = a["resilience"]
+        rec = r["updates_to_recover"]
+        console.print(f"  {a['kind']} on {a['target']} from update {a['start_update']}: "
+                      f"drop {r['drop_at_onset']:.4f}, worst {r['worst']:.4f}, "
+                      f"recovered to 95% after {rec if rec is not None else 'never'} updates, "
+                      f"final {100 * r['recovered_fraction']:.1f}% of pre-attack")
