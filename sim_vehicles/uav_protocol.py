@@ -1,0 +1,377 @@
+"""One simulated UAV's MAVLink side, PX4-like: telemetry streams, commands, offboard, params.
+
+Pure of sockets and clocks: datagrams and times come in, frames go out.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections import Counter
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from groundstation.transport import mavlink_codec as mc
+from groundstation.transport.mavlink_codec import C
+from sim_vehicles import uav_params as up
+from sim_vehicles.kinematics import POSITION_GAIN_1_S
+from sim_vehicles.vehicle import Mode, SimVehicle
+
+#: Default stream rates, wall-clock Hz, by message id (changeable by MAV_CMD_SET_MESSAGE_INTERVAL).
+DEFAULT_RATES_HZ: Mapping[int, float] = {
+    C.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    C.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
+    C.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
+    C.MAVLINK_MSG_ID_ATTITUDE: 10.0,
+    C.MAVLINK_MSG_ID_GPS_RAW_INT: 5.0,
+    C.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    C.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    C.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    C.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 2.0,  # the neighbour table
+}
+_SENSORS = (C.MAV_SYS_STATUS_SENSOR_3D_GYRO | C.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | C.MAV_SYS_STATUS_SENSOR_3D_MAG | C.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | C.MAV_SYS_STATUS_SENSOR_GPS | C.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | C.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | C.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+            | C.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | C.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            | C.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | C.MAV_SYS_STATUS_AHRS
+            | C.MAV_SYS_STATUS_PREARM_CHECK)
+CAPABILITIES = (C.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | C.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | C.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | C.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+FORCE_DISARM = 21196
+#: PX4 AUTO sub-modes we report; the rest of the vehicle's modes map directly.
+_MODE_NAME = {Mode.HOLD: "HOLD", Mode.OFFBOARD: "OFFBOARD", Mode.TAKEOFF: "TAKEOFF",
+              Mode.LAND: "LAND", Mode.LANDED: "HOLD"}
+_POS_IGNORE = (C.POSITION_TARGET_TYPEMASK_X_IGNORE, C.POSITION_TARGET_TYPEMASK_Y_IGNORE,
+               C.POSITION_TARGET_TYPEMASK_Z_IGNORE)
+_VEL_IGNORE = (C.POSITION_TARGET_TYPEMASK_VX_IGNORE, C.POSITION_TARGET_TYPEMASK_VY_IGNORE,
+               C.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
+
+
+@dataclass
+class EndpointCounters:
+    """What one UAV endpoint did with the commands and setpoints it accepted."""
+
+    commands: int = 0
+    unsupported: int = 0
+    setpoints: int = 0
+    bad_setpoints: int = 0
+    param_errors: int = 0
+    handler_errors: int = 0
+    failsafes_reported: int = 0
+    unsupported_ids: Counter[int] = field(default_factory=Counter)
+
+
+@dataclass
+class _Stream:
+    period_s: float | None  # None: off
+    next_wall_s: float | None = None  # None: not scheduled yet
+
+
+@dataclass
+class UavEndpoint:
+    """MAVLink system ``system_id`` (component 1, autopilot) for one :class:`SimVehicle`.
+
+    ``handle(datagram, wall_s, t_s)`` and ``telemetry(wall_s, t_s, neighbours)``
+    return frames (bytes) to send to the GCS. ``wall_s`` drives stream rates and
+    the offboard-loss timeout (wall seconds, like the GCS's own clock); ``t_s`` is
+    the mission time the vehicle lives in. ``unix_offset_s`` turns ``wall_s`` into
+    Unix seconds for signing timestamps (``time.time() - time.monotonic()``).
+    """
+
+    vehicle: SimVehicle
+    system_id: int
+    codec: mc.MavlinkCodec
+    origin: Any
+    vehicle_ids: Sequence[str]
+    speedup: float = 1.0
+    phase: float = 0.0
+    unix_offset_s: float = 0.0
+    rates_hz: Mapping[int, float] = field(default_factory=lambda: dict(DEFAULT_RATES_HZ))
+    counters: EndpointCounters = field(default_factory=EndpointCounters)
+
+    def __post_init__(self) -> None:
+        self.streams = {mid: _Stream(1.0 / hz if hz > 0 else None)
+                        for mid, hz in self.rates_hz.items()}
+        self._yaw_rad = 0.0
+        self._failsafes_seen = self.vehicle.failsafes
+        self._rejected_seen = 0
+        self._pending: list[Any] = [self._statustext(C.MAV_SEVERITY_INFO,
+                                                     f"{self.vehicle.vehicle_id} ready")]
+        self.params = up.ParamTable(
+            {"MPC_XY_VEL_MAX": self.vehicle.limits.max_speed_m_s,
+             "MPC_ACC_HOR_MAX": self.vehicle.limits.max_accel_m_s2,
+             "COM_OF_LOSS_T": self.vehicle.setpoint_timeout_s / self.speedup,
+             "MIS_TAKEOFF_ALT": self.vehicle.takeoff_alt_m, "MAV_SYS_ID": self.system_id,
+             "MAV_SIGN_CFG": 2 if self.codec.key is not None else 0},
+            self._param_changed,
+            {"SIM_SIG_REJECT": lambda: self.codec.counters.rejected,
+             "SIM_RX_BAD": lambda: self.codec.counters.malformed + self.codec.counters.unknown})
+
+    # --- incoming ----------------------------------------------------------------------
+
+    def handle(self, datagram: bytes, wall_s: float, t_s: float) -> list[bytes]:
+        """Parse one datagram from the GCS and act on it; returns the reply frames."""
+        out: list[Any] = []
+        for r in self.codec.parse(datagram):
+            try:
+                self._dispatch(r, t_s, out)
+            except (ValueError, TypeError, OverflowError, KeyError, struct.error):
+                self.counters.handler_errors += 1  # odd field values: drop, keep serving
+        return [self.codec.encode(m, wall_s + self.unix_offset_s) for m in out]
+
+    def _for_me(self, msg: Any) -> bool:
+        return getattr(msg, "target_system", 0) in (0, self.system_id) and getattr(
+            msg, "target_component", 0) in (0, 1)
+
+    def _dispatch(self, r: mc.Received, t_s: float, out: list[Any]) -> None:
+        m = r.message
+        name = r.name
+        if name in ("COMMAND_LONG", "COMMAND_INT") and self._for_me(m):
+            self.counters.commands += 1
+            params = (m.param1, m.param2, m.param3, m.param4,
+                      *((m.param5, m.param6, m.param7) if name == "COMMAND_LONG"
+                        else (m.x / 1e7, m.y / 1e7, m.z)))
+            result, extra = self._command(m.command, params, t_s)
+            if result == C.MAV_RESULT_UNSUPPORTED:
+                self.counters.unsupported += 1
+                self.counters.unsupported_ids[int(m.command)] += 1
+            out.append(C.MAVLink_command_ack_message(m.command, result, 0, 0, r.system_id,
+                                                     r.component_id))
+            out.extend(extra)
+        elif name == "SET_POSITION_TARGET_LOCAL_NED" and self._for_me(m):
+            self._setpoint(m, t_s)
+        elif name == "PARAM_REQUEST_LIST" and self._for_me(m):
+            out.extend(self._param_value(i) for i in range(len(self.params)))
+        elif name == "PARAM_REQUEST_READ" and self._for_me(m):
+            key = m.param_index if m.param_index >= 0 else mc._text(m.param_id)
+            if self.params.entry(key) is None:
+                out.append(self._param_error(mc._text(m.param_id), m.param_index, 1, r))
+            else:
+                out.append(self._param_value(key))
+        elif name == "PARAM_SET" and self._for_me(m):
+            pid = mc._text(m.param_id)
+            try:
+                self.params.set_wire(pid, m.param_value, m.param_type)
+                out.append(self._param_value(pid))
+            except up.ParamError as exc:
+                self.counters.param_errors += 1
+                out.append(self._param_error(pid, -1, exc.code, r))
+                if exc.code != 1:
+                    out.append(self._param_value(pid))  # PX4 answers a refused set with the value
+
+    def _command(self, cmd: int, p: tuple[float, ...], t_s: float) -> tuple[int, list[Any]]:
+        v = self.vehicle
+        ok, denied = C.MAV_RESULT_ACCEPTED, C.MAV_RESULT_DENIED
+        if cmd == C.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] >= 0.5:
+                return (ok if v.arm() else denied), []
+            if v.mode == Mode.LANDED or self._landed() or int(p[1]) == FORCE_DISARM:
+                return (ok if v.disarm() else denied), []
+            return denied, []  # PX4 refuses to disarm in the air unless forced
+        if cmd == C.MAV_CMD_NAV_TAKEOFF:
+            alt = p[6] - self.origin.alt_m if math.isfinite(p[6]) else v.takeoff_alt_m
+            return (ok if v.takeoff(alt) else denied), []
+        if cmd == C.MAV_CMD_NAV_LAND:
+            return (ok if v.land() else denied), []
+        if cmd == C.MAV_CMD_NAV_LOITER_UNLIM:
+            return (ok if v.hold() else denied), []
+        if cmd == C.MAV_CMD_DO_SET_MODE:
+            return self._set_mode(p, t_s), []
+        if cmd in (C.MAV_CMD_REQUEST_MESSAGE, C.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                   C.MAV_CMD_GET_HOME_POSITION):
+            mid = {C.MAV_CMD_REQUEST_MESSAGE: int(p[0]),
+                   C.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: C.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                   C.MAV_CMD_GET_HOME_POSITION: C.MAVLINK_MSG_ID_HOME_POSITION}[cmd]
+            msgs = self._message(mid, t_s, {})
+            return (ok, msgs) if msgs else (C.MAV_RESULT_UNSUPPORTED, [])
+        if cmd == C.MAV_CMD_SET_MESSAGE_INTERVAL:
+            stream = self.streams.get(int(p[0]))
+            if stream is None:
+                return C.MAV_RESULT_UNSUPPORTED, []
+            interval_us = p[1]
+            if interval_us == 0:
+                hz = self.rates_hz[int(p[0])]
+                stream.period_s = 1.0 / hz if hz > 0 else None
+            elif interval_us < 0:
+                stream.period_s = None
+            else:
+                stream.period_s = max(interval_us * 1e-6, 0.01)  # at most 100 Hz
+            stream.next_wall_s = None
+            return ok, []
+        if cmd == C.MAV_CMD_GET_MESSAGE_INTERVAL:
+            stream = self.streams.get(int(p[0]))
+            if stream is None:
+                return C.MAV_RESULT_UNSUPPORTED, []
+            us = -1 if stream.period_s is None else int(stream.period_s * 1e6)
+            return ok, [C.MAVLink_message_interval_message(int(p[0]), us)]
+        return C.MAV_RESULT_UNSUPPORTED, []
+
+    def _set_mode(self, p: tuple[float, ...], t_s: float) -> int:
+        if not int(p[0]) & C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return C.MAV_RESULT_UNSUPPORTED  # only PX4 custom modes are understood
+        name = mc.px4_mode_name(int(p[1]), int(p[2]))
+        v = self.vehicle
+        if name in ("HOLD", "POSCTL", "ALTCTL", "READY"):
+            done = v.hold()
+        elif name == "OFFBOARD":
+            done = v.set_mode(Mode.OFFBOARD, t_s)
+        elif name == "TAKEOFF":
+            done = v.takeoff(v.takeoff_alt_m)
+        elif name == "LAND":
+            done = v.land()
+        else:
+            return C.MAV_RESULT_UNSUPPORTED
+        return C.MAV_RESULT_ACCEPTED if done else C.MAV_RESULT_DENIED
+
+    def _setpoint(self, m: Any, t_s: float) -> None:
+        if m.coordinate_frame != C.MAV_FRAME_LOCAL_NED:
+            self.counters.bad_setpoints += 1
+            return
+        mask = int(m.type_mask)
+        pos_ned, vel_ned = (m.x, m.y, m.z), (m.vx, m.vy, m.vz)
+        nav_ned = mc.enu_to_ned(self.vehicle.nav_position_enu_m)
+        target = []
+        for axis in range(3):
+            if not mask & _POS_IGNORE[axis]:
+                target.append(pos_ned[axis])
+            elif not mask & _VEL_IGNORE[axis]:  # velocity: a carrot one gain-time ahead
+                target.append(nav_ned[axis] + vel_ned[axis] / POSITION_GAIN_1_S)
+            else:
+                target.append(nav_ned[axis])
+        if not all(math.isfinite(c) for c in target):
+            self.counters.bad_setpoints += 1
+            return
+        if not mask & C.POSITION_TARGET_TYPEMASK_YAW_IGNORE and math.isfinite(m.yaw):
+            self._yaw_rad = float(m.yaw)
+        self.vehicle.set_setpoint(mc.ned_to_enu(target), t_s)
+        self.counters.setpoints += 1
+
+    # --- parameters ------------------------------------------------------------------
+
+    def _param_changed(self, name: str, value: float) -> None:
+        v = self.vehicle
+        if name == "MPC_XY_VEL_MAX":
+            v.limits = replace(v.limits, max_speed_m_s=value)
+        elif name == "MPC_ACC_HOR_MAX":
+            v.limits = replace(v.limits, max_accel_m_s2=value)
+        elif name == "COM_OF_LOSS_T":
+            v.setpoint_timeout_s = value * self.speedup  # wall seconds -> mission seconds
+        elif name == "MIS_TAKEOFF_ALT":
+            v.takeoff_alt_m = value
+
+    def _param_value(self, key: str | int) -> Any:
+        index, spec, value = self.params.entry(key)
+        return C.MAVLink_param_value_message(spec.name.encode(),
+                                             up.to_wire(value, spec.param_type),
+                                             spec.param_type, len(self.params), index)
+
+    def _param_error(self, pid: str, index: int, code: int, r: mc.Received) -> Any:
+        return C.MAVLink_param_error_message(r.system_id, r.component_id, pid.encode()[:16],
+                                             index, code)
+
+    # --- outgoing --------------------------------------------------------------------
+
+    def telemetry(self, wall_s: float, t_s: float,
+                  neighbours: Callable[[], Mapping[str, float]]) -> list[bytes]:
+        """Frames of every stream due at ``wall_s``, plus pending status texts;
+        ``neighbours()`` gives the radio's table ``{id: quality}`` when it is due."""
+        self._notice_events()
+        msgs, self._pending = self._pending, []
+        for mid, s in self.streams.items():
+            if s.period_s is None:
+                continue
+            if s.next_wall_s is None:
+                s.next_wall_s = wall_s + s.period_s * self.phase
+            if wall_s < s.next_wall_s:
+                continue
+            s.next_wall_s += s.period_s
+            if s.next_wall_s < wall_s - s.period_s:
+                s.next_wall_s = wall_s  # fell far behind: skip, do not burst
+            msgs.extend(self._message(mid, t_s, neighbours()
+                                      if mid == C.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT else {}))
+        return [self.codec.encode(m, wall_s + self.unix_offset_s) for m in msgs]
+
+    def _notice_events(self) -> None:
+        v = self.vehicle
+        if v.failsafes != self._failsafes_seen:
+            self._failsafes_seen = v.failsafes
+            self.counters.failsafes_reported += 1
+            self._pending.append(self._statustext(
+                C.MAV_SEVERITY_WARNING, "Failsafe: offboard setpoints lost, holding position"))
+        rejected = self.codec.counters.rejected
+        if rejected != self._rejected_seen:
+            self._rejected_seen = rejected
+            self._pending.append(self._statustext(
+                C.MAV_SEVERITY_WARNING, f"signing: {rejected} unsigned or badly signed frames "
+                                        "rejected"))
+
+    @staticmethod
+    def _statustext(severity: int, text: str) -> Any:
+        return C.MAVLink_statustext_message(severity, text.encode()[:50])
+
+    def _landed(self) -> bool:
+        return self.vehicle.mode == Mode.LANDED or (
+            not self.vehicle.armed and self.vehicle.nav_position_enu_m[2] <= 0.05)
+
+    def _message(self, mid: int, t_s: float, neighbours: Mapping[str, float]) -> list[Any]:
+        v = self.vehicle
+        ms = int(t_s * 1000)
+        nav = v.nav_position_enu_m
+        if mid == C.MAVLINK_MSG_ID_HEARTBEAT:
+            mode = _MODE_NAME[v.mode]
+            base = C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | C.MAV_MODE_FLAG_STABILIZE_ENABLED
+            if mode == "OFFBOARD":
+                base |= C.MAV_MODE_FLAG_GUIDED_ENABLED
+            else:
+                base |= C.MAV_MODE_FLAG_AUTO_ENABLED | C.MAV_MODE_FLAG_GUIDED_ENABLED
+            if v.armed:
+                base |= C.MAV_MODE_FLAG_SAFETY_ARMED
+            state = C.MAV_STATE_ACTIVE if v.armed else C.MAV_STATE_STANDBY
+            return [C.MAVLink_heartbeat_message(C.MAV_TYPE_QUADROTOR, C.MAV_AUTOPILOT_PX4, base,
+                                                mc.px4_custom_mode(mode), state, 3)]
+        if mid == C.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            return [mc.global_position_int(ms, nav, v.velocity_enu_m_s, self.origin,
+                                           math.degrees(self._yaw_rad))]
+        if mid == C.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return [mc.local_position_ned(ms, nav, v.velocity_enu_m_s)]
+        if mid == C.MAVLINK_MSG_ID_ATTITUDE:
+            return [C.MAVLink_attitude_message(ms & 0xFFFFFFFF, 0.0, 0.0, self._yaw_rad,
+                                               0.0, 0.0, 0.0)]
+        if mid == C.MAVLINK_MSG_ID_GPS_RAW_INT:
+            g = mc.global_position_int(ms, nav, (0, 0, 0), self.origin)
+            vel = v.velocity_enu_m_s
+            speed = float(np.hypot(vel[0], vel[1]))
+            cog = int(round(math.degrees(math.atan2(vel[0], vel[1])) % 360 * 100)) % 36000
+            return [C.MAVLink_gps_raw_int_message(
+                int(t_s * 1e6), v.fix.fix_type, g.lat, g.lon, g.alt,
+                int(v.fix.hdop * 100), int(v.fix.hdop * 150), int(speed * 100),
+                cog if speed > 0.05 else 65535, v.fix.satellites, g.alt,
+                int(v.receiver.noise_m * 1000), int(v.receiver.noise_m * 1500), 50, 0, 0)]
+        if mid == C.MAVLINK_MSG_ID_SYS_STATUS:
+            return [C.MAVLink_sys_status_message(_SENSORS, _SENSORS, _SENSORS, 0, 65535, -1, -1,
+                                                 0, 0, 0, 0, 0, 0)]
+        if mid == C.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            landed = {Mode.TAKEOFF: C.MAV_LANDED_STATE_TAKEOFF,
+                      Mode.LAND: C.MAV_LANDED_STATE_LANDING}.get(
+                v.mode, C.MAV_LANDED_STATE_ON_GROUND if self._landed()
+                else C.MAV_LANDED_STATE_IN_AIR)
+            return [C.MAVLink_extended_sys_state_message(C.MAV_VTOL_STATE_UNDEFINED, landed)]
+        if mid == C.MAVLINK_MSG_ID_HOME_POSITION:
+            g = mc.global_position_int(ms, v.home_enu_m, (0, 0, 0), self.origin)
+            n, e, d = mc.enu_to_ned(v.home_enu_m)
+            return [C.MAVLink_home_position_message(g.lat, g.lon, g.alt, n, e, d, [1, 0, 0, 0],
+                                                    0, 0, 0, int(t_s * 1e6))]
+        if mid == C.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
+            return mc.encode_neighbours(ms, neighbours, self.vehicle_ids)
+        if mid == C.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            px4_v1_15 = (1 << 24) | (15 << 16) | (0 << 8) | 255  # major.minor.patch.release
+            return [C.MAVLink_autopilot_version_message(
+                CAPABILITIES, px4_v1_15, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                0x5157_0000 + self.system_id, [0] * 18)]
+        return []
+
