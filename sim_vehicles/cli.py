@@ -1,0 +1,46 @@
+"""``sim-vehicles`` entry point: ``uav`` and ``ugv`` simulator subcommands (thin dispatch)."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Sequence
+
+USAGE = """usage: sim-vehicles {uav,ugv} MISSION [options]
+
+Simulated vehicles for SITL drills; every process is its own OS process.
+
+subcommands:
+  uav   the mission's MAVLink team (UAVs): MAVLink 2 over UDP, physics bus sim/** on Zenoh
+  ugv   the mission's Zenoh team (UGVs): swarm/<team>/<id>/{state,setpoint,cmd} on Zenoh
+
+Run `sim-vehicles uav --help` or `sim-vehicles ugv --help` for their options.
+"""
+
+SUBCOMMANDS = {"uav": "sim_vehicles.uav", "ugv": "sim_vehicles.ugv"}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Dispatch ``argv`` (default ``sys.argv[1:]``) to a subcommand's ``main``."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help"):
+        print(USAGE, end="")
+        return 0 if args else 2
+    name, rest = args[0], args[1:]
+    if name not in SUBCOMMANDS:
+        print(f"sim-vehicles: error: unknown subcommand {name!r} (choose from uav, ugv)",
+              file=sys.stderr)
+        return 2
+    try:
+        module = importlib.import_module(SUBCOMMANDS[name])
+    except ModuleNotFoundError as exc:
+        if exc.name != SUBCOMMANDS[name]:
+            raise
+        print(f"sim-vehicles: error: the {name} simulator ({SUBCOMMANDS[name]}) is not "
+              "installed in this build", file=sys.stderr)
+        return 1
+    return int(module.main(rest))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
