@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,10 +74,14 @@ class Planner:
         How many times a rejected step is halved and re-solved before keeping positions.
     edm : bool
         Impose the paper's EDM condition in the SDP.
+    clock : callable
+        Seconds for measuring ``solve_ms`` (injected; a duration, never a decision input).
     """
 
     def __init__(self, team_index: np.ndarray, links: LinkModel, limits: Limits,
-                 retries: int = 4, edm: bool = True) -> None:
+                 retries: int = 4, edm: bool = True,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
+        self.clock = clock
         self.team_index = np.asarray(team_index, dtype=int)
         self.links = links
         self.limits = limits
@@ -129,7 +133,7 @@ class Planner:
         Response
             New positions (n, 3), the true lambda_2 before and after, timings.
         """
-        t_start = time.perf_counter()
+        t_start = self.clock()
         x = np.array(positions_m, dtype=float)
         gone, still = set(int(r) for r in removed), set(int(f) for f in frozen)
         cut = [(int(i), int(j)) for i, j in cut_links]
@@ -143,7 +147,7 @@ class Planner:
 
         def done(status: str, reason: str, xn: np.ndarray, lam: float, alpha: float,
                  solver_s: float, attempts: int) -> Response:
-            ms = (time.perf_counter() - t_start) * 1e3
+            ms = (self.clock() - t_start) * 1e3
             return Response(xn, status, reason, lam0, lam, alpha, ms, solver_s * 1e3, attempts)
 
         if len(move) == 0 or len(keep) < 2:

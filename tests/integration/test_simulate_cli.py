@@ -1,0 +1,77 @@
+"""`groundstation simulate` as users run it: a real process, exit codes, files."""
+
+import json
+import os
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+from groundstation.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+BIN = Path(sys.executable).parent
+
+
+def demo_command(out: Path) -> list[str]:
+    """The Makefile's demo recipe, with its output folder moved to ``out``."""
+    text = (ROOT / "Makefile").read_text()
+    recipe = re.search(r"^demo:.*\n\t(.+)$", text, re.M).group(1)
+    recipe = recipe.replace("$(BIN)", str(BIN))
+    argv = shlex.split(recipe)
+    if "--out" in argv:
+        argv[argv.index("--out") + 1] = str(out)
+    return argv
+
+
+def test_make_demo_command_writes_results_and_plots(tmp_path):
+    out = tmp_path / "demo"
+    proc = subprocess.run(demo_command(out), cwd=ROOT, capture_output=True, text=True, timeout=240,
+                          env={**os.environ, "COLUMNS": "120"})
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["converged_at"] is not None
+    assert doc["team_optimal_lambda2"] >= doc["final_lambda2"] * 0.999
+    for name in ("fig2a_configuration.png", "fig2b_lambda2.png", "fig3_attacks.png"):
+        assert (out / name).stat().st_size > 1000
+    for kind in ("gps", "jam", "dos"):
+        run = json.loads((out / kind / "results.json").read_text())
+        assert run["attack_analysis"][0]["kind"] == kind
+    ranking = json.loads((out / "comparison.json").read_text())["ranking"]
+    assert sorted(r["run"] for r in ranking) == ["dos", "gps", "jam"]
+    assert "equilibrium at update" in proc.stdout
+
+
+def test_one_row_per_update(tmp_path, capsys):
+    code = main(["simulate", str(ROOT / "missions" / "paper_case_study.toml"), "--updates", "3",
+                 "--no-team-optimal", "--out", str(tmp_path)])
+    assert code == 0
+    rows = [line for line in capsys.readouterr().out.splitlines()
+            if re.match(r"^\s+\d+\s+(uav|ugv)\s", line)]
+    assert [int(r.split()[0]) for r in rows] == [1, 2, 3]
+    assert json.loads((tmp_path / "results.json").read_text())["updates"][2]["k"] == 3
+
+
+def test_bad_mission_is_one_line_and_exit_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    text = (ROOT / "missions" / "paper_case_study.toml").read_text().replace("alpha = 5.0",
+                                                                              "alpha = -1.0")
+    bad.write_text(text)
+    proc = subprocess.run([str(BIN / "groundstation"), "simulate", str(bad)], capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "bad.toml" in lines[0] and "links.same_team.alpha" in lines[0]
+    assert "Traceback" not in proc.stderr
+
+
+def test_missing_mission_file(tmp_path, capsys):
+    assert main(["simulate", str(tmp_path / "none.toml")]) == 2
+    assert "cannot read" in capsys.readouterr().err
+
+
+def test_help_explains_the_commands():
+    proc = subprocess.run([str(BIN / "groundstation"), "simulate", "--help"], capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 0 and "--attack" in proc.stdout and "results.json" in proc.stdout

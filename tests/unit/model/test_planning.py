@@ -1,0 +1,151 @@
+"""Best response: DPP, compiled once, limits hold in true geometry, lambda_2 never drops."""
+
+import cvxpy as cp
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from groundstation.model.links import LinkModel, LinkParams
+from groundstation.model.planning import Limits, Planner, team_optimal, true_lambda2
+from groundstation.model.sdp import BestResponseSdp, Topology
+
+LINKS = LinkModel(LinkParams(1.0, 3.0, 5.0), LinkParams(1.5, 5.0, 4.0))
+LIMITS = Limits((0.6325, 0.6325), ((2.0, 4.0), (0.0, 0.0)), 1.0)
+TEAMS = np.array([0, 0, 0, 1, 1, 1])
+START = np.array([[0.0, 0.0, 3.0], [1.8, 0.4, 3.2], [3.6, 0.0, 2.8],
+                  [0.8, 3.0, 0.0], [2.6, 3.4, 0.0], [4.4, 3.0, 0.0]])
+
+
+def planner(**kw):
+    return Planner(TEAMS, LINKS, LIMITS, **kw)
+
+
+def test_problem_is_dpp_and_built_once_per_topology():
+    p = planner()
+    x = START.copy()
+    for _ in range(3):
+        x = p.best_response(x, [0, 1, 2]).positions_m
+    assert p.compiled == 1
+    sdp = next(iter(p._cache.values()))
+    assert sdp.is_dpp()
+    p.best_response(x, [3, 4, 5])
+    p.best_response(x, [3, 4, 5], frozen=[4])
+    assert p.compiled == 3
+
+
+def test_solver_is_clarabel():
+    topo = Topology(4, (0, 1), ((0, 1),), (0.4,))
+    sdp = BestResponseSdp(topo)
+    assert sdp.is_dpp()
+    x = np.array([[0, 0, 3.0], [1.5, 0, 3.0], [0, 2, 0.0], [1.5, 2, 0.0]])
+    from groundstation.model.links import weights_and_slopes
+    w, s = weights_and_slopes(x, np.array([0, 0, 1, 1]), LINKS)
+    status, d, alpha, solver_s = sdp.solve(x, w, s, np.ones(2), -np.ones(2), np.ones(2))
+    assert status == cp.OPTIMAL and d.shape == (2, 3) and solver_s > 0
+    assert sdp.problem.solver_stats.solver_name == cp.CLARABEL
+
+
+def test_best_response_improves_the_true_lambda2():
+    r = planner().best_response(START, [0, 1, 2])
+    assert r.status in ("moved", "shrunk")
+    assert r.lambda2_after > r.lambda2_before
+    assert r.lambda2_after == pytest.approx(true_lambda2(r.positions_m, TEAMS, LINKS))
+    np.testing.assert_array_equal(r.positions_m[3:], START[3:])  # the other team is fixed
+
+
+@st.composite
+def configurations(draw):
+    xy = draw(st.lists(st.tuples(st.floats(-3, 3), st.floats(-3, 3)), min_size=6, max_size=6))
+    z = draw(st.lists(st.floats(2.0, 4.0), min_size=3, max_size=3))
+    x = np.array([[a, b, 0.0] for a, b in xy])
+    x[:3, 2] = z
+    return x
+
+
+def separated(x):
+    for team in (0, 1):
+        idx = np.flatnonzero(TEAMS == team)
+        for a in idx:
+            for b in idx:
+                if a < b and np.linalg.norm(x[a] - x[b]) < 0.6325:
+                    return False
+    return True
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@given(configurations(), st.sampled_from([0, 1]))
+def test_best_response_never_violates_separation_step_or_altitude(x, team):
+    assume(separated(x))
+    movers = np.flatnonzero(TEAMS == team)
+    r = PLANNER.best_response(x, movers)
+    xn = r.positions_m
+    assert separated(xn)
+    assert np.all(np.linalg.norm(xn - x, axis=1) <= LIMITS.max_step_m + 1e-9)
+    assert np.all((xn[:3, 2] >= 2.0 - 1e-12) & (xn[:3, 2] <= 4.0 + 1e-12))
+    assert np.all(xn[3:, 2] == 0.0)
+    assert r.lambda2_after >= r.lambda2_before - 1e-12
+    others = np.flatnonzero(TEAMS != team)
+    np.testing.assert_array_equal(xn[others], x[others])
+
+
+PLANNER = Planner(TEAMS, LINKS, LIMITS)
+
+
+def test_frozen_robot_stays_and_removed_robot_is_out():
+    p = planner()
+    r = p.best_response(START, [0, 1, 2], frozen=[1])
+    np.testing.assert_array_equal(r.positions_m[1], START[1])
+    r = p.best_response(START, [0, 1, 2], removed=[4])
+    np.testing.assert_array_equal(r.positions_m[4], START[4])
+    assert r.lambda2_before == pytest.approx(true_lambda2(START, TEAMS, LINKS, removed=[4]))
+
+
+def test_everyone_frozen_is_reported():
+    r = planner().best_response(START, [0, 1, 2], frozen=[0, 1, 2])
+    assert r.status == "frozen"
+    np.testing.assert_array_equal(r.positions_m, START)
+
+
+def test_cut_link_counts_as_zero():
+    r = planner().best_response(START, [0, 1, 2], cut_links=[(0, 1)])
+    assert r.lambda2_before == pytest.approx(true_lambda2(START, TEAMS, LINKS, cut_links=[(0, 1)]))
+    assert r.lambda2_after == pytest.approx(
+        true_lambda2(r.positions_m, TEAMS, LINKS, cut_links=[(0, 1)]))
+
+
+def test_disconnected_start_plays_and_connects():
+    far = START.copy()
+    far[3:, 0] += 9.0   # UGVs 9 m east: no cross-team link at all
+    assert true_lambda2(far, TEAMS, LINKS) == pytest.approx(0.0, abs=1e-12)
+    p = planner()
+    x = far
+    statuses = []
+    for k in range(10):
+        r = p.best_response(x, np.flatnonzero(TEAMS == k % 2))
+        statuses.append(r.status)
+        x = r.positions_m
+    assert statuses[0] == "connecting"
+    assert true_lambda2(x, TEAMS, LINKS) > 0.05
+
+
+def test_solver_failure_keeps_positions(monkeypatch):
+    p = planner()
+    p.best_response(START, [0, 1, 2])
+    sdp = next(iter(p._cache.values()))
+
+    def broken(*a, **k):
+        raise cp.error.SolverError("numerical trouble")
+
+    monkeypatch.setattr(sdp.problem, "solve", broken)
+    r = p.best_response(START, [0, 1, 2])
+    assert r.status == "kept" and "solver_error" in r.reason
+    np.testing.assert_array_equal(r.positions_m, START)
+
+
+def test_team_optimal_moves_everyone_and_beats_one_team_alone():
+    p = planner()
+    x_opt, lam_opt = team_optimal(p, START, 1e-4)
+    one = p.best_response(START, [0, 1, 2])
+    assert lam_opt > one.lambda2_after
+    assert lam_opt == pytest.approx(true_lambda2(x_opt, TEAMS, LINKS))
