@@ -61,6 +61,7 @@ class UavSimConfig:
     zenoh_connect: tuple[str, ...] = ()
     zenoh_listen: tuple[str, ...] = ()
     seed: int = 0
+    trace: bool = False
 
 
 def vehicle_addresses(spec: str, count: int) -> tuple[UdpAddress, ...]:
@@ -103,6 +104,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--zenoh-listen", nargs="+", default=[], metavar="E",
                    help="Zenoh endpoints to listen on (default tcp/127.0.0.1:0)")
     p.add_argument("--seed", type=int, default=0, help="seed of the GNSS noise (default 0)")
+    p.add_argument("--trace", action="store_true",
+                   help="print every accepted message but setpoints and heartbeats to stderr")
     return p
 
 
@@ -126,7 +129,7 @@ def config_from_args(args: argparse.Namespace) -> UavSimConfig:
     key = None if args.no_signing else load_signing_key(args.signing_key)
     return UavSimConfig(mission, team.name, vehicle_addresses(args.gcs, len(team.positions_enu_m)),
                         key, args.speedup, tuple(args.zenoh_connect), tuple(args.zenoh_listen),
-                        args.seed)
+                        args.seed, args.trace)
 
 
 def build_vehicles(config: UavSimConfig) -> dict[str, SimVehicle]:
@@ -168,7 +171,7 @@ def run(config: UavSimConfig, *, stop: _Stop | None = None, max_wall_s: float | 
                                  timestamp=signing_timestamp(time.time()))
             ep = UavEndpoint(vehicles[vid], k, codec, config.mission.origin,
                              config.mission.vehicle_ids, config.speedup, phase=(k - 1) / len(ids),
-                             unix_offset_s=unix_offset)
+                             unix_offset_s=unix_offset, trace=_trace if config.trace else None)
             endpoints.append((link, ep))
             sel.register(link, selectors.EVENT_READ, (link, ep))
         session = open_session(config.zenoh_listen or None, config.zenoh_connect or None)
@@ -224,6 +227,10 @@ def _loop(stop, clock, rng, vehicles, bus, endpoints, sel, max_wall_s) -> None:
             frames = ep.telemetry(now, t, lambda vid=vid, t=t: bus.neighbours(vid, t))
             for datagram in _batch(frames):
                 link.send(datagram)
+
+
+def _trace(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
 
 
 def _batch(frames: Sequence[bytes], limit: int = 1400) -> list[bytes]:

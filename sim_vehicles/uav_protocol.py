@@ -12,11 +12,10 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-import numpy as np
-
 from groundstation.transport import mavlink_codec as mc
 from groundstation.transport.mavlink_codec import C
 from sim_vehicles import uav_params as up
+from sim_vehicles import uav_telemetry as ut
 from sim_vehicles.kinematics import POSITION_GAIN_1_S
 from sim_vehicles.vehicle import Mode, SimVehicle
 
@@ -32,20 +31,7 @@ DEFAULT_RATES_HZ: Mapping[int, float] = {
     C.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
     C.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 2.0,  # the neighbour table
 }
-_SENSORS = (C.MAV_SYS_STATUS_SENSOR_3D_GYRO | C.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-            | C.MAV_SYS_STATUS_SENSOR_3D_MAG | C.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-            | C.MAV_SYS_STATUS_SENSOR_GPS | C.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-            | C.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | C.MAV_SYS_STATUS_SENSOR_YAW_POSITION
-            | C.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | C.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-            | C.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | C.MAV_SYS_STATUS_AHRS
-            | C.MAV_SYS_STATUS_PREARM_CHECK)
-CAPABILITIES = (C.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | C.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | C.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-                | C.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
 FORCE_DISARM = 21196
-#: PX4 AUTO sub-modes we report; the rest of the vehicle's modes map directly.
-_MODE_NAME = {Mode.HOLD: "HOLD", Mode.OFFBOARD: "OFFBOARD", Mode.TAKEOFF: "TAKEOFF",
-              Mode.LAND: "LAND", Mode.LANDED: "HOLD"}
 _POS_IGNORE = (C.POSITION_TARGET_TYPEMASK_X_IGNORE, C.POSITION_TARGET_TYPEMASK_Y_IGNORE,
                C.POSITION_TARGET_TYPEMASK_Z_IGNORE)
 _VEL_IGNORE = (C.POSITION_TARGET_TYPEMASK_VX_IGNORE, C.POSITION_TARGET_TYPEMASK_VY_IGNORE,
@@ -91,6 +77,7 @@ class UavEndpoint:
     speedup: float = 1.0
     phase: float = 0.0
     unix_offset_s: float = 0.0
+    trace: Callable[[str], None] | None = None
     rates_hz: Mapping[int, float] = field(default_factory=lambda: dict(DEFAULT_RATES_HZ))
     counters: EndpointCounters = field(default_factory=EndpointCounters)
 
@@ -131,12 +118,20 @@ class UavEndpoint:
     def _dispatch(self, r: mc.Received, t_s: float, out: list[Any]) -> None:
         m = r.message
         name = r.name
+        if self.trace is not None and name not in ("SET_POSITION_TARGET_LOCAL_NED", "HEARTBEAT"):
+            self.trace(f"{self.vehicle.vehicle_id} <- {r.system_id}/{r.component_id}: {m}")
         if name in ("COMMAND_LONG", "COMMAND_INT") and self._for_me(m):
             self.counters.commands += 1
             params = (m.param1, m.param2, m.param3, m.param4,
                       *((m.param5, m.param6, m.param7) if name == "COMMAND_LONG"
                         else (m.x / 1e7, m.y / 1e7, m.z)))
-            result, extra = self._command(m.command, params, t_s)
+            try:
+                result, extra = self._command(m.command, params, t_s)
+            except (ValueError, TypeError, OverflowError, KeyError) as exc:  # odd values: say so
+                self.counters.handler_errors += 1
+                result, extra = C.MAV_RESULT_FAILED, []
+                if self.trace is not None:
+                    self.trace(f"{self.vehicle.vehicle_id}: command {m.command} failed: {exc}")
             if result == C.MAV_RESULT_UNSUPPORTED:
                 self.counters.unsupported += 1
                 self.counters.unsupported_ids[int(m.command)] += 1
@@ -168,9 +163,11 @@ class UavEndpoint:
         v = self.vehicle
         ok, denied = C.MAV_RESULT_ACCEPTED, C.MAV_RESULT_DENIED
         if cmd == C.MAV_CMD_COMPONENT_ARM_DISARM:
+            if not math.isfinite(p[0]):
+                return denied, []
             if p[0] >= 0.5:
                 return (ok if v.arm() else denied), []
-            if v.mode == Mode.LANDED or self._landed() or int(p[1]) == FORCE_DISARM:
+            if ut.landed(v) or _int(p[1]) == FORCE_DISARM:
                 return (ok if v.disarm() else denied), []
             return denied, []  # PX4 refuses to disarm in the air unless forced
         if cmd == C.MAV_CMD_NAV_TAKEOFF:
@@ -184,18 +181,18 @@ class UavEndpoint:
             return self._set_mode(p, t_s), []
         if cmd in (C.MAV_CMD_REQUEST_MESSAGE, C.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
                    C.MAV_CMD_GET_HOME_POSITION):
-            mid = {C.MAV_CMD_REQUEST_MESSAGE: int(p[0]),
+            mid = {C.MAV_CMD_REQUEST_MESSAGE: _int(p[0]),
                    C.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: C.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
                    C.MAV_CMD_GET_HOME_POSITION: C.MAVLINK_MSG_ID_HOME_POSITION}[cmd]
             msgs = self._message(mid, t_s, {})
             return (ok, msgs) if msgs else (C.MAV_RESULT_UNSUPPORTED, [])
         if cmd == C.MAV_CMD_SET_MESSAGE_INTERVAL:
-            stream = self.streams.get(int(p[0]))
+            stream = self.streams.get(_int(p[0]))
             if stream is None:
                 return C.MAV_RESULT_UNSUPPORTED, []
             interval_us = p[1]
-            if interval_us == 0:
-                hz = self.rates_hz[int(p[0])]
+            if not math.isfinite(interval_us) or interval_us == 0:
+                hz = self.rates_hz[_int(p[0])]
                 stream.period_s = 1.0 / hz if hz > 0 else None
             elif interval_us < 0:
                 stream.period_s = None
@@ -204,17 +201,17 @@ class UavEndpoint:
             stream.next_wall_s = None
             return ok, []
         if cmd == C.MAV_CMD_GET_MESSAGE_INTERVAL:
-            stream = self.streams.get(int(p[0]))
+            stream = self.streams.get(_int(p[0]))
             if stream is None:
                 return C.MAV_RESULT_UNSUPPORTED, []
             us = -1 if stream.period_s is None else int(stream.period_s * 1e6)
-            return ok, [C.MAVLink_message_interval_message(int(p[0]), us)]
+            return ok, [C.MAVLink_message_interval_message(_int(p[0]), us)]
         return C.MAV_RESULT_UNSUPPORTED, []
 
     def _set_mode(self, p: tuple[float, ...], t_s: float) -> int:
-        if not int(p[0]) & C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        if not _int(p[0], 0) & C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return C.MAV_RESULT_UNSUPPORTED  # only PX4 custom modes are understood
-        name = mc.px4_mode_name(int(p[1]), int(p[2]))
+        name = mc.px4_mode_name(_int(p[1]), _int(p[2], 0))
         v = self.vehicle
         if name in ("HOLD", "POSCTL", "ALTCTL", "READY"):
             done = v.hold()
@@ -310,68 +307,16 @@ class UavEndpoint:
                 C.MAV_SEVERITY_WARNING, f"signing: {rejected} unsigned or badly signed frames "
                                         "rejected"))
 
+    def _message(self, mid: int, t_s: float, neighbours: Mapping[str, float]) -> list[Any]:
+        return ut.message(mid, self.vehicle, self.system_id, t_s, self.origin, self._yaw_rad,
+                          neighbours, self.vehicle_ids)
+
     @staticmethod
     def _statustext(severity: int, text: str) -> Any:
         return C.MAVLink_statustext_message(severity, text.encode()[:50])
 
-    def _landed(self) -> bool:
-        return self.vehicle.mode == Mode.LANDED or (
-            not self.vehicle.armed and self.vehicle.nav_position_enu_m[2] <= 0.05)
 
-    def _message(self, mid: int, t_s: float, neighbours: Mapping[str, float]) -> list[Any]:
-        v = self.vehicle
-        ms = int(t_s * 1000)
-        nav = v.nav_position_enu_m
-        if mid == C.MAVLINK_MSG_ID_HEARTBEAT:
-            mode = _MODE_NAME[v.mode]
-            base = C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | C.MAV_MODE_FLAG_STABILIZE_ENABLED
-            if mode == "OFFBOARD":
-                base |= C.MAV_MODE_FLAG_GUIDED_ENABLED
-            else:
-                base |= C.MAV_MODE_FLAG_AUTO_ENABLED | C.MAV_MODE_FLAG_GUIDED_ENABLED
-            if v.armed:
-                base |= C.MAV_MODE_FLAG_SAFETY_ARMED
-            state = C.MAV_STATE_ACTIVE if v.armed else C.MAV_STATE_STANDBY
-            return [C.MAVLink_heartbeat_message(C.MAV_TYPE_QUADROTOR, C.MAV_AUTOPILOT_PX4, base,
-                                                mc.px4_custom_mode(mode), state, 3)]
-        if mid == C.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            return [mc.global_position_int(ms, nav, v.velocity_enu_m_s, self.origin,
-                                           math.degrees(self._yaw_rad))]
-        if mid == C.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            return [mc.local_position_ned(ms, nav, v.velocity_enu_m_s)]
-        if mid == C.MAVLINK_MSG_ID_ATTITUDE:
-            return [C.MAVLink_attitude_message(ms & 0xFFFFFFFF, 0.0, 0.0, self._yaw_rad,
-                                               0.0, 0.0, 0.0)]
-        if mid == C.MAVLINK_MSG_ID_GPS_RAW_INT:
-            g = mc.global_position_int(ms, nav, (0, 0, 0), self.origin)
-            vel = v.velocity_enu_m_s
-            speed = float(np.hypot(vel[0], vel[1]))
-            cog = int(round(math.degrees(math.atan2(vel[0], vel[1])) % 360 * 100)) % 36000
-            return [C.MAVLink_gps_raw_int_message(
-                int(t_s * 1e6), v.fix.fix_type, g.lat, g.lon, g.alt,
-                int(v.fix.hdop * 100), int(v.fix.hdop * 150), int(speed * 100),
-                cog if speed > 0.05 else 65535, v.fix.satellites, g.alt,
-                int(v.receiver.noise_m * 1000), int(v.receiver.noise_m * 1500), 50, 0, 0)]
-        if mid == C.MAVLINK_MSG_ID_SYS_STATUS:
-            return [C.MAVLink_sys_status_message(_SENSORS, _SENSORS, _SENSORS, 0, 65535, -1, -1,
-                                                 0, 0, 0, 0, 0, 0)]
-        if mid == C.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
-            landed = {Mode.TAKEOFF: C.MAV_LANDED_STATE_TAKEOFF,
-                      Mode.LAND: C.MAV_LANDED_STATE_LANDING}.get(
-                v.mode, C.MAV_LANDED_STATE_ON_GROUND if self._landed()
-                else C.MAV_LANDED_STATE_IN_AIR)
-            return [C.MAVLink_extended_sys_state_message(C.MAV_VTOL_STATE_UNDEFINED, landed)]
-        if mid == C.MAVLINK_MSG_ID_HOME_POSITION:
-            g = mc.global_position_int(ms, v.home_enu_m, (0, 0, 0), self.origin)
-            n, e, d = mc.enu_to_ned(v.home_enu_m)
-            return [C.MAVLink_home_position_message(g.lat, g.lon, g.alt, n, e, d, [1, 0, 0, 0],
-                                                    0, 0, 0, int(t_s * 1e6))]
-        if mid == C.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
-            return mc.encode_neighbours(ms, neighbours, self.vehicle_ids)
-        if mid == C.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            px4_v1_15 = (1 << 24) | (15 << 16) | (0 << 8) | 255  # major.minor.patch.release
-            return [C.MAVLink_autopilot_version_message(
-                CAPABILITIES, px4_v1_15, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
-                0x5157_0000 + self.system_id, [0] * 18)]
-        return []
 
+def _int(x: float, default: int = -1) -> int:
+    """A command parameter as an integer; NaN (MAVSDK's "unused") and infinities -> default."""
+    return int(x) if math.isfinite(x) and abs(x) < 2**31 else default
