@@ -170,19 +170,23 @@ class PhysicsBus:
         else:
             raise PayloadError(f"unexpected key {key!r}")
 
-    def _hear(self, tx_id: str, tx_team: str, tx_pos: np.ndarray, t_s: float) -> None:
+    def _positions(self) -> np.ndarray:
+        return np.array([self.vehicles[v].position_enu_m for v in self._ids], dtype=float)
+
+    def _hear(self, tx_id: str, tx_team: str, tx_pos: np.ndarray, t_s: float,
+              rx_pos: np.ndarray | None = None) -> None:
         """Every hosted receiver hears a beacon with the model quality at TRUE positions."""
-        rx_pos = np.array([self.vehicles[v].position_enu_m for v in self._ids])
+        if rx_pos is None:
+            rx_pos = self._positions()
         d = np.linalg.norm(rx_pos - tx_pos[None, :], axis=1)
         same = self._teams == tx_team
         q = np.where(same, weight(d, self.links.same_team), weight(d, self.links.cross_team))
         jam_any = bool(self.jam.links or self.jam.nodes)
-        for rx, quality in zip(self._ids, q, strict=True):
-            if rx == tx_id or quality <= 0.0:
+        for i in np.flatnonzero(q > 0.0):
+            rx = self._ids[i]
+            if rx == tx_id or (jam_any and not self.jam.heard(rx, tx_id, t_s)):
                 continue
-            if jam_any and not self.jam.heard(rx, tx_id, t_s):
-                continue
-            self.tables[rx].observe(tx_id, float(quality), t_s)
+            self.tables[rx].observe(tx_id, float(q[i]), t_s)
 
     def publish(self, t_s: float) -> None:
         """Process received samples, then publish truth and beacons if due at ``t_s``."""
@@ -193,14 +197,15 @@ class PhysicsBus:
                 veh = self.vehicles[v]
                 msg = Truth(v, veh.team, float(t_s), _vec(veh.position_enu_m),
                             _vec(veh.velocity_enu_m_s))
-                self._truth_pub[v].put(encode(msg))
+                self._truth_pub[v].put(encode(msg, validate=False))
         if t_s >= self._next_beacon_t:
             self._next_beacon_t = max(self._next_beacon_t + self.beacon_period_s, t_s)
-            for v in self._ids:
+            rx_pos = self._positions()
+            for i, v in enumerate(self._ids):
                 veh = self.vehicles[v]
-                self._beacon_pub[v].put(encode(Beacon(v, veh.team, float(t_s),
-                                                      _vec(veh.position_enu_m))))
-                self._hear(v, veh.team, np.asarray(veh.position_enu_m, dtype=float), t_s)
+                beacon = Beacon(v, veh.team, float(t_s), _vec(rx_pos[i]))
+                self._beacon_pub[v].put(encode(beacon, validate=False))
+                self._hear(v, veh.team, rx_pos[i], t_s, rx_pos)
 
     def neighbours(self, vehicle_id: str, t_s: float | None = None) -> dict[str, float]:
         """``{tx_id: quality}`` heard by ``vehicle_id`` within the window (a flooded

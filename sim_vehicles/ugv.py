@@ -186,7 +186,7 @@ class UgvSim:
         for vid, vehicle in self.vehicles.items():
             if drop(self.rng, self.config.c2_loss):
                 continue
-            self._pubs[vid].put(encode(self.state(vehicle, t_s)))
+            self._pubs[vid].put(encode(self.state(vehicle, t_s), validate=False))
             self.states_sent += 1
 
     def loop(self) -> float:

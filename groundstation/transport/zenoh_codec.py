@@ -178,58 +178,76 @@ def _str(value: Any, name: str) -> str:
     return value
 
 
-def _check(kind: str, value: Any, name: str) -> Any:
-    """Validate and normalise one field (lists -> tuples, ints -> floats)."""
-    if kind == _STR:
-        return _str(value, name)
-    if kind == _NUM:
-        return _num(value, name)
-    if kind == _OPTNUM:
-        return None if value is None else _num(value, name)
-    if kind == _INT:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise PayloadError(f"{name}: expected an integer, got {value!r:.40}")
-        return value
-    if kind == _BOOL:
-        if not isinstance(value, bool):
-            raise PayloadError(f"{name}: expected true or false, got {value!r:.40}")
-        return value
-    if kind == _VEC3:
-        if not isinstance(value, list | tuple) or len(value) != 3:
-            raise PayloadError(f"{name}: expected [x, y, z], got {value!r:.60}")
-        return tuple(_num(c, f"{name}[{i}]") for i, c in enumerate(value))
-    if kind == _NEIGH:
-        if not isinstance(value, dict):
-            raise PayloadError(f"{name}: expected an object {{id: quality}}")
-        out = {}
-        for k, q in value.items():
-            _str(k, f"{name} key")
-            q = _num(q, f"{name}[{k!r:.30}]")
-            if not 0.0 <= q <= 1.0:
-                raise PayloadError(f"{name}[{k!r:.30}]: quality {q} outside [0, 1]")
-            out[k] = q
-        return out
-    if kind == _STRS:
-        if not isinstance(value, list | tuple):
-            raise PayloadError(f"{name}: expected a list of ids")
-        return tuple(_str(v, f"{name}[{i}]") for i, v in enumerate(value))
-    if kind == _PAIRS:
-        if not isinstance(value, list | tuple):
-            raise PayloadError(f"{name}: expected a list of [id, id] pairs")
-        pairs = []
-        for i, p in enumerate(value):
-            if not isinstance(p, list | tuple) or len(p) != 2:
-                raise PayloadError(f"{name}[{i}]: expected [id, id], got {p!r:.40}")
-            a, b = _str(p[0], f"{name}[{i}][0]"), _str(p[1], f"{name}[{i}][1]")
-            if a == b:
-                raise PayloadError(f"{name}[{i}]: a link needs two different vehicles")
-            pairs.append((a, b))
-        return tuple(pairs)
-    if kind == _CMD:
-        if value not in COMMANDS:
-            raise PayloadError(f"{name}: expected one of {COMMANDS}, got {value!r:.40}")
-        return value
-    raise AssertionError(kind)
+def _opt_num(value: Any, name: str) -> float | None:
+    return None if value is None else _num(value, name)
+
+
+def _int(value: Any, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise PayloadError(f"{name}: expected an integer, got {value!r:.40}")
+    return value
+
+
+def _bool(value: Any, name: str) -> bool:
+    if not isinstance(value, bool):
+        raise PayloadError(f"{name}: expected true or false, got {value!r:.40}")
+    return value
+
+
+def _vec3(value: Any, name: str) -> Vec3:
+    if not isinstance(value, list | tuple) or len(value) != 3:
+        raise PayloadError(f"{name}: expected [x, y, z], got {value!r:.60}")
+    return (_num(value[0], f"{name}[0]"), _num(value[1], f"{name}[1]"),
+            _num(value[2], f"{name}[2]"))
+
+
+def _neighbours(value: Any, name: str) -> dict[str, float]:
+    if not isinstance(value, dict):
+        raise PayloadError(f"{name}: expected an object {{id: quality}}")
+    out = {}
+    for k, q in value.items():
+        _str(k, f"{name} key")
+        q = _num(q, f"{name}[{k!r:.30}]")
+        if not 0.0 <= q <= 1.0:
+            raise PayloadError(f"{name}[{k!r:.30}]: quality {q} outside [0, 1]")
+        out[k] = q
+    return out
+
+
+def _strs(value: Any, name: str) -> tuple[str, ...]:
+    if not isinstance(value, list | tuple):
+        raise PayloadError(f"{name}: expected a list of ids")
+    return tuple(_str(v, f"{name}[{i}]") for i, v in enumerate(value))
+
+
+def _pairs(value: Any, name: str) -> tuple[tuple[str, str], ...]:
+    if not isinstance(value, list | tuple):
+        raise PayloadError(f"{name}: expected a list of [id, id] pairs")
+    pairs = []
+    for i, p in enumerate(value):
+        if not isinstance(p, list | tuple) or len(p) != 2:
+            raise PayloadError(f"{name}[{i}]: expected [id, id], got {p!r:.40}")
+        a, b = _str(p[0], f"{name}[{i}][0]"), _str(p[1], f"{name}[{i}][1]")
+        if a == b:
+            raise PayloadError(f"{name}[{i}]: a link needs two different vehicles")
+        pairs.append((a, b))
+    return tuple(pairs)
+
+
+def _command(value: Any, name: str) -> str:
+    if not isinstance(value, str) or value not in COMMANDS:
+        raise PayloadError(f"{name}: expected one of {COMMANDS}, got {value!r:.40}")
+    return value
+
+
+_CHECK = {_STR: _str, _NUM: _num, _OPTNUM: _opt_num, _INT: _int, _BOOL: _bool, _VEC3: _vec3,
+          _NEIGH: _neighbours, _STRS: _strs, _PAIRS: _pairs, _CMD: _command}
+# Per class, in field order: (field name, checker, "kind.field" for messages, to-JSON).
+_TO_JSON = {_VEC3: list, _STRS: list, _NEIGH: dict, _PAIRS: lambda v: [list(p) for p in v]}
+_FIELDS = {cls: tuple((f.name, _CHECK[spec[f.name]], f"{cls.KIND}.{f.name}",
+                       _TO_JSON.get(spec[f.name])) for f in fields(cls))
+           for cls, spec in _SPEC.items()}
+_ALLOWED = {cls: frozenset(spec) | {"v", "kind"} for cls, spec in _SPEC.items()}
 
 
 def _build(cls: type, doc: Any) -> Any:
@@ -240,15 +258,15 @@ def _build(cls: type, doc: Any) -> Any:
         raise PayloadError(f"{cls.KIND}: unsupported version {v!r:.20} (expected {VERSION})")
     if doc.get("kind") != cls.KIND:
         raise PayloadError(f"expected kind {cls.KIND!r}, got {doc.get('kind')!r:.40}")
-    spec = _SPEC[cls]
-    unknown = sorted(k for k in doc if k not in spec and k not in ("v", "kind"))
-    if unknown:
-        raise PayloadError(f"{cls.KIND}: unknown field {str(unknown[0])[:40]!r}")
+    allowed = _ALLOWED[cls]
+    if len(doc) > len(allowed) or not allowed.issuperset(doc):
+        unknown = sorted(str(k) for k in doc if k not in allowed)
+        raise PayloadError(f"{cls.KIND}: unknown field {unknown[0][:40]!r}")
     values = {}
-    for f in fields(cls):
-        if f.name not in doc:
-            raise PayloadError(f"{cls.KIND}: missing field {f.name!r}")
-        values[f.name] = _check(spec[f.name], doc[f.name], f"{cls.KIND}.{f.name}")
+    for name, check, where, _ in _FIELDS[cls]:
+        if name not in doc:
+            raise PayloadError(f"{cls.KIND}: missing field {name!r}")
+        values[name] = check(doc[name], where)
     return cls(**values)
 
 
@@ -260,21 +278,23 @@ def _kind_class(kind: str | type) -> type:
     raise PayloadError(f"unknown payload kind {kind!r}")
 
 
-def _to_json(value: Any) -> Any:
-    if isinstance(value, tuple):
-        return [_to_json(v) for v in value]
-    if isinstance(value, dict):
-        return {k: _to_json(v) for k, v in value.items()}
-    return value
+def encode(obj: Any, *, validate: bool = True) -> bytes:
+    """Payload object -> UTF-8 JSON bytes; raises PayloadError if it would not decode.
 
-
-def encode(obj: Any) -> bytes:
-    """Payload object -> UTF-8 JSON bytes; raises PayloadError if it would not decode."""
+    ``validate=False`` skips the field checks (not the NaN check): a fast path
+    for high-rate streams built by the sender itself from numbers it computed.
+    """
     cls = _kind_class(type(obj))
     doc = {"v": VERSION, "kind": cls.KIND}
-    doc.update({f.name: _to_json(getattr(obj, f.name)) for f in fields(cls)})
-    _build(cls, doc)  # the same checks as decode: never send what a receiver refuses
-    return json.dumps(doc, separators=(",", ":"), allow_nan=False).encode()
+    for name, _, _, to_json in _FIELDS[cls]:
+        value = getattr(obj, name)
+        doc[name] = to_json(value) if to_json is not None and value is not None else value
+    if validate:
+        _build(cls, doc)  # the same checks as decode: never send what a receiver refuses
+    try:
+        return json.dumps(doc, separators=(",", ":"), allow_nan=False).encode()
+    except (TypeError, ValueError) as exc:
+        raise PayloadError(f"{cls.KIND}: cannot encode: {exc}") from None
 
 
 def _reject_constant(name: str) -> float:
