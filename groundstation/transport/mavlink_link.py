@@ -33,8 +33,9 @@ def parse_address(text: str) -> UdpAddress:
     if not sep or scheme not in ("udpin", "udpout"):
         raise LinkAddressError(f"{text!r}: expected udpin://HOST:PORT or udpout://HOST:PORT")
     host, colon, port_s = rest.rpartition(":")
-    if not colon or not host or not port_s.isdigit() or not 0 < int(port_s) < 65536:
-        raise LinkAddressError(f"{text!r}: expected HOST:PORT with a port in 1..65535")
+    low = 0 if scheme == "udpin" else 1  # udpin port 0: the OS picks one (see local_address)
+    if not colon or not host or not port_s.isdigit() or not low <= int(port_s) < 65536:
+        raise LinkAddressError(f"{text!r}: expected HOST:PORT with a port in {low}..65535")
     if scheme == "udpout" and host in ("0.0.0.0", ""):
         raise LinkAddressError(f"{text!r}: udpout needs a destination host, e.g. 127.0.0.1")
     return UdpAddress(scheme, host, int(port_s))

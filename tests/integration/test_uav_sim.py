@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
+from groundstation.model.links import LinkParams, weight
 from groundstation.transport import mavlink_codec as mc
 from sim_vehicles import uav
 
@@ -137,6 +138,7 @@ def uav_sim(tmp_path):
 
 
 def connect(port: int, key: bytes | None = None) -> mavutil.mavfile:
+    os.environ["MAVLINK20"] = "1"  # pymavlink's switch to MAVLink 2 (signing needs it)
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
                                       source_component=190, dialect="common")
     if key is not None:
@@ -250,11 +252,18 @@ def test_pymavlink_sees_streams_params_and_acks(uav_sim):
         assert not hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         assert hb.custom_mode == mc.px4_custom_mode("HOLD")
         seen: dict[str, object] = {}
+        tables = []
+        asm = mc.NeighbourAssembler(("uav1", "uav2", "uav3", "ugv1"))
         deadline = time.monotonic() + 3
         while time.monotonic() < deadline:
             m = conn.recv_match(blocking=True, timeout=0.2)
             if m is not None:
                 seen.setdefault(m.get_type(), m)
+                if m.get_type() == "NAMED_VALUE_FLOAT" and (t := asm.feed(3, m)) is not None:
+                    tables.append(t)
+        # the radio (physics bus) hears uav2 2.12 m away; uav1 (4.03 m) is beyond rho2 = 3 m
+        expected = float(weight(math.dist(START[1], START[2]), LinkParams(1.0, 3.0, 5.0)))
+        assert tables and tables[-1] == {"uav2": pytest.approx(expected, rel=1e-5)}
         for kind in ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "GPS_RAW_INT", "ATTITUDE",
                      "SYS_STATUS", "EXTENDED_SYS_STATE", "HOME_POSITION", "NAMED_VALUE_FLOAT"):
             assert kind in seen, kind
@@ -341,6 +350,7 @@ def test_signing_rejects_unsigned_and_accepts_signed(uav_sim):
     try:
         hb = wait_for(gcs, "HEARTBEAT", 5)
         assert hb._signed  # telemetry is signed and verifies with the team key
+        assert gcs.mav.signing.goodsig_count > 0 and gcs.mav.signing.badsig_count == 0
         sim_addr = next(iter(gcs.clients))  # the simulator's socket
         attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         forger = mc.MavlinkCodec(255, 190)  # unsigned
