@@ -154,6 +154,8 @@ class PhysicsBus:
             b = decode(Beacon, payload)
             if key != beacon_key(b.vehicle_id):
                 raise PayloadError(f"beacon of {b.vehicle_id!r} on key {key!r}")
+            if b.vehicle_id in self.vehicles:
+                raise PayloadError(f"remote beacon claims {b.vehicle_id!r}, hosted here")
             self._hear(b.vehicle_id, b.team, np.array(b.position_enu_m), t_s)
         elif kind == "jam":
             j = decode(Jam, payload)

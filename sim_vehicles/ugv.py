@@ -44,7 +44,7 @@ C2_INBOX_MAX = 20000
 
 @dataclass(frozen=True)
 class UgvConfig:
-    """Settings of one UGV simulator process (flags override nothing in the mission file)."""
+    """Settings of one UGV simulator process, from its flags (the mission gives the vehicles)."""
 
     mission_path: str
     team: str | None = None

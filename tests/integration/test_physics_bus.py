@@ -9,7 +9,7 @@ import pytest
 
 from groundstation.mission import load_mission
 from groundstation.model.links import weight_matrix
-from groundstation.transport.zenoh_codec import GnssSpoof, Jam, encode
+from groundstation.transport.zenoh_codec import Beacon, GnssSpoof, Jam, encode
 from groundstation.transport.zenoh_link import listen_locators, open_session
 from sim_vehicles.bus import PhysicsBus
 from sim_vehicles.clock import MissionClock
@@ -84,8 +84,9 @@ def test_jam_gnss_and_malformed_samples(buses):
     s1.put("sim/gnss/uav3", b"{not json")
     s1.put("sim/jam/j", b"\x00\x01")
     s1.put("sim/gnss/uav1", encode(GnssSpoof("uav3", "sp", -100.0, (9.0, 9.0, 3.0))))
-    wait_for(lambda: b.poll(0.0) >= 0 and a.poll(0.0) >= 0 and b.dropped == 3 and a.dropped)
-    assert b.dropped_by_kind == {"gnss": 2, "jam": 1}
+    s1.put("sim/beacon/uav4", encode(Beacon("uav4", "uav", 0.0, (0.0, 0.0, 3.0))))  # not uav4
+    wait_for(lambda: b.poll(0.0) >= 0 and a.poll(0.0) >= 0 and b.dropped == 4 and a.dropped)
+    assert b.dropped_by_kind == {"gnss": 2, "jam": 1, "beacon": 1}
     assert a.dropped == 1 and a.dropped_by_kind == {"jam": 1}  # gnss for others: not read
     t = exchange(a, b, 0.0, 6)
     ids, x = MISSION.vehicle_ids, MISSION.positions_enu_m
