@@ -4,7 +4,12 @@ UGV part: one ``sim-vehicles ugv`` process hosting N (default 50) UGVs of a
 generated mission; a Zenoh client counts samples per stream over a window and
 reads the process's CPU time from /proc.
 
-    .venv/bin/python benchmarks/sim_rate.py [--ugv] [--vehicles 50] [--seconds 5] [--speedup 1]
+    .venv/bin/python benchmarks/sim_rate.py [--ugv] [--uav] [--vehicles 50] [--seconds 5] [--speedup 1]
+
+UAV part: one ``sim-vehicles uav`` process hosting N UAVs, each its own MAVLink
+system sending to its own UDP port (base + k - 1); N bound sockets count the
+frames per message id (from the MAVLink 2 headers) over the window. UAV stream
+rates are wall-clock Hz (they do not scale with ``--speedup``).
 
 Extending: a part is a function ``bench_<name>(args) -> list[Row]`` registered in
 ``PARTS`` and selected by ``--<name>``; the UAV part (``bench_uav``) is added
@@ -160,8 +165,97 @@ def bench_ugv(args: argparse.Namespace) -> tuple[list[Row], float]:
     return rows, cpu
 
 
+#: UAV streams measured: (name, message id, expected Hz per vehicle); the neighbour table
+#: counts complete tables (its ``nb_n`` NAMED_VALUE_FLOAT), not its entries.
+UAV_STREAMS = (("HEARTBEAT", 0, 1.0), ("SYS_STATUS", 1, 1.0), ("GPS_RAW_INT", 24, 5.0),
+               ("ATTITUDE", 30, 10.0), ("LOCAL_POSITION_NED", 32, 10.0),
+               ("GLOBAL_POSITION_INT", 33, 10.0), ("HOME_POSITION", 242, 0.5),
+               ("EXTENDED_SYS_STATE", 245, 1.0), ("neighbour table", 251, 2.0))
+
+
+def _count_mavlink(datagram: bytes, counts: Counter) -> None:
+    """Count MAVLink 2 frames by message id, walking the headers (no CRC check: speed)."""
+    i = 0
+    while i + 12 <= len(datagram) and datagram[i] == 0xFD:
+        length, incompat = datagram[i + 1], datagram[i + 2]
+        msgid = int.from_bytes(datagram[i + 7:i + 10], "little")
+        if msgid == 251:  # NAMED_VALUE_FLOAT: payload time_boot_ms, value, name[10]
+            name = datagram[i + 18:i + 10 + length].split(b"\0", 1)[0]
+            if name != b"nb_n":
+                msgid = -1
+        counts[msgid] += 1
+        i += 12 + length + (13 if incompat & 1 else 0)
+
+
+def _free_base(n: int) -> int:
+    import random
+    import socket
+    for _ in range(100):
+        base = random.randint(20000, 65000 - n)
+        socks = []
+        try:
+            for k in range(n):
+                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(sock)
+                sock.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for sock in socks:
+                sock.close()
+    raise RuntimeError("no free UDP port range")
+
+
+def bench_uav(args: argparse.Namespace) -> tuple[list[Row], float]:
+    """UAV part: rows per MAVLink stream (all UAVs) and the process's CPU share."""
+    import socket
+    n = args.vehicles
+    base = _free_base(n)
+    socks = []
+    for k in range(n):
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        sock.bind(("127.0.0.1", base + k))
+        sock.setblocking(False)
+        socks.append(sock)
+    counts: Counter[int] = Counter()
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            mission = make_mission(Path(tmp) / "bench.toml", n_ugv=0, n_uav=n)
+            proc, _ = start_process([*sim_vehicles(), "uav", str(mission), "--no-signing",
+                                     "--gcs", f"udpout://127.0.0.1:{base}",
+                                     "--speedup", str(args.speedup)])
+            try:
+                def drain(into: Counter | None) -> None:
+                    for sock in select.select(socks, [], [], 0.05)[0]:
+                        while True:
+                            try:
+                                data = sock.recv(65535)
+                            except BlockingIOError:
+                                break
+                            if into is not None:
+                                _count_mavlink(data, into)
+                end = time.monotonic() + 1.5  # warm-up: every stream has started
+                while time.monotonic() < end:
+                    drain(None)
+                cpu0, t0 = cpu_seconds(proc.pid), time.monotonic()
+                while time.monotonic() - t0 < args.seconds:
+                    drain(counts)
+                elapsed = time.monotonic() - t0
+                cpu = (cpu_seconds(proc.pid) - cpu0) / elapsed
+            finally:
+                stop_process(proc)
+    finally:
+        for sock in socks:
+            sock.close()
+    rows = [Row(name, n, hz * n, counts[mid] / elapsed) for name, mid, hz in UAV_STREAMS]
+    return rows, cpu
+
+
 #: name -> part; each returns (rows, CPU share of its process).
-PARTS: dict[str, Callable[[argparse.Namespace], tuple[list[Row], float]]] = {"ugv": bench_ugv}
+PARTS: dict[str, Callable[[argparse.Namespace], tuple[list[Row], float]]] = {
+    "ugv": bench_ugv, "uav": bench_uav}
 
 
 def print_table(title: str, rows: list[Row], cpu_share: float) -> None:

@@ -177,9 +177,9 @@ def run(config: UavSimConfig, *, stop: _Stop | None = None, max_wall_s: float | 
         session = open_session(config.zenoh_listen or None, config.zenoh_connect or None)
         bus = PhysicsBus(session, vehicles, config.mission.links, clock)
         where = ", ".join(f"{v}={a}" for v, a in zip(ids, config.gcs, strict=True))
+        print(f"zenoh listening on {' '.join(listen_locators(session))}", flush=True)
         print(f"sim-vehicles uav: team {config.team}: {where}; signing "
-              f"{'on' if config.signing_key else 'OFF'}; speedup {config.speedup}; zenoh "
-              f"{' '.join(listen_locators(session)) or '?'}", flush=True)
+              f"{'on' if config.signing_key else 'OFF'}; speedup {config.speedup}", flush=True)
         _loop(stop, clock, rng, vehicles, bus, endpoints, sel, max_wall_s)
     finally:
         for s, h in old.items():
