@@ -5,12 +5,13 @@ distance matrix ``Z`` (n, n). With x(k+1) = x(k) + S D:
 
 * weights linearised at x(k) (eq. `weight`): ``w_ij(k+1) = w_ij(k) + w'(d_ij) e_ij^T
   (dx_i - dx_j)`` with ``e_ij`` the unit vector from j to i;
-* the LMI ``L(k+1) >= alpha C``, imposed on the complement of the all-ones vector
-  (``Q^T L Q >= alpha I`` with Q an orthonormal basis of 1-perp; equivalent, since
-  L1 = C1 = 0, and better conditioned);
+* the LMI ``L(k+1) >= alpha C``, written ``L(k+1) + n 11^T - alpha I >= 0``: on the
+  all-ones direction both forms hold trivially (for alpha <= n^2), on its complement
+  they are the same, and unlike ``L - alpha C`` (always singular along 1) this one has
+  an interior and sparse rows;
 * squared distances linearised (eq. `discretedistance`): ``Zlin_ij = Z_ij(k) +
   2 (x_i - x_j)(k)^T (dx_i - dx_j)``; own-team ``Z_ij >= d``; the EDM condition
-  ``-C Z C >= 0`` (again on 1-perp), ``Z_ii = 0``.
+  ``-C Z C >= 0``, ``Z_ii = 0``, imposed as ``Z = kappa(G)`` for a Gram matrix G >= 0.
 
 The paper states ``Z = Zlin`` for every pair. Together with the EDM condition that
 equality only admits displacements that are a linear map of the whole current
@@ -23,19 +24,14 @@ true separation, and ``Z`` remains a Euclidean distance matrix.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
+import scipy.sparse as sp
 
 SOLVER = cp.CLARABEL
-
-
-def complement_basis(n: int) -> np.ndarray:
-    """Orthonormal basis Q (n, n - 1) of the complement of the all-ones vector."""
-    ones = np.ones((n, 1)) / np.sqrt(n)
-    q, _ = np.linalg.qr(np.hstack([ones, np.eye(n)[:, : n - 1]]))
-    return q[:, 1:]
 
 
 @dataclass(frozen=True)
@@ -91,13 +87,19 @@ class BestResponseSdp:
                 p[r, local[i]] += 1.0
             if local[j] >= 0:
                 p[r, local[j]] -= 1.0
-        q = complement_basis(n)
-        b = q[self.pair_i] - q[self.pair_j]  # (pm, n-1): Q^T a_e per pair
+        # vec(Delta L) = lap_map @ dw: each pair adds dw (a_e a_e^T) to the Laplacian.
+        rows, vals, cols = [], [], []
+        for r, (i, j) in enumerate(zip(self.pair_i, self.pair_j, strict=True)):
+            for a, b, v in ((i, i, 1.0), (j, j, 1.0), (i, j, -1.0), (j, i, -1.0)):
+                rows.append(a + b * n)
+                cols.append(r)
+                vals.append(v)
+        lap_map = sp.csr_matrix((vals, (rows, cols)), shape=(n * n, pm))
+        self.shift = float(n)
 
         self.D = cp.Variable((m, 3), name="D")
         self.alpha = cp.Variable(name="alpha")
-        self.Z = cp.Variable((n, n), symmetric=True, name="Z")
-        self.lap_q = cp.Parameter((n - 1, n - 1), symmetric=True, name="QtLQ")
+        self.base = cp.Parameter((n, n), symmetric=True, name="L_plus_shift")
         self.grad = cp.Parameter((pm, 3), name="slope_unit")
         self.diff = cp.Parameter((pm, 3), name="x_diff")
         self.z_pairs = cp.Parameter(pm, name="Z_moving_pairs")
@@ -108,26 +110,37 @@ class BestResponseSdp:
 
         dpair = p @ self.D
         dw = cp.sum(cp.multiply(self.grad, dpair), axis=1)
-        lmi = self.lap_q + b.T @ cp.diag(dw) @ b - self.alpha * np.eye(n - 1)
+        lmi = self.base + cp.reshape(lap_map @ dw, (n, n), order="F") - self.alpha * np.eye(n)
         zlin = self.z_pairs + 2.0 * cp.sum(cp.multiply(self.diff, dpair), axis=1)
         cons = [
             lmi >> 0,
-            self.Z[self.pair_i, self.pair_j] <= zlin,
             cp.norm(self.D, 2, axis=1) <= self.step,
             self.D[:, 2] >= self.z_low,
             self.D[:, 2] <= self.z_high,
         ]
+        sep_i = np.array([s[0] for s in topology.separated], dtype=int)
+        sep_j = np.array([s[1] for s in topology.separated], dtype=int)
+        sep_d = np.array(topology.separation_m2, dtype=float)
         if edm:
-            cons += [-(q.T @ self.Z @ q) >> 0, cp.diag(self.Z) == 0]
-        if len(self.rest_i):
-            cons.append(self.Z[self.rest_i, self.rest_j] <= self.z_rest)
-        if topology.separated:
-            si = np.array([s[0] for s in topology.separated])
-            sj = np.array([s[1] for s in topology.separated])
-            cons.append(self.Z[si, sj] >= np.array(topology.separation_m2))
+            # Z as the EDM of a Gram matrix G >= 0 (Schoenberg: the same set as -CZC >= 0,
+            # Z_ii = 0), which keeps the constraint rows sparse.
+            self.G = cp.Variable((n, n), PSD=True, name="G")
+
+            def z_of(i, j):
+                return cp.diag(self.G)[i] + cp.diag(self.G)[j] - 2.0 * self.G[i, j]
+
+            cons.append(z_of(self.pair_i, self.pair_j) <= zlin)
+            if len(self.rest_i):
+                cons.append(z_of(self.rest_i, self.rest_j) <= self.z_rest)
+            if len(sep_i):
+                cons.append(z_of(sep_i, sep_j) >= sep_d)
+        elif len(sep_i):
+            where = {(int(i), int(j)): r for r, (i, j) in
+                     enumerate(zip(self.pair_i, self.pair_j, strict=True))}
+            rows_sep = np.array([where[(int(i), int(j))] for i, j in zip(sep_i, sep_j, strict=True)])
+            cons.append(zlin[rows_sep] >= sep_d)
         objective = cp.Maximize(self.alpha - regularisation * cp.sum_squares(self.D))
         self.problem = cp.Problem(objective, cons)
-        self._q = q
 
     def is_dpp(self) -> bool:
         """True if re-solving with new Parameter values skips recompilation."""
@@ -164,7 +177,7 @@ class BestResponseSdp:
         """
         x = np.asarray(positions_m, dtype=float)
         lap = np.diag(weights.sum(axis=1)) - weights
-        self.lap_q.value = _sym(self._q.T @ lap @ self._q)
+        self.base.value = _sym(lap) + self.shift
         dvec = x[self.pair_i] - x[self.pair_j]
         dist = np.linalg.norm(dvec, axis=1)
         unit = np.divide(dvec, dist[:, None], out=np.zeros_like(dvec), where=dist[:, None] > 0)
@@ -177,7 +190,9 @@ class BestResponseSdp:
         self.z_low.value = np.minimum(np.asarray(dz_low_m, dtype=float), 0.0)
         self.z_high.value = np.maximum(np.asarray(dz_high_m, dtype=float), 0.0)
         try:
-            self.problem.solve(solver=SOLVER)
+            with warnings.catch_warnings():  # an inaccurate solution is reported by status
+                warnings.simplefilter("ignore", UserWarning)
+                self.problem.solve(solver=SOLVER)
         except cp.error.SolverError:
             return "solver_error", None, float("nan"), 0.0
         stats = self.problem.solver_stats
