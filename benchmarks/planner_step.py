@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from groundstation.mission import parse_mission
-from groundstation.model.game import play, planner_for, team_optimum
+from groundstation.model.game import planner_for, play, team_optimum
 from groundstation.model.links import weights_and_slopes
 from groundstation.model.sdp import BestResponseSdp
 
