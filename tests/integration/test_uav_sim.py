@@ -488,3 +488,57 @@ def test_vehicle_addresses_port_scheme():
                                        "udpout://127.0.0.1:14542"]
     addrs = uav.vehicle_addresses("udpin://0.0.0.0:14550,udpout://127.0.0.1:9", 2)
     assert [a.mode for a in addrs] == ["udpin", "udpout"]
+
+
+# --- physics bus (Zenoh sim/**) ------------------------------------------------------------
+
+def test_physics_bus_truth_spoofing_jamming_and_remote_beacons(uav_sim):
+    from groundstation.transport import zenoh_codec as zc
+    from groundstation.transport.zenoh_link import open_session, subscribe
+
+    sim = uav_sim()
+    locators = [ln.split()[3:] for ln in sim.stdout().splitlines()
+                if ln.startswith("zenoh listening on ")][0]
+    session = open_session(connect=locators)
+    truths: list = []
+    sub = subscribe(session, "sim/truth/uav1",
+                    lambda _k, payload: truths.append(zc.decode(zc.Truth, payload)))
+    conn1, conn3 = connect(sim.base), connect(sim.base + 2)
+    try:
+        asm = mc.NeighbourAssembler(("uav1", "uav2", "uav3", "ugv1"))
+
+        def table(conn, sysid, cond, timeout_s=4.0):
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                m = conn.recv_match(type="NAMED_VALUE_FLOAT", blocking=True, timeout=0.2)
+                if m is not None and (t := asm.feed(sysid, m)) is not None and cond(t):
+                    return t
+            raise AssertionError("no such neighbour table")
+
+        table(conn3, 3, lambda t: "uav2" in t)
+        # a spoofer stronger than the sky captures uav1's receiver: telemetry follows the lie
+        spoof = zc.GnssSpoof("uav1", "spoofer", -100.0, (10.0, 20.0, 3.0))
+        for _ in range(3):
+            session.put("sim/gnss/uav1", zc.encode(spoof))
+            time.sleep(0.1)
+        lp = wait_for(conn1, "LOCAL_POSITION_NED", 4, lambda m: abs(m.x - 20.0) < 0.2)
+        assert (lp.x, lp.y, lp.z) == pytest.approx((20.0, 10.0, -3.0), abs=0.2)
+        deadline = time.monotonic() + 3
+        while not truths and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert truths and truths[-1].position_enu_m == pytest.approx(START[0], abs=1e-6)
+        # a remote beacon (e.g. a UGV from the ugv simulator) 1 m from uav1 is heard
+        for _ in range(3):
+            session.put("sim/beacon/ugv1",
+                        zc.encode(zc.Beacon("ugv1", "ugv", 0.0, (0.0, 0.0, 2.0))))
+            time.sleep(0.1)
+        table(conn1, 1, lambda t: t.get("ugv1") == pytest.approx(1.0))
+        # flooding uav2 (DoS) empties uav3's table
+        session.put("sim/jam/jammer", zc.encode(zc.Jam(nodes=("uav2",))))
+        table(conn3, 3, lambda t: t == {})
+    finally:
+        conn1.close()
+        conn3.close()
+        sub.undeclare()
+        session.close()
+    assert sim.stop() == 0
