@@ -32,6 +32,8 @@ DEFAULT_RATES_HZ: Mapping[int, float] = {
     C.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 2.0,  # the neighbour table
 }
 FORCE_DISARM = 21196
+#: Takeoff targets above this (m over the origin) are refused as nonsense.
+MAX_TAKEOFF_ALT_M = 1000.0
 _POS_IGNORE = (C.POSITION_TARGET_TYPEMASK_X_IGNORE, C.POSITION_TARGET_TYPEMASK_Y_IGNORE,
                C.POSITION_TARGET_TYPEMASK_Z_IGNORE)
 _VEL_IGNORE = (C.POSITION_TARGET_TYPEMASK_VX_IGNORE, C.POSITION_TARGET_TYPEMASK_VY_IGNORE,
@@ -172,6 +174,8 @@ class UavEndpoint:
             return denied, []  # PX4 refuses to disarm in the air unless forced
         if cmd == C.MAV_CMD_NAV_TAKEOFF:
             alt = p[6] - self.origin.alt_m if math.isfinite(p[6]) else v.takeoff_alt_m
+            if not 0.0 < alt <= MAX_TAKEOFF_ALT_M:
+                return denied, []
             return (ok if v.takeoff(alt) else denied), []
         if cmd == C.MAV_CMD_NAV_LAND:
             return (ok if v.land() else denied), []

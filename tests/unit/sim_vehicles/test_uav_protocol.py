@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from groundstation.mission import Origin
 from groundstation.transport import mavlink_codec as mc
@@ -218,3 +220,44 @@ def test_params_list_set_and_errors():
 def test_int_params_are_bytewise(value):
     wire = up.to_wire(value, up.INT32)
     assert up.from_wire(wire, up.INT32) == value
+
+
+def test_takeoff_to_an_absurd_altitude_is_denied():
+    rig = Rig()
+    rig.ack(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert rig.ack(C.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 1e30) == C.MAV_RESULT_DENIED
+    assert rig.ack(C.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 400.0) == C.MAV_RESULT_DENIED
+
+
+_ANY = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=32),
+                 st.sampled_from([0.0, 1.0, 4.0, 6.0, 21196.0, 148.0, 242.0, 32.0]))
+_CMDS = st.sampled_from([400, 22, 21, 17, 176, 512, 520, 410, 511, 510, 31999])
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.one_of(
+    st.tuples(st.just("COMMAND_LONG"), _CMDS, st.lists(_ANY, min_size=7, max_size=7)),
+    st.tuples(st.just("SETPOINT"), st.integers(0, 4095), st.lists(_ANY, min_size=7, max_size=7)),
+    st.tuples(st.just("PARAM_SET"), st.sampled_from([s.name for s in up.SPECS] + ["X"]),
+              st.lists(_ANY, min_size=1, max_size=1)),
+    st.tuples(st.just("PARAM_REQUEST_READ"), st.integers(-1, 40), st.just([]))), max_size=8))
+def test_endpoint_survives_any_field_values(actions):
+    rig = Rig()
+    for kind, arg, vals in actions:
+        if kind == "COMMAND_LONG":
+            msgs = rig.command(arg, *vals)
+            assert [m.get_type() for m in msgs][:1] == ["COMMAND_ACK"]  # always answered
+        elif kind == "SETPOINT":
+            rig.send("SET_POSITION_TARGET_LOCAL_NED", time_boot_ms=0, target_system=2,
+                     target_component=1, coordinate_frame=1, type_mask=arg, x=vals[0],
+                     y=vals[1], z=vals[2], vx=vals[3], vy=vals[4], vz=vals[5], afx=0, afy=0,
+                     afz=0, yaw=vals[6], yaw_rate=0)
+        elif kind == "PARAM_SET":
+            assert rig.send("PARAM_SET", target_system=2, target_component=1,
+                            param_id=arg.encode(), param_value=vals[0], param_type=up.REAL32)
+        else:
+            assert len(rig.send("PARAM_REQUEST_READ", target_system=2, target_component=1,
+                                param_id=b"", param_index=arg)) == 1
+        rig.run(0.06)
+    assert np.all(np.isfinite(rig.vehicle.position_enu_m))
+    assert rig.ep.counters.handler_errors == 0
