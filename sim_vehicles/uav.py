@@ -62,6 +62,7 @@ class UavSimConfig:
     zenoh_listen: tuple[str, ...] = ()
     seed: int = 0
     trace: bool = False
+    t0_wall: float | None = None  # Unix time of mission time 0; None: now
 
 
 def vehicle_addresses(spec: str, count: int) -> tuple[UdpAddress, ...]:
@@ -104,6 +105,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--zenoh-listen", nargs="+", default=[], metavar="E",
                    help="Zenoh endpoints to listen on (default tcp/127.0.0.1:0)")
     p.add_argument("--seed", type=int, default=0, help="seed of the GNSS noise (default 0)")
+    p.add_argument("--t0-wall", type=float, default=None, metavar="T",
+                   help="Unix time (seconds) of mission time 0, shared by every drill process "
+                        "(NTP-synchronised hosts); not in the future; default: now")
     p.add_argument("--trace", action="store_true",
                    help="print every accepted message but setpoints and heartbeats to stderr")
     return p
@@ -124,12 +128,15 @@ def config_from_args(args: argparse.Namespace) -> UavSimConfig:
                               "not mavlink")
     if not 0 < args.speedup <= 1000:
         raise UavSimError(f"--speedup must be in (0, 1000], got {args.speedup}")
+    if args.t0_wall is not None and not -float("inf") < args.t0_wall <= time.time():
+        raise UavSimError(f"--t0-wall {args.t0_wall} is in the future (or not finite): "
+                          "telemetry times count mission seconds from 0")
     if len(team.positions_enu_m) > 255:
         raise UavSimError(f"team {team.name!r} has more than 255 vehicles (MAVLink system ids)")
     key = None if args.no_signing else load_signing_key(args.signing_key)
     return UavSimConfig(mission, team.name, vehicle_addresses(args.gcs, len(team.positions_enu_m)),
                         key, args.speedup, tuple(args.zenoh_connect), tuple(args.zenoh_listen),
-                        args.seed, args.trace)
+                        args.seed, args.trace, args.t0_wall)
 
 
 def build_vehicles(config: UavSimConfig) -> dict[str, SimVehicle]:
@@ -156,7 +163,7 @@ def run(config: UavSimConfig, *, stop: _Stop | None = None, max_wall_s: float | 
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     vehicles = build_vehicles(config)
     ids = list(vehicles)
-    clock = MissionClock(config.speedup)
+    clock = MissionClock(config.speedup, config.t0_wall)
     rng = np.random.default_rng(config.seed)
     links: list[UdpLink] = []
     session = bus = None
