@@ -23,6 +23,7 @@ from collections.abc import Mapping
 import numpy as np
 import zenoh
 
+from groundstation.clock import MissionClock
 from groundstation.model.links import LinkModel, weight
 from groundstation.transport.zenoh_codec import (
     Beacon,
@@ -34,7 +35,6 @@ from groundstation.transport.zenoh_codec import (
     encode,
 )
 from groundstation.transport.zenoh_link import subscribe
-from sim_vehicles.clock import MissionClock
 from sim_vehicles.gnss import GnssSignal
 from sim_vehicles.radio import JamState, NeighbourTable
 from sim_vehicles.vehicle import SimVehicle

@@ -1,48 +1,5 @@
-"""Mission clock: mission seconds = speedup * wall seconds since t0 (like ArduPilot SITL)."""
+"""Re-export of :class:`groundstation.clock.MissionClock` (its home), for older imports."""
 
-from __future__ import annotations
+from groundstation.clock import MissionClock
 
-import time
-from collections.abc import Callable
-
-
-class MissionClock:
-    """Mission time scaled from a wall clock.
-
-    Parameters
-    ----------
-    speedup : float
-        Mission seconds per wall second (> 0); every process of a drill uses
-        the same ``--speedup``.
-    t0_wall : float or None
-        Wall time (on ``wall``'s scale) of mission time 0; None: now.
-    wall : callable
-        Wall clock in seconds (default ``time.monotonic``; tests inject a fake).
-    sleep : callable
-        Sleeps wall seconds (default ``time.sleep``).
-    """
-
-    def __init__(self, speedup: float = 1.0, t0_wall: float | None = None,
-                 wall: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep) -> None:
-        if not speedup > 0:
-            raise ValueError(f"speedup must be > 0, got {speedup}")
-        self.speedup = float(speedup)
-        self._wall = wall
-        self._sleep = sleep
-        self.t0_wall = wall() if t0_wall is None else float(t0_wall)
-
-    def now_s(self) -> float:
-        """Mission seconds since t0."""
-        return (self._wall() - self.t0_wall) * self.speedup
-
-    def wall_at(self, mission_t_s: float) -> float:
-        """Wall time at which the mission clock reads ``mission_t_s``."""
-        return self.t0_wall + mission_t_s / self.speedup
-
-    def sleep_until(self, mission_t_s: float) -> float:
-        """Sleep until mission time ``mission_t_s`` (no-op if past); returns ``now_s()``."""
-        delay = self.wall_at(mission_t_s) - self._wall()
-        if delay > 0:
-            self._sleep(delay)
-        return self.now_s()
+__all__ = ["MissionClock"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 import threading
@@ -12,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from groundstation.clock import MissionClock
 from groundstation.mission import Mission, MissionError, load_mission
 from groundstation.model.geodesy import enu_to_geodetic
 from groundstation.transport.zenoh_codec import (
@@ -29,7 +31,6 @@ from groundstation.transport.zenoh_link import (
     subscribe,
 )
 from sim_vehicles.bus import PhysicsBus
-from sim_vehicles.clock import MissionClock
 from sim_vehicles.gnss import GnssReceiver
 from sim_vehicles.kinematics import KinematicLimits
 from sim_vehicles.radio import drop
@@ -233,9 +234,11 @@ def run(config: UgvConfig) -> int:
     """Run the simulator until SIGINT/SIGTERM (or ``duration_s``); exit code 0, 1 or 2."""
     if not (config.speedup > 0 and config.rate_hz > 0 and config.state_rate_hz > 0
             and config.beacon_rate_hz > 0 and 0.0 <= config.c2_loss <= 1.0
-            and config.setpoint_timeout_s > 0):
+            and config.setpoint_timeout_s > 0
+            and (config.t0_wall is None or math.isfinite(config.t0_wall))):
         print(f"{PROG}: error: --speedup, --rate-hz, --state-rate-hz, --beacon-rate-hz and "
-              "--setpoint-timeout must be > 0, --c2-loss in [0, 1]", file=sys.stderr)
+              "--setpoint-timeout must be > 0, --c2-loss in [0, 1], --t0-wall finite",
+              file=sys.stderr)
         return 2
     try:
         mission = load_mission(config.mission_path)
@@ -305,7 +308,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after this many mission seconds (default: run until signalled)")
     p.add_argument("--t0-wall", type=float, default=None, metavar="T",
-                   help="time.monotonic() of mission time 0, to share one clock (same host)")
+                   help="Unix time (seconds) of mission time 0, shared by every drill process "
+                        "(NTP-synchronised hosts); default: now")
     return p
 
 

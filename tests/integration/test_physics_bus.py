@@ -7,12 +7,12 @@ from pathlib import Path
 
 import pytest
 
+from groundstation.clock import MissionClock
 from groundstation.mission import load_mission
 from groundstation.model.links import weight_matrix
 from groundstation.transport.zenoh_codec import Beacon, GnssSpoof, Jam, encode
 from groundstation.transport.zenoh_link import listen_locators, open_session
 from sim_vehicles.bus import PhysicsBus
-from sim_vehicles.clock import MissionClock
 from sim_vehicles.gnss import GnssReceiver
 from sim_vehicles.kinematics import KinematicLimits
 from sim_vehicles.vehicle import SimVehicle

@@ -4,7 +4,8 @@ import subprocess
 import sys
 
 PURE = ["sim_vehicles.kinematics", "sim_vehicles.gnss", "sim_vehicles.radio",
-        "sim_vehicles.vehicle", "sim_vehicles.clock", "groundstation.transport.zenoh_codec"]
+        "sim_vehicles.vehicle", "sim_vehicles.clock", "groundstation.clock",
+        "groundstation.transport.zenoh_codec"]
 FORBIDDEN = ["zenoh", "socket", "pymavlink", "matplotlib"]
 
 

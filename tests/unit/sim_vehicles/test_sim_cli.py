@@ -48,3 +48,8 @@ def test_team_selection_and_vehicles_on_the_ground():
     for v, p in zip(vehicles.values(), mission.team("ugv").positions_enu_m, strict=True):
         assert v.ground and v.position_enu_m[2] == 0.0
         assert tuple(v.position_enu_m[:2]) == pytest.approx(p[:2])
+
+
+def test_non_finite_t0_wall_refused(capsys):
+    assert ugv.main([str(CASE_STUDY), "--t0-wall", "nan"]) == 2
+    assert "--t0-wall finite" in capsys.readouterr().err
