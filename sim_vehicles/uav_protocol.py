@@ -108,7 +108,7 @@ class UavEndpoint:
         out: list[Any] = []
         for r in self.codec.parse(datagram):
             try:
-                self._dispatch(r, t_s, out)
+                self._dispatch(r, wall_s, t_s, out)
             except (ValueError, TypeError, OverflowError, KeyError, struct.error):
                 self.counters.handler_errors += 1  # odd field values: drop, keep serving
         return [self.codec.encode(m, wall_s + self.unix_offset_s) for m in out]
@@ -117,7 +117,7 @@ class UavEndpoint:
         return getattr(msg, "target_system", 0) in (0, self.system_id) and getattr(
             msg, "target_component", 0) in (0, 1)
 
-    def _dispatch(self, r: mc.Received, t_s: float, out: list[Any]) -> None:
+    def _dispatch(self, r: mc.Received, wall_s: float, t_s: float, out: list[Any]) -> None:
         m = r.message
         name = r.name
         if self.trace is not None and name not in ("SET_POSITION_TARGET_LOCAL_NED", "HEARTBEAT"):
@@ -142,6 +142,14 @@ class UavEndpoint:
             out.extend(extra)
         elif name == "SET_POSITION_TARGET_LOCAL_NED" and self._for_me(m):
             self._setpoint(m, t_s)
+        elif name == "MISSION_REQUEST_LIST" and self._for_me(m):
+            # no mission, fence or rally points: an empty list ends the transfer (QGC, MAVProxy)
+            out.append(C.MAVLink_mission_count_message(r.system_id, r.component_id, 0,
+                                                       m.mission_type))
+        elif name == "PING" and m.target_system == 0:  # a ping request: echo it back
+            out.append(C.MAVLink_ping_message(m.time_usec, m.seq, r.system_id, r.component_id))
+        elif name == "TIMESYNC" and m.tc1 == 0:
+            out.append(C.MAVLink_timesync_message(int(wall_s * 1e9), m.ts1))
         elif name == "PARAM_REQUEST_LIST" and self._for_me(m):
             out.extend(self._param_value(i) for i in range(len(self.params)))
         elif name == "PARAM_REQUEST_READ" and self._for_me(m):

@@ -198,6 +198,8 @@ async def _mavsdk_flight(base: int) -> dict:
         tel, act, off = TelemetryAsync(s2), ActionAsync(s2), OffboardAsync(s2)
         start = await asyncio.wait_for(first(tel.subscribe_position_velocity_ned(), finite), 5)
         out["start_ned"] = (start.position.north_m, start.position.east_m, start.position.down_m)
+        out["health_all_ok"] = await asyncio.wait_for(first(tel.subscribe_health_all_ok(),
+                                                            lambda ok: ok), 5)
         await act.arm()
         target = (4.0, 3.5, -3.5)  # ENU (3.5, 4.0, 3.5)
         await off.set_position_ned(PositionNedYaw(*target, 0.0))
@@ -230,6 +232,7 @@ def test_mavsdk_flies_one_of_three_uavs(uav_sim):
     sim = uav_sim("--speedup", "5")
     out = asyncio.run(asyncio.wait_for(_mavsdk_flight(sim.base), 40))
     assert out["ids"] == [1, 2, 3]
+    assert out["health_all_ok"]  # SYS_STATUS sensors, home and positions satisfy MAVSDK
     n, e, d = out["start_ned"]
     assert (n, e, d) == pytest.approx((0.5, 2.0, -3.0), abs=0.1)  # uav2's ENU (2, 0.5, 3)
     assert out["arrived_s"] is not None and out["arrived_s"] < 10

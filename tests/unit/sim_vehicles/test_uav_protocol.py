@@ -261,3 +261,17 @@ def test_endpoint_survives_any_field_values(actions):
         rig.run(0.06)
     assert np.all(np.isfinite(rig.vehicle.position_enu_m))
     assert rig.ep.counters.handler_errors == 0
+
+
+def test_empty_mission_list_and_timesync():
+    rig = Rig()
+    [count] = rig.send("MISSION_REQUEST_LIST", target_system=2, target_component=1,
+                       mission_type=C.MAV_MISSION_TYPE_FENCE)
+    assert (count.count, count.mission_type, count.target_system) == (0, 1, 245)
+    rig.t = 12.5
+    [ts] = rig.send("TIMESYNC", tc1=0, ts1=777)
+    assert (ts.tc1, ts.ts1) == (12_500_000_000, 777)
+    assert rig.send("TIMESYNC", tc1=5, ts1=777) == []  # a reply to someone else's request
+    [pong] = rig.send("PING", time_usec=99, seq=4, target_system=0, target_component=0)
+    assert (pong.time_usec, pong.seq, pong.target_system, pong.target_component) == (
+        99, 4, 245, 190)
