@@ -50,6 +50,7 @@ class EndpointCounters:
     bad_setpoints: int = 0
     param_errors: int = 0
     handler_errors: int = 0
+    telemetry_errors: int = 0
     failsafes_reported: int = 0
     unsupported_ids: Counter[int] = field(default_factory=Counter)
 
@@ -111,7 +112,7 @@ class UavEndpoint:
                 self._dispatch(r, wall_s, t_s, out)
             except (ValueError, TypeError, OverflowError, KeyError, struct.error):
                 self.counters.handler_errors += 1  # odd field values: drop, keep serving
-        return [self.codec.encode(m, wall_s + self.unix_offset_s) for m in out]
+        return self._encode_all(out, wall_s)
 
     def _for_me(self, msg: Any) -> bool:
         return getattr(msg, "target_system", 0) in (0, self.system_id) and getattr(
@@ -301,9 +302,21 @@ class UavEndpoint:
             s.next_wall_s += s.period_s
             if s.next_wall_s < wall_s - s.period_s:
                 s.next_wall_s = wall_s  # fell far behind: skip, do not burst
-            msgs.extend(self._message(mid, t_s, neighbours()
-                                      if mid == C.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT else {}))
-        return [self.codec.encode(m, wall_s + self.unix_offset_s) for m in msgs]
+            try:
+                msgs.extend(self._message(mid, t_s, neighbours()
+                                          if mid == C.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT else {}))
+            except (ValueError, OverflowError):  # e.g. a spoofed fix far outside the world
+                self.counters.telemetry_errors += 1
+        return self._encode_all(msgs, wall_s)
+
+    def _encode_all(self, msgs: list[Any], wall_s: float) -> list[bytes]:
+        out = []
+        for m in msgs:
+            try:
+                out.append(self.codec.encode(m, wall_s + self.unix_offset_s))
+            except (struct.error, OverflowError, ValueError):  # a field that cannot be packed
+                self.counters.telemetry_errors += 1
+        return out
 
     def _notice_events(self) -> None:
         v = self.vehicle

@@ -19,7 +19,8 @@ __all__ = ["C", "MavlinkCodec", "Received", "CodecCounters", "SigningKeyError",
            "parse_signing_key", "load_signing_key", "signing_timestamp", "enu_to_ned", "ned_to_enu",
            "local_position_ned", "global_position_int", "enu_from_local_position_ned",
            "enu_from_global_position_int", "encode_neighbours", "NeighbourAssembler",
-           "px4_custom_mode", "px4_mode_name", "PX4_MODES"]
+           "setpoint_local_ned", "command_long", "gcs_heartbeat", "px4_custom_mode",
+           "px4_mode_name", "px4_mode_of_heartbeat", "PX4_MODES"]
 
 #: Messages accepted without a signature even when a key is configured (harmless, read-only).
 UNSIGNED_ALLOWED = frozenset({C.MAVLINK_MSG_ID_HEARTBEAT, C.MAVLINK_MSG_ID_RADIO_STATUS})
@@ -237,8 +238,16 @@ def enu_from_local_position_ned(msg: Any) -> tuple[float, float, float]:
     return ned_to_enu((msg.x, msg.y, msg.z))
 
 
+def _clamp_int(v: float, bits: int) -> int:
+    """``round(v)`` clamped to a signed ``bits``-bit field (NaN -> 0): never a packing error."""
+    if math.isnan(v):
+        return 0
+    top = (1 << (bits - 1)) - 1
+    return int(max(-top - 1, min(top, round(max(-1e300, min(1e300, v))))))
+
+
 def _clamp_i16(v: float) -> int:
-    return int(max(-32768, min(32767, round(v))))
+    return _clamp_int(v, 16)
 
 
 def global_position_int(time_boot_ms: int, position_enu_m: Sequence[float],
@@ -252,10 +261,11 @@ def global_position_int(time_boot_ms: int, position_enu_m: Sequence[float],
     lat, lon, alt = enu_to_geodetic(np.asarray(position_enu_m, dtype=float),
                                     origin.lat_deg, origin.lon_deg, origin.alt_m)
     vn, ve, vd = enu_to_ned(velocity_enu_m_s)
-    hdg = 65535 if heading_deg is None else int(round(heading_deg % 360.0 * 100)) % 36000
+    hdg = (65535 if heading_deg is None or not math.isfinite(heading_deg)
+           else int(round(heading_deg % 360.0 * 100)) % 36000)
     return C.MAVLink_global_position_int_message(
-        time_boot_ms & 0xFFFFFFFF, int(round(lat * 1e7)), int(round(lon * 1e7)),
-        int(round(alt * 1000)), int(round(float(position_enu_m[2]) * 1000)),
+        time_boot_ms & 0xFFFFFFFF, _clamp_int(lat * 1e7, 32), _clamp_int(lon * 1e7, 32),
+        _clamp_int(alt * 1000, 32), _clamp_int(float(position_enu_m[2]) * 1000, 32),
         _clamp_i16(vn * 100), _clamp_i16(ve * 100), _clamp_i16(vd * 100), hdg)
 
 
@@ -264,6 +274,37 @@ def enu_from_global_position_int(msg: Any, origin: Any) -> tuple[float, float, f
     p = geodetic_to_enu(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0,
                         origin.lat_deg, origin.lon_deg, origin.alt_m)
     return float(p[0]), float(p[1]), float(p[2])
+
+
+def setpoint_local_ned(target_system: int, position_enu_m: Sequence[float],
+                       yaw_rad: float | None = None, time_boot_ms: int = 0) -> Any:
+    """SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED, position only) to a mission ENU point,
+    as MAVSDK's offboard ``set_position_ned`` sends it; stream it at >= 2 Hz (PX4 offboard)."""
+    n, e, d = enu_to_ned(position_enu_m)
+    mask = (C.POSITION_TARGET_TYPEMASK_VX_IGNORE | C.POSITION_TARGET_TYPEMASK_VY_IGNORE
+            | C.POSITION_TARGET_TYPEMASK_VZ_IGNORE | C.POSITION_TARGET_TYPEMASK_AX_IGNORE
+            | C.POSITION_TARGET_TYPEMASK_AY_IGNORE | C.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+            | C.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+    if yaw_rad is None:
+        mask |= C.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+    return C.MAVLink_set_position_target_local_ned_message(
+        time_boot_ms & 0xFFFFFFFF, target_system, 1, C.MAV_FRAME_LOCAL_NED, mask, n, e, d,
+        0, 0, 0, 0, 0, 0, 0.0 if yaw_rad is None else float(yaw_rad), 0)
+
+
+def command_long(target_system: int, command: int, *params: float,
+                 target_component: int = 1) -> Any:
+    """COMMAND_LONG with up to 7 params (the rest NaN, "unused", as MAVSDK sends them)."""
+    if len(params) > 7:
+        raise ValueError(f"COMMAND_LONG has 7 params, got {len(params)}")
+    p = [float(x) for x in params] + [math.nan] * (7 - len(params))
+    return C.MAVLink_command_long_message(target_system, target_component, command, 0, *p)
+
+
+def gcs_heartbeat() -> Any:
+    """HEARTBEAT of a ground station (MAV_TYPE_GCS, no autopilot)."""
+    return C.MAVLink_heartbeat_message(C.MAV_TYPE_GCS, C.MAV_AUTOPILOT_INVALID, 0, 0,
+                                       C.MAV_STATE_ACTIVE, 3)
 
 
 # --- PX4 flight modes in HEARTBEAT.custom_mode ------------------------------------------
@@ -280,6 +321,11 @@ def px4_custom_mode(name: str) -> int:
     """HEARTBEAT.custom_mode of a PX4 mode: ``main << 16 | sub << 24``."""
     main, sub = PX4_MODES[name]
     return (main << 16) | (sub << 24)
+
+
+def px4_mode_of_heartbeat(custom_mode: int) -> str | None:
+    """The PX4 mode name of HEARTBEAT.custom_mode (None if unknown)."""
+    return px4_mode_name((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
 
 
 def px4_mode_name(main_mode: int, sub_mode: int = 0) -> str | None:

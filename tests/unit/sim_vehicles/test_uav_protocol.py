@@ -275,3 +275,13 @@ def test_empty_mission_list_and_timesync():
     [pong] = rig.send("PING", time_usec=99, seq=4, target_system=0, target_component=0)
     assert (pong.time_usec, pong.seq, pong.target_system, pong.target_component) == (
         99, 4, 245, 190)
+
+
+def test_a_fix_far_outside_the_world_does_not_break_telemetry():
+    from sim_vehicles.gnss import GnssSignal
+    rig = Rig()
+    lie = GnssSignal("spoofer", -50.0, (1e300, -1e300, 1e30))
+    rig.vehicle.tick(0.1, 0.1, rig.rng, [lie])
+    msgs = [r.message for f in rig.ep.telemetry(10.0, 10.0, dict) for r in rig.gcs.parse(f)]
+    assert "HEARTBEAT" in {m.get_type() for m in msgs}
+    assert rig.ep.counters.telemetry_errors > 0  # the unpackable streams were skipped

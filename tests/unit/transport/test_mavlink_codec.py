@@ -255,3 +255,27 @@ def test_mission_values_survive_float32():
     msgs = _through_bytes(mc.encode_neighbours(1, {"uav2": 1 / 3}, IDS))
     assert math.isclose(msgs[0].value, 1 / 3, rel_tol=1e-6)
     assert np.isfinite(msgs[0].value)
+
+
+def test_planner_side_builders_through_bytes():
+    [sp] = _through_bytes([mc.setpoint_local_ned(3, (1.0, 2.0, 3.0))])
+    assert (sp.target_system, sp.coordinate_frame) == (3, mc.C.MAV_FRAME_LOCAL_NED)
+    assert (sp.x, sp.y, sp.z) == (2.0, 1.0, -3.0)
+    assert sp.type_mask & 0b111 == 0 and sp.type_mask & mc.C.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+    [sp] = _through_bytes([mc.setpoint_local_ned(3, (1.0, 2.0, 3.0), yaw_rad=0.5)])
+    assert not sp.type_mask & mc.C.POSITION_TARGET_TYPEMASK_YAW_IGNORE and sp.yaw == 0.5
+    [cmd] = _through_bytes([mc.command_long(2, 400, 1)])
+    assert (cmd.target_system, cmd.command, cmd.param1) == (2, 400, 1.0)
+    assert math.isnan(cmd.param2) and math.isnan(cmd.param7)
+    with pytest.raises(ValueError):
+        mc.command_long(2, 400, *range(8))
+    [hb] = _through_bytes([mc.gcs_heartbeat()])
+    assert hb.type == mc.C.MAV_TYPE_GCS
+    assert mc.px4_mode_of_heartbeat(mc.px4_custom_mode("OFFBOARD")) == "OFFBOARD"
+    assert mc.px4_mode_of_heartbeat(mc.px4_custom_mode("LAND")) == "LAND"
+
+
+def test_global_position_int_clamps_absurd_points():
+    [m] = _through_bytes([mc.global_position_int(1, (0.0, 0.0, 1e12), (1e9, 0, 0), ORIGIN,
+                                                 float("nan"))])
+    assert m.relative_alt == 2**31 - 1 and m.vy == 32767 and m.hdg == 65535
