@@ -128,9 +128,8 @@ def config_from_args(args: argparse.Namespace) -> UavSimConfig:
                               "not mavlink")
     if not 0 < args.speedup <= 1000:
         raise UavSimError(f"--speedup must be in (0, 1000], got {args.speedup}")
-    if args.t0_wall is not None and not -float("inf") < args.t0_wall <= time.time():
-        raise UavSimError(f"--t0-wall {args.t0_wall} is in the future (or not finite): "
-                          "telemetry times count mission seconds from 0")
+    if args.t0_wall is not None and not -float("inf") < args.t0_wall < float("inf"):
+        raise UavSimError(f"--t0-wall {args.t0_wall} is not a finite Unix time")
     if len(team.positions_enu_m) > 255:
         raise UavSimError(f"team {team.name!r} has more than 255 vehicles (MAVLink system ids)")
     key = None if args.no_signing else load_signing_key(args.signing_key)

@@ -37,6 +37,7 @@ def landed(v: SimVehicle) -> bool:
 def message(mid: int, v: SimVehicle, system_id: int, t_s: float, origin: Any, yaw_rad: float,
             neighbours: Mapping[str, float], vehicle_ids: Sequence[str]) -> list[Any]:
     """The message(s) of stream ``mid`` for vehicle ``v`` at mission time ``t_s`` ([] if none)."""
+    t_s = max(t_s, 0.0)  # before mission time 0 (a drill's warm-up) the boot clock reads 0
     ms = int(t_s * 1000)
     nav = v.nav_position_enu_m
     if mid == C.MAVLINK_MSG_ID_HEARTBEAT:

@@ -70,8 +70,9 @@ def test_ugv_and_uav_sims_share_one_mission_clock(start_sim, zenoh_client):
         gcs.close()
 
 
-def test_uav_sim_refuses_a_future_or_non_finite_t0(capsys):
-    for t0 in (str(time.time() + 3600), "nan", "-inf"):
+def test_uav_sim_refuses_a_non_finite_t0(capsys):
+    # a future t0 is how a drill starts its processes before mission time 0: allowed
+    for t0 in ("nan", "-inf"):
         assert uav.main([str(CASE_STUDY), "--no-signing", f"--t0-wall={t0}"]) == 2
         err = capsys.readouterr().err
         assert "--t0-wall" in err and err.count("\n") == 1, err
