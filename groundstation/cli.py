@@ -9,6 +9,8 @@ from pathlib import Path
 from groundstation.mission import MissionError
 
 EPILOG = """examples:
+  groundstation drill missions/paper_case_study.toml --speedup 5
+  groundstation plan missions/paper_case_study.toml --team ugv --zenoh-connect tcp/10.0.0.2:7447
   groundstation simulate missions/paper_case_study.toml
   groundstation simulate missions/paper_case_study.toml --attack all --out runs/demo
   groundstation simulate missions/paper_attacks_persistent.toml --attack all
@@ -41,7 +43,66 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--no-team-optimal", action="store_true",
                    help="skip the centralized benchmark (faster)")
     s.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    _plan_parser(sub)
+    _drill_parser(sub)
     return p
+
+
+def _common(s: argparse.ArgumentParser) -> None:
+    s.add_argument("--speedup", type=float, default=None,
+                   help="mission seconds per wall second, the same in every process")
+    s.add_argument("--updates", type=int, default=None, help="update slots to play (default: mission's)")
+
+
+def _plan_parser(sub) -> None:
+    s = sub.add_parser(
+        "plan", help="one operator's planner process (one per team)",
+        description="Play TEAM's slots of the mission clock: read own telemetry over the team's C2 "
+                    "link (MAVLink 2 for UAVs, Zenoh swarm/<team>/** for UGVs) and the other "
+                    "team's tracks from the common picture (Zenoh picture/**), solve the best "
+                    "response, upload setpoints, publish own tracks and plan records.")
+    s.add_argument("mission", type=Path, help="mission file (TOML)")
+    s.add_argument("--team", required=True, help="team to command, e.g. uav or ugv")
+    s.add_argument("--out", type=Path, default=None,
+                   help="folder for plan records (plan_<team>.jsonl) and .tlog files")
+    _common(s)
+    s.add_argument("--t0-wall", type=float, default=None, metavar="T",
+                   help="Unix time of mission time 0, shared by every process (default: now)")
+    s.add_argument("--zenoh-connect", nargs="+", default=[], metavar="E",
+                   help="Zenoh endpoints to connect to (peers or a router), e.g. tcp/127.0.0.1:7447")
+    s.add_argument("--zenoh-listen", nargs="+", default=[], metavar="E",
+                   help="Zenoh endpoints to listen on (default tcp/127.0.0.1:<free port>)")
+    s.add_argument("--c2", default="auto", choices=("auto", "pymavlink", "mavsdk", "zenoh"),
+                   help="C2 client: MAVLink teams use pymavlink (signed) or the mavsdk package "
+                        "(unsigned); Zenoh teams use zenoh (default: by the team's transport)")
+    s.add_argument("--mavlink-gcs", default="udpin://127.0.0.1:14540",
+                   help="where UAV k's telemetry arrives: udpin://HOST:BASE listens on BASE + k - 1, "
+                        "as the simulator's --gcs sends (default udpin://127.0.0.1:14540)")
+    s.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                   help="MAVLink 2 signing key of the team (64 hex characters)")
+    s.add_argument("--stale-s", type=float, default=3.0,
+                   help="wall seconds without telemetry before a vehicle counts as lost (default 3)")
+
+
+def _drill_parser(sub) -> None:
+    s = sub.add_parser(
+        "drill", help="start simulators and both planners as processes, supervise, record, score",
+        description="A field-style drill on one machine: the UAV and UGV simulators and one planner "
+                    "per team, each its own OS process on loopback. Shows a live view, writes "
+                    "results.json (TRUE and BELIEVED lambda_2 per update), plots, a .tlog per UAV "
+                    "link, drill.mcap of the Zenoh traffic and every process's log to --out.")
+    s.add_argument("mission", type=Path, help="mission file (TOML)")
+    s.add_argument("--out", type=Path, default=None, help="output folder (default: fresh under runs/)")
+    _common(s)
+    s.add_argument("--c2", default="pymavlink", choices=("pymavlink", "mavsdk"),
+                   help="UAV planner's MAVLink client (mavsdk cannot sign: the UAVs run unsigned)")
+    s.add_argument("--no-signing", action="store_true", help="run the MAVLink team unsigned")
+    s.add_argument("--c2-loss", type=float, default=0.0,
+                   help="probability that the simulators lose a C2 packet (default 0)")
+    s.add_argument("--no-restart", action="store_true", help="do not restart a crashed planner")
+    s.add_argument("--no-team-optimal", action="store_true", help="skip the centralized benchmark")
+    s.add_argument("--warmup", type=float, default=6.0,
+                   help="wall seconds from launch to mission time 0 (default 6)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,9 +119,30 @@ def main(argv: list[str] | None = None) -> int:
             return run(SimulateConfig(args.mission, args.out, args.attack, args.updates,
                                       args.attack_start, args.attack_duration,
                                       not args.no_team_optimal, args.quiet))
+        if args.command == "plan":
+            from groundstation.planner import PlanConfig
+            from groundstation.planner import run as plan_run
+
+            return plan_run(PlanConfig(
+                args.mission, args.team, args.out, args.speedup or 1.0, args.t0_wall, args.updates,
+                tuple(args.zenoh_connect), tuple(args.zenoh_listen), args.c2, args.mavlink_gcs,
+                args.signing_key, args.stale_s))
+        if args.command == "drill":
+            from groundstation.drill import DrillConfig
+            from groundstation.drill import run as drill_run
+
+            if args.c2_loss < 0 or args.c2_loss >= 1:
+                raise MissionError("--c2-loss must be in [0, 1)")
+            return drill_run(DrillConfig(
+                args.mission, args.out, args.speedup or 5.0, args.updates, args.warmup, args.c2,
+                not args.no_signing and args.c2 == "pymavlink", args.c2_loss, not args.no_restart,
+                not args.no_team_optimal))
     except MissionError as exc:
         print(f"groundstation: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        print(f"groundstation: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("groundstation: interrupted", file=sys.stderr)
         return 130

@@ -107,3 +107,18 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def truth_belief_figure(doc: dict, path: Path) -> Path:
+    """TRUE lambda_2 (simulator truth) against the BELIEVED one (the planners' picture)."""
+    k = np.array([u["k"] for u in doc["updates"]])
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(k, doc["lambda2_truth"], marker="o", ms=3, color="black", label="TRUE (sim/**)")
+    believed = [np.nan if b is None else b for b in doc["lambda2_believed"]]
+    ax.plot(k, believed, marker="x", ms=4, ls="--", color="tab:orange", label="BELIEVED (picture/**)")
+    ax.set_xlabel("update k")
+    ax.set_ylabel("algebraic connectivity lambda_2")
+    ax.set_title("drill: truth against belief")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, path)

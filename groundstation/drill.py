@@ -1,0 +1,261 @@
+"""`groundstation drill`: start every process of a field-style drill, supervise, record, score."""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import shutil
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from rich.console import Console
+from rich.live import Live
+from rich.table import Table
+
+from groundstation.analysis import plots
+from groundstation.analysis.results import write_results
+from groundstation.drill_score import Scoreboard, drill_document
+from groundstation.mission import Mission, MissionError, load_mission
+from groundstation.model.game import planner_for, team_optimum
+from groundstation.model.planning import true_lambda2
+from groundstation.recording import McapRecorder
+from groundstation.simulate import default_out
+from groundstation.supervise import Child, free_tcp_port, free_udp_ports, stop_all
+from groundstation.transport.zenoh_link import open_session, subscribe
+
+
+@dataclass(frozen=True)
+class DrillConfig:
+    """What a drill runs."""
+
+    mission_path: Path
+    out_dir: Path | None = None
+    speedup: float = 5.0
+    updates: int | None = None
+    warmup_s: float = 6.0  # wall seconds from launch to mission time 0
+    c2: str = "pymavlink"  # or "mavsdk" (unsigned: MAVSDK cannot sign)
+    signing: bool = True
+    c2_loss: float = 0.0
+    restart_planners: bool = True
+    team_optimal: bool = True
+    live: bool | None = None  # None: when stdout is a terminal
+
+
+def _exe(name: str) -> str:
+    here = Path(sys.executable).parent / name
+    return str(here) if here.exists() else (shutil.which(name) or name)
+
+
+def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, t0: float,
+                   updates: int) -> list[Child]:
+    """The drill's processes: one simulator per team and one planner per team."""
+    common = ["--speedup", str(cfg.speedup), "--t0-wall", f"{t0:.6f}", "--zenoh-connect", hub]
+    logs = out / "logs"
+    children = []
+    key_args: list[str] = []
+    for team in mission.teams:
+        if team.transport != "mavlink":
+            continue
+        base = free_udp_ports(len(team.positions_enu_m))
+        if cfg.signing and cfg.c2 == "pymavlink":
+            key = out / f"{team.name}.key"
+            key.write_text(secrets.token_hex(32) + "\n")
+            os.chmod(key, 0o600)
+            key_args = ["--signing-key", str(key)]
+        else:
+            key_args = []
+        sim = [_exe("sim-vehicles"), "uav", str(mission.source), "--team", team.name,
+               "--gcs", f"udpout://127.0.0.1:{base}", *(key_args or ["--no-signing"]), *common]
+        if cfg.c2_loss:
+            sim += ["--c2-loss", str(cfg.c2_loss)]
+        children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log"))
+        plan = [_exe("groundstation"), "plan", str(mission.source), "--team", team.name,
+                "--c2", cfg.c2, "--mavlink-gcs", f"udpin://127.0.0.1:{base}", *key_args,
+                "--out", str(out / team.name), "--updates", str(updates), *common]
+        children.append(Child(f"{team.name}-planner", plan, logs / f"{team.name}-planner.log",
+                              restartable=cfg.restart_planners))
+    for team in mission.teams:
+        if team.transport != "zenoh":
+            continue
+        sim = [_exe("sim-vehicles"), "ugv", str(mission.source), "--team", team.name, *common]
+        if cfg.c2_loss:
+            sim += ["--c2-loss", str(cfg.c2_loss)]
+        children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log"))
+        plan = [_exe("groundstation"), "plan", str(mission.source), "--team", team.name,
+                "--out", str(out / team.name), "--updates", str(updates), *common]
+        children.append(Child(f"{team.name}-planner", plan, logs / f"{team.name}-planner.log",
+                              restartable=cfg.restart_planners))
+    return children
+
+
+def _table(board: Scoreboard, k: int, t_s: float, children: list[Child]) -> Table:
+    t = Table(title=f"{board.mission.name}: update {k}  mission t {t_s:6.1f} s", expand=False)
+    for col in ("vehicle", "mode", "armed", "links", "healthy"):
+        t.add_column(col)
+    for v, mode, armed, links, ok in board.vehicle_rows():
+        t.add_row(v, mode, armed, str(links), "yes" if ok else "[red]LOST[/red]")
+    t.caption = (f"TRUE lambda2 {board.lambda2_truth():.4f}   BELIEVED lambda2 "
+                 f"{board.lambda2_believed():.4f}   processes: "
+                 + ", ".join(f"{c.name}{'' if c.poll() is None else ' (exited)'}" for c in children))
+    return t
+
+
+class Drill:
+    """One drill run; :meth:`run` returns the exit code."""
+
+    def __init__(self, cfg: DrillConfig) -> None:
+        self.cfg = cfg
+        self.mission = load_mission(cfg.mission_path)
+        self.out = cfg.out_dir or default_out(self.mission)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.console = Console(highlight=False, soft_wrap=True)
+        self.stop = threading.Event()
+        self.events: list[str] = []
+
+    def event(self, text: str, t_s: float) -> None:
+        line = f"[t {t_s:7.1f} s] {text}"
+        self.events.append(line)
+        self.console.print(line)
+
+    def run(self) -> int:
+        m, cfg = self.mission, self.cfg
+        updates = cfg.updates or m.game.updates
+        port = free_tcp_port()
+        hub = f"tcp/127.0.0.1:{port}"
+        session = open_session([hub], None)
+        board = Scoreboard(m)
+        subs = [subscribe(session, "sim/truth/*", board.on_truth),
+                subscribe(session, "picture/**", board.on_picture)]
+        recorder = McapRecorder(self.out / "drill.mcap", session)
+        t0 = time.time() + cfg.warmup_s
+        from groundstation.clock import MissionClock
+
+        clock = MissionClock(cfg.speedup, t0)
+        children = build_children(m, cfg, self.out, hub, t0, updates)
+        old = {s: signal.signal(s, lambda *_: self.stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+        samples: list[dict] = []
+        failures: list[str] = []
+        wall0 = time.monotonic()
+        try:
+            for c in children:
+                c.start()
+            self.console.print(f"drill {m.name}: {len(children)} processes, speedup {cfg.speedup}, "
+                               f"{updates} updates, output {self.out}/")
+            self._write_processes(children)
+            live = Live(console=self.console, refresh_per_second=4, transient=True) \
+                if (cfg.live if cfg.live is not None else self.console.is_terminal) else None
+            if live:
+                live.start()
+            try:
+                slot = m.game.slot_s
+                k_next = 1
+                while not self.stop.is_set() and k_next <= updates:
+                    now = clock.now_s()
+                    self._supervise(children, failures, now)
+                    if now >= k_next * slot - 0.02 * slot:  # just before the next slot starts
+                        x, gone = board.truth_state()
+                        samples.append({"k": k_next, "positions": x.tolist(),
+                                        "lambda2_truth": true_lambda2(x, m.team_index, m.links,
+                                                                      removed=gone),
+                                        "lambda2_believed": board.lambda2_believed()})
+                        if not live:
+                            s = samples[-1]
+                            self.console.print(f"update {k_next:>3}: TRUE lambda2 "
+                                               f"{s['lambda2_truth']:.4f}  BELIEVED "
+                                               f"{s['lambda2_believed']:.4f}")
+                        k_next += 1
+                    if live:
+                        live.update(_table(board, k_next, now, children))
+                    self.stop.wait(min(0.05, slot / cfg.speedup / 10))
+            finally:
+                if live:
+                    live.stop()
+            # planners finish on their own after the last update
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline and any(
+                    c.poll() is None for c in children if c.name.endswith("planner")):
+                time.sleep(0.1)
+        finally:
+            stop_all(children)
+            for s, h in old.items():
+                signal.signal(s, h)
+            recorder.close()
+            for s in subs:
+                s.undeclare()
+            session.close()
+        wall_s = time.monotonic() - wall0
+        return self._finish(children, samples, failures, board, wall_s, updates)
+
+    def _write_processes(self, children: list[Child]) -> None:
+        """processes.json: name, pid, argv and log of every child (for operators and tests)."""
+        (self.out / "processes.json").write_text(json.dumps(
+            [{"name": c.name, "pid": c.pid, "argv": c.argv, "log": str(c.log),
+              "restarts": c.restarts} for c in children], indent=1))
+
+    def _supervise(self, children: list[Child], failures: list[str], now: float) -> None:
+        for c in children:
+            code = c.poll()
+            if code is None or c.done:
+                continue
+            if code == 0 and c.name.endswith("planner"):
+                c.done = True
+                continue
+            c.exits.append((now, code))
+            if c.restartable and c.restarts < c.max_restarts:
+                c.restarts += 1
+                self.event(f"{c.name} exited with code {code}; restarting it "
+                           f"({c.restarts}/{c.max_restarts})", now)
+                c.start()
+                self._write_processes(children)
+            else:
+                c.done = True
+                msg = f"{c.name} exited with code {code} at mission t {now:.1f} s (log {c.log})"
+                failures.append(msg)
+                self.event(msg + "; the drill plays on", now)
+
+    def _finish(self, children: list[Child], samples: list[dict], failures: list[str],
+                board: Scoreboard, wall_s: float, updates: int) -> int:
+        m = self.mission
+        lam0 = true_lambda2(m.positions_enu_m, m.team_index, m.links)
+        extra = {"wall_s": wall_s, "speedup": self.cfg.speedup, "c2": self.cfg.c2,
+                 "signing": self.cfg.signing and self.cfg.c2 == "pymavlink",
+                 "c2_loss": self.cfg.c2_loss, "failures": failures, "events": self.events,
+                 "processes": [{"name": c.name, "restarts": c.restarts, "exits": c.exits}
+                               for c in children],
+                 "interrupted": self.stop.is_set(), "team_optimal_lambda2": None,
+                 "dropped_payloads": board.dropped}
+        with board.lock:
+            plans = dict(board.plans)
+        doc = drill_document(m, samples, lam0, m.positions_enu_m, plans, extra)
+        if samples and self.cfg.team_optimal and not failures:
+            import numpy as np
+
+            doc["team_optimal_lambda2"] = team_optimum(planner_for(m), m,
+                                                       np.array(samples[-1]["positions"]))
+        write_results(self.out / "results.json", doc)
+        if samples:
+            plots.configuration_figure(doc, m.links, self.out / "fig2a_configuration.png")
+            plots.lambda2_figure(doc, self.out / "fig2b_lambda2.png")
+            plots.truth_belief_figure(doc, self.out / "truth_vs_belief.png")
+        conv = doc["converged_at"]
+        self.console.print(f"drill {m.name}: {len(samples)}/{updates} updates in {wall_s:.1f} s; "
+                           f"TRUE lambda2 {lam0:.4f} -> {doc['final_lambda2']:.4f}; equilibrium "
+                           f"at update {conv if conv is not None else 'not reached'}")
+        for f in failures:
+            self.console.print(f"FAILURE: {f}")
+        self.console.print(f"results, plots, tlogs (in {m.teams[0].name}/), drill.mcap and logs in "
+                           f"{self.out}/")
+        if self.stop.is_set():
+            return 130
+        return 1 if failures or len(samples) < updates else 0
+
+
+def run(cfg: DrillConfig) -> int:
+    if not cfg.speedup > 0:
+        raise MissionError("--speedup must be > 0")
+    return Drill(cfg).run()

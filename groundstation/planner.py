@@ -1,0 +1,273 @@
+"""`groundstation plan`: one operator's planner process, playing its team's slots for real."""
+
+from __future__ import annotations
+
+import json
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from groundstation.clock import MissionClock
+from groundstation.mission import Mission, MissionError, load_mission
+from groundstation.model.game import planner_for
+from groundstation.transport import picture
+from groundstation.transport.team_link import TeamLink, Track
+from groundstation.transport.zenoh_link import open_session, subscribe
+from groundstation.view import Observed, assemble, believed_lambda2
+
+STREAM_HZ = 5.0  # setpoints and picture, per mission second
+
+
+@dataclass(frozen=True)
+class PlanConfig:
+    """One planner's settings (flags override the mission file)."""
+
+    mission_path: Path
+    team: str
+    out_dir: Path | None = None
+    speedup: float = 1.0
+    t0_wall: float | None = None
+    updates: int | None = None
+    zenoh_connect: tuple[str, ...] = ()
+    zenoh_listen: tuple[str, ...] = ()
+    c2: str = "auto"  # auto | pymavlink | mavsdk | zenoh
+    mavlink_gcs: str = "udpin://127.0.0.1:14540"
+    signing_key: Path | None = None
+    stale_s: float = 3.0  # wall seconds without telemetry before a vehicle counts as lost
+    engage_timeout_s: float = 20.0
+    extra: dict = field(default_factory=dict)
+
+
+class PlannerProcess:
+    """The planner's loop; I/O comes in through ``link`` and ``session`` (both injected)."""
+
+    def __init__(self, mission: Mission, cfg: PlanConfig, link: TeamLink, session,
+                 clock: MissionClock, wall: Callable[[], float] = time.monotonic,
+                 say: Callable[[str], None] = print) -> None:
+        self.mission, self.cfg, self.link, self.session = mission, cfg, link, session
+        self.clock, self.wall, self.say = clock, wall, say
+        self.team = mission.team(cfg.team)
+        self.team_i = [t.name for t in mission.teams].index(cfg.team)
+        self.own = self.team.vehicle_ids
+        self.planner = planner_for(mission)
+        self.targets: dict[str, tuple[float, float, float]] = {}
+        self.lock = threading.Lock()
+        self.others: dict[str, picture.PictureTrack] = {}
+        self.other_seen: dict[str, float] = {}
+        self.dropped = 0
+        self.stop = threading.Event()
+        self.reported: set[str] = set()
+        self.records: list[dict] = []
+        self._subs = [subscribe(session, "picture/**", self._on_picture, remote_only=True)]
+        self._pub_plan = session.declare_publisher(picture.plan_key(cfg.team))
+        self._pub_track = {v: session.declare_publisher(picture.track_key(cfg.team, v))
+                           for v in self.own}
+
+    # -- inputs ---------------------------------------------------------------------
+    def _on_picture(self, key: str, payload: bytes) -> None:
+        try:
+            msg = picture.decode(payload)
+        except picture.PictureError:
+            self.dropped += 1
+            return
+        if isinstance(msg, picture.PictureTrack) and msg.team != self.cfg.team:
+            with self.lock:
+                self.others[msg.vehicle_id] = msg
+                self.other_seen[msg.team] = self.wall()
+
+    def _alive(self, tr: Track | None) -> bool:
+        return tr is not None and self.wall() - tr.received_s <= self.cfg.stale_s
+
+    def observe(self) -> tuple[dict[str, Observed], list[str], list[str], dict[str, Track]]:
+        """Snapshot: observations of every vehicle, own lost ids, stale teams, own tracks."""
+        tracks = self.link.tracks()
+        obs: dict[str, Observed] = {}
+        lost = []
+        for v in self.own:
+            tr = tracks.get(v)
+            if tr is None:
+                lost.append(v)
+                continue
+            alive = self._alive(tr)
+            if not alive:
+                lost.append(v)
+            obs[v] = Observed(tuple(tr.position_enu_m), dict(tr.neighbours), alive)
+        with self.lock:
+            others = dict(self.others)
+            seen = dict(self.other_seen)
+        stale = [t.name for t in self.mission.teams if t.name != self.cfg.team
+                 and self.wall() - seen.get(t.name, -1e9) > self.cfg.stale_s]
+        for v, p in others.items():
+            obs[v] = Observed(p.position_enu_m, p.neighbours, p.healthy)
+        return obs, lost, stale, tracks
+
+    # -- outputs --------------------------------------------------------------------
+    def _stream_once(self, t_s: float, tracks: dict[str, Track], lost: list[str]) -> None:
+        with self.lock:
+            targets = dict(self.targets)
+        for v, target in targets.items():
+            self.link.send_setpoint(v, target)
+        for v in self.own:
+            tr = tracks.get(v)
+            if tr is None:
+                continue
+            age = (self.wall() - tr.received_s) * self.clock.speedup
+            msg = picture.PictureTrack(self.cfg.team, v, t_s, tuple(tr.position_enu_m),
+                                       dict(tr.neighbours), tr.mode, tr.armed, v not in lost, age)
+            self._pub_track[v].put(picture.encode(msg))
+
+    def _streamer(self) -> None:
+        period_wall = 1.0 / (STREAM_HZ * self.clock.speedup)
+        last_engage = 0.0
+        while not self.stop.is_set():
+            obs, lost, _, tracks = self.observe()
+            for v in self.own:  # hold where it is until the first plan: offboard needs setpoints
+                tr = tracks.get(v)
+                if tr is not None:
+                    with self.lock:
+                        self.targets.setdefault(v, tuple(tr.position_enu_m))
+            self._stream_once(self.clock.now_s(), tracks, lost)
+            if self.wall() - last_engage > 0.5:
+                last_engage = self.wall()
+                for v, tr in tracks.items():
+                    if v in self.targets and not (tr.armed and tr.mode == "offboard"):
+                        self.link.engage(v)
+            self._report_problems()
+            self.stop.wait(period_wall)
+
+    def _report_problems(self) -> None:
+        for p in self.link.problems():
+            if p not in self.reported:
+                self.reported.add(p)
+                self.say(f"{self.cfg.team} planner: PROBLEM: {p}")
+
+    # -- the game -------------------------------------------------------------------
+    def play_update(self, k: int) -> dict:
+        """Solve and upload this team's move of update ``k``; returns the plan record."""
+        t_snap = self.wall()
+        obs, lost, stale, _ = self.observe()
+        view = assemble(self.mission, obs)
+        movers = [i for i, v in enumerate(self.mission.vehicle_ids) if v in self.own]
+        before = believed_lambda2(self.mission, view)
+        r = self.planner.best_response(view.positions_m, movers, cut_links=view.cut_links,
+                                       removed=view.removed)
+        setpoints = {}
+        for i in movers:
+            v = self.mission.vehicle_ids[i]
+            if v in lost:
+                continue
+            setpoints[v] = tuple(float(c) for c in r.positions_m[i])
+        with self.lock:
+            self.targets.update(setpoints)
+        for v, p in setpoints.items():
+            self.link.send_setpoint(v, p)
+        latency_ms = (self.wall() - t_snap) * 1e3
+        rec = picture.PlanRecord(self.cfg.team, k, self.clock.now_s(), before, r.lambda2_after,
+                                 None if np.isnan(r.sdp_alpha) else r.sdp_alpha, r.status,
+                                 r.reason, r.solve_ms, r.solver_ms, latency_ms, setpoints,
+                                 tuple(lost), tuple(stale))
+        self._pub_plan.put(picture.encode(rec))
+        note = ""
+        if lost:
+            note += f"; lost: {', '.join(lost)}"
+        if stale:
+            note += f"; picture of {', '.join(stale)} stale, playing on with the last one"
+        self.say(f"k={k:>3} {self.cfg.team} {r.status:>10} lambda2 {before:.4f} -> "
+                 f"{r.lambda2_after:.4f} solve {r.solve_ms:.0f} ms latency {latency_ms:.0f} ms{note}")
+        doc = json.loads(picture.encode(rec))
+        self.records.append(doc)
+        return doc
+
+    def _wait_until(self, mission_t_s: float) -> bool:
+        """Wait for mission time ``mission_t_s``; True if asked to stop meanwhile."""
+        delay = self.clock.wall_at(mission_t_s) - time.time()
+        return self.stop.wait(delay) if delay > 0 else self.stop.is_set()
+
+    def run(self, updates: int) -> int:
+        streamer = threading.Thread(target=self._streamer, name="streamer", daemon=True)
+        streamer.start()
+        slot = self.mission.game.slot_s
+        try:
+            first = max(1, int(np.floor(self.clock.now_s() / slot)) + 1)
+            if first > 1:
+                self.say(f"{self.cfg.team} planner: joining the game at update {first} "
+                         "(positions from telemetry)")
+            for k in range(first, updates + 1):
+                if self.stop.is_set():
+                    break
+                if self._wait_until((k - 1) * slot):
+                    break
+                if self.team.plays_in(k - 1):
+                    self.play_update(k)
+            self._wait_until(updates * slot)
+        finally:
+            self.stop.set()
+            streamer.join(timeout=5)
+        self._report_problems()
+        return 0
+
+    def close(self) -> None:
+        self.stop.set()
+        for s in self._subs:
+            s.undeclare()
+
+
+def make_link(mission: Mission, cfg: PlanConfig, session) -> TeamLink:
+    """The team's C2 link from its transport and ``--c2``."""
+    team = mission.team(cfg.team)
+    c2 = cfg.c2
+    if c2 == "auto":
+        c2 = "pymavlink" if team.transport == "mavlink" else "zenoh"
+    if (team.transport == "zenoh") != (c2 == "zenoh"):
+        raise MissionError(f"--c2 {c2} does not fit team {team.name} (transport {team.transport})")
+    if c2 == "zenoh":
+        from groundstation.transport.zenoh_team import ZenohTeamLink
+
+        return ZenohTeamLink(session, team.name, team.vehicle_ids)
+    if c2 == "mavsdk":
+        from groundstation.transport.mavsdk_team import MavsdkTeamLink
+
+        return MavsdkTeamLink(mission, team.name, cfg.mavlink_gcs)
+    from groundstation.transport.mavlink_team import MavlinkTeamLink, read_key
+
+    key = read_key(cfg.signing_key) if cfg.signing_key else None
+    return MavlinkTeamLink(mission, team.name, cfg.mavlink_gcs, key,
+                           tlog_dir=cfg.out_dir)
+
+
+def run(cfg: PlanConfig) -> int:
+    """Run one planner until its last update; 0 on success."""
+    mission = load_mission(cfg.mission_path)
+    mission.team(cfg.team)
+    if cfg.out_dir:
+        cfg.out_dir.mkdir(parents=True, exist_ok=True)
+    clock = MissionClock(cfg.speedup, cfg.t0_wall)
+    session = open_session(list(cfg.zenoh_listen) or None, list(cfg.zenoh_connect) or None)
+    link = make_link(mission, cfg, session)
+    proc = PlannerProcess(mission, cfg, link, session, clock, say=lambda s: print(s, flush=True))
+    stop = proc.stop
+
+    def on_signal(signum, frame):
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        link.start()
+        print(f"{cfg.team} planner: {len(proc.own)} vehicles, speedup {cfg.speedup}, "
+              f"t0 {clock.t0_wall:.3f}", flush=True)
+        code = proc.run(cfg.updates or mission.game.updates)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        proc.close()
+        link.close()
+        if cfg.out_dir:
+            path = cfg.out_dir / f"plan_{cfg.team}.jsonl"
+            path.write_text("".join(json.dumps(r) + "\n" for r in proc.records))
+        session.close()
+    return code

@@ -1,0 +1,80 @@
+"""A planner's view of the network from its own telemetry and the other teams' picture (pure)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundstation.mission import Mission
+from groundstation.model.links import weight_matrix
+
+
+@dataclass(frozen=True)
+class Observed:
+    """One vehicle as a planner knows it: where, whom it hears, and whether it is alive."""
+
+    position_enu_m: tuple[float, float, float]
+    neighbours: Mapping[str, float]
+    alive: bool
+
+
+@dataclass(frozen=True)
+class View:
+    """The network as the planner believes it: inputs of a best response.
+
+    ``positions_m`` (n, 3) in mission vehicle order (unknown vehicles at their
+    mission start), ``cut_links`` pairs the model links but no vehicle reports
+    hearing, ``removed`` vehicles dead or never seen.
+    """
+
+    positions_m: np.ndarray
+    cut_links: tuple[tuple[int, int], ...]
+    removed: tuple[int, ...]
+    unknown: tuple[str, ...]
+
+
+def assemble(mission: Mission, observed: Mapping[str, Observed]) -> View:
+    """Build the :class:`View` from what is known of each vehicle.
+
+    A link (i, j) counts when either end reports hearing the other (a radio link
+    is one channel; a one-sided report is a lost beacon, not a cut), with the model
+    weight computed from the reported positions; links the model has but no one
+    hears are cut (weight 0), as are all links of dead or unknown vehicles, which
+    are removed from the network (the paper's node removal).
+    """
+    ids = mission.vehicle_ids
+    x = mission.positions_enu_m.copy()
+    removed, unknown = [], []
+    for i, v in enumerate(ids):
+        o = observed.get(v)
+        if o is None:
+            unknown.append(v)
+            removed.append(i)
+            continue
+        x[i] = o.position_enu_m
+        if not o.alive:
+            removed.append(i)
+    w = weight_matrix(x, mission.team_index, mission.links)
+    gone = set(removed)
+    cut = []
+    n = len(ids)
+    for i in range(n):
+        if i in gone:
+            continue
+        for j in range(i + 1, n):
+            if j in gone or w[i, j] <= 0.0:
+                continue
+            heard = ids[j] in observed[ids[i]].neighbours or ids[i] in observed[ids[j]].neighbours
+            if not heard:
+                cut.append((i, j))
+    return View(x, tuple(cut), tuple(removed), tuple(unknown))
+
+
+def believed_lambda2(mission: Mission, view: View) -> float:
+    """lambda_2 of a view (what the planners believe), over the vehicles not removed."""
+    from groundstation.model.planning import true_lambda2
+
+    return true_lambda2(view.positions_m, mission.team_index, mission.links, view.cut_links,
+                        view.removed)

@@ -1,0 +1,92 @@
+"""The planner's view (heard links, lost vehicles) and the picture codec."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from groundstation.drill_score import converged_from_series
+from groundstation.mission import load_mission
+from groundstation.model.links import weight_matrix
+from groundstation.transport import picture
+from groundstation.view import Observed, assemble, believed_lambda2
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def mission():
+    return load_mission(ROOT / "missions" / "paper_case_study.toml")
+
+
+def everyone_hears_everyone(mission):
+    ids = mission.vehicle_ids
+    x = mission.positions_enu_m
+    w = weight_matrix(x, mission.team_index, mission.links)
+    return {v: Observed(tuple(x[i]), {ids[j]: float(w[i, j]) for j in range(len(ids)) if w[i, j] > 0},
+                        True) for i, v in enumerate(ids)}
+
+
+def test_full_view_equals_the_model(mission):
+    view = assemble(mission, everyone_hears_everyone(mission))
+    assert view.cut_links == () and view.removed == () and view.unknown == ()
+    from groundstation.model.planning import true_lambda2
+
+    assert believed_lambda2(mission, view) == pytest.approx(
+        true_lambda2(mission.positions_enu_m, mission.team_index, mission.links))
+
+
+def test_unheard_link_is_cut_and_one_sided_report_is_enough(mission):
+    obs = everyone_hears_everyone(mission)
+    ids = mission.vehicle_ids
+    a, b = "uav1", "uav2"
+    assert b in obs[a].neighbours
+    obs[a] = Observed(obs[a].position_enu_m, {k: q for k, q in obs[a].neighbours.items() if k != b}, True)
+    assert assemble(mission, obs).cut_links == ()          # uav2 still reports uav1
+    obs[b] = Observed(obs[b].position_enu_m, {k: q for k, q in obs[b].neighbours.items() if k != a}, True)
+    assert assemble(mission, obs).cut_links == ((ids.index(a), ids.index(b)),)
+
+
+def test_dead_and_unknown_vehicles_are_removed(mission):
+    obs = everyone_hears_everyone(mission)
+    obs["ugv3"] = Observed(obs["ugv3"].position_enu_m, obs["ugv3"].neighbours, False)
+    del obs["uav6"]
+    view = assemble(mission, obs)
+    ids = mission.vehicle_ids
+    assert set(view.removed) == {ids.index("ugv3"), ids.index("uav6")}
+    assert view.unknown == ("uav6",)
+
+
+def test_picture_round_trip():
+    t = picture.PictureTrack("uav", "uav1", 3.5, (1.0, 2.0, 3.0), {"uav2": 0.5}, "offboard", True,
+                             True, 0.1)
+    assert picture.decode(picture.encode(t)) == t
+    p = picture.PlanRecord("ugv", 4, 7.9, 0.1, 0.2, None, "moved", "", 20.0, 15.0, 25.0,
+                           {"ugv1": (1.0, 1.0, 0.0)}, ("ugv2",), ())
+    assert picture.decode(picture.encode(p)) == p
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=300))
+def test_picture_decode_raises_only_picture_errors(data):
+    try:
+        picture.decode(data)
+    except picture.PictureError:
+        pass
+
+
+@pytest.mark.parametrize("payload", [
+    b'{"v": 2, "kind": "track"}', b'{"v": 1, "kind": "nope"}', b'[1, 2]',
+    b'{"v": 1, "kind": "plan", "team": "a"}', b'\xff\xfe', b'{"v": 1, "kind": "track", "team": 1}',
+])
+def test_malformed_picture_payloads_are_refused(payload):
+    with pytest.raises(picture.PictureError):
+        picture.decode(payload)
+
+
+def test_convergence_from_a_truth_series():
+    assert converged_from_series(0.1, [0.2, 0.4, 0.4, 0.4], 2, 1e-3) == 2
+    assert converged_from_series(0.1, [0.2, 0.4, 0.5, 0.6], 2, 1e-3) is None
+    assert converged_from_series(1.0, list(np.full(4, 1.0)), 2, 1e-3) == 0
