@@ -142,7 +142,7 @@ def _summary(console: Console, doc: dict) -> None:
     for a in doc["attack_analysis"]:
         r = a["resilience"]
         rec = r["updates_to_recover"]
+        back = f"back to 95% after {rec} updates" if rec is not None else "never back to 95%"
         console.print(f"  {a['kind']} on {a['target']} from update {a['start_update']}: "
-                      f"drop {r['drop_at_onset']:.4f}, worst {r['worst']:.4f}, "
-                      f"recovered to 95% after {rec if rec is not None else 'never'} updates, "
+                      f"drop {r['drop_at_onset']:.4f}, worst {r['worst']:.4f}, {back}, "
                       f"final {100 * r['recovered_fraction']:.1f}% of pre-attack")
