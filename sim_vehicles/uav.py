@@ -36,6 +36,7 @@ from sim_vehicles.bus import PhysicsBus
 from sim_vehicles.clock import MissionClock
 from sim_vehicles.gnss import GnssReceiver
 from sim_vehicles.kinematics import KinematicLimits
+from sim_vehicles.radio import drop
 from sim_vehicles.uav_protocol import UavEndpoint
 from sim_vehicles.vehicle import SimVehicle
 
@@ -63,6 +64,7 @@ class UavSimConfig:
     seed: int = 0
     trace: bool = False
     t0_wall: float | None = None  # Unix time of mission time 0; None: now
+    c2_loss: float = 0.0  # probability of losing each MAVLink frame, both ways
 
 
 def vehicle_addresses(spec: str, count: int) -> tuple[UdpAddress, ...]:
@@ -108,6 +110,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--t0-wall", type=float, default=None, metavar="T",
                    help="Unix time (seconds) of mission time 0, shared by every drill process "
                         "(NTP-synchronised hosts); not in the future; default: now")
+    p.add_argument("--c2-loss", type=float, default=0.0, metavar="P",
+                   help="probability of losing each MAVLink frame, both ways (default 0)")
     p.add_argument("--trace", action="store_true",
                    help="print every accepted message but setpoints and heartbeats to stderr")
     return p
@@ -130,12 +134,14 @@ def config_from_args(args: argparse.Namespace) -> UavSimConfig:
         raise UavSimError(f"--speedup must be in (0, 1000], got {args.speedup}")
     if args.t0_wall is not None and not -float("inf") < args.t0_wall < float("inf"):
         raise UavSimError(f"--t0-wall {args.t0_wall} is not a finite Unix time")
+    if not 0.0 <= args.c2_loss <= 1.0:
+        raise UavSimError(f"--c2-loss must be in [0, 1], got {args.c2_loss}")
     if len(team.positions_enu_m) > 255:
         raise UavSimError(f"team {team.name!r} has more than 255 vehicles (MAVLink system ids)")
     key = None if args.no_signing else load_signing_key(args.signing_key)
     return UavSimConfig(mission, team.name, vehicle_addresses(args.gcs, len(team.positions_enu_m)),
                         key, args.speedup, tuple(args.zenoh_connect), tuple(args.zenoh_listen),
-                        args.seed, args.trace, args.t0_wall)
+                        args.seed, args.trace, args.t0_wall, args.c2_loss)
 
 
 def build_vehicles(config: UavSimConfig) -> dict[str, SimVehicle]:
@@ -168,6 +174,7 @@ def run(config: UavSimConfig, *, stop: _Stop | None = None, max_wall_s: float | 
     session = bus = None
     sel = selectors.DefaultSelector()
     endpoints: list[tuple[UdpLink, UavEndpoint]] = []
+    c2 = _C2Loss(0.0, rng)
     try:
         unix_offset = time.time() - time.monotonic()
         for k, (vid, addr) in enumerate(zip(ids, config.gcs, strict=True), start=1):
@@ -186,7 +193,8 @@ def run(config: UavSimConfig, *, stop: _Stop | None = None, max_wall_s: float | 
         print(f"zenoh listening on {' '.join(listen_locators(session))}", flush=True)
         print(f"sim-vehicles uav: team {config.team}: {where}; signing "
               f"{'on' if config.signing_key else 'OFF'}; speedup {config.speedup}", flush=True)
-        _loop(stop, clock, rng, vehicles, bus, endpoints, sel, max_wall_s)
+        c2 = _C2Loss(config.c2_loss, np.random.default_rng([config.seed, 2]))
+        _loop(stop, clock, rng, vehicles, bus, endpoints, sel, c2, max_wall_s)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
@@ -197,11 +205,32 @@ def run(config: UavSimConfig, *, stop: _Stop | None = None, max_wall_s: float | 
             bus.close()
         if session is not None:
             session.close()
-    _report(endpoints)
+    _report(endpoints, c2)
     return 0
 
 
-def _loop(stop, clock, rng, vehicles, bus, endpoints, sel, max_wall_s) -> None:
+class _C2Loss:
+    """Loses each C2 frame with probability ``p`` (counted), like a lossy radio link."""
+
+    def __init__(self, p: float, rng: np.random.Generator) -> None:
+        self.p, self.rng = p, rng
+        self.lost_in = self.lost_out = 0
+
+    def keep_in(self) -> bool:
+        if self.p > 0 and drop(self.rng, self.p):
+            self.lost_in += 1
+            return False
+        return True
+
+    def keep_out(self, frames: list[bytes]) -> list[bytes]:
+        if self.p <= 0:
+            return frames
+        kept = [f for f in frames if not drop(self.rng, self.p)]
+        self.lost_out += len(frames) - len(kept)
+        return kept
+
+
+def _loop(stop, clock, rng, vehicles, bus, endpoints, sel, c2, max_wall_s) -> None:
     start = time.monotonic()
     t_prev = clock.now_s()
     next_tick = start
@@ -213,8 +242,9 @@ def _loop(stop, clock, rng, vehicles, bus, endpoints, sel, max_wall_s) -> None:
             link, ep = key.data
             t = clock.now_s()
             for datagram in link.receive():
-                for frame in ep.handle(datagram, time.monotonic(), t):
-                    link.send(frame)
+                if c2.keep_in():
+                    for frame in c2.keep_out(ep.handle(datagram, time.monotonic(), t)):
+                        link.send(frame)
         now = time.monotonic()
         if now < next_tick:
             continue
@@ -231,7 +261,7 @@ def _loop(stop, clock, rng, vehicles, bus, endpoints, sel, max_wall_s) -> None:
         for link, ep in endpoints:
             vid = ep.vehicle.vehicle_id
             frames = ep.telemetry(now, t, lambda vid=vid, t=t: bus.neighbours(vid, t))
-            for datagram in _batch(frames):
+            for datagram in _batch(c2.keep_out(frames)):
                 link.send(datagram)
 
 
@@ -253,7 +283,10 @@ def _batch(frames: Sequence[bytes], limit: int = 1400) -> list[bytes]:
     return out
 
 
-def _report(endpoints) -> None:
+def _report(endpoints, c2: _C2Loss) -> None:
+    if c2.p > 0:
+        print(f"sim-vehicles uav: c2 loss {c2.p}: lost {c2.lost_in} datagrams in, "
+              f"{c2.lost_out} frames out", flush=True)
     for link, ep in endpoints:
         c, e = ep.codec.counters, ep.counters
         print(f"sim-vehicles uav: {ep.vehicle.vehicle_id} accepted={c.accepted} "

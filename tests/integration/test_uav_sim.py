@@ -449,6 +449,28 @@ def test_fuzzed_frames_are_dropped_and_it_keeps_answering(uav_sim):
     assert sim.stop() == 0
 
 
+def test_c2_loss_drops_frames_both_ways(uav_sim):
+    sim = uav_sim("--c2-loss", "0.5", "--seed", "3")
+    conn = connect(sim.base)
+    try:
+        wait_for(conn, "HEARTBEAT", 5)
+        n, t0 = 0, time.monotonic()
+        while time.monotonic() - t0 < 2.0:
+            if conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.1):
+                n += 1
+        assert 3 <= n <= 17  # 10 Hz for 2 s, half of it lost
+        acks = 0
+        for _ in range(40):
+            conn.mav.command_long_send(1, 1, 31999, 0, 0, 0, 0, 0, 0, 0, 0)
+            if conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.3):
+                acks += 1
+        assert 1 <= acks <= 22  # each needs the command in and the ack out: about 1 in 4
+    finally:
+        conn.close()
+    assert sim.stop() == 0
+    assert "c2 loss 0.5: lost" in sim.stdout()
+
+
 def test_sigterm_exits_zero_and_reports(uav_sim):
     sim = uav_sim()
     time.sleep(0.3)
@@ -474,6 +496,7 @@ def test_bad_arguments_exit_2(tmp_path, capsys):
         ([str(mission), "--no-signing", "--gcs", "udpout://127.0.0.1:1,udpout://127.0.0.1:2"],
          "2 addresses for 3 vehicles"),
         ([str(mission), "--no-signing", "--speedup", "0"], "--speedup"),
+        ([str(mission), "--no-signing", "--c2-loss", "1.5"], "--c2-loss"),
     ]
     for argv, message in cases:
         assert uav.main(argv) == 2, argv
