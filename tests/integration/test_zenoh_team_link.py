@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import threading
 import time
@@ -87,12 +88,18 @@ def test_setpoints_and_engage_drive_a_ugv_then_sim_death_is_a_problem(start_sim,
 
         # a malformed state from another session: dropped, counted, never raised
         other = zenoh_client(sim.locators)
-        other.put("swarm/ugv/ugv4/state", b"{not json")
-        other.put("swarm/ugv/ugv9/state", b"{}")
-        wait_until(lambda: len(link.problems()) == 2, 5, "two problems")
+
+        def two_problems():  # repeated: the new session's first puts may precede its routes
+            other.put("swarm/ugv/ugv4/state", b"{not json")
+            other.put("swarm/ugv/ugv9/state", b"{}")
+            return len(link.problems()) == 2
+
+        wait_until(two_problems, 5, "two problems")
         text = "\n".join(link.problems())
-        assert "ugv4: dropped 1 malformed state payload(s); last: state: malformed JSON" in text
-        assert "swarm/ugv/ugv9/state: ignored 1 state(s)" in text
+        assert re.search(r"ugv4: dropped \d+ malformed state payload\(s\); last: state: "
+                         "malformed JSON", text), text
+        assert re.search(r"swarm/ugv/ugv9/state: ignored \d+ state\(s\)", text), text
+        assert link.tracks()["ugv4"].mode == "hold"  # the good track is kept
 
         os.killpg(sim.proc.pid, signal.SIGKILL)  # the simulator dies without a word
         t_kill = time.monotonic()
