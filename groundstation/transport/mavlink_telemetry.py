@@ -1,0 +1,110 @@
+"""Pure fold of a UAV team's MAVLink telemetry into one state per vehicle (for the planner's link)."""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+
+from groundstation.transport import mavlink_codec as mc
+from groundstation.transport.mavlink_codec import C
+
+Vec3 = tuple[float, float, float]
+
+#: Track.mode vocabulary of the planner's TeamLink, by PX4 mode name.
+_MODES = {"OFFBOARD": "offboard", "TAKEOFF": "takeoff", "LAND": "land", "HOLD": "hold",
+          "POSCTL": "hold", "ALTCTL": "hold", "READY": "hold"}
+
+
+@dataclass(frozen=True)
+class UavTelemetry:
+    """What one UAV last reported, in mission terms.
+
+    ``position_enu_m``/``velocity_enu_m_s`` from LOCAL_POSITION_NED (the vehicle's
+    navigation estimate, ENU about the mission origin; None before the first),
+    ``mode`` one of hold/offboard/takeoff/land/landed/other (HEARTBEAT custom mode;
+    ``landed`` when EXTENDED_SYS_STATE says on the ground and it is disarmed),
+    ``neighbours`` the latest complete neighbour table, ``signed`` whether the latest
+    frame carried a verified signature, ``time_boot_s`` the vehicle's boot clock.
+    """
+
+    vehicle_id: str
+    system_id: int
+    position_enu_m: Vec3 | None = None
+    velocity_enu_m_s: Vec3 = (0.0, 0.0, 0.0)
+    mode: str = "other"
+    armed: bool = False
+    landed_state: int = C.MAV_LANDED_STATE_UNDEFINED
+    neighbours: Mapping[str, float] = field(default_factory=dict)
+    fix_type: int = 0
+    satellites: int = 0
+    signed: bool = False
+    time_boot_s: float = 0.0
+    heartbeats: int = 0
+
+
+class TelemetryAssembler:
+    """Folds :class:`~groundstation.transport.mavlink_codec.Received` frames of a team.
+
+    System id k is ``vehicle_ids[k - 1]`` (the simulator's scheme, like PX4 SITL's
+    MAV_SYS_ID = instance + 1) unless ``system_ids`` maps them explicitly. Frames of
+    other systems or components are counted in ``strangers`` and ignored.
+    """
+
+    def __init__(self, vehicle_ids: Sequence[str], mission_vehicle_ids: Sequence[str],
+                 system_ids: Mapping[int, str] | None = None) -> None:
+        self.vehicle_ids = tuple(vehicle_ids)
+        self._by_sysid = dict(system_ids) if system_ids is not None else {
+            k: v for k, v in enumerate(self.vehicle_ids, start=1)}
+        self._state = {v: UavTelemetry(v, s) for s, v in self._by_sysid.items()}
+        self._neighbours = mc.NeighbourAssembler(tuple(mission_vehicle_ids))
+        self.strangers: Counter[tuple[int, int]] = Counter()
+        self.acks: dict[str, list[tuple[int, int]]] = {v: [] for v in self.vehicle_ids}
+        self.texts: dict[str, list[str]] = {v: [] for v in self.vehicle_ids}
+
+    def system_id(self, vehicle_id: str) -> int:
+        for s, v in self._by_sysid.items():
+            if v == vehicle_id:
+                return s
+        raise KeyError(vehicle_id)
+
+    def state(self, vehicle_id: str) -> UavTelemetry:
+        return self._state[vehicle_id]
+
+    def feed(self, r: mc.Received) -> str | None:
+        """Apply one frame; returns the id of the vehicle it updated (None if ignored)."""
+        vid = self._by_sysid.get(r.system_id)
+        if vid is None or r.component_id != 1:
+            self.strangers[(r.system_id, r.component_id)] += 1
+            return None
+        s, m, name = self._state[vid], r.message, r.name
+        if name == "HEARTBEAT":
+            armed = bool(m.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED)
+            mode = _MODES.get(mc.px4_mode_of_heartbeat(m.custom_mode) or "", "other")
+            s = replace(s, armed=armed, mode=self._landed(mode, armed, s.landed_state),
+                        heartbeats=s.heartbeats + 1)
+        elif name == "LOCAL_POSITION_NED":
+            s = replace(s, position_enu_m=mc.enu_from_local_position_ned(m),
+                        velocity_enu_m_s=mc.ned_to_enu((m.vx, m.vy, m.vz)),
+                        time_boot_s=m.time_boot_ms / 1000.0)
+        elif name == "EXTENDED_SYS_STATE":
+            s = replace(s, landed_state=m.landed_state,
+                        mode=self._landed(s.mode, s.armed, m.landed_state))
+        elif name == "GPS_RAW_INT":
+            s = replace(s, fix_type=m.fix_type, satellites=m.satellites_visible)
+        elif name == "NAMED_VALUE_FLOAT":
+            table = self._neighbours.feed(r.system_id, m)
+            if table is not None:
+                s = replace(s, neighbours=table)
+        elif name == "COMMAND_ACK":
+            self.acks[vid] = (self.acks[vid] + [(m.command, m.result)])[-20:]
+        elif name == "STATUSTEXT":
+            self.texts[vid] = (self.texts[vid] + [mc._text(m.text)])[-20:]
+        self._state[vid] = replace(s, signed=r.signed)
+        return vid
+
+    @staticmethod
+    def _landed(mode: str, armed: bool, landed_state: int) -> str:
+        if not armed and landed_state == C.MAV_LANDED_STATE_ON_GROUND:
+            return "landed"
+        return "hold" if mode == "landed" else mode
