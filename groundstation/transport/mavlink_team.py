@@ -1,0 +1,198 @@
+"""TeamLink over MAVLink 2 with pymavlink (through our codec): one UDP socket per UAV, signed."""
+
+from __future__ import annotations
+
+import selectors
+import threading
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from groundstation.mission import Mission
+from groundstation.transport import mavlink_codec as mc
+from groundstation.transport.mavlink_codec import C
+from groundstation.transport.mavlink_link import UdpLink, parse_address
+from groundstation.transport.team_link import Track, Vec3
+
+GCS_SYSTEM_ID = 255
+GCS_COMPONENT_ID = C.MAV_COMP_ID_MISSIONPLANNER
+ACK_TIMEOUT_S = 2.0
+MODES = {"OFFBOARD": "offboard", "HOLD": "hold", "LAND": "land", "TAKEOFF": "takeoff",
+         "READY": "landed"}
+
+
+def read_key(path: Path) -> bytes:
+    """The team's 32-byte signing key from a file of 64 hex characters."""
+    return mc.load_signing_key(path)
+
+
+class _Vehicle:
+    """Per-UAV state: socket, codec (own signing stream), latest telemetry."""
+
+    def __init__(self, vehicle_id: str, system_id: int, address: str, key: bytes | None,
+                 vehicle_ids: Sequence[str]) -> None:
+        self.vehicle_id, self.system_id = vehicle_id, system_id
+        self.link = UdpLink(address)
+        self.codec = mc.MavlinkCodec(GCS_SYSTEM_ID, GCS_COMPONENT_ID, key=key, link_id=system_id,
+                                     timestamp=mc.signing_timestamp(time.time()))
+        self.neighbours = mc.NeighbourAssembler(vehicle_ids)
+        self.position: Vec3 | None = None
+        self.velocity: Vec3 = (0.0, 0.0, 0.0)
+        self.table: dict[str, float] = {}
+        self.mode = "unknown"
+        self.armed = False
+        self.received_s: float | None = None
+        self.engage_sent_s: float | None = None
+        self.acked_s: float | None = None
+        self.denied: dict[int, int] = {}
+
+
+class MavlinkTeamLink:
+    """The UAV team's C2 over MAVLink 2 UDP, as a ground station does it.
+
+    UAV k (system id k) sends its telemetry to ``gcs`` port + k - 1 (``udpin://HOST:BASE``,
+    the planner listens; the simulator's ``--gcs udpout://HOST:BASE``). With a key, every
+    frame we send is signed and frames that do not verify are refused and reported.
+    Every raw datagram, both ways, goes to ``<tlog_dir>/<vehicle>.tlog`` as MAVProxy writes it.
+    """
+
+    def __init__(self, mission: Mission, team: str, gcs: str = "udpin://127.0.0.1:14540",
+                 key: bytes | None = None, tlog_dir: Path | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.team = team
+        t = mission.team(team)
+        self.vehicles = t.vehicle_ids
+        base = parse_address(gcs)
+        if base.mode != "udpin":
+            raise ValueError(f"--mavlink-gcs must be udpin://HOST:PORT (the planner listens), got {gcs}")
+        self.key = key
+        self.origin = mission.origin
+        self.clock = clock
+        self._v = {v: _Vehicle(v, k + 1, str(base.with_port(base.port + k)), key, mission.vehicle_ids)
+                   for k, v in enumerate(self.vehicles)}
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._tlogs: dict[str, Any] = {}
+        if tlog_dir is not None:
+            from groundstation.recording import TlogWriter
+
+            tlog_dir.mkdir(parents=True, exist_ok=True)
+            self._tlogs = {v: TlogWriter(tlog_dir / f"{v}.tlog") for v in self.vehicles}
+        self._boot = time.monotonic()
+
+    # -- lifecycle ------------------------------------------------------------------
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="mavlink-rx", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        for v in self._v.values():
+            v.link.close()
+        for w in self._tlogs.values():
+            w.close()
+        self._tlogs = {}
+
+    # -- receiving --------------------------------------------------------------------
+    def _run(self) -> None:
+        sel = selectors.DefaultSelector()
+        for v in self._v.values():
+            sel.register(v.link, selectors.EVENT_READ, v)
+        last_hb = 0.0
+        try:
+            while not self._stop.is_set():
+                for key, _ in sel.select(timeout=0.1):
+                    v = key.data
+                    for datagram in v.link.receive():
+                        self._log(v, datagram)
+                        for r in v.codec.parse(datagram):
+                            self._on_message(v, r)
+                if time.monotonic() - last_hb >= 1.0:  # a GCS heartbeat, as MAVSDK and QGC send
+                    last_hb = time.monotonic()
+                    for v in self._v.values():
+                        self._send(v, mc.gcs_heartbeat())
+        finally:
+            sel.close()
+
+    def _on_message(self, v: _Vehicle, r: mc.Received) -> None:
+        m, name = r.message, r.name
+        if r.system_id != v.system_id:
+            return
+        with self._lock:
+            v.received_s = self.clock()
+            if name == "LOCAL_POSITION_NED":
+                v.position = mc.enu_from_local_position_ned(m)
+                v.velocity = mc.ned_to_enu((m.vx, m.vy, m.vz))
+            elif name == "HEARTBEAT":
+                v.armed = bool(m.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED)
+                px4 = mc.px4_mode_of_heartbeat(m.custom_mode) or "unknown"
+                v.mode = MODES.get(px4, px4.lower())
+            elif name == "NAMED_VALUE_FLOAT":
+                table = v.neighbours.feed(r.system_id, m)
+                if table is not None:
+                    v.table = table
+            elif name == "COMMAND_ACK":
+                v.acked_s = self.clock()
+                if m.result != C.MAV_RESULT_ACCEPTED:
+                    v.denied[int(m.command)] = int(m.result)
+                else:
+                    v.denied.pop(int(m.command), None)
+
+    def tracks(self) -> dict[str, Track]:
+        with self._lock:
+            return {v.vehicle_id: Track(v.vehicle_id, v.position, v.velocity, dict(v.table), v.mode,
+                                        v.armed, v.received_s)
+                    for v in self._v.values() if v.position is not None}
+
+    # -- sending ----------------------------------------------------------------------
+    def _log(self, v: _Vehicle, datagram: bytes) -> None:
+        w = self._tlogs.get(v.vehicle_id)
+        if w is not None:
+            w.write(datagram)
+
+    def _send(self, v: _Vehicle, msg: Any) -> None:
+        frame = v.codec.encode(msg, time.time())
+        if v.link.send(frame):
+            self._log(v, frame)
+
+    def send_setpoint(self, vehicle_id: str, position_enu_m: Vec3) -> None:
+        v = self._v[vehicle_id]
+        ms = int((time.monotonic() - self._boot) * 1000)
+        self._send(v, mc.setpoint_local_ned(v.system_id, position_enu_m, time_boot_ms=ms))
+
+    def engage(self, vehicle_id: str) -> None:
+        v = self._v[vehicle_id]
+        with self._lock:
+            if v.engage_sent_s is None:
+                v.engage_sent_s = self.clock()
+        if not v.armed:
+            self._send(v, mc.command_long(v.system_id, C.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
+        if v.mode != "offboard":
+            main, sub = mc.PX4_MODES["OFFBOARD"]
+            self._send(v, mc.command_long(v.system_id, C.MAV_CMD_DO_SET_MODE,
+                                          float(C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main),
+                                          float(sub)))
+
+    def problems(self) -> list[str]:
+        out = []
+        now = self.clock()
+        with self._lock:
+            for v in self._v.values():
+                c = v.codec.counters
+                if c.rejected_bad_signature and not c.accepted:
+                    out.append(f"{v.vehicle_id}: telemetry signature does not verify: wrong signing "
+                               "key? (every frame refused; the vehicle will refuse our commands too)")
+                if c.rejected_unsigned and self.key is not None and not c.accepted:
+                    out.append(f"{v.vehicle_id}: vehicle sends unsigned frames but this planner "
+                               "requires signing: is the simulator running with --no-signing?")
+                if (v.engage_sent_s is not None and v.acked_s is None
+                        and now - v.engage_sent_s > ACK_TIMEOUT_S and v.received_s is not None):
+                    out.append(f"{v.vehicle_id}: no COMMAND_ACK to arm/offboard: commands are "
+                               "being refused (signing required by the vehicle?)")
+                for cmd, res in v.denied.items():
+                    out.append(f"{v.vehicle_id}: command {cmd} refused with MAV_RESULT {res}")
+        return out
