@@ -106,10 +106,10 @@ def parser() -> argparse.ArgumentParser:
                    help="Zenoh endpoints to connect to, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--zenoh-listen", nargs="+", default=[], metavar="E",
                    help="Zenoh endpoints to listen on (default tcp/127.0.0.1:0)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the GNSS noise (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the GNSS noise and the C2 loss (default 0)")
     p.add_argument("--t0-wall", type=float, default=None, metavar="T",
                    help="Unix time (seconds) of mission time 0, shared by every drill process "
-                        "(NTP-synchronised hosts); not in the future; default: now")
+                        "(NTP-synchronised hosts); may be in the future; default: now")
     p.add_argument("--c2-loss", type=float, default=0.0, metavar="P",
                    help="probability of losing each MAVLink frame, both ways (default 0)")
     p.add_argument("--trace", action="store_true",
