@@ -332,6 +332,33 @@ def decode(kind: str | type, data: bytes | bytearray | memoryview) -> Any:
         raise PayloadError(f"{cls.KIND}: invalid payload: {str(exc)[:80]}") from None
 
 
+_NUMBER = {"type": "number"}
+_SCHEMA_OF = {
+    _STR: {"type": "string"}, _NUM: _NUMBER, _OPTNUM: {"type": ["number", "null"]},
+    _INT: {"type": "integer"}, _BOOL: {"type": "boolean"},
+    _VEC3: {"type": "array", "items": _NUMBER, "minItems": 3, "maxItems": 3,
+            "description": "[x, y, z] ENU metres (or m/s) about the mission origin"},
+    _NEIGH: {"type": "object", "additionalProperties": {"type": "number", "minimum": 0,
+                                                          "maximum": 1},
+             "description": "heard radios {vehicle_id: link quality}"},
+    _STRS: {"type": "array", "items": {"type": "string"}},
+    _PAIRS: {"type": "array", "items": {"type": "array", "items": {"type": "string"},
+                                        "minItems": 2, "maxItems": 2}},
+    _CMD: {"type": "string", "enum": list(COMMANDS)},
+}
+
+
+def json_schema(kind: str | type) -> dict[str, Any]:
+    """JSON Schema (draft 2020-12) of payload ``kind`` (a ``KIND`` string or a payload
+    class), e.g. for recording it in MCAP files; raises PayloadError for an unknown kind."""
+    cls = _kind_class(kind)
+    props: dict[str, Any] = {"v": {"const": VERSION}, "kind": {"const": cls.KIND}}
+    props.update({name: dict(_SCHEMA_OF[spec]) for name, spec in _SPEC[cls].items()})
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": cls.__name__,
+            "description": (cls.__doc__ or "").split("\n")[0].strip(), "type": "object",
+            "properties": props, "required": list(props), "additionalProperties": False}
+
+
 __all__ = ["VERSION", "MAX_PAYLOAD_BYTES", "COMMANDS", "PayloadError", "VehicleState",
            "Setpoint", "Command", "Truth", "Beacon", "Jam", "GnssSpoof", "PAYLOADS", "encode",
-           "decode"]
+           "decode", "json_schema"]

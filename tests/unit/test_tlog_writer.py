@@ -1,0 +1,89 @@
+"""TlogWriter writes what pymavlink (and so MAVProxy, MAVExplorer, mavlogdump) reads as a .tlog."""
+
+from __future__ import annotations
+
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink2
+
+from groundstation.recording import RecordingError, TlogWriter
+
+T0 = 1_797_000_000.25  # a Unix time in 2026
+
+
+def packets() -> list[bytes]:
+    mav = mavlink2.MAVLink(None, srcSystem=3, srcComponent=1)
+    hb = mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_QUADROTOR,
+                                            mavlink2.MAV_AUTOPILOT_PX4, 0, 0, 3, 3)
+    gp = mavlink2.MAVLink_global_position_int_message(1234, 473977420, 85455940, 491000,
+                                                      3000, 10, -20, 0, 9000)
+    signer = mavlink2.MAVLink(None, srcSystem=3, srcComponent=1)
+    signer.signing.secret_key = bytes(range(32))
+    signer.signing.sign_outgoing = True
+    signer.signing.link_id = 2
+    signer.signing.timestamp = 1
+    att = mavlink2.MAVLink_attitude_message(1234, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
+    return [hb.pack(mav), gp.pack(mav), att.pack(signer)]
+
+
+def test_records_read_back_with_pymavlink_types_and_timestamps(tmp_path: Path):
+    path = tmp_path / "uav.tlog"
+    raw = packets()
+    assert raw[0][0] == 0xFD  # MAVLink 2
+    with TlogWriter(path) as log:
+        log.write(raw[0], T0)
+        log.write(raw[1], T0 + 0.5)
+        log.write(raw[2], T0 + 1.0, link=2)
+    assert log.records == 3
+    data = path.read_bytes()
+    assert data[:8] == struct.pack(">Q", int(T0 * 1e6)) and data[8:8 + len(raw[0])] == raw[0]
+    assert len(data) == 3 * 8 + sum(map(len, raw))
+
+    conn = mavutil.mavlink_connection(str(path), dialect="common")
+    got = []
+    while (m := conn.recv_match()) is not None:
+        got.append(m)
+    conn.close()
+    assert [m.get_type() for m in got] == ["HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE"]
+    assert [m._timestamp for m in got] == pytest.approx([T0, T0 + 0.5, T0 + 1.0], abs=4e-6)
+    assert got[0].get_srcSystem() == 3 and got[0].autopilot == mavlink2.MAV_AUTOPILOT_PX4
+    assert got[1].lat == 473977420 and got[1].relative_alt == 3000
+    assert got[2]._link == 2 and got[2].roll == pytest.approx(0.1)
+    assert raw[2][2] & mavlink2.MAVLINK_IFLAG_SIGNED  # signed packets are logged whole
+    assert [bytes(m.get_msgbuf()) for m in got] == raw
+
+
+def test_default_time_is_the_injected_unix_clock_and_errors(tmp_path: Path):
+    path = tmp_path / "now.tlog"
+    log = TlogWriter(path, clock=lambda: T0)
+    log.write(packets()[0])
+    for bad in (lambda: log.write(b""), lambda: log.write(b"\xfd", -1.0),
+                lambda: log.write(b"\xfd", T0, link=4)):
+        with pytest.raises(ValueError):
+            bad()
+    log.close()
+    log.close()
+    with pytest.raises(RecordingError):
+        log.write(packets()[0])
+    assert path.read_bytes()[:8] == struct.pack(">Q", int(T0 * 1e6))
+    with pytest.raises(RecordingError, match="cannot create"):
+        TlogWriter(tmp_path / "no" / "such" / "dir.tlog")
+
+
+def test_mavlogdump_reads_it(tmp_path: Path):
+    tool = Path(sys.executable).with_name("mavlogdump.py")
+    if not tool.exists():
+        pytest.skip("mavlogdump.py is not installed with pymavlink here")
+    path = tmp_path / "dump.tlog"
+    with TlogWriter(path) as log:
+        for k, p in enumerate(packets()):
+            log.write(p, T0 + k)
+    out = subprocess.run([sys.executable, str(tool), "--dialect", "common", str(path)],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "HEARTBEAT" in out.stdout and "GLOBAL_POSITION_INT" in out.stdout
