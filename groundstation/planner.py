@@ -188,9 +188,16 @@ class PlannerProcess:
         delay = self.clock.wall_at(mission_t_s) - time.time()
         return self.stop.wait(delay) if delay > 0 else self.stop.is_set()
 
+    def warm_up(self) -> None:
+        """Compile the SDP of the full network before the first slot (cvxpy's first solve of
+        a problem costs ~0.1 s more, a whole slot at high speedups)."""
+        movers = [i for i, v in enumerate(self.mission.vehicle_ids) if v in self.own]
+        self.planner.best_response(self.mission.positions_enu_m, movers)
+
     def run(self, updates: int) -> int:
         streamer = threading.Thread(target=self._streamer, name="streamer", daemon=True)
         streamer.start()
+        self.warm_up()
         slot = self.mission.game.slot_s
         try:
             first = max(1, int(np.floor(self.clock.now_s() / slot)) + 1)
@@ -236,8 +243,8 @@ def make_link(mission: Mission, cfg: PlanConfig, session) -> TeamLink:
     from groundstation.transport.mavlink_team import MavlinkTeamLink, read_key
 
     key = read_key(cfg.signing_key) if cfg.signing_key else None
-    return MavlinkTeamLink(mission, team.name, cfg.mavlink_gcs, key,
-                           tlog_dir=cfg.out_dir)
+    return MavlinkTeamLink(mission, team.name, cfg.mavlink_gcs, key, tlog_dir=cfg.out_dir,
+                           speedup=cfg.speedup)
 
 
 def run(cfg: PlanConfig) -> int:

@@ -18,6 +18,12 @@ from groundstation.transport.team_link import Track, Vec3
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = C.MAV_COMP_ID_MISSIONPLANNER
 ACK_TIMEOUT_S = 2.0
+#: Mission-time rates (Hz) the planner asks for, scaled by the speedup and capped at the
+#: simulator's 100 Hz: at speedup 10 the default 10 Hz wall position stream would be
+#: one sample per mission second, and the 2 Hz neighbour table one per five.
+MISSION_RATES_HZ = {C.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0, C.MAVLINK_MSG_ID_HEARTBEAT: 2.0,
+                    C.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 2.0}
+MAX_RATE_HZ = 50.0
 MODES = {"OFFBOARD": "offboard", "HOLD": "hold", "LAND": "land", "TAKEOFF": "takeoff",
          "READY": "landed"}
 
@@ -46,6 +52,8 @@ class _Vehicle:
         self.engage_sent_s: float | None = None
         self.acked_s: float | None = None
         self.denied: dict[int, int] = {}
+        self.rate_requests = 0
+        self.rate_sent_s = 0.0
 
 
 class MavlinkTeamLink:
@@ -59,7 +67,7 @@ class MavlinkTeamLink:
 
     def __init__(self, mission: Mission, team: str, gcs: str = "udpin://127.0.0.1:14540",
                  key: bytes | None = None, tlog_dir: Path | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, speedup: float = 1.0) -> None:
         self.team = team
         t = mission.team(team)
         self.vehicles = t.vehicle_ids
@@ -69,6 +77,7 @@ class MavlinkTeamLink:
         self.key = key
         self.origin = mission.origin
         self.clock = clock
+        self.speedup = speedup
         self._v = {v: _Vehicle(v, k + 1, str(base.with_port(base.port + k)), key, mission.vehicle_ids)
                    for k, v in enumerate(self.vehicles)}
         self._lock = threading.Lock()
@@ -115,6 +124,7 @@ class MavlinkTeamLink:
                     last_hb = time.monotonic()
                     for v in self._v.values():
                         self._send(v, mc.gcs_heartbeat())
+                        self._request_rates(v)
         finally:
             sel.close()
 
@@ -141,6 +151,17 @@ class MavlinkTeamLink:
                     v.denied[int(m.command)] = int(m.result)
                 else:
                     v.denied.pop(int(m.command), None)
+
+    def _request_rates(self, v: _Vehicle) -> None:
+        """Ask for mission-time stream rates (SET_MESSAGE_INTERVAL), thrice after first contact."""
+        if v.received_s is None or v.rate_requests >= 3 or time.monotonic() - v.rate_sent_s < 2.0:
+            return
+        v.rate_requests += 1
+        v.rate_sent_s = time.monotonic()
+        for mid, hz in MISSION_RATES_HZ.items():
+            wall_hz = min(hz * self.speedup, MAX_RATE_HZ)
+            self._send(v, mc.command_long(v.system_id, C.MAV_CMD_SET_MESSAGE_INTERVAL, float(mid),
+                                          1e6 / wall_hz))
 
     def tracks(self) -> dict[str, Track]:
         with self._lock:
