@@ -26,6 +26,26 @@ class RecordingError(OSError):
     """A recording file cannot be written; the message names the file."""
 
 
+def split_frames(data: bytes) -> tuple[list[bytes], int]:
+    """Split a datagram into its MAVLink packets (v1 ``0xFE``, v2 ``0xFD``, signature
+    included) by their headers; returns the packets and the number of bytes that were
+    no (complete) packet. Checksums are the reader's business, not checked here (pure)."""
+    frames: list[bytes] = []
+    junk = i = 0
+    n = len(data)
+    while i < n:
+        magic = data[i]
+        if magic in (0xFD, 0xFE) and i + 2 < n:
+            size = data[i + 1] + (12 + (13 if data[i + 2] & 0x01 else 0) if magic == 0xFD else 8)
+            if i + size <= n:
+                frames.append(bytes(data[i:i + size]))
+                i += size
+                continue
+        junk += 1
+        i += 1
+    return frames, junk
+
+
 class TlogWriter:
     """Write a MAVLink telemetry log (.tlog) in MAVProxy's format.
 
@@ -34,7 +54,10 @@ class TlogWriter:
     pymavlink's ``mavlogfile`` (``mavutil.mavlink_connection("x.tlog")``) reads it
     back, setting ``msg._timestamp`` (seconds) and ``msg._link`` from the two low
     bits of the timestamp, where MAVProxy keeps its link number; so MAVProxy,
-    MAVExplorer and ``mavlogdump.py`` open it. Thread-safe; a context manager.
+    MAVExplorer and ``mavlogdump.py`` open it. The reader expects exactly one packet
+    per record, so :meth:`write` splits a datagram of several packets (as simulators
+    batch them) into one record each, and drops bytes that are no packet, counting them
+    in ``junk_bytes``. Thread-safe; a context manager.
 
     Parameters
     ----------
@@ -50,13 +73,15 @@ class TlogWriter:
         self._clock = clock
         self._lock = threading.Lock()
         self.records = 0
+        self.junk_bytes = 0
         try:
             self._file: BinaryIO | None = open(self.path, "wb")
         except OSError as exc:
             raise RecordingError(f"{self.path}: cannot create the tlog: {exc.strerror}") from None
 
     def write(self, raw: bytes, t_unix_s: float | None = None, *, link: int | None = None) -> None:
-        """Append one MAVLink packet received (or sent) at Unix time ``t_unix_s`` (None: now).
+        """Append the MAVLink packet(s) of ``raw`` (a packet or a datagram of several),
+        received or sent at Unix time ``t_unix_s`` (None: now), one record each.
 
         ``link`` (0-3) replaces the timestamp's two low bits, as MAVProxy marks its links;
         None keeps the full microsecond timestamp. ValueError for an empty packet, a
@@ -72,12 +97,15 @@ class TlogWriter:
             if not 0 <= link <= 3:
                 raise ValueError(f"tlog: link {link} is not in 0..3")
             usec = (usec & ~3) | link
-        record = struct.pack(">Q", usec) + bytes(raw)
+        stamp = struct.pack(">Q", usec)
+        frames, junk = split_frames(raw)
         with self._lock:
             if self._file is None:
                 raise RecordingError(f"{self.path}: tlog already closed")
-            self._file.write(record)
-            self.records += 1
+            if frames:
+                self._file.write(b"".join(stamp + f for f in frames))
+            self.records += len(frames)
+            self.junk_bytes += junk
 
     def flush(self) -> None:
         """Push buffered records to the OS."""

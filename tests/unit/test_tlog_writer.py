@@ -11,7 +11,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from groundstation.recording import RecordingError, TlogWriter
+from groundstation.recording import RecordingError, TlogWriter, split_frames
 
 T0 = 1_797_000_000.25  # a Unix time in 2026
 
@@ -87,3 +87,33 @@ def test_mavlogdump_reads_it(tmp_path: Path):
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert "HEARTBEAT" in out.stdout and "GLOBAL_POSITION_INT" in out.stdout
+
+
+def test_a_batched_datagram_becomes_one_record_per_packet(tmp_path: Path):
+    raw = packets()
+    v1 = mavlink1_heartbeat()
+    datagram = raw[2] + raw[1] + v1 + raw[0]
+    assert split_frames(datagram) == ([raw[2], raw[1], v1, raw[0]], 0)
+    assert split_frames(b"\x01\x02" + raw[0] + raw[1][:-3]) == ([raw[0]], 2 + len(raw[1]) - 3)
+    path = tmp_path / "batched.tlog"
+    with TlogWriter(path) as log:
+        log.write(datagram, T0)
+        log.write(b"junk" + raw[1], T0 + 1)
+    assert (log.records, log.junk_bytes) == (5, 4)
+    conn = mavutil.mavlink_connection(str(path), dialect="common")
+    got = []
+    while (m := conn.recv_match()) is not None:
+        got.append((m.get_type(), m._timestamp))
+    conn.close()
+    assert [t for t, _ in got] == ["ATTITUDE", "GLOBAL_POSITION_INT", "HEARTBEAT", "HEARTBEAT",
+                                   "GLOBAL_POSITION_INT"]
+    assert [ts for _, ts in got] == pytest.approx([T0] * 4 + [T0 + 1], abs=4e-6)
+
+
+def mavlink1_heartbeat() -> bytes:
+    from pymavlink.dialects.v10 import common as mavlink1
+
+    mav = mavlink1.MAVLink(None, srcSystem=4, srcComponent=1)
+    raw = mavlink1.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav)
+    assert raw[0] == 0xFE
+    return raw
