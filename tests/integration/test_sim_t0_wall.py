@@ -59,13 +59,16 @@ def test_ugv_and_uav_sims_share_one_mission_clock(start_sim, zenoh_client):
         truth, t_uav = _first(session, "sim/truth/uav3", Truth, clock)
         assert truth.t_s == pytest.approx(t_uav, abs=0.5)
 
+        # queued datagrams may be old (never ahead of the clock); a fresh one must agree
         deadline = time.monotonic() + 5
         while True:
             m = gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=0.2)
             if m is not None and m.get_srcSystem() == 1:
-                break
-            assert time.monotonic() < deadline, "no GLOBAL_POSITION_INT from uav1"
-        assert m.time_boot_ms / 1000 == pytest.approx(clock.now_s(), abs=0.5)
+                lag_s = clock.now_s() - m.time_boot_ms / 1000
+                assert lag_s > -0.1, "the UAV's clock runs ahead of the shared clock"
+                if lag_s < 0.5:
+                    break
+            assert time.monotonic() < deadline, "no fresh GLOBAL_POSITION_INT from uav1"
     finally:
         gcs.close()
 
