@@ -5,7 +5,7 @@ from __future__ import annotations
 import selectors
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +13,7 @@ from groundstation.mission import Mission
 from groundstation.transport import mavlink_codec as mc
 from groundstation.transport.mavlink_codec import C
 from groundstation.transport.mavlink_link import UdpLink, parse_address
+from groundstation.transport.mavlink_telemetry import TelemetryAssembler
 from groundstation.transport.team_link import Track, Vec3
 
 GCS_SYSTEM_ID = 255
@@ -24,8 +25,6 @@ ACK_TIMEOUT_S = 2.0
 MISSION_RATES_HZ = {C.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0, C.MAVLINK_MSG_ID_HEARTBEAT: 2.0,
                     C.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 2.0}
 MAX_RATE_HZ = 50.0
-MODES = {"OFFBOARD": "offboard", "HOLD": "hold", "LAND": "land", "TAKEOFF": "takeoff",
-         "READY": "landed"}
 
 
 def read_key(path: Path) -> bytes:
@@ -34,24 +33,17 @@ def read_key(path: Path) -> bytes:
 
 
 class _Vehicle:
-    """Per-UAV state: socket, codec (own signing stream), latest telemetry."""
+    """Per-UAV I/O state: socket, codec (own signing stream), receive and command times.
+    What the vehicle reported lives in the team's :class:`TelemetryAssembler`."""
 
-    def __init__(self, vehicle_id: str, system_id: int, address: str, key: bytes | None,
-                 vehicle_ids: Sequence[str]) -> None:
+    def __init__(self, vehicle_id: str, system_id: int, address: str, key: bytes | None) -> None:
         self.vehicle_id, self.system_id = vehicle_id, system_id
         self.link = UdpLink(address)
         self.codec = mc.MavlinkCodec(GCS_SYSTEM_ID, GCS_COMPONENT_ID, key=key, link_id=system_id,
                                      timestamp=mc.signing_timestamp(time.time()))
-        self.neighbours = mc.NeighbourAssembler(vehicle_ids)
-        self.position: Vec3 | None = None
-        self.velocity: Vec3 = (0.0, 0.0, 0.0)
-        self.table: dict[str, float] = {}
-        self.mode = "unknown"
-        self.armed = False
         self.received_s: float | None = None
         self.engage_sent_s: float | None = None
         self.acked_s: float | None = None
-        self.denied: dict[int, int] = {}
         self.rate_requests = 0
         self.rate_sent_s = 0.0
 
@@ -78,8 +70,16 @@ class MavlinkTeamLink:
         self.origin = mission.origin
         self.clock = clock
         self.speedup = speedup
-        self._v = {v: _Vehicle(v, k + 1, str(base.with_port(base.port + k)), key, mission.vehicle_ids)
-                   for k, v in enumerate(self.vehicles)}
+        self._telemetry = TelemetryAssembler(self.vehicles, mission.vehicle_ids)
+        self._v: dict[str, _Vehicle] = {}
+        try:
+            for k, v in enumerate(self.vehicles):
+                self._v[v] = _Vehicle(v, self._telemetry.system_id(v),
+                                      str(base.with_port(base.port + k)), key)
+        except OSError:
+            for opened in self._v.values():
+                opened.link.close()
+            raise
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -129,28 +129,14 @@ class MavlinkTeamLink:
             sel.close()
 
     def _on_message(self, v: _Vehicle, r: mc.Received) -> None:
-        m, name = r.message, r.name
-        if r.system_id != v.system_id:
+        if r.system_id != v.system_id:  # another system on this UAV's socket: not ours
             return
         with self._lock:
+            if self._telemetry.feed(r) is None:
+                return
             v.received_s = self.clock()
-            if name == "LOCAL_POSITION_NED":
-                v.position = mc.enu_from_local_position_ned(m)
-                v.velocity = mc.ned_to_enu((m.vx, m.vy, m.vz))
-            elif name == "HEARTBEAT":
-                v.armed = bool(m.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED)
-                px4 = mc.px4_mode_of_heartbeat(m.custom_mode) or "unknown"
-                v.mode = MODES.get(px4, px4.lower())
-            elif name == "NAMED_VALUE_FLOAT":
-                table = v.neighbours.feed(r.system_id, m)
-                if table is not None:
-                    v.table = table
-            elif name == "COMMAND_ACK":
-                v.acked_s = self.clock()
-                if m.result != C.MAV_RESULT_ACCEPTED:
-                    v.denied[int(m.command)] = int(m.result)
-                else:
-                    v.denied.pop(int(m.command), None)
+            if r.name == "COMMAND_ACK":
+                v.acked_s = v.received_s
 
     def _request_rates(self, v: _Vehicle) -> None:
         """Ask for mission-time stream rates (SET_MESSAGE_INTERVAL), thrice after first contact."""
@@ -164,10 +150,22 @@ class MavlinkTeamLink:
                                           1e6 / wall_hz))
 
     def tracks(self) -> dict[str, Track]:
+        out = {}
         with self._lock:
-            return {v.vehicle_id: Track(v.vehicle_id, v.position, v.velocity, dict(v.table), v.mode,
-                                        v.armed, v.received_s)
-                    for v in self._v.values() if v.position is not None}
+            for v in self._v.values():
+                s = self._telemetry.state(v.vehicle_id)
+                if s.position_enu_m is None or v.received_s is None:
+                    continue
+                out[v.vehicle_id] = Track(
+                    v.vehicle_id, s.position_enu_m, s.velocity_enu_m_s, dict(s.neighbours),
+                    s.mode, s.armed, v.received_s,
+                    {"gps_fix_type": float(s.fix_type), "satellites": float(s.satellites)})
+        return out
+
+    def _denied(self, vehicle_id: str) -> dict[int, int]:
+        """Commands whose latest COMMAND_ACK refused them: {command: MAV_RESULT}."""
+        latest = dict(self._telemetry.acks[vehicle_id])
+        return {cmd: res for cmd, res in latest.items() if res != C.MAV_RESULT_ACCEPTED}
 
     # -- sending ----------------------------------------------------------------------
     def _log(self, v: _Vehicle, datagram: bytes) -> None:
@@ -190,9 +188,10 @@ class MavlinkTeamLink:
         with self._lock:
             if v.engage_sent_s is None:
                 v.engage_sent_s = self.clock()
-        if not v.armed:
+            s = self._telemetry.state(vehicle_id)
+        if not s.armed:
             self._send(v, mc.command_long(v.system_id, C.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
-        if v.mode != "offboard":
+        if s.mode != "offboard":
             main, sub = mc.PX4_MODES["OFFBOARD"]
             self._send(v, mc.command_long(v.system_id, C.MAV_CMD_DO_SET_MODE,
                                           float(C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main),
@@ -214,6 +213,6 @@ class MavlinkTeamLink:
                         and now - v.engage_sent_s > ACK_TIMEOUT_S and v.received_s is not None):
                     out.append(f"{v.vehicle_id}: no COMMAND_ACK to arm/offboard: commands are "
                                "being refused (signing required by the vehicle?)")
-                for cmd, res in v.denied.items():
+                for cmd, res in self._denied(v.vehicle_id).items():
                     out.append(f"{v.vehicle_id}: command {cmd} refused with MAV_RESULT {res}")
         return out

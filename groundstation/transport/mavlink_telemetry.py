@@ -11,9 +11,18 @@ from groundstation.transport.mavlink_codec import C
 
 Vec3 = tuple[float, float, float]
 
-#: Track.mode vocabulary of the planner's TeamLink, by PX4 mode name.
-_MODES = {"OFFBOARD": "offboard", "TAKEOFF": "takeoff", "LAND": "land", "HOLD": "hold",
-          "POSCTL": "hold", "ALTCTL": "hold", "READY": "hold"}
+#: Track.mode vocabulary of the planner's TeamLink, by PX4 mode name (MAVSDK's FlightMode
+#: names are the same). READY is PX4's idle mode, armed or not: it is "hold", never "landed".
+MODES = {"OFFBOARD": "offboard", "TAKEOFF": "takeoff", "LAND": "land", "HOLD": "hold",
+         "POSCTL": "hold", "ALTCTL": "hold", "READY": "hold"}
+
+
+def track_mode(px4_mode: str | None, armed: bool, landed_state: int) -> str:
+    """Track.mode of a UAV: "landed" when disarmed and EXTENDED_SYS_STATE says on the
+    ground (MAV_LANDED_STATE), else the PX4 mode's entry in :data:`MODES` or "other"."""
+    if not armed and landed_state == C.MAV_LANDED_STATE_ON_GROUND:
+        return "landed"
+    return MODES.get(px4_mode or "", "other")
 
 
 @dataclass(frozen=True)
@@ -22,8 +31,8 @@ class UavTelemetry:
 
     ``position_enu_m``/``velocity_enu_m_s`` from LOCAL_POSITION_NED (the vehicle's
     navigation estimate, ENU about the mission origin; None before the first),
-    ``mode`` one of hold/offboard/takeoff/land/landed/other (HEARTBEAT custom mode;
-    ``landed`` when EXTENDED_SYS_STATE says on the ground and it is disarmed),
+    ``mode`` one of hold/offboard/takeoff/land/landed/other (:func:`track_mode` of the
+    HEARTBEAT's PX4 mode ``px4_mode`` and EXTENDED_SYS_STATE's ``landed_state``),
     ``neighbours`` the latest complete neighbour table, ``signed`` whether the latest
     frame carried a verified signature, ``time_boot_s`` the vehicle's boot clock.
     """
@@ -33,6 +42,7 @@ class UavTelemetry:
     position_enu_m: Vec3 | None = None
     velocity_enu_m_s: Vec3 = (0.0, 0.0, 0.0)
     mode: str = "other"
+    px4_mode: str | None = None
     armed: bool = False
     landed_state: int = C.MAV_LANDED_STATE_UNDEFINED
     neighbours: Mapping[str, float] = field(default_factory=dict)
@@ -80,8 +90,8 @@ class TelemetryAssembler:
         s, m, name = self._state[vid], r.message, r.name
         if name == "HEARTBEAT":
             armed = bool(m.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED)
-            mode = _MODES.get(mc.px4_mode_of_heartbeat(m.custom_mode) or "", "other")
-            s = replace(s, armed=armed, mode=self._landed(mode, armed, s.landed_state),
+            px4 = mc.px4_mode_of_heartbeat(m.custom_mode)
+            s = replace(s, armed=armed, px4_mode=px4, mode=track_mode(px4, armed, s.landed_state),
                         heartbeats=s.heartbeats + 1)
         elif name == "LOCAL_POSITION_NED":
             s = replace(s, position_enu_m=mc.enu_from_local_position_ned(m),
@@ -89,7 +99,7 @@ class TelemetryAssembler:
                         time_boot_s=m.time_boot_ms / 1000.0)
         elif name == "EXTENDED_SYS_STATE":
             s = replace(s, landed_state=m.landed_state,
-                        mode=self._landed(s.mode, s.armed, m.landed_state))
+                        mode=track_mode(s.px4_mode, s.armed, m.landed_state))
         elif name == "GPS_RAW_INT":
             s = replace(s, fix_type=m.fix_type, satellites=m.satellites_visible)
         elif name == "NAMED_VALUE_FLOAT":
@@ -102,9 +112,3 @@ class TelemetryAssembler:
             self.texts[vid] = (self.texts[vid] + [mc._text(m.text)])[-20:]
         self._state[vid] = replace(s, signed=r.signed)
         return vid
-
-    @staticmethod
-    def _landed(mode: str, armed: bool, landed_state: int) -> str:
-        if not armed and landed_state == C.MAV_LANDED_STATE_ON_GROUND:
-            return "landed"
-        return "hold" if mode == "landed" else mode

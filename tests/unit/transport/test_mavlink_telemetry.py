@@ -70,3 +70,15 @@ def test_strangers_are_counted():
     other = mc.MavlinkCodec(9, 1)
     [r] = mc.MavlinkCodec(255, 190).parse(other.encode(mc.gcs_heartbeat()))
     assert asm.feed(r) is None and asm.strangers == {(9, 1): 1}
+
+
+def test_track_mode_ready_is_hold_unless_disarmed_on_the_ground():
+    from groundstation.transport.mavlink_telemetry import track_mode
+
+    assert track_mode("READY", True, C.MAV_LANDED_STATE_IN_AIR) == "hold"
+    assert track_mode("READY", False, C.MAV_LANDED_STATE_IN_AIR) == "hold"
+    assert track_mode("READY", True, C.MAV_LANDED_STATE_ON_GROUND) == "hold"
+    assert track_mode("READY", False, C.MAV_LANDED_STATE_ON_GROUND) == "landed"
+    assert track_mode("OFFBOARD", True, C.MAV_LANDED_STATE_IN_AIR) == "offboard"
+    assert track_mode("MISSION", True, C.MAV_LANDED_STATE_IN_AIR) == "other"
+    assert track_mode(None, False, C.MAV_LANDED_STATE_UNDEFINED) == "other"
