@@ -108,6 +108,28 @@ def converged_from_series(lam0: float, series: list[float], rounds: int,
     return None
 
 
+def noise_floor(mission: Mission, positions_m: np.ndarray, samples: int = 200,
+                seed: int = 0) -> float:
+    """Relative standard deviation of lambda_2 that GNSS noise alone causes at ``positions_m``.
+
+    Each team's ``gnss_noise_m`` per axis (not vertically for a team held on the ground):
+    a planner that sees its robots through such fixes cannot tell gains below a couple
+    of these from noise.
+    """
+    rng = np.random.default_rng(seed)
+    sigma = np.array([[t.gnss_noise_m] * 3 for t in mission.teams for _ in t.positions_enu_m])
+    for i, t in enumerate(mission.team_index):
+        lo, hi = mission.teams[t].altitude_m
+        if lo == hi:
+            sigma[i, 2] = 0.0
+    lam = true_lambda2(positions_m, mission.team_index, mission.links)
+    if lam <= 0 or not sigma.any():
+        return 0.0
+    draws = [true_lambda2(positions_m + rng.normal(0.0, 1.0, positions_m.shape) * sigma,
+                          mission.team_index, mission.links) for _ in range(samples)]
+    return float(np.std(draws) / lam)
+
+
 def drill_document(mission: Mission, samples: list[dict], lam0: float, initial_x: np.ndarray,
                    plans: dict[tuple[str, int], picture.PlanRecord], extra: dict) -> dict:
     """results.json of a drill: the contract of DESIGN.md plus truth and belief per update."""
@@ -130,13 +152,18 @@ def drill_document(mission: Mission, samples: list[dict], lam0: float, initial_x
             "positions": s["positions"], "attack": None, "attacks": [],
         })
     series = [s["lambda2_truth"] for s in samples]
-    conv = converged_from_series(lam0, series, round_slots(mission), mission.game.tolerance)
+    rounds, tol = round_slots(mission), mission.game.tolerance
+    floor = noise_floor(mission, np.array(samples[-1]["positions"])) if samples else 0.0
+    noise_tol = max(tol, 2.0 * floor)
+    strict = converged_from_series(lam0, series, rounds, tol)
+    conv = converged_from_series(lam0, series, rounds, noise_tol)
     return {
         "schema_version": 1, "mission": mission.name, "mission_file": mission.source,
         "vehicles": list(mission.vehicle_ids), "teams": list(mission.team_of),
         "initial_positions": initial_x.tolist(), "initial_lambda2": lam0,
         "final_lambda2": series[-1] if series else lam0,
         "lambda2_truth": series, "lambda2_believed": [s["lambda2_believed"] for s in samples],
-        "updates": updates, "converged_at": conv, "round_slots": round_slots(mission),
-        "tolerance": mission.game.tolerance, "attack_analysis": [], **extra,
+        "updates": updates, "converged_at": conv, "converged_at_strict": strict,
+        "noise_floor": floor, "noise_tolerance": noise_tol, "round_slots": rounds,
+        "tolerance": tol, "attack_analysis": [], **extra,
     }
