@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test lint bench clean
+.PHONY: install demo simulate test lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -14,8 +14,13 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# the drill of the paper's case study: simulators and planners as processes (~30 s)
 demo: $(STAMP)
-	$(BIN)/groundstation simulate missions/paper_case_study.toml --attack all --out runs/demo
+	$(BIN)/groundstation drill missions/paper_case_study.toml --speedup 5 --out runs/demo
+
+# the same game in one process, without and under each worst-case attack
+simulate: $(STAMP)
+	$(BIN)/groundstation simulate missions/paper_case_study.toml --attack all --out runs/simulate
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 tests
@@ -25,6 +30,8 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/planner_step.py
+	$(BIN)/python benchmarks/drill.py
+	$(BIN)/python benchmarks/sim_rate.py
 
 clean:
 	rm -rf $(VENV) runs

@@ -224,7 +224,7 @@ class PlannerProcess:
             s.undeclare()
 
 
-def make_link(mission: Mission, cfg: PlanConfig, session) -> TeamLink:
+def make_link(mission: Mission, cfg: PlanConfig, session, clock: MissionClock) -> TeamLink:
     """The team's C2 link from its transport and ``--c2``."""
     team = mission.team(cfg.team)
     c2 = cfg.c2
@@ -235,7 +235,7 @@ def make_link(mission: Mission, cfg: PlanConfig, session) -> TeamLink:
     if c2 == "zenoh":
         from groundstation.transport.zenoh_team import ZenohTeamLink
 
-        return ZenohTeamLink(session, team.name, team.vehicle_ids)
+        return ZenohTeamLink(session, team.name, team.vehicle_ids, mission_now_s=clock.now_s)
     if c2 == "mavsdk":
         from groundstation.transport.mavsdk_team import MavsdkTeamLink
 
@@ -255,7 +255,7 @@ def run(cfg: PlanConfig) -> int:
         cfg.out_dir.mkdir(parents=True, exist_ok=True)
     clock = MissionClock(cfg.speedup, cfg.t0_wall)
     session = open_session(list(cfg.zenoh_listen) or None, list(cfg.zenoh_connect) or None)
-    link = make_link(mission, cfg, session)
+    link = make_link(mission, cfg, session, clock)
     proc = PlannerProcess(mission, cfg, link, session, clock, say=lambda s: print(s, flush=True))
     stop = proc.stop
 

@@ -29,6 +29,20 @@ def test_make_demo_command_writes_results_and_plots(tmp_path):
     out = tmp_path / "demo"
     proc = subprocess.run(demo_command(out), cwd=ROOT, capture_output=True, text=True, timeout=240,
                           env={**os.environ, "COLUMNS": "120"})
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["converged_at"] is not None
+    assert doc["team_optimal_lambda2"] >= doc["final_lambda2"] * 0.999
+    assert (out / "fig2a_configuration.png").stat().st_size > 1000
+    assert str(out) in proc.stdout  # says where the results are
+
+
+def test_simulate_attack_all_writes_runs_and_comparison(tmp_path):
+    out = tmp_path / "sim"
+    argv = [str(BIN / "groundstation"), "simulate", str(ROOT / "missions" / "paper_case_study.toml"),
+            "--attack", "all", "--out", str(out)]
+    proc = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=240,
+                          env={**os.environ, "COLUMNS": "120"})
     assert proc.returncode == 0, proc.stderr
     doc = json.loads((out / "results.json").read_text())
     assert doc["converged_at"] is not None
