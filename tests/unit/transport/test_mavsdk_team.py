@@ -34,7 +34,7 @@ def test_the_simulators_burst_decodes_to_the_same_table_as_pymavlink():
     table = {"uav1": 0.25, "ugv1": 1.0}
     msgs = mc.encode_neighbours(4200, table, MISSION_IDS)
     asm = mc.NeighbourAssembler(MISSION_IDS)
-    out = [asm.feed(2, named_value_float(direct_json(m.name.decode(), m.time_boot_ms, m.value)))
+    out = [asm.feed(2, named_value_float(direct_json(m.name, m.time_boot_ms, m.value)))
            for m in msgs]
     assert out[:-1] == [None] * (len(msgs) - 1) and out[-1] == table
     # a lost entry: the count does not match, no table, counted
