@@ -6,6 +6,7 @@ import json
 import signal
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +22,11 @@ from groundstation.transport.zenoh_link import open_session, subscribe
 from groundstation.view import Observed, assemble, believed_lambda2
 
 STREAM_HZ = 5.0  # setpoints and picture, per mission second
+#: A vehicle slower than this (m/s) is at rest: its GNSS fixes are averaged over the last
+#: FILTER_S mission seconds (white noise shrinks with the square root of the samples;
+#: chasing 2 cm RTK noise moves the whole game to another equilibrium).
+REST_M_S = 0.05
+FILTER_S = 1.5
 
 
 @dataclass(frozen=True)
@@ -63,6 +69,7 @@ class PlannerProcess:
         self.stop = threading.Event()
         self.reported: set[str] = set()
         self.records: list[dict] = []
+        self.history: dict[str, deque] = {v: deque() for v in self.own}
         self._subs = [subscribe(session, "picture/**", self._on_picture, remote_only=True)]
         self._pub_plan = session.declare_publisher(picture.plan_key(cfg.team))
         self._pub_track = {v: session.declare_publisher(picture.track_key(cfg.team, v))
@@ -83,6 +90,20 @@ class PlannerProcess:
     def _alive(self, tr: Track | None) -> bool:
         return tr is not None and self.wall() - tr.received_s <= self.cfg.stale_s
 
+    def _estimate(self, v: str, tr: Track) -> tuple[float, float, float]:
+        """Position estimate of own vehicle ``v``: the mean fix while at rest, else the latest."""
+        h = self.history[v]
+        with self.lock:
+            if float(np.linalg.norm(tr.velocity_enu_m_s)) > REST_M_S:
+                h.clear()
+                return tuple(tr.position_enu_m)
+            if not h or h[-1][0] != tr.received_s:
+                h.append((tr.received_s, tuple(tr.position_enu_m)))
+            horizon = FILTER_S / self.clock.speedup
+            while h and h[-1][0] - h[0][0] > horizon:
+                h.popleft()
+            return tuple(float(c) for c in np.mean([p for _, p in h], axis=0))
+
     def observe(self) -> tuple[dict[str, Observed], list[str], list[str], dict[str, Track]]:
         """Snapshot: observations of every vehicle, own lost ids, stale teams, own tracks."""
         tracks = self.link.tracks()
@@ -96,7 +117,7 @@ class PlannerProcess:
             alive = self._alive(tr)
             if not alive:
                 lost.append(v)
-            obs[v] = Observed(tuple(tr.position_enu_m), dict(tr.neighbours), alive)
+            obs[v] = Observed(self._estimate(v, tr), dict(tr.neighbours), alive)
         with self.lock:
             others = dict(self.others)
             seen = dict(self.other_seen)
@@ -117,7 +138,7 @@ class PlannerProcess:
             if tr is None:
                 continue
             age = (self.wall() - tr.received_s) * self.clock.speedup
-            msg = picture.PictureTrack(self.cfg.team, v, t_s, tuple(tr.position_enu_m),
+            msg = picture.PictureTrack(self.cfg.team, v, t_s, self._estimate(v, tr),
                                        dict(tr.neighbours), tr.mode, tr.armed, v not in lost, age)
             self._pub_track[v].put(picture.encode(msg))
 
