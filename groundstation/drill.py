@@ -154,9 +154,13 @@ class Drill:
             try:
                 slot = m.game.slot_s
                 k_next = 1
+                checked_ready = False
                 while not self.stop.is_set() and k_next <= updates:
                     now = clock.now_s()
                     self._supervise(children, failures, now)
+                    if not checked_ready and now >= 0.0:
+                        checked_ready = True
+                        self._check_ready(board, now)
                     if now >= k_next * slot - 0.02 * slot:  # just before the next slot starts
                         x, gone = board.truth_state()
                         samples.append({"k": k_next, "positions": x.tolist(),
@@ -190,6 +194,15 @@ class Drill:
             session.close()
         wall_s = time.monotonic() - wall0
         return self._finish(children, samples, failures, board, wall_s, updates)
+
+    def _check_ready(self, board: Scoreboard, now: float) -> None:
+        """At mission time 0 every planner should be publishing its team's tracks."""
+        with board.lock:
+            teams = {tr.team for tr, _ in board.tracks.values()}
+        for t in self.mission.teams:
+            if t.name not in teams:
+                self.event(f"WARNING: {t.name} planner not ready at mission time 0: it will join "
+                           "late (machine busy? raise --warmup)", now)
 
     def _write_processes(self, children: list[Child]) -> None:
         """processes.json: name, pid, argv and log of every child (for operators and tests)."""

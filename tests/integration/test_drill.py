@@ -21,7 +21,7 @@ SPEEDUP = "10"  # the default; tests that need slower clocks pass --speedup
 
 def drill_argv(out: Path, updates: int, *extra: str) -> list[str]:
     return [str(BIN / "groundstation"), "drill", str(CASE), "--out", str(out), "--updates",
-            str(updates), "--speedup", SPEEDUP, "--warmup", "8", "--no-team-optimal", *extra]
+            str(updates), "--speedup", SPEEDUP, "--warmup", "10", "--no-team-optimal", *extra]
 
 
 def descendants_alive(out: Path) -> list[str]:
