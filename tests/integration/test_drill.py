@@ -193,3 +193,15 @@ def test_drill_converges_with_20_percent_c2_loss(drill):
     assert doc["c2_loss"] == 0.2
     assert doc["converged_at"] is not None, doc["lambda2_truth"]
     assert doc["final_lambda2"] > 5.0
+
+
+def test_ctrl_c_stops_every_child_and_keeps_what_was_played(drill):
+    d = drill(20, "--speedup", "5")
+    d.wait_for_update(3)
+    os.kill(d.proc.pid, signal.SIGINT)
+    code, out = d.wait(timeout=60)
+    assert code == 130, out
+    assert descendants_alive(d.out) == []
+    doc = d.results()
+    assert doc["interrupted"] is True
+    assert 3 <= len(doc["updates"]) < 20
