@@ -41,6 +41,7 @@ class _Vehicle:
         self.link = UdpLink(address)
         self.codec = mc.MavlinkCodec(GCS_SYSTEM_ID, GCS_COMPONENT_ID, key=key, link_id=system_id,
                                      timestamp=mc.signing_timestamp(time.time()))
+        self.send_lock = threading.Lock()  # two threads send: stamps must leave in order
         self.received_s: float | None = None
         self.engage_sent_s: float | None = None
         self.acked_s: float | None = None
@@ -174,8 +175,12 @@ class MavlinkTeamLink:
             w.write(datagram)
 
     def _send(self, v: _Vehicle, msg: Any) -> None:
-        frame = v.codec.encode(msg, time.time())
-        if v.link.send(frame):
+        """Encode and send as one step: the receive thread (heartbeats, rates) and the caller
+        (setpoints, engage) share the signing stream, whose stamps must arrive increasing."""
+        with v.send_lock:
+            frame = v.codec.encode(msg, time.time())
+            sent = v.link.send(frame)
+        if sent:
             self._log(v, frame)
 
     def send_setpoint(self, vehicle_id: str, position_enu_m: Vec3) -> None:
