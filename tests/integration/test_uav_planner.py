@@ -1,0 +1,273 @@
+"""`groundstation plan --team uav` against `sim-vehicles uav`, both real processes on loopback:
+a wrong signing key, a signed pymavlink flight, an unsigned MAVSDK flight (no UGV team runs)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from groundstation.mission import load_mission
+from groundstation.transport import mavlink_codec as mc
+from groundstation.transport.mavlink_link import UdpLink
+from groundstation.transport.mavlink_telemetry import TelemetryAssembler
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]  # a retried flight is ~50 s
+
+BIN = Path(sys.executable).parent
+CASE_STUDY = Path(__file__).resolve().parents[2] / "missions" / "paper_case_study.toml"
+MISSION = load_mission(CASE_STUDY)
+UAVS = MISSION.team("uav").vehicle_ids
+SPEEDUP = 5.0
+UPDATES = 3  # the UAV team plays updates 1 and 3 (period 2, offset 0)
+#: Wall seconds from launch to mission time 0 (planner start-up ~3 s, SDP warm-up, engage);
+#: when a loaded machine makes the planner join late, the flight is flown again, later.
+LEADS_S = (6.0, 16.0)
+KEY_1, KEY_2 = bytes(range(32)), bytes(range(100, 132))
+
+
+def free_udp_base(count: int) -> int:
+    """A base port with ``count`` consecutive free loopback UDP ports (probed by binding)."""
+    for _ in range(200):
+        base = random.randint(20000, 60000)
+        socks = []
+        try:
+            for k in range(count):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free UDP port range")
+
+
+def key_file(tmp_path: Path, key: bytes, name: str) -> Path:
+    path = tmp_path / name
+    path.write_text(key.hex() + "\n")
+    return path
+
+
+class Planner:
+    """A `groundstation plan` process; stdout lines are collected with their arrival time."""
+
+    def __init__(self, argv: list[str], err: Path) -> None:
+        self.err_path = err
+        with err.open("wb") as fe:
+            self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=fe, text=True,
+                                         start_new_session=True)
+        self.lines: list[tuple[float, str]] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append((time.monotonic(), line))
+
+    def output(self) -> str:
+        return "".join(line for _, line in self.lines)
+
+    def wait_for(self, text: str, timeout_s: float) -> float:
+        """Monotonic time of the first stdout line containing ``text``."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for t, line in list(self.lines):
+                if text in line:
+                    return t
+            if self.proc.poll() is not None and not self._reader.is_alive():
+                break
+            time.sleep(0.05)
+        raise AssertionError(f"no {text!r} within {timeout_s} s:\n{self.output()}\n"
+                             f"{self.err_path.read_text(errors='replace')[-3000:]}")
+
+    def wait(self, timeout_s: float = 30.0) -> int:
+        code = self.proc.wait(timeout_s)
+        self._reader.join(5)
+        return code
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        self.proc.wait(10)
+        self._reader.join(5)
+        self.proc.stdout.close()
+
+
+@pytest.fixture
+def start_planner(tmp_path):
+    """Factory: ``start_planner(base, t0_wall, out, *flags)`` -> :class:`Planner` writing to
+    ``out``; every planner is killed with its process group on teardown."""
+    started: list[Planner] = []
+
+    def start(base: int, t0_wall: float, out: Path, *flags: str) -> Planner:
+        argv = [str(BIN / "groundstation"), "plan", str(CASE_STUDY), "--team", "uav",
+                "--updates", str(UPDATES), "--speedup", str(SPEEDUP), "--t0-wall", repr(t0_wall),
+                "--mavlink-gcs", f"udpin://127.0.0.1:{base}", "--out", str(out), *flags]
+        p = Planner(argv, tmp_path / f"planner{len(started)}.stderr")
+        started.append(p)
+        return p
+
+    yield start
+    for p in started:
+        p.kill()
+
+
+@dataclass
+class Flight:
+    """One planner run against one simulator: both processes, the ports, the --out folder."""
+
+    planner: Planner
+    sim: object
+    base: int
+    out: Path
+
+
+def fly(tmp_path: Path, start_sim, start_planner, planner_flags: list[str],
+        sim_flags: list[str]) -> Flight:
+    """Start planner and simulator on fresh ports with a shared mission time 0, and wait for
+    the planner to finish its updates (again with a longer lead if it joined late)."""
+    for attempt, lead in enumerate(LEADS_S):
+        base = free_udp_base(len(UAVS))
+        t0 = time.time() + lead
+        out = tmp_path / f"plan{attempt}"
+        planner = start_planner(base, t0, out, *planner_flags)
+        sim = start_sim("uav", CASE_STUDY, "--gcs", f"udpout://127.0.0.1:{base}", "--speedup",
+                        str(SPEEDUP), "--t0-wall", repr(t0), *sim_flags)
+        planner.wait_for("uav planner: 6 vehicles", lead + 20)
+        assert planner.wait(lead + 30) == 0, planner.output()
+        if "joining the game" not in planner.output():
+            return Flight(planner, sim, base, out)
+        sim.terminate()
+    raise AssertionError(f"the planner joined late even {LEADS_S[-1]} s ahead:\n"
+                         f"{planner.output()}")
+
+
+def exit_counters(sim) -> dict[str, dict[str, int]]:
+    """SIGTERM the simulator; its per-UAV exit counters ``{uav: {name: value}}``."""
+    assert sim.terminate() == 0, sim.stderr()
+    out = sim.proc.stdout.read().decode(errors="replace")
+    counters = {}
+    for line in out.splitlines():
+        words = line.split()
+        if line.startswith("sim-vehicles uav: uav") and "accepted=" in line:
+            counters[words[2]] = {k: int(v) for k, v in (w.split("=") for w in words[3:])
+                                  if v.lstrip("-").isdigit()}
+    assert sorted(counters) == sorted(UAVS), out
+    return counters
+
+
+def plan_records(out: Path) -> list[dict]:
+    return [json.loads(line) for line in (out / "plan_uav.jsonl").read_text().splitlines()]
+
+
+def listen_to_team(base: int, key: bytes | None, timeout_s: float = 4.0) -> TelemetryAssembler:
+    """Take the planner's place on its ports (it has exited) and fold what the UAVs say
+    until every one has reported a position and a heartbeat."""
+    asm = TelemetryAssembler(UAVS, MISSION.vehicle_ids)
+    links = [UdpLink(f"udpin://127.0.0.1:{base + k}") for k in range(len(UAVS))]
+    codecs = [mc.MavlinkCodec(255, 190, key=key) for _ in links]
+    deadline = time.monotonic() + timeout_s
+    try:
+        while time.monotonic() < deadline and not all(
+                asm.state(v).position_enu_m is not None and asm.state(v).heartbeats for v in UAVS):
+            for link, codec in zip(links, codecs, strict=True):
+                for datagram in link.receive():
+                    for r in codec.parse(datagram):
+                        asm.feed(r)
+            time.sleep(0.02)
+    finally:
+        for link in links:
+            link.close()
+    return asm
+
+
+def assert_flew_to_the_plan(records: list[dict], final: dict[str, tuple], tolerance_m: float):
+    """The UAV team played updates 1 and 3 and each UAV ended near its last setpoint, far
+    (for the team) from where it started."""
+    assert [r["k"] for r in records] == [1, 3], records
+    assert all(r["status"] == "moved" and r["lost"] == [] for r in records), records
+    assert records[1]["lambda2_before"] > records[0]["lambda2_before"]  # the first move happened
+    start = dict(zip(UAVS, MISSION.team("uav").positions_enu_m, strict=True))
+    last = records[-1]["setpoints"]
+    assert sorted(last) == sorted(UAVS)
+    travelled = 0.0
+    for v in UAVS:
+        assert math.dist(final[v], last[v]) < tolerance_m, (v, final[v], last[v])
+        travelled += math.dist(final[v], start[v])
+    assert travelled > 2.0, final
+
+
+def test_wrong_signing_key_is_reported_and_nothing_moves(tmp_path, start_sim, start_planner):
+    f = fly(tmp_path, start_sim, start_planner,
+            ["--signing-key", str(key_file(tmp_path, KEY_2, "k2.key"))],
+            ["--signing-key", str(key_file(tmp_path, KEY_1, "k1.key"))])
+    started = f.planner.wait_for("uav planner: 6 vehicles", 1)
+    assert f.planner.wait_for("wrong signing key", 1) - started < 5  # within a few seconds
+    out = f.planner.output()
+    for v in UAVS:
+        assert f"PROBLEM: {v}: telemetry signature does not verify: wrong signing key" in out, out
+    records = plan_records(f.out)
+    assert [r["k"] for r in records] == [1, 3]
+    assert all(r["setpoints"] == {} and sorted(r["lost"]) == sorted(UAVS) for r in records)
+    counters = exit_counters(f.sim)
+    assert sum(c["rejected_bad_signature"] for c in counters.values()) > 0, counters
+    assert all(c["setpoints"] == 0 and c["accepted"] == 0 for c in counters.values()), counters
+
+
+def test_signed_pymavlink_planner_flies_the_team(tmp_path, start_sim, start_planner):
+    key = key_file(tmp_path, KEY_1, "uav.key")
+    f = fly(tmp_path, start_sim, start_planner, ["--signing-key", str(key)],
+            ["--signing-key", str(key)])
+    assert "PROBLEM" not in f.planner.output(), f.planner.output()
+    time.sleep(1.5)  # COM_OF_LOSS_T (1 s wall) after the last setpoint: offboard -> hold
+    asm = listen_to_team(f.base, KEY_1)
+    assert_flew_to_the_plan(plan_records(f.out),
+                            {v: asm.state(v).position_enu_m for v in UAVS}, 0.3)
+    assert all(asm.state(v).armed and asm.state(v).mode == "hold" for v in UAVS)
+    counters = exit_counters(f.sim)
+    for c in counters.values():  # signed setpoints obeyed in offboard, then the failsafe
+        assert c["setpoints"] > 0 and c["rejected_bad_signature"] == 0 and c["failsafes"] >= 1
+    # the tlog has both directions: telemetry that moved, setpoints, mission-time rates
+    log = mavutil.mavlink_connection(str(f.out / "uav1.tlog"), dialect="common")
+    positions, setpoints, rates = [], 0, set()
+    while (m := log.recv_match()) is not None:
+        if m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() == 1:
+            positions.append(mc.enu_from_local_position_ned(m))
+        elif m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and m.get_srcSystem() == 255:
+            setpoints += 1
+        elif m.get_type() == "COMMAND_LONG" and m.command == mc.C.MAV_CMD_SET_MESSAGE_INTERVAL:
+            rates.add((int(m.param1), round(m.param2)))
+    assert setpoints > 10 and math.dist(positions[0], positions[-1]) > 0.5, positions[::20]
+    assert (mc.C.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20000) in rates  # 10 Hz x speedup 5
+
+
+def test_mavsdk_planner_flies_the_unsigned_team(tmp_path, start_sim, start_planner):
+    f = fly(tmp_path, start_sim, start_planner, ["--c2", "mavsdk"], ["--no-signing"])
+    assert "PROBLEM" not in f.planner.output(), f.planner.output()
+    assert "Traceback" not in f.planner.err_path.read_text(errors="replace")
+    time.sleep(1.5)  # the planner closed MAVSDK: its 20 Hz setpoints stop, offboard -> hold
+    asm = listen_to_team(f.base, None)
+    assert_flew_to_the_plan(plan_records(f.out),
+                            {v: asm.state(v).position_enu_m for v in UAVS}, 0.3)
+    assert all(asm.state(v).armed and asm.state(v).mode == "hold" for v in UAVS)
+    counters = exit_counters(f.sim)
+    for c in counters.values():  # armed, offboard entered (failsafe on loss), setpoints
+        assert c["setpoints"] > 0 and c["commands"] > 0 and c["failsafes"] >= 1, counters
