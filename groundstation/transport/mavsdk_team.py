@@ -111,10 +111,12 @@ class MavsdkTeamLink:
     - :meth:`engage`: one position setpoint, ``action.arm()``, ``offboard.start()``;
       :meth:`send_setpoint`: ``offboard.set_position_ned`` (MAVSDK resends it at 20 Hz).
 
-    Not possible with MAVSDK: signing (MAVSDK neither signs nor checks signatures, so
-    the UAVs must run ``--no-signing``; against a signing vehicle the commands time out
-    and :meth:`problems` says so) and a .tlog (MAVSDK owns the sockets and hands out
-    decoded messages only): use :class:`MavlinkTeamLink` for both.
+    Not done with MAVSDK: signing (the binding has no signing API, so the UAVs must run
+    ``--no-signing``; against a signing vehicle the commands time out and
+    :meth:`problems` says so) and a .tlog (its udpin connections hand out decoded
+    messages only; a ``raw://`` connection fed from our own sockets could give the bytes,
+    and a re-signing shim, at the cost of routing N UAVs through one raw stream): use
+    :class:`MavlinkTeamLink` for both.
     """
 
     def __init__(self, mission: Mission, team: str, gcs: str = "udpin://127.0.0.1:14540",
