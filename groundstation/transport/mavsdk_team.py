@@ -8,6 +8,7 @@ import json
 import threading
 import time
 from collections.abc import AsyncIterator, Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -148,6 +149,10 @@ class MavsdkTeamLink:
         if self._loop is not None or self._closed:
             return
         self._loop = asyncio.new_event_loop()
+        # the asyncio plugins run every blocking MAVSDK call in the default executor: size it
+        # so that slow calls (a command waiting for its ack) never starve the setpoints
+        self._loop.set_default_executor(ThreadPoolExecutor(
+            max_workers=4 * len(self.vehicles) + 4, thread_name_prefix="mavsdk-call"))
         self._thread = threading.Thread(target=self._loop.run_forever, name="mavsdk-loop",
                                         daemon=True)
         self._thread.start()

@@ -91,7 +91,7 @@ def test_signing_team_tracks_neighbours_and_refused_commands(tmp_path, start_sim
     t = time.monotonic()
     link.close()
     assert time.monotonic() - t < 10
-    assert not [th for th in threading.enumerate() if th.name == "mavsdk-loop"]
+    assert not [th.name for th in threading.enumerate() if th.name.startswith("mavsdk")]
     assert sim.terminate() == 0
     [line] = [x for x in sim.proc.stdout.read().decode().splitlines() if " uav1 accepted=" in x]
     c = {k: v for k, _, v in (w.partition("=") for w in line.split()[3:])}
