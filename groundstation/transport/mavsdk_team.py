@@ -249,7 +249,7 @@ class MavsdkTeamLink:
                         sysid = self.vehicles.index(v) + 1
                         self._problem(v, "discovery",
                                       f"{v}: no MAVLink system {sysid} heard on {self.urls[v]} "
-                                      f"after {self.discovery_timeout_s:.0f} s (is the simulator "
+                                      f"after {self.discovery_timeout_s:g} s (is the simulator "
                                       "sending there, --gcs udpout://HOST:BASE?)")
             await asyncio.sleep(0.2)
 
