@@ -260,7 +260,7 @@ def make_link(mission: Mission, cfg: PlanConfig, session, clock: MissionClock) -
     if c2 == "mavsdk":
         from groundstation.transport.mavsdk_team import MavsdkTeamLink
 
-        return MavsdkTeamLink(mission, team.name, cfg.mavlink_gcs)
+        return MavsdkTeamLink(mission, team.name, cfg.mavlink_gcs, speedup=cfg.speedup)
     from groundstation.transport.mavlink_team import MavlinkTeamLink, read_key
 
     key = read_key(cfg.signing_key) if cfg.signing_key else None
