@@ -1,0 +1,238 @@
+"""A drill started by hand, as docs/field_drill.md shows it for one machine: no supervisor.
+
+Four OS processes (both simulators, both planners), each in its own process group,
+with the doc's flags; the UAV simulator listens for Zenoh and the others connect to
+it; an observer session in the test records ``picture/**`` (MCAP) and scores truth
+against belief as ``groundstation drill`` would.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from groundstation.supervise import free_tcp_port, free_udp_ports
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
+
+ROOT = Path(__file__).resolve().parents[2]
+CASE = ROOT / "missions" / "paper_case_study.toml"
+BIN = Path(sys.executable).parent
+SPEEDUP = 5.0
+UPDATES = 6
+SLOT_S = 2.0  # game.slot_s of the case study
+LEAD_S = 8.0  # wall seconds from the first start to mission time 0
+
+
+def alive_with(marker: str) -> list[str]:
+    """Command lines of running processes that contain ``marker`` (our --t0-wall)."""
+    found = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            cmd = (Path("/proc") / pid / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if marker in cmd and "pytest" not in cmd:
+            found.append(cmd)
+    return found
+
+
+class Started:
+    """The processes a test started; each in its own session, killed with its group."""
+
+    def __init__(self, logs: Path) -> None:
+        self.logs = logs
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
+        self.logs.mkdir(parents=True, exist_ok=True)
+        with open(self.logs / f"{name}.log", "wb") as out:
+            proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT,
+                                    stdin=subprocess.DEVNULL, start_new_session=True, cwd=ROOT)
+        self.procs[name] = proc
+        return proc
+
+    def log(self, name: str) -> str:
+        return (self.logs / f"{name}.log").read_text(errors="replace")
+
+    def all_logs(self) -> str:
+        return "\n".join(f"--- {n}\n{self.log(n)}" for n in self.procs)
+
+    def wait_line(self, name: str, prefix: str, timeout_s: float = 15.0) -> str:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for line in self.log(name).splitlines():
+                if line.startswith(prefix):
+                    return line
+            assert self.procs[name].poll() is None, self.all_logs()
+            time.sleep(0.05)
+        raise AssertionError(f"{name} never printed {prefix!r}\n{self.all_logs()}")
+
+    def interrupt(self, name: str, timeout_s: float = 10.0) -> int:
+        """Ctrl-C, as an operator stops it in its terminal; the exit code."""
+        proc = self.procs[name]
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+        return proc.wait(timeout_s)
+
+    def kill_all(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                try:
+                    os.killpg(proc.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        for proc in self.procs.values():
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                pass
+            try:  # the group may outlive its leader
+                os.killpg(proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                pass
+
+
+@pytest.fixture
+def started(tmp_path):
+    s = Started(tmp_path / "logs")
+    yield s
+    s.kill_all()
+
+
+def by_hand_commands(key: Path, out: Path, zenoh_port: int, mavlink_base: int,
+                     t0: str) -> dict[str, list[str]]:
+    """docs/field_drill.md, "One machine", with free ports instead of 7447 and 14540."""
+    hub = f"tcp/127.0.0.1:{zenoh_port}"
+    clock = ["--speedup", str(SPEEDUP), "--t0-wall", t0]
+    return {
+        "uav-sim": [str(BIN / "sim-vehicles"), "uav", str(CASE), "--signing-key", str(key),
+                    "--gcs", f"udpout://127.0.0.1:{mavlink_base}", "--zenoh-listen", hub, *clock],
+        "ugv-sim": [str(BIN / "sim-vehicles"), "ugv", str(CASE), "--zenoh-connect", hub, *clock],
+        "uav-planner": [str(BIN / "groundstation"), "plan", str(CASE), "--team", "uav",
+                        "--mavlink-gcs", f"udpin://127.0.0.1:{mavlink_base}", "--signing-key",
+                        str(key), "--out", str(out / "uav"), "--updates", str(UPDATES),
+                        "--zenoh-connect", hub, *clock],
+        "ugv-planner": [str(BIN / "groundstation"), "plan", str(CASE), "--team", "ugv", "--out",
+                        str(out / "ugv"), "--updates", str(UPDATES), "--zenoh-connect", hub, *clock],
+    }
+
+
+def plans(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+def test_drill_started_by_hand_on_one_machine(started, tmp_path):
+    from mcap.reader import make_reader
+
+    from groundstation.clock import MissionClock
+    from groundstation.drill_score import Scoreboard
+    from groundstation.mission import load_mission
+    from groundstation.model.planning import true_lambda2
+    from groundstation.recording import McapRecorder
+    from groundstation.transport import picture
+    from groundstation.transport.zenoh_link import open_session, subscribe
+
+    wall0 = time.monotonic()
+    mission = load_mission(CASE)
+    key = tmp_path / "uav.key"
+    key.write_text(secrets.token_hex(32) + "\n")  # the doc's key command
+    key.chmod(0o600)
+    out = tmp_path / "runs"
+    port, base = free_tcp_port(), free_udp_ports(6)
+    t0 = repr(time.time() + LEAD_S)  # as `python3 -c 'import time; print(time.time()+8)'` prints
+    cmds = by_hand_commands(key, out, port, base, t0)
+    clock = MissionClock(SPEEDUP, float(t0))
+
+    started.start("uav-sim", cmds["uav-sim"])
+    started.wait_line("uav-sim", f"zenoh listening on tcp/127.0.0.1:{port}")
+    observer = open_session(None, [f"tcp/127.0.0.1:{port}"])
+    board = Scoreboard(mission)
+    tracks: dict[str, set[str]] = {}  # vehicle -> teams that published a track of it
+    plans_seen: set[tuple[str, int]] = set()
+
+    def on_picture(key_expr: str, payload: bytes) -> None:
+        msg = picture.decode(payload)
+        if isinstance(msg, picture.PictureTrack):
+            tracks.setdefault(msg.vehicle_id, set()).add(msg.team)
+        else:
+            plans_seen.add((msg.team, msg.k))
+
+    subs = [subscribe(observer, "picture/**", on_picture),
+            subscribe(observer, "picture/**", board.on_picture),
+            subscribe(observer, "sim/truth/*", board.on_truth)]
+    recorder = McapRecorder(tmp_path / "observer.mcap", observer, key_exprs=("picture/**",))
+    try:
+        for name in ("ugv-sim", "uav-planner", "ugv-planner"):
+            started.start(name, cmds[name])
+        planners = {n: started.procs[n] for n in ("uav-planner", "ugv-planner")}
+        exited_at: dict[str, float] = {}
+        clock.sleep_until(UPDATES * SLOT_S - 0.02 * SLOT_S)  # end of the last update
+        x, gone = board.truth_state()
+        truth = true_lambda2(x, mission.team_index, mission.links, removed=gone)
+        believed = board.lambda2_believed()
+        deadline = time.monotonic() + 10.0
+        while len(exited_at) < 2 and time.monotonic() < deadline:
+            for name, proc in planners.items():
+                if name not in exited_at and proc.poll() is not None:
+                    exited_at[name] = time.time()
+            time.sleep(0.02)
+    finally:
+        recorder.close()
+        for s in subs:
+            s.undeclare()
+        observer.close()
+    logs = started.all_logs()
+    assert sorted(exited_at) == ["uav-planner", "ugv-planner"], logs
+    for name, proc in planners.items():
+        assert proc.returncode == 0, logs
+        # a planner waits for the end of the last update before it exits
+        assert exited_at[name] >= clock.wall_at(UPDATES * SLOT_S) - 0.05, logs
+        assert "joining the game" not in started.log(name), logs  # it was up before t0
+    # the simulators run until stopped: Ctrl-C, as in their terminals
+    assert started.interrupt("ugv-sim") == 0, logs
+    assert started.interrupt("uav-sim") == 0, logs
+    assert alive_with(t0) == []
+
+    uav, ugv = plans(out / "uav" / "plan_uav.jsonl"), plans(out / "ugv" / "plan_ugv.jsonl")
+    assert [p["k"] for p in uav] == [1, 3, 5], logs
+    assert [p["k"] for p in ugv] == [2, 4, 6], logs
+    merged = sorted(uav + ugv, key=lambda p: p["k"])
+    for p in merged:
+        assert p["status"] in ("moved", "shrunk"), p
+        assert p["lost"] == [] and p["stale"] == [], p  # own telemetry and the other's picture
+        assert len(p["setpoints"]) == 6, p
+    expected = [p["lambda2_expected"] for p in merged]
+    assert all(b > a for a, b in zip(expected[:-1], expected[1:], strict=True)), expected
+    assert expected[-1] > 5 * merged[0]["lambda2_before"], expected
+    for k in range(1, 7):
+        assert (out / "uav" / f"uav{k}.tlog").stat().st_size > 0
+
+    # the observer's picture: tracks of all 12 vehicles, each from its own team, every plan
+    assert sorted(tracks) == sorted(mission.vehicle_ids), tracks
+    assert all(teams == {v[:3]} for v, teams in tracks.items()), tracks
+    assert plans_seen == {(p["team"], p["k"]) for p in merged}
+    with open(tmp_path / "observer.mcap", "rb") as f:
+        topics = {c.topic for c in make_reader(f).get_summary().channels.values()}
+    assert {picture.track_key(v[:3], v) for v in mission.vehicle_ids} <= topics
+    assert {"picture/uav/plan", "picture/ugv/plan"} <= topics
+    # truth (sim/**) and belief (picture/**) at the end of the game agree, and grew
+    assert gone == []
+    lam0 = true_lambda2(mission.positions_enu_m, mission.team_index, mission.links)
+    assert truth > 3 * lam0, (lam0, truth)
+    assert believed == pytest.approx(truth, rel=0.15), (truth, believed)
+    assert time.monotonic() - wall0 < 25.0
