@@ -10,7 +10,8 @@ from groundstation.mission import MissionError
 
 EPILOG = """examples:
   groundstation drill missions/paper_case_study.toml --speedup 5
-  groundstation plan missions/paper_case_study.toml --team ugv --zenoh-connect tcp/10.0.0.2:7447
+  groundstation plan missions/paper_case_study.toml --team ugv --zenoh-listen tcp/0.0.0.0:7448 \
+      --zenoh-connect tcp/10.0.0.2:7447 tcp/10.0.0.2:7448 --t0-wall T   (docs/field_drill.md)
   groundstation simulate missions/paper_case_study.toml
   groundstation simulate missions/paper_case_study.toml --attack all --out runs/demo
   groundstation simulate missions/paper_attacks_persistent.toml --attack all
@@ -71,7 +72,10 @@ def _plan_parser(sub) -> None:
     s.add_argument("--zenoh-connect", nargs="+", default=[], metavar="E",
                    help="Zenoh endpoints to connect to (peers or a router), e.g. tcp/127.0.0.1:7447")
     s.add_argument("--zenoh-listen", nargs="+", default=[], metavar="E",
-                   help="Zenoh endpoints to listen on (default tcp/127.0.0.1:<free port>)")
+                   help="Zenoh endpoints to listen on (default tcp/127.0.0.1:<free port>; across "
+                        "machines listen on the LAN, e.g. tcp/0.0.0.0:7448)")
+    s.add_argument("--zenoh-mode", choices=("peer", "client"), default="peer",
+                   help="peer (default, no router) or client of a zenohd router in --zenoh-connect")
     s.add_argument("--c2", default="auto", choices=("auto", "pymavlink", "mavsdk", "zenoh"),
                    help="C2 client: MAVLink teams use pymavlink (signed) or the mavsdk package "
                         "(unsigned); Zenoh teams use zenoh (default: by the team's transport)")
@@ -119,14 +123,22 @@ def main(argv: list[str] | None = None) -> int:
             return run(SimulateConfig(args.mission, args.out, args.attack, args.updates,
                                       args.attack_start, args.attack_duration,
                                       not args.no_team_optimal, args.quiet))
+        if args.command in ("plan", "drill"):
+            if args.speedup is not None and not args.speedup > 0:
+                raise MissionError(f"--speedup must be > 0, got {args.speedup}")
+            if args.updates is not None and args.updates < 1:
+                raise MissionError(f"--updates must be >= 1, got {args.updates}")
         if args.command == "plan":
             from groundstation.planner import PlanConfig
             from groundstation.planner import run as plan_run
 
+            if not args.stale_s > 0:
+                raise MissionError(f"--stale-s must be > 0, got {args.stale_s}")
             return plan_run(PlanConfig(
-                args.mission, args.team, args.out, args.speedup or 1.0, args.t0_wall, args.updates,
+                args.mission, args.team, args.out,
+                1.0 if args.speedup is None else args.speedup, args.t0_wall, args.updates,
                 tuple(args.zenoh_connect), tuple(args.zenoh_listen), args.c2, args.mavlink_gcs,
-                args.signing_key, args.stale_s))
+                args.signing_key, args.stale_s, zenoh_mode=args.zenoh_mode))
         if args.command == "drill":
             from groundstation.drill import DrillConfig
             from groundstation.drill import run as drill_run
@@ -134,13 +146,14 @@ def main(argv: list[str] | None = None) -> int:
             if args.c2_loss < 0 or args.c2_loss >= 1:
                 raise MissionError("--c2-loss must be in [0, 1)")
             return drill_run(DrillConfig(
-                args.mission, args.out, args.speedup or 5.0, args.updates, args.warmup, args.c2,
+                args.mission, args.out, 5.0 if args.speedup is None else args.speedup,
+                args.updates, args.warmup, args.c2,
                 not args.no_signing and args.c2 == "pymavlink", args.c2_loss, not args.no_restart,
                 not args.no_team_optimal))
-    except MissionError as exc:
+    except ValueError as exc:  # MissionError, SigningKeyError, LinkAddressError, bad values
         print(f"groundstation: error: {exc}", file=sys.stderr)
         return 2
-    except OSError as exc:
+    except (OSError, RuntimeError) as exc:  # a port in use, a Zenoh session that cannot open
         print(f"groundstation: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

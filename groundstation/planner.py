@@ -46,6 +46,7 @@ class PlanConfig:
     signing_key: Path | None = None
     stale_s: float = 3.0  # wall seconds without telemetry before a vehicle counts as lost
     engage_timeout_s: float = 20.0
+    zenoh_mode: str = "peer"
     extra: dict = field(default_factory=dict)
 
 
@@ -202,6 +203,9 @@ class PlannerProcess:
                  f"{r.lambda2_after:.4f} solve {r.solve_ms:.0f} ms latency {latency_ms:.0f} ms{note}")
         doc = json.loads(picture.encode(rec))
         self.records.append(doc)
+        if self.cfg.out_dir:  # one line per update, so a killed planner keeps what it played
+            with open(self.cfg.out_dir / f"plan_{self.cfg.team}.jsonl", "a") as f:
+                f.write(json.dumps(doc) + "\n")
         return doc
 
     def _wait_until(self, mission_t_s: float) -> bool:
@@ -222,6 +226,10 @@ class PlannerProcess:
         slot = self.mission.game.slot_s
         try:
             first = max(1, int(np.floor(self.clock.now_s() / slot)) + 1)
+            if first > updates:
+                self.say(f"{self.cfg.team} planner: nothing to play: the game's {updates} updates "
+                         f"ended at mission time {updates * slot:.1f} s (check --t0-wall)")
+                return 1
             if first > 1:
                 self.say(f"{self.cfg.team} planner: joining the game at update {first} "
                          "(positions from telemetry)")
@@ -233,11 +241,12 @@ class PlannerProcess:
                 if self.team.plays_in(k - 1):
                     self.play_update(k)
             self._wait_until(updates * slot)
+            interrupted = self.stop.is_set()
         finally:
             self.stop.set()
             streamer.join(timeout=5)
         self._report_problems()
-        return 0
+        return 130 if interrupted else 0
 
     def close(self) -> None:
         self.stop.set()
@@ -269,33 +278,35 @@ def make_link(mission: Mission, cfg: PlanConfig, session, clock: MissionClock) -
 
 
 def run(cfg: PlanConfig) -> int:
-    """Run one planner until its last update; 0 on success."""
+    """Run one planner until its last update; 0 on success, 130 when interrupted."""
     mission = load_mission(cfg.mission_path)
     mission.team(cfg.team)
+    clock = MissionClock(cfg.speedup, cfg.t0_wall)
+    key_check = cfg.signing_key and mission.team(cfg.team).transport == "mavlink"
+    if key_check:  # a bad key file is bad input: say so before opening anything
+        from groundstation.transport.mavlink_codec import load_signing_key
+
+        load_signing_key(cfg.signing_key)
     if cfg.out_dir:
         cfg.out_dir.mkdir(parents=True, exist_ok=True)
-    clock = MissionClock(cfg.speedup, cfg.t0_wall)
-    session = open_session(list(cfg.zenoh_listen) or None, list(cfg.zenoh_connect) or None)
-    link = make_link(mission, cfg, session, clock)
-    proc = PlannerProcess(mission, cfg, link, session, clock, say=lambda s: print(s, flush=True))
-    stop = proc.stop
-
-    def on_signal(signum, frame):
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    session = open_session(list(cfg.zenoh_listen) or None, list(cfg.zenoh_connect) or None,
+                           cfg.zenoh_mode)
+    link = proc = None
+    old = {}
     try:
+        link = make_link(mission, cfg, session, clock)
+        proc = PlannerProcess(mission, cfg, link, session, clock, say=lambda s: print(s, flush=True))
+        stop = proc.stop
+        old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
         link.start()
         print(f"{cfg.team} planner: {len(proc.own)} vehicles, speedup {cfg.speedup}, "
               f"t0 {clock.t0_wall:.3f}", flush=True)
-        code = proc.run(cfg.updates or mission.game.updates)
+        return proc.run(cfg.updates or mission.game.updates)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-        proc.close()
-        link.close()
-        if cfg.out_dir:
-            path = cfg.out_dir / f"plan_{cfg.team}.jsonl"
-            path.write_text("".join(json.dumps(r) + "\n" for r in proc.records))
+        if proc is not None:
+            proc.close()
+        if link is not None:
+            link.close()
         session.close()
-    return code

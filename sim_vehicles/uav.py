@@ -65,6 +65,7 @@ class UavSimConfig:
     trace: bool = False
     t0_wall: float | None = None  # Unix time of mission time 0; None: now
     c2_loss: float = 0.0  # probability of losing each MAVLink frame, both ways
+    zenoh_mode: str = "peer"
 
 
 def vehicle_addresses(spec: str, count: int) -> tuple[UdpAddress, ...]:
@@ -106,6 +107,8 @@ def parser() -> argparse.ArgumentParser:
                    help="Zenoh endpoints to connect to, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--zenoh-listen", nargs="+", default=[], metavar="E",
                    help="Zenoh endpoints to listen on (default tcp/127.0.0.1:0)")
+    p.add_argument("--zenoh-mode", choices=("peer", "client"), default="peer",
+                   help="peer (default, no router) or client of a zenohd router in --zenoh-connect")
     p.add_argument("--seed", type=int, default=0, help="seed of the GNSS noise and the C2 loss (default 0)")
     p.add_argument("--t0-wall", type=float, default=None, metavar="T",
                    help="Unix time (seconds) of mission time 0, shared by every drill process "
@@ -141,7 +144,7 @@ def config_from_args(args: argparse.Namespace) -> UavSimConfig:
     key = None if args.no_signing else load_signing_key(args.signing_key)
     return UavSimConfig(mission, team.name, vehicle_addresses(args.gcs, len(team.positions_enu_m)),
                         key, args.speedup, tuple(args.zenoh_connect), tuple(args.zenoh_listen),
-                        args.seed, args.trace, args.t0_wall, args.c2_loss)
+                        args.seed, args.trace, args.t0_wall, args.c2_loss, args.zenoh_mode)
 
 
 def build_vehicles(config: UavSimConfig) -> dict[str, SimVehicle]:
@@ -187,7 +190,8 @@ def run(config: UavSimConfig, *, stop: _Stop | None = None, max_wall_s: float | 
                              unix_offset_s=unix_offset, trace=_trace if config.trace else None)
             endpoints.append((link, ep))
             sel.register(link, selectors.EVENT_READ, (link, ep))
-        session = open_session(config.zenoh_listen or None, config.zenoh_connect or None)
+        session = open_session(config.zenoh_listen or None, config.zenoh_connect or None,
+                               config.zenoh_mode)
         bus = PhysicsBus(session, vehicles, config.mission.links, clock)
         where = ", ".join(f"{v}={a}" for v, a in zip(ids, config.gcs, strict=True))
         print(f"zenoh listening on {' '.join(listen_locators(session))}", flush=True)

@@ -58,6 +58,7 @@ class UgvConfig:
     seed: int = 0
     c2_loss: float = 0.0
     setpoint_timeout_s: float = 1.0
+    zenoh_mode: str = "peer"
     duration_s: float | None = None
     t0_wall: float | None = None
 
@@ -250,7 +251,7 @@ def run(config: UgvConfig) -> int:
     previous = {s: signal.signal(s, lambda *_: stop.set())
                 for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        session = open_session(config.zenoh_listen, config.zenoh_connect)
+        session = open_session(config.zenoh_listen, config.zenoh_connect, config.zenoh_mode)
     except ZenohLinkError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         _restore(previous)
@@ -293,6 +294,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--zenoh-listen", action="extend", nargs="+", default=[], metavar="ENDPOINT",
                    help="Zenoh endpoint to listen on (repeatable; default tcp/127.0.0.1:0, "
                         "a free port, printed at start-up)")
+    p.add_argument("--zenoh-mode", choices=("peer", "client"), default="peer",
+                   help="peer (default, no router) or client of a zenohd router in --zenoh-connect")
     p.add_argument("--speedup", type=float, default=1.0,
                    help="mission seconds per wall second, as for every drill process")
     p.add_argument("--rate-hz", type=float, default=50.0, help="physics rate (mission time)")
@@ -324,7 +327,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         zenoh_listen=tuple(a.zenoh_listen), speedup=a.speedup, rate_hz=a.rate_hz,
         state_rate_hz=a.state_rate_hz, beacon_rate_hz=a.beacon_rate_hz, seed=a.seed,
         c2_loss=a.c2_loss, setpoint_timeout_s=a.setpoint_timeout, duration_s=a.duration,
-        t0_wall=a.t0_wall))
+        t0_wall=a.t0_wall, zenoh_mode=a.zenoh_mode))
 
 
 if __name__ == "__main__":

@@ -54,7 +54,8 @@ class UdpLink:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             if self.address.mode == "udpin":
-                self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                # no SO_REUSEADDR: on UDP it would let a second GCS bind the same port and
+                # silently take half the datagrams; a port in use must be an error
                 self._sock.bind((self.address.host, self.address.port))
                 self.peer: tuple[str, int] | None = None
             else:

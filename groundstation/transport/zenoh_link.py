@@ -16,8 +16,11 @@ class ZenohLinkError(RuntimeError):
     """A Zenoh session could not be configured or opened; the message says why."""
 
 
+MODES = ("peer", "client")
+
+
 def zenoh_config(listen: Sequence[str] | None = None,
-                 connect: Sequence[str] | None = None) -> zenoh.Config:
+                 connect: Sequence[str] | None = None, mode: str = "peer") -> zenoh.Config:
     """Configuration of a project session.
 
     Parameters
@@ -28,6 +31,9 @@ def zenoh_config(listen: Sequence[str] | None = None,
         with :func:`listen_locators`).
     connect : sequence of str or None
         Endpoints to connect to (other peers or a zenohd router).
+    mode : str
+        "peer" (default: no router needed) or "client" (through a zenohd router
+        given in ``connect``; a client does not listen).
 
     Returns
     -------
@@ -35,11 +41,16 @@ def zenoh_config(listen: Sequence[str] | None = None,
         Peer mode, multicast scouting off, the admin space readable (for
         :func:`listen_locators`) but not writable.
     """
+    if mode not in MODES:
+        raise ZenohLinkError(f"Zenoh mode must be one of {MODES}, got {mode!r}")
+    if mode == "client" and not connect:
+        raise ZenohLinkError("Zenoh client mode needs a router to connect to (--zenoh-connect)")
     cfg = zenoh.Config()
     try:
-        cfg.insert_json5("mode", json.dumps("peer"))
+        cfg.insert_json5("mode", json.dumps(mode))
         cfg.insert_json5("scouting/multicast/enabled", "false")
-        cfg.insert_json5("listen/endpoints", json.dumps(list(listen or [DEFAULT_LISTEN])))
+        if mode == "peer":
+            cfg.insert_json5("listen/endpoints", json.dumps(list(listen or [DEFAULT_LISTEN])))
         cfg.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
         cfg.insert_json5("adminspace/enabled", "true")
         cfg.insert_json5("adminspace/permissions", json.dumps({"read": True, "write": False}))
@@ -50,10 +61,11 @@ def zenoh_config(listen: Sequence[str] | None = None,
 
 
 def open_session(listen: Sequence[str] | None = None,
-                 connect: Sequence[str] | None = None) -> zenoh.Session:
+                 connect: Sequence[str] | None = None, mode: str = "peer") -> zenoh.Session:
     """Open a session configured by :func:`zenoh_config`; raises :class:`ZenohLinkError`."""
+    cfg = zenoh_config(listen, connect, mode)
     try:
-        return zenoh.open(zenoh_config(listen, connect))
+        return zenoh.open(cfg)
     except zenoh.ZError as exc:
         raise ZenohLinkError(f"cannot open Zenoh session (listen={list(listen or [])}, "
                              f"connect={list(connect or [])}): {exc}") from None
