@@ -120,3 +120,6 @@ def zenoh_client():
     yield connect
     for s in sessions:
         s.close()
+
+# the UAV simulator fixture, shared by test_uav_sim*.py
+from uav_helpers import uav_sim  # noqa: E402,F401
