@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+from proc_helpers import processes_with
 
 from groundstation.supervise import free_tcp_port, free_udp_ports
 
@@ -34,17 +35,7 @@ LEAD_S = 8.0  # wall seconds from the first start to mission time 0
 
 def alive_with(marker: str) -> list[str]:
     """Command lines of running processes that contain ``marker`` (our --t0-wall)."""
-    found = []
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            cmd = (Path("/proc") / pid / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        if marker in cmd and "pytest" not in cmd:
-            found.append(cmd)
-    return found
+    return processes_with(marker)
 
 
 class Started:

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from proc_helpers import processes_with
 
 ROOT = Path(__file__).resolve().parents[2]
 CASE = ROOT / "missions" / "paper_case_study.toml"
@@ -26,17 +27,7 @@ def drill_argv(out: Path, updates: int, *extra: str) -> list[str]:
 
 def descendants_alive(out: Path) -> list[str]:
     """Processes whose command line names this drill's output folder (its children)."""
-    alive = []
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            cmd = (Path("/proc") / pid / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        if str(out) in cmd and "pytest" not in cmd and "groundstation drill" not in cmd:
-            alive.append(cmd)
-    return alive
+    return processes_with(str(out), exclude=("pytest", "groundstation drill"))
 
 
 class Drill:

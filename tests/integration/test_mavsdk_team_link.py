@@ -3,8 +3,6 @@ MAVSDK 4, plain problems for a signing team and for UAVs that are not there, a c
 
 from __future__ import annotations
 
-import random
-import socket
 import threading
 import time
 from pathlib import Path
@@ -12,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from groundstation.mission import load_mission
+from groundstation.supervise import free_udp_ports as free_udp_base
 from groundstation.transport.mavsdk_team import MavsdkTeamLink
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
@@ -21,22 +20,6 @@ MISSION = load_mission(CASE_STUDY)
 UAVS = MISSION.team("uav").vehicle_ids
 
 
-def free_udp_base(count: int) -> int:
-    for _ in range(200):
-        base = random.randint(20000, 60000)
-        socks = []
-        try:
-            for k in range(count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free UDP port range")
 
 
 def until(cond, timeout_s: float, what: str):

@@ -6,9 +6,7 @@ from __future__ import annotations
 import json
 import math
 import os
-import random
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -20,6 +18,7 @@ import pytest
 from pymavlink import mavutil
 
 from groundstation.mission import load_mission
+from groundstation.supervise import free_udp_ports as free_udp_base
 from groundstation.transport import mavlink_codec as mc
 from groundstation.transport.mavlink_link import UdpLink
 from groundstation.transport.mavlink_telemetry import TelemetryAssembler
@@ -38,23 +37,6 @@ LEADS_S = (6.0, 16.0)
 KEY_1, KEY_2 = bytes(range(32)), bytes(range(100, 132))
 
 
-def free_udp_base(count: int) -> int:
-    """A base port with ``count`` consecutive free loopback UDP ports (probed by binding)."""
-    for _ in range(200):
-        base = random.randint(20000, 60000)
-        socks = []
-        try:
-            for k in range(count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free UDP port range")
 
 
 def key_file(tmp_path: Path, key: bytes, name: str) -> Path:

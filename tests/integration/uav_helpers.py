@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import os
-import random
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -13,6 +11,8 @@ from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
+
+from groundstation.supervise import free_udp_ports as free_port_base
 
 MISSION = """\
 name = "three-uavs"
@@ -56,23 +56,6 @@ def sim_command() -> list[str]:
     return [str(script)] if script.exists() else [sys.executable, "-m", "sim_vehicles.cli"]
 
 
-def free_port_base(count: int) -> int:
-    """A base port with ``count`` consecutive free UDP ports (probed by binding them)."""
-    for _ in range(200):
-        base = random.randint(20000, 60000)
-        socks = []
-        try:
-            for k in range(count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free UDP port range")
 
 
 class UavProcess:
