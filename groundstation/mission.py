@@ -79,9 +79,15 @@ class AttackConfig:
 
     def active_at(self, k: int) -> bool:
         """True during 1-based update ``k``."""
-        if k < self.start_update:
-            return False
-        return self.duration_updates is None or k < self.start_update + self.duration_updates
+        return attack_window(self.start_update, self.duration_updates, k)
+
+
+def attack_window(start_update: int, duration_updates: int | None, k: int) -> bool:
+    """True if an attack from ``start_update`` lasting ``duration_updates`` (None: to the
+    end) is in force during 1-based update ``k``."""
+    if k < start_update:
+        return False
+    return duration_updates is None or k < start_update + duration_updates
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from groundstation.mission import AttackConfig, Mission
+from groundstation.mission import AttackConfig, Mission, attack_window
 from groundstation.model import attacks as atk
 from groundstation.model.graph import apply_faults
 from groundstation.model.links import weight_matrix
@@ -27,9 +27,7 @@ class ResolvedAttack:
     candidates: tuple[atk.Candidate, ...] = ()
 
     def active_at(self, k: int) -> bool:
-        if k < self.start_update:
-            return False
-        return self.duration_updates is None or k < self.start_update + self.duration_updates
+        return attack_window(self.start_update, self.duration_updates, k)
 
 
 @dataclass(frozen=True)
