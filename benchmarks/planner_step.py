@@ -23,11 +23,12 @@ from groundstation.model.sdp import BestResponseSdp
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def mission_text(n_per_team: int, updates: int, edm: bool) -> str:
+def mission_text(n_per_team: int, updates: int, edm: bool, subspace: int = 0) -> str:
     """The case study's laws and limits with n robots per team on two staggered strips."""
     base = (ROOT / "missions" / "paper_case_study.toml").read_text()
     head = base.split("[[teams]]")[0].replace("updates = 20", f"updates = {updates}")
-    head = head.replace("tolerance = 1e-3", f"tolerance = 1e-3\nedm_condition = {str(edm).lower()}")
+    head = head.replace("tolerance = 1e-3", f"tolerance = 1e-3\nedm_condition = {str(edm).lower()}"
+                        f"\nlmi_subspace = {subspace}")
     cols = int(np.ceil(np.sqrt(n_per_team)))
     uav, ugv = [], []
     for k in range(n_per_team):
@@ -58,7 +59,8 @@ def step_cost(mission, repeats: int) -> dict:
     naive = []
     for _ in range(max(2, repeats // 3)):
         t0 = time.perf_counter()
-        fresh = BestResponseSdp(sdp.topology, edm=mission.game.edm_condition)
+        fresh = BestResponseSdp(sdp.topology, edm=mission.game.edm_condition,
+                                subspace=mission.game.lmi_subspace)
         fresh.solve(x, w, s, np.full(len(movers), 1.0), 2.0 - x[movers, 2], 4.0 - x[movers, 2])
         naive.append((time.perf_counter() - t0) * 1e3)
     wall, solver = statistics.median(walls), statistics.median(solvers)
@@ -83,21 +85,24 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=9)
     ap.add_argument("--updates", type=int, default=20)
     ap.add_argument("--no-equilibrium", action="store_true", help="only time the step")
+    ap.add_argument("--subspace", type=int, default=10, help="k of the subspace-LMI variant")
     args = ap.parse_args()
-    print("| robots | EDM | build+solve ms | solver ms | ratio | naive rebuild ms | naive ratio "
+    print("| robots | EDM | LMI | build+solve ms | solver ms | ratio | naive rebuild ms | naive ratio "
           "| equilibrium lambda2 | team optimum | fraction | converged at | game s |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n in args.sizes:
-        for edm in (True, False):
-            m = parse_mission(mission_text(n, args.updates, edm), f"bench-{n}+{n}")
+        for edm, k in ((True, 0), (False, 0), (False, args.subspace)):
+            m = parse_mission(mission_text(n, args.updates, edm, k), f"bench-{n}+{n}")
             c = step_cost(m, args.repeats if n < 25 else 3)
             # the full game at 25+25 with the EDM condition takes ~20 s per update here
-            skip = args.no_equilibrium or (n > 12 and edm)
+            skip = args.no_equilibrium or (n > 12 and edm)  # ~20 s per update
             e = {} if skip else equilibrium(m)
             eq = (f"{e['lambda2']:.3f} | {e['team_optimal']:.3f} | {100 * e['fraction']:.1f}% | "
                   f"{e['converged_at']} | {e['game_s']:.1f}") if e else "- | - | - | - | -"
-            print(f"| {n}+{n} | {'yes' if edm else 'no'} | {c['wall_ms']:.1f} | {c['solver_ms']:.1f} | "
-                  f"{c['ratio']:.2f} | {c['naive_ms']:.1f} | {c['naive_ratio']:.1f} | {eq} |",
+            lmi = "full" if not k else f"{k} eigvecs"
+            print(f"| {n}+{n} | {'yes' if edm else 'no'} | {lmi} | {c['wall_ms']:.1f} | "
+                  f"{c['solver_ms']:.1f} | {c['ratio']:.2f} | {c['naive_ms']:.1f} | "
+                  f"{c['naive_ratio']:.1f} | {eq} |",
                   flush=True)
     return 0
 

@@ -41,6 +41,7 @@ class GameConfig:
     tolerance: float
     retries: int = 4
     edm_condition: bool = True
+    lmi_subspace: int = 0
 
 
 @dataclass(frozen=True)
@@ -287,7 +288,7 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
     links = LinkModel(r.link(lk["same_team"], "links.same_team"),
                       r.link(lk["cross_team"], "links.cross_team"))
     g = r.table(doc["game"], "game", {"updates", "max_step_m", "slot_s", "tolerance", "retries",
-                 "edm_condition"},
+                 "edm_condition", "lmi_subspace"},
                 {"updates", "max_step_m", "slot_s", "tolerance"})
     game = GameConfig(
         updates=r.integer(g, "updates", "game", minimum=1),
@@ -296,6 +297,7 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
         tolerance=r.number(g, "tolerance", "game", minimum=0.0),
         retries=r.integer(g, "retries", "game", default=4, minimum=0),
         edm_condition=g.get("edm_condition", True),
+        lmi_subspace=r.integer(g, "lmi_subspace", "game", default=0, minimum=0),
     )
     if not isinstance(game.edm_condition, bool):
         raise r.fail("game.edm_condition", f"expected true or false, got {game.edm_condition!r}")

@@ -72,7 +72,7 @@ def planner_for(mission: Mission) -> Planner:
     limits = Limits(tuple(t.min_separation_m for t in mission.teams),
                     tuple(t.altitude_m for t in mission.teams), mission.game.max_step_m)
     return Planner(mission.team_index, mission.links, limits, mission.game.retries,
-                   mission.game.edm_condition)
+                   mission.game.edm_condition, subspace=mission.game.lmi_subspace)
 
 
 def playing_team(mission: Mission, k: int) -> int | None:

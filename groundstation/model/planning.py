@@ -74,13 +74,17 @@ class Planner:
         How many times a rejected step is halved and re-solved before keeping positions.
     edm : bool
         Impose the paper's EDM condition in the SDP.
+    subspace : int
+        0: the paper's full LMI; k > 0: the LMI on the k lowest eigenvectors only
+        (see :class:`~groundstation.model.sdp.BestResponseSdp`).
     clock : callable
         Seconds for measuring ``solve_ms`` (injected; a duration, never a decision input).
     """
 
     def __init__(self, team_index: np.ndarray, links: LinkModel, limits: Limits,
                  retries: int = 4, edm: bool = True,
-                 clock: Callable[[], float] = time.perf_counter) -> None:
+                 clock: Callable[[], float] = time.perf_counter, subspace: int = 0) -> None:
+        self.subspace = subspace
         self.clock = clock
         self.team_index = np.asarray(team_index, dtype=int)
         self.links = links
@@ -107,7 +111,7 @@ class Planner:
                         sep.append((min(i, j), max(i, j)))
                         sep2.append(self.limits.min_separation_m[ti] ** 2)
             topo = Topology(len(keep), moving, tuple(sep), tuple(sep2))
-            self._cache[key] = BestResponseSdp(topo, edm=self.edm)
+            self._cache[key] = BestResponseSdp(topo, edm=self.edm, subspace=self.subspace)
         return self._cache[key]
 
     def best_response(self, positions_m: np.ndarray, movers: Iterable[int],

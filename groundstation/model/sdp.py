@@ -60,6 +60,12 @@ class BestResponseSdp:
         Impose the paper's EDM condition on Z (the default). Without it Z is
         only bounded by the linearised distances; the separation guarantee is
         the same and the solve is about three times faster.
+    subspace : int
+        0 (default, the paper): the LMI on the whole complement of 1. k > 0: only on
+        the span of the k lowest non-trivial eigenvectors of L(k), a k x k LMI
+        instead of n x n (the bundle idea of eigenvalue optimisation): a relaxation
+        that can let eigenvalues outside the span fall, which the true-lambda_2 check
+        of every step catches; ~100x faster at 25+25.
     regularisation : float
         Weight of ``sum ||D_i||^2`` subtracted from alpha, so that robots with
         nothing to gain stay where they are instead of drifting inside the step
@@ -67,8 +73,10 @@ class BestResponseSdp:
     """
 
     def __init__(self, topology: Topology, regularisation: float = 1e-5,
-                 edm: bool = True) -> None:
+                 edm: bool = True, subspace: int = 0) -> None:
         self.topology = topology
+        # 0 < k < n - 1: the LMI on the k lowest non-trivial eigenvectors of L(k) only
+        self.k = subspace if 0 < subspace < topology.n - 1 else 0
         n, moving = topology.n, np.array(topology.moving, dtype=int)
         m = len(moving)
         is_moving = np.zeros(n, dtype=bool)
@@ -99,7 +107,6 @@ class BestResponseSdp:
 
         self.D = cp.Variable((m, 3), name="D")
         self.alpha = cp.Variable(name="alpha")
-        self.base = cp.Parameter((n, n), symmetric=True, name="L_plus_shift")
         self.grad = cp.Parameter((pm, 3), name="slope_unit")
         self.diff = cp.Parameter((pm, 3), name="x_diff")
         self.z_pairs = cp.Parameter(pm, name="Z_moving_pairs")
@@ -109,10 +116,23 @@ class BestResponseSdp:
         self.z_high = cp.Parameter(m, name="dz_high")
 
         dpair = p @ self.D
-        dw = cp.sum(cp.multiply(self.grad, dpair), axis=1)
-        lmi = self.base + cp.reshape(lap_map @ dw, (n, n), order="F") - self.alpha * np.eye(n)
+        cons: list = []
+        if self.k:
+            k = self.k
+            # dw as a variable keeps (parameter @ dw) DPP: the per-pair k x k blocks
+            # (B^T a_e)(B^T a_e)^T are parameters, as the eigenvectors B change each step
+            dw = cp.Variable(pm, name="dw")
+            cons.append(dw == cp.sum(cp.multiply(self.grad, dpair), axis=1))
+            self.blocks = cp.Parameter((k * k, pm), name="pair_blocks")
+            self.base = cp.Parameter((k, k), symmetric=True, name="BtLB")
+            lmi = self.base + cp.reshape(self.blocks @ dw, (k, k), order="F") \
+                - self.alpha * np.eye(k)
+        else:
+            dw = cp.sum(cp.multiply(self.grad, dpair), axis=1)
+            self.base = cp.Parameter((n, n), symmetric=True, name="L_plus_shift")
+            lmi = self.base + cp.reshape(lap_map @ dw, (n, n), order="F") - self.alpha * np.eye(n)
         zlin = self.z_pairs + 2.0 * cp.sum(cp.multiply(self.diff, dpair), axis=1)
-        cons = [
+        cons += [
             lmi >> 0,
             cp.norm(self.D, 2, axis=1) <= self.step,
             self.D[:, 2] >= self.z_low,
@@ -177,7 +197,14 @@ class BestResponseSdp:
         """
         x = np.asarray(positions_m, dtype=float)
         lap = np.diag(weights.sum(axis=1)) - weights
-        self.base.value = _sym(lap) + self.shift
+        if self.k:
+            vals, vecs = np.linalg.eigh(_sym(lap))
+            b = vecs[:, 1:self.k + 1]
+            be = b[self.pair_i] - b[self.pair_j]  # (pm, k): B^T a_e per pair
+            self.blocks.value = np.einsum("pi,pj->jip", be, be).reshape(self.k * self.k, -1)
+            self.base.value = np.diag(vals[1:self.k + 1])
+        else:
+            self.base.value = _sym(lap) + self.shift
         dvec = x[self.pair_i] - x[self.pair_j]
         dist = np.linalg.norm(dvec, axis=1)
         unit = np.divide(dvec, dist[:, None], out=np.zeros_like(dvec), where=dist[:, None] > 0)

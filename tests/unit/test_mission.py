@@ -96,3 +96,9 @@ def test_flags_dataclasses_are_frozen():
     m = parse_mission(CASE)
     with pytest.raises(AttributeError):
         m.game.updates = 3
+
+
+def test_lmi_subspace_must_be_a_non_negative_integer():
+    bad(CASE.replace("tolerance = 1e-3", "tolerance = 1e-3\nlmi_subspace = -1"), "game.lmi_subspace")
+    assert parse_mission(CASE.replace("tolerance = 1e-3", "tolerance = 1e-3\nlmi_subspace = 6")
+                         ).game.lmi_subspace == 6

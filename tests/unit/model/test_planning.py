@@ -149,3 +149,27 @@ def test_team_optimal_moves_everyone_and_beats_one_team_alone():
     one = p.best_response(START, [0, 1, 2])
     assert lam_opt > one.lambda2_after
     assert lam_opt == pytest.approx(true_lambda2(x_opt, TEAMS, LINKS))
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@given(configurations(), st.sampled_from([0, 1]))
+def test_subspace_lmi_best_response_keeps_every_limit(x, team):
+    assume(separated(x))
+    r = SUBSPACE.best_response(x, np.flatnonzero(TEAMS == team))
+    assert separated(r.positions_m)
+    assert np.all(np.linalg.norm(r.positions_m - x, axis=1) <= LIMITS.max_step_m + 1e-9)
+    assert r.lambda2_after >= r.lambda2_before - 1e-12
+
+
+SUBSPACE = Planner(TEAMS, LINKS, LIMITS, subspace=2)
+
+
+def test_subspace_lmi_is_dpp_small_and_still_improves():
+    p = Planner(TEAMS, LINKS, LIMITS, subspace=2)
+    r = p.best_response(START, [0, 1, 2])
+    sdp = next(iter(p._cache.values()))
+    assert sdp.is_dpp() and sdp.k == 2
+    assert sdp.base.shape == (2, 2)
+    assert r.status in ("moved", "shrunk") and r.lambda2_after > r.lambda2_before
+    full = planner().best_response(START, [0, 1, 2])
+    assert r.lambda2_after >= 0.8 * full.lambda2_after
