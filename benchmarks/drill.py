@@ -33,13 +33,14 @@ def main() -> int:
                     help="instead of --mission: N+N robots on the planner benchmark's grid")
     ap.add_argument("--slot-s", type=float, default=2.0, help="slot length with --robots")
     ap.add_argument("--no-edm", action="store_true", help="with --robots: edm_condition = false")
+    ap.add_argument("--subspace", type=int, default=0, help="with --robots: game.lmi_subspace")
     args = ap.parse_args()
     tmpdir = tempfile.TemporaryDirectory()
     if args.robots:
         sys.path.insert(0, str(ROOT / "benchmarks"))
         from planner_step import mission_text
 
-        text = mission_text(args.robots, args.updates or 20, not args.no_edm)
+        text = mission_text(args.robots, args.updates or 20, not args.no_edm, args.subspace)
         text = text.replace("slot_s = 2.0", f"slot_s = {args.slot_s}")
         args.mission = Path(tmpdir.name) / f"grid_{args.robots}.toml"
         args.mission.write_text(text)
