@@ -36,7 +36,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from groundstation.protocol import keys  # noqa: E402
 from groundstation.transport.zenoh_link import open_session  # noqa: E402
+
+STREAMS = {"state": keys.team_channel("ugv", keys.STATE), "truth": keys.sim_channel(keys.TRUTH),
+           "beacon": keys.sim_channel(keys.BEACON)}
 
 
 @dataclass(frozen=True)
@@ -152,16 +156,14 @@ def bench_ugv(args: argparse.Namespace) -> tuple[list[Row], float]:
                                         "--speedup", str(args.speedup)])
         try:
             cpu0, wall0 = cpu_seconds(proc.pid), time.monotonic()
-            counts, elapsed = count_streams(
-                locators, {"state": "swarm/ugv/*/state", "truth": "sim/truth/*",
-                           "beacon": "sim/beacon/*"}, 1.0, args.seconds)
+            counts, elapsed = count_streams(locators, STREAMS, 1.0, args.seconds)
             cpu = (cpu_seconds(proc.pid) - cpu0) / (time.monotonic() - wall0)
         finally:
             stop_process(proc)
     s = args.speedup
-    rows = [Row("swarm/ugv/*/state", n, 10.0 * n * s, counts["state"] / elapsed),
-            Row("sim/truth/*", n, 10.0 * n * s, counts["truth"] / elapsed),
-            Row("sim/beacon/*", n, 5.0 * n * s, counts["beacon"] / elapsed)]
+    rows = [Row(STREAMS["state"], n, 10.0 * n * s, counts["state"] / elapsed),
+            Row(STREAMS["truth"], n, 10.0 * n * s, counts["truth"] / elapsed),
+            Row(STREAMS["beacon"], n, 5.0 * n * s, counts["beacon"] / elapsed)]
     return rows, cpu
 
 

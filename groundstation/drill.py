@@ -23,6 +23,7 @@ from groundstation.drill_score import Scoreboard, drill_document
 from groundstation.mission import Mission, MissionError, load_mission
 from groundstation.model.game import planner_for, team_optimum
 from groundstation.model.planning import true_lambda2
+from groundstation.protocol import keys
 from groundstation.recording import McapRecorder
 from groundstation.simulate import default_out
 from groundstation.supervise import Child, free_tcp_port, free_udp_ports, stop_all
@@ -129,11 +130,11 @@ class Drill:
         hub = f"tcp/127.0.0.1:{port}"
         session = open_session([hub], None)
         board = Scoreboard(m)
-        subs = [subscribe(session, "sim/truth/*", board.on_truth),
-                subscribe(session, "picture/**", board.on_picture)]
+        subs = [subscribe(session, keys.sim_channel(keys.TRUTH), board.on_truth),
+                subscribe(session, keys.ALL_PICTURE, board.on_picture)]
         recorder = McapRecorder(self.out / "drill.mcap", session)
         t0 = time.time() + cfg.warmup_s
-        from groundstation.clock import MissionClock
+        from groundstation.protocol.clock import MissionClock
 
         clock = MissionClock(cfg.speedup, t0)
         children = build_children(m, cfg, self.out, hub, t0, updates)

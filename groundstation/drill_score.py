@@ -12,8 +12,9 @@ import numpy as np
 from groundstation.mission import Mission
 from groundstation.model.game import round_slots
 from groundstation.model.planning import true_lambda2
-from groundstation.transport import picture
-from groundstation.transport.zenoh_codec import PayloadError, Truth, decode
+from groundstation.protocol import picture
+from groundstation.protocol.payload import PayloadError, decode
+from groundstation.protocol.sim import Truth
 from groundstation.view import Observed, assemble, believed_lambda2
 
 
@@ -43,8 +44,8 @@ class Scoreboard:
 
     def on_picture(self, key: str, payload: bytes) -> None:
         try:
-            msg = picture.decode(payload)
-        except picture.PictureError:
+            msg = picture.decode_picture(payload)
+        except PayloadError:
             self.dropped += 1
             return
         with self.lock:

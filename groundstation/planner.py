@@ -13,10 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.clock import MissionClock
 from groundstation.mission import Mission, MissionError, load_mission
 from groundstation.model.game import planner_for
-from groundstation.transport import picture
+from groundstation.protocol import keys, picture
+from groundstation.protocol.clock import MissionClock
+from groundstation.protocol.payload import PayloadError, encode
+from groundstation.protocol.vocab import Mode
 from groundstation.transport.team_link import TeamLink, Track
 from groundstation.transport.zenoh_link import open_session, subscribe
 from groundstation.view import Observed, assemble, believed_lambda2
@@ -71,16 +73,16 @@ class PlannerProcess:
         self.reported: set[str] = set()
         self.records: list[dict] = []
         self.history: dict[str, deque] = {v: deque() for v in self.own}
-        self._subs = [subscribe(session, "picture/**", self._on_picture, remote_only=True)]
-        self._pub_plan = session.declare_publisher(picture.plan_key(cfg.team))
-        self._pub_track = {v: session.declare_publisher(picture.track_key(cfg.team, v))
+        self._subs = [subscribe(session, keys.ALL_PICTURE, self._on_picture, remote_only=True)]
+        self._pub_plan = session.declare_publisher(keys.plan_key(cfg.team))
+        self._pub_track = {v: session.declare_publisher(keys.track_key(cfg.team, v))
                            for v in self.own}
 
     # -- inputs ---------------------------------------------------------------------
     def _on_picture(self, key: str, payload: bytes) -> None:
         try:
-            msg = picture.decode(payload)
-        except picture.PictureError:
+            msg = picture.decode_picture(payload)
+        except PayloadError:
             self.dropped += 1
             return
         if isinstance(msg, picture.PictureTrack) and msg.team != self.cfg.team:
@@ -141,7 +143,7 @@ class PlannerProcess:
             age = (self.wall() - tr.received_s) * self.clock.speedup
             msg = picture.PictureTrack(self.cfg.team, v, t_s, self._estimate(v, tr),
                                        dict(tr.neighbours), tr.mode, tr.armed, v not in lost, age)
-            self._pub_track[v].put(picture.encode(msg))
+            self._pub_track[v].put(encode(msg))
 
     def _streamer(self) -> None:
         period_wall = 1.0 / (STREAM_HZ * self.clock.speedup)
@@ -157,7 +159,7 @@ class PlannerProcess:
             if self.wall() - last_engage > 0.5:
                 last_engage = self.wall()
                 for v, tr in tracks.items():
-                    if v in self.targets and not (tr.armed and tr.mode == "offboard"):
+                    if v in self.targets and not (tr.armed and tr.mode == Mode.OFFBOARD):
                         self.link.engage(v)
             self._report_problems()
             self.stop.wait(period_wall)
@@ -193,7 +195,7 @@ class PlannerProcess:
                                  None if np.isnan(r.sdp_alpha) else r.sdp_alpha, r.status,
                                  r.reason, r.solve_ms, r.solver_ms, latency_ms, setpoints,
                                  tuple(lost), tuple(stale))
-        self._pub_plan.put(picture.encode(rec))
+        self._pub_plan.put(encode(rec))
         note = ""
         if lost:
             note += f"; lost: {', '.join(lost)}"
@@ -201,7 +203,7 @@ class PlannerProcess:
             note += f"; picture of {', '.join(stale)} stale, playing on with the last one"
         self.say(f"k={k:>3} {self.cfg.team} {r.status:>10} lambda2 {before:.4f} -> "
                  f"{r.lambda2_after:.4f} solve {r.solve_ms:.0f} ms latency {latency_ms:.0f} ms{note}")
-        doc = json.loads(picture.encode(rec))
+        doc = json.loads(encode(rec))
         self.records.append(doc)
         if self.cfg.out_dir:  # one line per update, so a killed planner keeps what it played
             with open(self.cfg.out_dir / f"plan_{self.cfg.team}.jsonl", "a") as f:
@@ -284,7 +286,7 @@ def run(cfg: PlanConfig) -> int:
     clock = MissionClock(cfg.speedup, cfg.t0_wall)
     key_check = cfg.signing_key and mission.team(cfg.team).transport == "mavlink"
     if key_check:  # a bad key file is bad input: say so before opening anything
-        from groundstation.transport.mavlink_codec import load_signing_key
+        from groundstation.protocol.mavlink_codec import load_signing_key
 
         load_signing_key(cfg.signing_key)
     if cfg.out_dir:

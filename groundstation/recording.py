@@ -5,17 +5,19 @@ from __future__ import annotations
 import json
 import os
 import queue
-import struct
 import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 from typing import Any, BinaryIO
 
-from groundstation.transport.zenoh_codec import PAYLOADS, PayloadError, decode, json_schema
+from groundstation.protocol import keys
+from groundstation.protocol.payload import PayloadError, decode, json_schema
+from groundstation.protocol.payloads import all_payloads
+from groundstation.protocol.tlog import record_stamp, split_frames
 
 #: Zenoh key expressions an :class:`McapRecorder` records by default.
-DEFAULT_KEY_EXPRS = ("swarm/**", "picture/**", "sim/**")
+DEFAULT_KEY_EXPRS = keys.RECORDED
 #: Samples larger than this are not recorded (counted as dropped).
 MAX_SAMPLE_BYTES = 1 << 20
 #: Samples waiting for the writer thread; beyond this they are dropped (counted).
@@ -24,26 +26,6 @@ QUEUE_MAX = 100_000
 
 class RecordingError(OSError):
     """A recording file cannot be written; the message names the file."""
-
-
-def split_frames(data: bytes) -> tuple[list[bytes], int]:
-    """Split a datagram into its MAVLink packets (v1 ``0xFE``, v2 ``0xFD``, signature
-    included) by their headers; returns the packets and the number of bytes that were
-    no (complete) packet. Checksums are the reader's business, not checked here (pure)."""
-    frames: list[bytes] = []
-    junk = i = 0
-    n = len(data)
-    while i < n:
-        magic = data[i]
-        if magic in (0xFD, 0xFE) and i + 2 < n:
-            size = data[i + 1] + (12 + (13 if data[i + 2] & 0x01 else 0) if magic == 0xFD else 8)
-            if i + size <= n:
-                frames.append(bytes(data[i:i + size]))
-                i += size
-                continue
-        junk += 1
-        i += 1
-    return frames, junk
 
 
 class TlogWriter:
@@ -89,15 +71,7 @@ class TlogWriter:
         """
         if not raw:
             raise ValueError("tlog: empty MAVLink packet")
-        t = self._clock() if t_unix_s is None else float(t_unix_s)
-        if not 0.0 <= t < 2.0 ** 64 / 1e6:
-            raise ValueError(f"tlog: timestamp {t} s is not a Unix time")
-        usec = int(round(t * 1e6))
-        if link is not None:
-            if not 0 <= link <= 3:
-                raise ValueError(f"tlog: link {link} is not in 0..3")
-            usec = (usec & ~3) | link
-        stamp = struct.pack(">Q", usec)
+        stamp = record_stamp(self._clock() if t_unix_s is None else float(t_unix_s), link)
         frames, junk = split_frames(raw)
         with self._lock:
             if self._file is None:
@@ -128,7 +102,7 @@ class TlogWriter:
 
 
 _PERMISSIVE = {"type": "object", "additionalProperties": True}
-#: Schema name of JSON objects on swarm/** and sim/** that are no valid codec payload.
+#: Schema name of JSON objects that are no valid payload of the protocol registry.
 UNKNOWN_JSON_SCHEMA = "groundstation.UnknownJson"
 #: Message encoding of payloads that are not a JSON object (recorded verbatim).
 RAW_ENCODING = "application/octet-stream"
@@ -137,10 +111,10 @@ RAW_ENCODING = "application/octet-stream"
 def classify(key: str, payload: bytes) -> tuple[str, dict[str, Any] | None]:
     """Schema name and JSON Schema under which a sample on ``key`` is recorded (pure).
 
-    Codec payloads (``swarm/**``, ``sim/**``) that decode get their kind's strict schema
-    ``groundstation.<Class>``; ``picture/**`` JSON objects get a permissive
-    ``groundstation.picture.<kind>``; other JSON objects :data:`UNKNOWN_JSON_SCHEMA`;
-    anything else ``("", None)``: recorded verbatim on a raw channel.
+    Payloads of the protocol registry (``swarm/**``, ``sim/**``, ``picture/**``) that
+    decode get their kind's strict schema ``groundstation.<Class>``; other JSON objects
+    :data:`UNKNOWN_JSON_SCHEMA`; anything else ``("", None)``: recorded verbatim on a
+    raw channel.
     """
     try:
         doc = json.loads(payload)
@@ -149,18 +123,14 @@ def classify(key: str, payload: bytes) -> tuple[str, dict[str, Any] | None]:
     if not isinstance(doc, dict):
         return "", None
     kind = doc.get("kind")
-    if key.startswith("picture/"):
-        name = f"picture.{kind}" if isinstance(kind, str) and kind.isidentifier() else "picture"
-        schema = dict(_PERMISSIVE, title=name, properties={
-            "v": {"type": "integer"}, "kind": {"type": "string"}})
-        return f"groundstation.{name}", schema
-    if isinstance(kind, str) and kind in PAYLOADS:
+    known = all_payloads()
+    if keys.space_of(key) and isinstance(kind, str) and kind in known:
         try:
             decode(kind, payload)
         except PayloadError:
             pass
         else:
-            cls = PAYLOADS[kind]
+            cls = known[kind].cls
             return f"groundstation.{cls.__name__}", json_schema(cls)
     return UNKNOWN_JSON_SCHEMA, dict(_PERMISSIVE, title="UnknownJson")
 

@@ -1,6 +1,6 @@
 """The physics bus ``sim/**`` on Zenoh: truth, radio beacons, jamming and counterfeit GNSS.
 
-Key space (payloads in :mod:`groundstation.transport.zenoh_codec`):
+Key space (keys in :mod:`groundstation.protocol.keys`, payloads in :mod:`groundstation.protocol.sim`):
 
 - ``sim/truth/<id>``  :class:`Truth`, published by the vehicle's simulator;
 - ``sim/beacon/<id>`` :class:`Beacon` (TRUE position), published at ``beacon_rate_hz``;
@@ -23,17 +23,11 @@ from collections.abc import Mapping
 import numpy as np
 import zenoh
 
-from groundstation.clock import MissionClock
 from groundstation.model.links import LinkModel, weight
-from groundstation.transport.zenoh_codec import (
-    Beacon,
-    GnssSpoof,
-    Jam,
-    PayloadError,
-    Truth,
-    decode,
-    encode,
-)
+from groundstation.protocol import keys
+from groundstation.protocol.clock import MissionClock
+from groundstation.protocol.payload import PayloadError, decode, encode
+from groundstation.protocol.sim import Beacon, GnssSpoof, Jam, Truth
 from groundstation.transport.zenoh_link import subscribe
 from sim_vehicles.gnss import GnssSignal
 from sim_vehicles.radio import JamState, NeighbourTable
@@ -41,22 +35,6 @@ from sim_vehicles.vehicle import SimVehicle
 
 #: Upper bound of queued, unprocessed bus samples; beyond it samples are dropped (counted).
 INBOX_MAX = 20000
-
-
-def truth_key(vehicle_id: str) -> str:
-    return f"sim/truth/{vehicle_id}"
-
-
-def beacon_key(vehicle_id: str) -> str:
-    return f"sim/beacon/{vehicle_id}"
-
-
-def gnss_key(vehicle_id: str) -> str:
-    return f"sim/gnss/{vehicle_id}"
-
-
-def jam_key(jammer: str) -> str:
-    return f"sim/jam/{jammer}"
 
 
 class PhysicsBus:
@@ -111,18 +89,19 @@ class PhysicsBus:
         self._next_truth_t = -np.inf
         self._inbox: deque[tuple[str, bytes]] = deque()
         self._lock = threading.Lock()
-        self._truth_pub = {v: session.declare_publisher(truth_key(v)) for v in self._ids}
-        self._beacon_pub = {v: session.declare_publisher(beacon_key(v)) for v in self._ids}
+        self._truth_pub = {v: session.declare_publisher(keys.truth_key(v)) for v in self._ids}
+        self._beacon_pub = {v: session.declare_publisher(keys.beacon_key(v)) for v in self._ids}
         self._subs = [
-            subscribe(session, "sim/beacon/*", self._enqueue, remote_only=True),
-            subscribe(session, "sim/jam/**", self._enqueue),
-            subscribe(session, "sim/gnss/*", self._enqueue),
+            subscribe(session, keys.sim_channel(keys.BEACON), self._enqueue, remote_only=True),
+            subscribe(session, keys.sim_channel(keys.JAM), self._enqueue),
+            subscribe(session, keys.sim_channel(keys.GNSS), self._enqueue),
         ]
 
     # Zenoh thread -----------------------------------------------------------------------
 
     def _enqueue(self, key: str, payload: bytes) -> None:
-        if key.startswith("sim/gnss/") and key[len("sim/gnss/"):] not in self.vehicles:
+        channel, name = keys.parse_sim_key(key) or ("", "")
+        if channel == keys.GNSS and name not in self.vehicles:
             return
         if len(self._inbox) >= INBOX_MAX:
             with self._lock:
@@ -138,7 +117,7 @@ class PhysicsBus:
         n = 0
         while self._inbox:
             key, payload = self._inbox.popleft()
-            kind = key.split("/", 2)[1]
+            kind = (keys.parse_sim_key(key) or ("?", ""))[0]
             try:
                 self._apply(kind, key, payload, t_s)
                 n += 1
@@ -150,22 +129,22 @@ class PhysicsBus:
         return n
 
     def _apply(self, kind: str, key: str, payload: bytes, t_s: float) -> None:
-        if kind == "beacon":
+        if kind == keys.BEACON:
             b = decode(Beacon, payload)
-            if key != beacon_key(b.vehicle_id):
+            if key != keys.beacon_key(b.vehicle_id):
                 raise PayloadError(f"beacon of {b.vehicle_id!r} on key {key!r}")
             if b.vehicle_id in self.vehicles:
                 raise PayloadError(f"remote beacon claims {b.vehicle_id!r}, hosted here")
             self._hear(b.vehicle_id, b.team, np.array(b.position_enu_m), t_s)
-        elif kind == "jam":
+        elif kind == keys.JAM:
             j = decode(Jam, payload)
             for a, b in j.links:
                 self.jam.jam_link(a, b, j.until_t_s)
             for node in j.nodes:
                 self.jam.flood(node, j.until_t_s)
-        elif kind == "gnss":
+        elif kind == keys.GNSS:
             g = decode(GnssSpoof, payload)
-            if key != gnss_key(g.vehicle_id):
+            if key != keys.gnss_key(g.vehicle_id):
                 raise PayloadError(f"GNSS signal for {g.vehicle_id!r} on key {key!r}")
             signal = GnssSignal(g.source, g.power_dbm, g.position_enu_m)
             self._spoof[g.vehicle_id][g.source] = (signal, g.until_t_s)

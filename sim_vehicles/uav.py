@@ -19,7 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundstation.mission import Mission, MissionError, load_mission
-from groundstation.transport.mavlink_codec import (
+from groundstation.protocol.clock import MissionClock
+from groundstation.protocol.mavlink_codec import (
     MavlinkCodec,
     SigningKeyError,
     load_signing_key,
@@ -30,10 +31,10 @@ from groundstation.transport.mavlink_link import (
     UdpAddress,
     UdpLink,
     parse_address,
+    team_addresses,
 )
 from groundstation.transport.zenoh_link import ZenohLinkError, listen_locators, open_session
 from sim_vehicles.bus import PhysicsBus
-from sim_vehicles.clock import MissionClock
 from sim_vehicles.gnss import GnssReceiver
 from sim_vehicles.kinematics import KinematicLimits
 from sim_vehicles.radio import drop
@@ -73,11 +74,7 @@ def vehicle_addresses(spec: str, count: int) -> tuple[UdpAddress, ...]:
     parts = [p for p in spec.split(",") if p.strip()]
     addrs = [parse_address(p) for p in parts]
     if len(addrs) == 1:
-        base = addrs[0]
-        if base.port + count - 1 > 65535:
-            raise LinkAddressError(f"{spec!r}: ports {base.port}..{base.port + count - 1} "
-                                   "do not fit below 65536")
-        return tuple(base.with_port(base.port + k) for k in range(count))
+        return team_addresses(addrs[0], count)
     if len(addrs) != count:
         raise LinkAddressError(f"--gcs lists {len(addrs)} addresses for {count} vehicles; "
                                "give one base address or one per vehicle")

@@ -12,8 +12,9 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from groundstation.transport import mavlink_codec as mc
-from groundstation.transport.mavlink_codec import C
+from groundstation.protocol import mavlink_codec as mc
+from groundstation.protocol import mavlink_neighbours as nb
+from groundstation.protocol.mavlink_codec import C
 from sim_vehicles import uav_params as up
 from sim_vehicles import uav_telemetry as ut
 from sim_vehicles.kinematics import POSITION_GAIN_1_S
@@ -154,13 +155,13 @@ class UavEndpoint:
         elif name == "PARAM_REQUEST_LIST" and self._for_me(m):
             out.extend(self._param_value(i) for i in range(len(self.params)))
         elif name == "PARAM_REQUEST_READ" and self._for_me(m):
-            key = m.param_index if m.param_index >= 0 else mc._text(m.param_id)
+            key = m.param_index if m.param_index >= 0 else nb.c_string(m.param_id)
             if self.params.entry(key) is None:
-                out.append(self._param_error(mc._text(m.param_id), m.param_index, 1, r))
+                out.append(self._param_error(nb.c_string(m.param_id), m.param_index, 1, r))
             else:
                 out.append(self._param_value(key))
         elif name == "PARAM_SET" and self._for_me(m):
-            pid = mc._text(m.param_id)
+            pid = nb.c_string(m.param_id)
             try:
                 self.params.set_wire(pid, m.param_value, m.param_type)
                 out.append(self._param_value(pid))

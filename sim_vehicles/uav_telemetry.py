@@ -8,8 +8,9 @@ from typing import Any
 
 import numpy as np
 
-from groundstation.transport import mavlink_codec as mc
-from groundstation.transport.mavlink_codec import C
+from groundstation.protocol import mavlink_codec as mc
+from groundstation.protocol import mavlink_neighbours as nb
+from groundstation.protocol.mavlink_codec import C
 from sim_vehicles.vehicle import Mode, SimVehicle
 
 #: SYS_STATUS sensors present, enabled and healthy (PREARM_CHECK healthy: armable).
@@ -84,7 +85,7 @@ def message(mid: int, v: SimVehicle, system_id: int, t_s: float, origin: Any, ya
         return [C.MAVLink_home_position_message(g.lat, g.lon, g.alt, n, e, d, [1, 0, 0, 0],
                                                 0, 0, 0, int(t_s * 1e6))]
     if mid == C.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
-        return mc.encode_neighbours(ms, neighbours, vehicle_ids)
+        return nb.encode_neighbours(ms, neighbours, vehicle_ids)
     if mid == C.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
         px4_v1_15 = (1 << 24) | (15 << 16) | (0 << 8) | 255  # major.minor.patch.release
         return [C.MAVLink_autopilot_version_message(

@@ -13,17 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.clock import MissionClock
 from groundstation.mission import Mission, MissionError, load_mission
-from groundstation.model.geodesy import enu_to_geodetic
-from groundstation.transport.zenoh_codec import (
-    Command,
-    PayloadError,
-    Setpoint,
-    VehicleState,
-    decode,
-    encode,
-)
+from groundstation.protocol import keys
+from groundstation.protocol.clock import MissionClock
+from groundstation.protocol.geodesy import enu_to_geodetic
+from groundstation.protocol.payload import PayloadError, decode, encode
+from groundstation.protocol.swarm import Command, Setpoint, VehicleState
 from groundstation.transport.zenoh_link import (
     ZenohLinkError,
     listen_locators,
@@ -61,22 +56,6 @@ class UgvConfig:
     zenoh_mode: str = "peer"
     duration_s: float | None = None
     t0_wall: float | None = None
-
-
-def state_key(team: str, vehicle_id: str) -> str:
-    return f"swarm/{team}/{vehicle_id}/state"
-
-
-def setpoint_key(team: str, vehicle_id: str) -> str:
-    return f"swarm/{team}/{vehicle_id}/setpoint"
-
-
-def cmd_key(team: str, vehicle_id: str) -> str:
-    return f"swarm/{team}/{vehicle_id}/cmd"
-
-
-def liveliness_key(team: str, vehicle_id: str) -> str:
-    return f"swarm/{team}/{vehicle_id}"
 
 
 def build_vehicles(mission: Mission, team_name: str,
@@ -124,10 +103,10 @@ class UgvSim:
         self.states_sent = 0
         self._inbox: deque[tuple[str, bytes]] = deque()
         self._lock = threading.Lock()
-        self._pubs = {v: session.declare_publisher(state_key(team, v)) for v in self.vehicles}
-        self._subs = [subscribe(session, f"swarm/{team}/*/setpoint", self._enqueue),
-                      subscribe(session, f"swarm/{team}/*/cmd", self._enqueue)]
-        self._tokens = [session.liveliness().declare_token(liveliness_key(team, v))
+        self._pubs = {v: session.declare_publisher(keys.state_key(team, v)) for v in self.vehicles}
+        self._subs = [subscribe(session, keys.team_channel(team, keys.SETPOINT), self._enqueue),
+                      subscribe(session, keys.team_channel(team, keys.CMD), self._enqueue)]
+        self._tokens = [session.liveliness().declare_token(keys.vehicle_key(team, v))
                         for v in self.vehicles]
 
     def _enqueue(self, key: str, payload: bytes) -> None:
@@ -146,8 +125,7 @@ class UgvSim:
         """Apply queued setpoints and commands at receipt time ``t_s``."""
         while self._inbox:
             key, payload = self._inbox.popleft()
-            parts = key.split("/")
-            vid, kind = parts[2], parts[3]
+            _, vid, kind = keys.parse_vehicle_key(key) or ("", "", "")
             vehicle = self.vehicles.get(vid)
             if vehicle is None:
                 self.ignored += 1
@@ -155,7 +133,7 @@ class UgvSim:
             if drop(self.rng, self.config.c2_loss):
                 continue
             try:
-                if kind == "setpoint":
+                if kind == keys.SETPOINT:
                     vehicle.set_setpoint(decode(Setpoint, payload).position_enu_m, t_s)
                 else:
                     self.command(vehicle, decode(Command, payload).command, t_s)
@@ -224,7 +202,7 @@ class UgvSim:
         self.bus.close()
 
     def summary(self, t_s: float) -> str:
-        kinds = dict(self.dropped) | {f"sim/{k}": n for k, n in self.bus.dropped_by_kind.items()}
+        kinds = dict(self.dropped) | {keys.sim_key(k, "*"): n for k, n in self.bus.dropped_by_kind.items()}
         detail = ", ".join(f"{k} {n}" for k, n in sorted(kinds.items())) or "none"
         return (f"{PROG}: stopped at mission t = {t_s:.2f} s; sent {self.states_sent} states; "
                 f"dropped {self.dropped_total} malformed payloads ({detail}); "
@@ -285,8 +263,8 @@ def _vec(a: np.ndarray) -> tuple[float, float, float]:
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog=PROG, description="Simulate a Zenoh team of ground vehicles (UGVs): telemetry on "
-        "swarm/<team>/<id>/state, setpoints and commands on .../setpoint and .../cmd, the "
-        "physics bus on sim/**. Stops on SIGINT/SIGTERM. See docs/sim_ugv.md.")
+        f"{keys.state_key('<team>', '<id>')}, setpoints and commands on .../setpoint and .../cmd, "
+        "the physics bus on sim/**. Stops on SIGINT/SIGTERM. See docs/sim_ugv.md.")
     p.add_argument("mission", help="mission TOML file")
     p.add_argument("--team", help="team to host (default: the mission's Zenoh team)")
     p.add_argument("--zenoh-connect", action="extend", nargs="+", default=[], metavar="ENDPOINT",

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from enum import StrEnum
 
 import numpy as np
 
+from groundstation.protocol.vocab import Mode
 from sim_vehicles.gnss import SKY, GnssFix, GnssReceiver, GnssSignal
 from sim_vehicles.kinematics import KinematicLimits, position_controller, step
 
@@ -14,16 +14,6 @@ from sim_vehicles.kinematics import KinematicLimits, position_controller, step
 SETPOINT_TIMEOUT_S = 1.0
 #: Distance (m) at which takeoff/land count as done.
 ARRIVAL_M = 0.05
-
-
-class Mode(StrEnum):
-    """Flight/drive modes. UGVs use HOLD and OFFBOARD; UAVs may also use the others."""
-
-    HOLD = "hold"          # hold the position estimate captured on entry (PX4 Hold/Loiter)
-    OFFBOARD = "offboard"  # follow the streamed setpoint
-    TAKEOFF = "takeoff"    # climb to the takeoff altitude, then HOLD
-    LAND = "land"          # descend to home altitude, then LANDED and disarm
-    LANDED = "landed"      # on the ground, disarmed
 
 
 class SimVehicle:

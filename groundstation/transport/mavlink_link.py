@@ -5,6 +5,8 @@ from __future__ import annotations
 import socket
 from dataclasses import dataclass
 
+from groundstation.protocol import keys
+
 MAX_DATAGRAM = 65535
 
 
@@ -25,6 +27,15 @@ class UdpAddress:
 
     def with_port(self, port: int) -> UdpAddress:
         return UdpAddress(self.mode, self.host, port)
+
+
+def team_addresses(base: UdpAddress, count: int) -> tuple[UdpAddress, ...]:
+    """Addresses of UAVs 1..count from one base address (:func:`~groundstation.protocol.keys.uav_port`)."""
+    try:
+        ports = keys.uav_ports(base.port, count)
+    except ValueError as exc:
+        raise LinkAddressError(f"{base}: {exc}") from None
+    return tuple(base.with_port(p) for p in ports)
 
 
 def parse_address(text: str) -> UdpAddress:

@@ -10,11 +10,12 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.mission import Mission
-from groundstation.transport import mavlink_codec as mc
-from groundstation.transport.mavlink_codec import C
-from groundstation.transport.mavlink_link import UdpLink, parse_address
+from groundstation.protocol import mavlink_codec as mc
+from groundstation.protocol.mavlink_codec import C
+from groundstation.protocol.vocab import Mode, Vec3
+from groundstation.transport.mavlink_link import UdpLink, parse_address, team_addresses
 from groundstation.transport.mavlink_telemetry import TelemetryAssembler
-from groundstation.transport.team_link import Track, Vec3
+from groundstation.transport.team_link import Track
 
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = C.MAV_COMP_ID_MISSIONPLANNER
@@ -74,9 +75,9 @@ class MavlinkTeamLink:
         self._telemetry = TelemetryAssembler(self.vehicles, mission.vehicle_ids)
         self._v: dict[str, _Vehicle] = {}
         try:
-            for k, v in enumerate(self.vehicles):
-                self._v[v] = _Vehicle(v, self._telemetry.system_id(v),
-                                      str(base.with_port(base.port + k)), key)
+            for v, addr in zip(self.vehicles, team_addresses(base, len(self.vehicles)),
+                               strict=True):
+                self._v[v] = _Vehicle(v, self._telemetry.system_id(v), str(addr), key)
         except OSError:
             for opened in self._v.values():
                 opened.link.close()
@@ -196,7 +197,7 @@ class MavlinkTeamLink:
             s = self._telemetry.state(vehicle_id)
         if not s.armed:
             self._send(v, mc.command_long(v.system_id, C.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
-        if s.mode != "offboard":
+        if s.mode != Mode.OFFBOARD:
             main, sub = mc.PX4_MODES["OFFBOARD"]
             self._send(v, mc.command_long(v.system_id, C.MAV_CMD_DO_SET_MODE,
                                           float(C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main),

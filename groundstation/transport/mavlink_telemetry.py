@@ -6,23 +6,23 @@ from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
-from groundstation.transport import mavlink_codec as mc
-from groundstation.transport.mavlink_codec import C
-
-Vec3 = tuple[float, float, float]
+from groundstation.protocol import mavlink_codec as mc
+from groundstation.protocol import mavlink_neighbours as nb
+from groundstation.protocol.mavlink_codec import C
+from groundstation.protocol.vocab import Mode, Vec3
 
 #: Track.mode vocabulary of the planner's TeamLink, by PX4 mode name (MAVSDK's FlightMode
 #: names are the same). READY is PX4's idle mode, armed or not: it is "hold", never "landed".
-MODES = {"OFFBOARD": "offboard", "TAKEOFF": "takeoff", "LAND": "land", "HOLD": "hold",
-         "POSCTL": "hold", "ALTCTL": "hold", "READY": "hold"}
+MODES = {"OFFBOARD": Mode.OFFBOARD, "TAKEOFF": Mode.TAKEOFF, "LAND": Mode.LAND,
+         "HOLD": Mode.HOLD, "POSCTL": Mode.HOLD, "ALTCTL": Mode.HOLD, "READY": Mode.HOLD}
 
 
-def track_mode(px4_mode: str | None, armed: bool, landed_state: int) -> str:
+def track_mode(px4_mode: str | None, armed: bool, landed_state: int) -> Mode:
     """Track.mode of a UAV: "landed" when disarmed and EXTENDED_SYS_STATE says on the
     ground (MAV_LANDED_STATE), else the PX4 mode's entry in :data:`MODES` or "other"."""
     if not armed and landed_state == C.MAV_LANDED_STATE_ON_GROUND:
-        return "landed"
-    return MODES.get(px4_mode or "", "other")
+        return Mode.LANDED
+    return MODES.get(px4_mode or "", Mode.OTHER)
 
 
 @dataclass(frozen=True)
@@ -54,7 +54,7 @@ class UavTelemetry:
 
 
 class TelemetryAssembler:
-    """Folds :class:`~groundstation.transport.mavlink_codec.Received` frames of a team.
+    """Folds :class:`~groundstation.protocol.mavlink_codec.Received` frames of a team.
 
     System id k is ``vehicle_ids[k - 1]`` (the simulator's scheme, like PX4 SITL's
     MAV_SYS_ID = instance + 1) unless ``system_ids`` maps them explicitly. Frames of
@@ -67,7 +67,7 @@ class TelemetryAssembler:
         self._by_sysid = dict(system_ids) if system_ids is not None else {
             k: v for k, v in enumerate(self.vehicle_ids, start=1)}
         self._state = {v: UavTelemetry(v, s) for s, v in self._by_sysid.items()}
-        self._neighbours = mc.NeighbourAssembler(tuple(mission_vehicle_ids))
+        self._neighbours = nb.NeighbourAssembler(tuple(mission_vehicle_ids))
         self.strangers: Counter[tuple[int, int]] = Counter()
         self.acks: dict[str, list[tuple[int, int]]] = {v: [] for v in self.vehicle_ids}
         self.texts: dict[str, list[str]] = {v: [] for v in self.vehicle_ids}
@@ -109,6 +109,6 @@ class TelemetryAssembler:
         elif name == "COMMAND_ACK":
             self.acks[vid] = (self.acks[vid] + [(m.command, m.result)])[-20:]
         elif name == "STATUSTEXT":
-            self.texts[vid] = (self.texts[vid] + [mc._text(m.text)])[-20:]
+            self.texts[vid] = (self.texts[vid] + [nb.c_string(m.text)])[-20:]
         self._state[vid] = replace(s, signed=r.signed)
         return vid

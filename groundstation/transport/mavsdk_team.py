@@ -13,11 +13,13 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from groundstation.mission import Mission
-from groundstation.transport import mavlink_codec as mc
-from groundstation.transport.mavlink_link import parse_address
+from groundstation.protocol import mavlink_codec as mc
+from groundstation.protocol import mavlink_neighbours as nb
+from groundstation.protocol.vocab import Vec3
+from groundstation.transport.mavlink_link import parse_address, team_addresses
 from groundstation.transport.mavlink_team import MAX_RATE_HZ, MISSION_RATES_HZ
 from groundstation.transport.mavlink_telemetry import track_mode
-from groundstation.transport.team_link import Track, Vec3
+from groundstation.transport.team_link import Track
 
 DISCOVERY_TIMEOUT_S = 5.0  # wall seconds before a UAV that was never heard is a problem
 ENGAGE_SETTLE_S = 2.0  # after a successful engage, wait this long for the HEARTBEAT to show it
@@ -105,7 +107,7 @@ class MavsdkTeamLink:
       x = east, y = north, z = -down); armed, flight mode and landed state from the
       telemetry plugin (``mode`` as :func:`~groundstation.transport.mavlink_telemetry.track_mode`).
     - Neighbour tables: NAMED_VALUE_FLOAT through the ``mavlink_direct`` plugin (its
-      JSON fields), decoded by :class:`~groundstation.transport.mavlink_codec.NeighbourAssembler`
+      JSON fields), decoded by :class:`~groundstation.protocol.mavlink_codec.NeighbourAssembler`
       exactly as the pymavlink link does.
     - Stream rates: SET_MESSAGE_INTERVAL through ``mavlink_direct.send_command``, the same
       mission-time rates as :class:`~groundstation.transport.mavlink_team.MavlinkTeamLink`.
@@ -128,10 +130,11 @@ class MavsdkTeamLink:
         base = parse_address(gcs)
         if base.mode != "udpin":
             raise ValueError(f"--mavlink-gcs must be udpin://HOST:PORT (the planner listens), got {gcs}")
-        self.urls = {v: f"udpin://{base.host}:{base.port + k}" for k, v in enumerate(self.vehicles)}
+        self.urls = {v: str(a) for v, a in
+                     zip(self.vehicles, team_addresses(base, len(self.vehicles)), strict=True)}
         self._vehicle_of = {k + 1: v for k, v in enumerate(self.vehicles)}
         self.speedup, self.clock, self.discovery_timeout_s = speedup, clock, discovery_timeout_s
-        self._neighbours = mc.NeighbourAssembler(tuple(mission.vehicle_ids))
+        self._neighbours = nb.NeighbourAssembler(tuple(mission.vehicle_ids))
         self._lock = threading.Lock()
         self._seen = {v: _Seen() for v in self.vehicles}
         self._problems: dict[tuple[str, str], str] = {}

@@ -6,7 +6,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
 
-Vec3 = tuple[float, float, float]
+from groundstation.protocol.vocab import Vec3
 
 
 @dataclass(frozen=True)

@@ -9,15 +9,11 @@ from collections.abc import Callable, Sequence
 
 import zenoh
 
-from groundstation.transport.team_link import Track, Vec3
-from groundstation.transport.zenoh_codec import (
-    Command,
-    PayloadError,
-    Setpoint,
-    VehicleState,
-    decode,
-    encode,
-)
+from groundstation.protocol import keys
+from groundstation.protocol.payload import PayloadError, decode, encode
+from groundstation.protocol.swarm import Command, Setpoint, VehicleState
+from groundstation.protocol.vocab import CommandKind, Vec3
+from groundstation.transport.team_link import Track
 from groundstation.transport.zenoh_link import subscribe
 
 #: Seconds (on the link's clock) after :meth:`ZenohTeamLink.start` before a vehicle
@@ -90,17 +86,17 @@ class ZenohTeamLink:
             if self._started_s is not None or self._closed:
                 return
             self._started_s = self._clock()
-        prefix = f"swarm/{self.team}"
         for vid in self.vehicles:
             self._setpoint_pubs[vid] = self.session.declare_publisher(
-                f"{prefix}/{vid}/setpoint", priority=zenoh.Priority.INTERACTIVE_HIGH,
+                keys.setpoint_key(self.team, vid), priority=zenoh.Priority.INTERACTIVE_HIGH,
                 express=True)
             self._cmd_pubs[vid] = self.session.declare_publisher(
-                f"{prefix}/{vid}/cmd", priority=zenoh.Priority.INTERACTIVE_HIGH, express=True)
-        self._subs.append(subscribe(self.session, f"{prefix}/*/state", self._on_state,
-                                    on_error=self._on_callback_error))
+                keys.cmd_key(self.team, vid), priority=zenoh.Priority.INTERACTIVE_HIGH,
+                express=True)
+        self._subs.append(subscribe(self.session, keys.team_channel(self.team, keys.STATE),
+                                    self._on_state, on_error=self._on_callback_error))
         self._subs.append(self.session.liveliness().declare_subscriber(
-            f"{prefix}/*", self._on_liveliness, history=True))
+            keys.team_vehicles(self.team), self._on_liveliness, history=True))
 
     def close(self) -> None:
         """Undeclare publishers and subscribers (the session stays open); safe to call twice."""
@@ -128,8 +124,8 @@ class ZenohTeamLink:
 
     def _on_state(self, key: str, payload: bytes) -> None:
         received_s = self._clock()
-        parts = key.split("/")
-        vid = parts[2] if len(parts) == 4 else key
+        parsed = keys.parse_vehicle_key(key)
+        vid = parsed[1] if parsed else key
         if vid not in self.vehicles:
             with self._lock:
                 self._ignored[key] += 1
@@ -157,10 +153,9 @@ class ZenohTeamLink:
             self._last_error[key] = f"{type(exc).__name__}: {exc}"
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
-        parts = str(sample.key_expr).split("/")
-        if len(parts) != 3 or parts[2] not in self.vehicles:
+        _, vid = keys.parse_token_key(str(sample.key_expr)) or ("", "")
+        if vid not in self.vehicles:
             return
-        vid = parts[2]
         with self._lock:
             if sample.kind == zenoh.SampleKind.PUT:
                 self._alive.add(vid)
@@ -224,12 +219,12 @@ class ZenohTeamLink:
         """Arm and enter offboard (idempotent; resend freely until the track shows
         ``armed`` and mode ``offboard``). Send a setpoint first: without a fresh one the
         vehicle refuses offboard; the latest one sent is repeated just before ``offboard``."""
-        self.command(vehicle_id, "arm")
+        self.command(vehicle_id, CommandKind.ARM)
         with self._lock:
             last = self._last_setpoint.get(vehicle_id)
         if last is not None:
             self.send_setpoint(vehicle_id, last)
-        self.command(vehicle_id, "offboard")
+        self.command(vehicle_id, CommandKind.OFFBOARD)
 
     # --- health -------------------------------------------------------------------------
 

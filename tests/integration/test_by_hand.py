@@ -130,12 +130,12 @@ def plans(path: Path) -> list[dict]:
 def test_drill_started_by_hand_on_one_machine(started, tmp_path):
     from mcap.reader import make_reader
 
-    from groundstation.clock import MissionClock
     from groundstation.drill_score import Scoreboard
     from groundstation.mission import load_mission
     from groundstation.model.planning import true_lambda2
+    from groundstation.protocol import keys, picture
+    from groundstation.protocol.clock import MissionClock
     from groundstation.recording import McapRecorder
-    from groundstation.transport import picture
     from groundstation.transport.zenoh_link import open_session, subscribe
 
     wall0 = time.monotonic()
@@ -157,7 +157,7 @@ def test_drill_started_by_hand_on_one_machine(started, tmp_path):
     plans_seen: set[tuple[str, int]] = set()
 
     def on_picture(key_expr: str, payload: bytes) -> None:
-        msg = picture.decode(payload)
+        msg = picture.decode_picture(payload)
         if isinstance(msg, picture.PictureTrack):
             tracks.setdefault(msg.vehicle_id, set()).add(msg.team)
         else:
@@ -219,7 +219,7 @@ def test_drill_started_by_hand_on_one_machine(started, tmp_path):
     assert plans_seen == {(p["team"], p["k"]) for p in merged}
     with open(tmp_path / "observer.mcap", "rb") as f:
         topics = {c.topic for c in make_reader(f).get_summary().channels.values()}
-    assert {picture.track_key(v[:3], v) for v in mission.vehicle_ids} <= topics
+    assert {keys.track_key(v[:3], v) for v in mission.vehicle_ids} <= topics
     assert {"picture/uav/plan", "picture/ugv/plan"} <= topics
     # truth (sim/**) and belief (picture/**) at the end of the game agree, and grew
     assert gone == []

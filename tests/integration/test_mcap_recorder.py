@@ -9,17 +9,11 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
+from groundstation.protocol.payload import encode
+from groundstation.protocol.picture import PictureTrack, PlanRecord
+from groundstation.protocol.sim import Beacon, GnssSpoof, Jam, Truth
+from groundstation.protocol.swarm import Command, Setpoint, VehicleState
 from groundstation.recording import McapRecorder
-from groundstation.transport.zenoh_codec import (
-    Beacon,
-    Command,
-    GnssSpoof,
-    Jam,
-    Setpoint,
-    Truth,
-    VehicleState,
-    encode,
-)
 from groundstation.transport.zenoh_link import listen_locators, open_session
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
@@ -37,11 +31,14 @@ PUTS = [
     ("sim/jam/jammer1", encode(Jam((("uav1", "ugv2"),), (), 9.0, 2.0)), "groundstation.Jam"),
     ("sim/gnss/ugv2", encode(GnssSpoof("ugv2", "spoofer", -80.0, (3.0, 3.0, 0.0), None, 2.0)),
      "groundstation.GnssSpoof"),
-    ("picture/track/ugv1", json.dumps({"v": 1, "kind": "track", "vehicle_id": "ugv1",
-                                       "position_enu_m": [1, 2, 0]}).encode(),
-     "groundstation.picture.track"),
-    ("picture/plan/uav", json.dumps({"v": 1, "kind": "plan", "k": 3}).encode(),
-     "groundstation.picture.plan"),
+    ("picture/uav/track/uav1", encode(PictureTrack("uav", "uav1", 2.0, (1.0, 2.0, 3.0),
+                                                   {"ugv1": 0.6}, "offboard", True, True, 0.1)),
+     "groundstation.PictureTrack"),
+    ("picture/uav/plan", encode(PlanRecord("uav", 3, 4.0, 1.0, 1.1, 0.9, "moved", "", 10.0, 8.0,
+                                           20.0, {"uav1": (1.0, 2.0, 3.0)}, (), ())),
+     "groundstation.PlanRecord"),
+    ("picture/ugv/plan", json.dumps({"v": 1, "kind": "plan", "k": 3}).encode(),
+     "groundstation.UnknownJson"),
     ("swarm/ugv/ugv2/state", b'{"v": 1, "kind": "state"}', "groundstation.UnknownJson"),
     ("sim/truth/ugv3", b"\x00not json", None),
 ]
@@ -60,12 +57,13 @@ def test_records_every_key_expression_with_schemas(tmp_path: Path):
                 pub_session.put("picture/probe", b'{"v": 1, "kind": "probe"}')
                 assert time.monotonic() < deadline, "recorder never heard the probe"
                 time.sleep(0.05)
+            time.sleep(0.5)  # probes still in flight land before the count is taken
+            probes = sum(recorder.counts.values())
             for key, payload, _ in PUTS:
                 pub_session.put(key, payload)
             pub_session.put("other/topic", b'{"v": 1}')  # outside the key expressions
             deadline = time.monotonic() + 5
-            while sum(recorder.counts.values()) - recorder.counts["groundstation.picture.probe"] \
-                    < len(PUTS):
+            while sum(recorder.counts.values()) - probes < len(PUTS):
                 assert time.monotonic() < deadline, dict(recorder.counts)
                 time.sleep(0.02)
         finally:

@@ -7,10 +7,11 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.clock import MissionClock
 from groundstation.mission import load_mission
 from groundstation.model.links import weight_matrix
-from groundstation.transport.zenoh_codec import Beacon, GnssSpoof, Jam, encode
+from groundstation.protocol.clock import MissionClock
+from groundstation.protocol.payload import encode
+from groundstation.protocol.sim import Beacon, GnssSpoof, Jam
 from groundstation.transport.zenoh_link import listen_locators, open_session
 from sim_vehicles.bus import PhysicsBus
 from sim_vehicles.gnss import GnssReceiver

@@ -10,8 +10,10 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from groundstation.clock import MissionClock
-from groundstation.transport.zenoh_codec import Truth, VehicleState, decode
+from groundstation.protocol.clock import MissionClock
+from groundstation.protocol.payload import decode
+from groundstation.protocol.sim import Truth
+from groundstation.protocol.swarm import VehicleState
 from groundstation.transport.zenoh_link import subscribe
 from sim_vehicles import uav
 

@@ -17,7 +17,8 @@ from uav_helpers import (
 )
 
 from groundstation.model.links import LinkParams, weight
-from groundstation.transport import mavlink_codec as mc
+from groundstation.protocol import mavlink_codec as mc
+from groundstation.protocol import mavlink_neighbours as nb
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 
@@ -110,7 +111,7 @@ def test_pymavlink_sees_streams_params_and_acks(uav_sim):
         assert hb.custom_mode == mc.px4_custom_mode("HOLD")
         seen: dict[str, object] = {}
         tables = []
-        asm = mc.NeighbourAssembler(("uav1", "uav2", "uav3", "ugv1"))
+        asm = nb.NeighbourAssembler(("uav1", "uav2", "uav3", "ugv1"))
         deadline = time.monotonic() + 3
         while time.monotonic() < deadline:
             m = conn.recv_match(blocking=True, timeout=0.2)

@@ -18,7 +18,8 @@ from uav_helpers import (
     wait_for,
 )
 
-from groundstation.transport import mavlink_codec as mc
+from groundstation.protocol import mavlink_codec as mc
+from groundstation.protocol import mavlink_neighbours as nb
 from sim_vehicles import uav
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
@@ -197,7 +198,8 @@ def test_vehicle_addresses_port_scheme():
 # --- physics bus (Zenoh sim/**) ------------------------------------------------------------
 
 def test_physics_bus_truth_spoofing_jamming_and_remote_beacons(uav_sim):
-    from groundstation.transport import zenoh_codec as zc
+    from groundstation.protocol import payload as zc
+    from groundstation.protocol import sim as zsim
     from groundstation.transport.zenoh_link import open_session, subscribe
 
     sim = uav_sim()
@@ -206,10 +208,10 @@ def test_physics_bus_truth_spoofing_jamming_and_remote_beacons(uav_sim):
     session = open_session(connect=locators)
     truths: list = []
     sub = subscribe(session, "sim/truth/uav1",
-                    lambda _k, payload: truths.append(zc.decode(zc.Truth, payload)))
+                    lambda _k, payload: truths.append(zc.decode(zsim.Truth, payload)))
     conn1, conn3 = connect(sim.base), connect(sim.base + 2)
     try:
-        asm = mc.NeighbourAssembler(("uav1", "uav2", "uav3", "ugv1"))
+        asm = nb.NeighbourAssembler(("uav1", "uav2", "uav3", "ugv1"))
 
         def table(conn, sysid, cond, timeout_s=4.0):
             deadline = time.monotonic() + timeout_s
@@ -221,7 +223,7 @@ def test_physics_bus_truth_spoofing_jamming_and_remote_beacons(uav_sim):
 
         table(conn3, 3, lambda t: "uav2" in t)
         # a spoofer stronger than the sky captures uav1's receiver: telemetry follows the lie
-        spoof = zc.GnssSpoof("uav1", "spoofer", -100.0, (10.0, 20.0, 3.0))
+        spoof = zsim.GnssSpoof("uav1", "spoofer", -100.0, (10.0, 20.0, 3.0))
         for _ in range(3):
             session.put("sim/gnss/uav1", zc.encode(spoof))
             time.sleep(0.1)
@@ -234,11 +236,11 @@ def test_physics_bus_truth_spoofing_jamming_and_remote_beacons(uav_sim):
         # a remote beacon (e.g. a UGV from the ugv simulator) 1 m from uav1 is heard
         for _ in range(3):
             session.put("sim/beacon/ugv1",
-                        zc.encode(zc.Beacon("ugv1", "ugv", 0.0, (0.0, 0.0, 2.0))))
+                        zc.encode(zsim.Beacon("ugv1", "ugv", 0.0, (0.0, 0.0, 2.0))))
             time.sleep(0.1)
         table(conn1, 1, lambda t: t.get("ugv1") == pytest.approx(1.0))
         # flooding uav2 (DoS) empties uav3's table
-        session.put("sim/jam/jammer", zc.encode(zc.Jam(nodes=("uav2",))))
+        session.put("sim/jam/jammer", zc.encode(zsim.Jam(nodes=("uav2",))))
         table(conn3, 3, lambda t: t == {})
     finally:
         conn1.close()

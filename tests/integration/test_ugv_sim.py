@@ -12,17 +12,9 @@ import pytest
 
 from groundstation.mission import load_mission
 from groundstation.model.links import weight, weight_matrix
-from groundstation.transport.zenoh_codec import (
-    Beacon,
-    Command,
-    GnssSpoof,
-    Jam,
-    Setpoint,
-    Truth,
-    VehicleState,
-    decode,
-    encode,
-)
+from groundstation.protocol.payload import decode, encode
+from groundstation.protocol.sim import Beacon, GnssSpoof, Jam, Truth
+from groundstation.protocol.swarm import Command, Setpoint, VehicleState
 
 pytestmark = pytest.mark.integration
 

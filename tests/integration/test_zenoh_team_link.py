@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from groundstation.mission import load_mission
-from groundstation.transport.zenoh_codec import PayloadError
+from groundstation.protocol.payload import PayloadError
 from groundstation.transport.zenoh_team import ZenohTeamLink
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]

@@ -9,6 +9,9 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
+from groundstation.protocol.payload import encode
+from groundstation.protocol.picture import PictureTrack
+from groundstation.protocol.swarm import Command, Setpoint
 from groundstation.recording import (
     RAW_ENCODING,
     UNKNOWN_JSON_SCHEMA,
@@ -16,7 +19,6 @@ from groundstation.recording import (
     RecordingError,
     classify,
 )
-from groundstation.transport.zenoh_codec import Command, Setpoint, encode
 
 
 def read(path: Path):
@@ -30,9 +32,13 @@ def test_classify_by_key_and_payload():
         "groundstation.Setpoint"
     assert classify("swarm/ugv/ugv1/cmd", b'{"v": 1, "kind": "cmd", "command": "fly"}')[0] == \
         UNKNOWN_JSON_SCHEMA  # a Command that does not decode is not labelled Command
-    name, schema = classify("picture/track/uav1", b'{"v": 1, "kind": "track", "x": 1}')
-    assert name == "groundstation.picture.track" and schema["additionalProperties"] is True
-    assert classify("picture/x", b'{"v": 1}')[0] == "groundstation.picture"
+    track = PictureTrack("uav", "uav1", 1.0, (0, 0, 3), {"ugv1": 0.5}, "hold", True, True, 0.0)
+    name, schema = classify("picture/uav/track/uav1", encode(track))
+    assert name == "groundstation.PictureTrack" and schema["additionalProperties"] is False
+    assert set(schema["required"]) >= {"position_enu_m", "neighbours", "healthy"}
+    assert classify("picture/uav/track/uav1", b'{"v": 1, "kind": "track", "x": 1}')[0] == \
+        UNKNOWN_JSON_SCHEMA
+    assert classify("picture/x", b'{"v": 1}')[0] == UNKNOWN_JSON_SCHEMA
     assert classify("sim/truth/uav1", b"\xff\x00") == ("", None)
     assert classify("sim/truth/uav1", b"[1, 2]") == ("", None)
 

@@ -4,8 +4,8 @@ import time
 
 import pytest
 
-from groundstation.clock import MissionClock
-from sim_vehicles.clock import MissionClock as ReExported
+from groundstation.protocol.clock import MissionClock
+from groundstation.protocol.clock import MissionClock as ReExported
 
 
 class FakeWall:

@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 from groundstation.drill_score import converged_from_series
 from groundstation.mission import load_mission
 from groundstation.model.links import weight_matrix
-from groundstation.transport import picture
+from groundstation.protocol import picture
+from groundstation.protocol.payload import PayloadError, encode
 from groundstation.view import Observed, assemble, believed_lambda2
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -62,18 +63,18 @@ def test_dead_and_unknown_vehicles_are_removed(mission):
 def test_picture_round_trip():
     t = picture.PictureTrack("uav", "uav1", 3.5, (1.0, 2.0, 3.0), {"uav2": 0.5}, "offboard", True,
                              True, 0.1)
-    assert picture.decode(picture.encode(t)) == t
+    assert picture.decode_picture(encode(t)) == t
     p = picture.PlanRecord("ugv", 4, 7.9, 0.1, 0.2, None, "moved", "", 20.0, 15.0, 25.0,
                            {"ugv1": (1.0, 1.0, 0.0)}, ("ugv2",), ())
-    assert picture.decode(picture.encode(p)) == p
+    assert picture.decode_picture(encode(p)) == p
 
 
 @settings(max_examples=200, deadline=None)
 @given(st.binary(max_size=300))
 def test_picture_decode_raises_only_picture_errors(data):
     try:
-        picture.decode(data)
-    except picture.PictureError:
+        picture.decode_picture(data)
+    except PayloadError:
         pass
 
 
@@ -82,8 +83,8 @@ def test_picture_decode_raises_only_picture_errors(data):
     b'{"v": 1, "kind": "plan", "team": "a"}', b'\xff\xfe', b'{"v": 1, "kind": "track", "team": 1}',
 ])
 def test_malformed_picture_payloads_are_refused(payload):
-    with pytest.raises(picture.PictureError):
-        picture.decode(payload)
+    with pytest.raises(PayloadError):
+        picture.decode_picture(payload)
 
 
 def test_convergence_from_a_truth_series():

@@ -1,11 +1,12 @@
-"""The simulator's models and the Zenoh codec are pure: importing them opens no I/O stack."""
+"""The simulator's models and the JSON side of the protocol are pure: importing them opens no I/O stack."""
 
 import subprocess
 import sys
 
 PURE = ["sim_vehicles.kinematics", "sim_vehicles.gnss", "sim_vehicles.radio",
-        "sim_vehicles.vehicle", "sim_vehicles.clock", "groundstation.clock",
-        "groundstation.transport.zenoh_codec"]
+        "sim_vehicles.vehicle", "groundstation.protocol.clock", "groundstation.protocol.keys",
+        "groundstation.protocol.payloads", "groundstation.protocol.geodesy",
+        "groundstation.protocol.tlog"]
 FORBIDDEN = ["zenoh", "socket", "pymavlink", "matplotlib"]
 
 

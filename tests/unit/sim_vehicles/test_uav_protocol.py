@@ -8,8 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from groundstation.mission import Origin
-from groundstation.transport import mavlink_codec as mc
-from groundstation.transport.mavlink_codec import C
+from groundstation.protocol import mavlink_codec as mc
+from groundstation.protocol import mavlink_neighbours as nb
+from groundstation.protocol.mavlink_codec import C
 from sim_vehicles import uav_params as up
 from sim_vehicles.gnss import GnssReceiver
 from sim_vehicles.kinematics import KinematicLimits
@@ -184,7 +185,7 @@ def test_telemetry_frames_and_neighbours():
     assert (lp.x, lp.y, lp.z) == pytest.approx((0.5, 2.0, -3.0))
     gp = kinds(msgs, "GLOBAL_POSITION_INT")[-1]
     assert mc.enu_from_global_position_int(gp, ORIGIN) == pytest.approx((2.0, 0.5, 3.0), abs=0.01)
-    asm = mc.NeighbourAssembler(IDS)
+    asm = nb.NeighbourAssembler(IDS)
     tables = [t for m in kinds(msgs, "NAMED_VALUE_FLOAT") if (t := asm.feed(2, m)) is not None]
     assert tables and tables[-1] == {"uav1": 0.5}
     hb = kinds(msgs, "HEARTBEAT")[0]

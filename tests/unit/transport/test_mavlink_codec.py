@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from groundstation.mission import Origin
-from groundstation.transport import mavlink_codec as mc
+from groundstation.protocol import mavlink_codec as mc
+from groundstation.protocol import mavlink_neighbours as nb
 
 KEY = bytes(range(32))
 OTHER_KEY = bytes(range(1, 33))
@@ -195,20 +196,20 @@ def _through_bytes(msgs):
 
 def test_neighbour_table_round_trip_through_bytes():
     table = {"uav2": 0.75, "ugv1": 1.0, "longteam12": 0.125}
-    msgs = _through_bytes(mc.encode_neighbours(777, table, IDS))
-    names = [mc._text(m.name) for m in msgs]
+    msgs = _through_bytes(nb.encode_neighbours(777, table, IDS))
+    names = [nb.c_string(m.name) for m in msgs]
     assert names == ["nb#6", "nb_uav2", "nb_ugv1", "nb_n"]  # sorted by id, count last
-    asm = mc.NeighbourAssembler(IDS)
+    asm = nb.NeighbourAssembler(IDS)
     results = [asm.feed(4, m) for m in msgs]
     assert results[:-1] == [None] * 3
     assert results[-1] == pytest.approx(table)
 
 
 def test_empty_neighbour_table_and_lost_entry():
-    asm = mc.NeighbourAssembler(IDS)
-    [count] = _through_bytes(mc.encode_neighbours(1, {}, IDS))
+    asm = nb.NeighbourAssembler(IDS)
+    [count] = _through_bytes(nb.encode_neighbours(1, {}, IDS))
     assert asm.feed(1, count) == {}
-    msgs = _through_bytes(mc.encode_neighbours(2, {"uav2": 0.5, "uav3": 0.25}, IDS))
+    msgs = _through_bytes(nb.encode_neighbours(2, {"uav2": 0.5, "uav3": 0.25}, IDS))
     assert asm.feed(1, msgs[0]) is None and asm.feed(1, msgs[2]) is None  # msgs[1] lost
     assert asm.incomplete == 1
     # other NAMED_VALUE_FLOATs are ignored
@@ -217,9 +218,9 @@ def test_empty_neighbour_table_and_lost_entry():
 
 
 def test_neighbour_tables_kept_per_sender():
-    asm = mc.NeighbourAssembler(IDS)
-    a = _through_bytes(mc.encode_neighbours(10, {"uav2": 0.5}, IDS))
-    b = _through_bytes(mc.encode_neighbours(10, {"uav1": 0.5}, IDS))
+    asm = nb.NeighbourAssembler(IDS)
+    a = _through_bytes(nb.encode_neighbours(10, {"uav2": 0.5}, IDS))
+    b = _through_bytes(nb.encode_neighbours(10, {"uav1": 0.5}, IDS))
     asm.feed(1, a[0])
     asm.feed(2, b[0])
     assert asm.feed(1, a[1]) == {"uav2": 0.5}
@@ -252,7 +253,7 @@ def test_parse_never_raises(chunks, keyed):
 
 
 def test_mission_values_survive_float32():
-    msgs = _through_bytes(mc.encode_neighbours(1, {"uav2": 1 / 3}, IDS))
+    msgs = _through_bytes(nb.encode_neighbours(1, {"uav2": 1 / 3}, IDS))
     assert math.isclose(msgs[0].value, 1 / 3, rel_tol=1e-6)
     assert np.isfinite(msgs[0].value)
 

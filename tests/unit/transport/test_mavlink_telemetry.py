@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from groundstation.mission import Origin
-from groundstation.transport import mavlink_codec as mc
-from groundstation.transport.mavlink_codec import C
+from groundstation.protocol import mavlink_codec as mc
+from groundstation.protocol.mavlink_codec import C
 from groundstation.transport.mavlink_telemetry import TelemetryAssembler
 from sim_vehicles.gnss import GnssReceiver
 from sim_vehicles.kinematics import KinematicLimits

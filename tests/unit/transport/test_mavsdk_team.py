@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from groundstation.mission import load_mission
-from groundstation.transport import mavlink_codec as mc
+from groundstation.protocol import mavlink_neighbours as nb
 from groundstation.transport.mavsdk_team import MavsdkTeamLink, NamedValueFloat, failure, named_value_float
 
 CASE_STUDY = Path(__file__).resolve().parents[3] / "missions" / "paper_case_study.toml"
@@ -32,8 +32,8 @@ def test_named_value_float_of_mavlink_direct_json():
 
 def test_the_simulators_burst_decodes_to_the_same_table_as_pymavlink():
     table = {"uav1": 0.25, "ugv1": 1.0}
-    msgs = mc.encode_neighbours(4200, table, MISSION_IDS)
-    asm = mc.NeighbourAssembler(MISSION_IDS)
+    msgs = nb.encode_neighbours(4200, table, MISSION_IDS)
+    asm = nb.NeighbourAssembler(MISSION_IDS)
     out = [asm.feed(2, named_value_float(direct_json(m.name, m.time_boot_ms, m.value)))
            for m in msgs]
     assert out[:-1] == [None] * (len(msgs) - 1) and out[-1] == table

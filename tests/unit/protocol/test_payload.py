@@ -1,38 +1,19 @@
-"""Zenoh payload codec: round trips, every malformed case, and a fuzz of decode."""
+"""The payload engine over every registered kind: round trips, every malformed case, fuzzed decode."""
 
 import json
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from payload_examples import EXAMPLES, PLAN, SPOOF, STATE, TRACK
 
-from groundstation.transport.zenoh_codec import (
-    PAYLOADS,
-    Beacon,
-    Command,
-    GnssSpoof,
-    Jam,
-    PayloadError,
-    Setpoint,
-    Truth,
-    VehicleState,
-    decode,
-    encode,
-)
+from groundstation.protocol.payload import PayloadError, decode, encode
+from groundstation.protocol.payloads import all_payloads
+from groundstation.protocol.picture import decode_picture
+from groundstation.protocol.sim import Jam
+from groundstation.protocol.swarm import Command, Setpoint
 
-STATE = VehicleState("ugv1", "ugv", 12.5, (1.0, 3.5, 0.0), 47.39777, 8.5456, 488.0,
-                     (0.1, -0.2, 0.0), 6, 16, 0.6, {"ugv2": 0.4, "uav1": 1.0}, "offboard",
-                     True, 3)
-EXAMPLES = [
-    STATE,
-    Setpoint((2.0, 3.0, 0.0), 4.0),
-    Command("arm", 1.0),
-    Truth("uav3", "uav", 2.0, (4.0, 0.0, 2.6), (0.0, 0.5, 0.0)),
-    Beacon("ugv6", "ugv", 2.2, (11.0, 4.2, 0.0)),
-    Jam(links=(("uav1", "ugv4"),), nodes=("ugv2",), until_t_s=30.0, t_s=10.0),
-    Jam(),
-    GnssSpoof("uav2", "spoofer", -110.0, (2.0, 0.6, 3.4), None, 5.0),
-]
+KINDS = sorted(all_payloads())
 
 
 @pytest.mark.parametrize("obj", EXAMPLES, ids=lambda o: type(o).__name__)
@@ -45,7 +26,8 @@ def test_round_trip(obj):
 
 
 def test_every_kind_has_an_example():
-    assert {type(o) for o in EXAMPLES} == set(PAYLOADS.values())
+    assert {type(o) for o in EXAMPLES} == {s.cls for s in all_payloads().values()}
+    assert KINDS == ["beacon", "cmd", "gnss", "jam", "plan", "setpoint", "state", "track", "truth"]
 
 
 def doc_of(obj):
@@ -99,7 +81,14 @@ MALFORMED = [
     ("jam", mutated(Jam(), links="ab"), "expected a list"),
     ("jam", mutated(Jam(), nodes=[1]), "string"),
     ("jam", mutated(Jam(), until_t_s="soon"), "number"),
-    ("gnss", mutated(EXAMPLES[-1], power_dbm=None), "number"),
+    ("gnss", mutated(SPOOF, power_dbm=None), "number"),
+    ("state", mutated(STATE, mode="cruise"), "expected one of"),
+    ("track", mutated(TRACK, healthy="yes"), "true or false"),
+    ("track", mutated(TRACK, mode="fly"), "expected one of"),
+    ("plan", mutated(PLAN, k=1.5), "integer"),
+    ("plan", mutated(PLAN, status=""), "string"),
+    ("plan", mutated(PLAN, setpoints={"ugv1": [0, 0]}), "[x, y, z]"),
+    ("plan", mutated(PLAN, lost="ugv2"), "list"),
     ("setpoint", b"{" * 30000, "malformed JSON"),
     ("setpoint", b"[" * 30000 + b"]" * 30000, "malformed JSON"),
     ("setpoint", b" " * 70000, "too large"),
@@ -145,7 +134,7 @@ json_values = st.recursive(
 
 
 @settings(max_examples=300, deadline=None)
-@given(kind=st.sampled_from(sorted(PAYLOADS)), data=st.binary(max_size=200))
+@given(kind=st.sampled_from(KINDS), data=st.binary(max_size=200))
 def test_fuzz_bytes_never_raise_anything_else(kind, data):
     try:
         decode(kind, data)
@@ -156,7 +145,8 @@ def test_fuzz_bytes_never_raise_anything_else(kind, data):
 @settings(max_examples=300, deadline=None)
 @given(obj=st.sampled_from(EXAMPLES), key=st.sampled_from(
     ["v", "kind", "vehicle_id", "t_s", "position_enu_m", "neighbours", "links", "nodes",
-     "until_t_s", "command", "armed", "power_dbm"]), value=json_values)
+     "until_t_s", "command", "armed", "power_dbm", "setpoints", "status", "k", "healthy"]),
+       value=json_values)
 def test_fuzz_field_values_never_raise_anything_else(obj, key, value):
     d = doc_of(obj)
     d[key] = value
@@ -170,3 +160,12 @@ def test_fuzz_field_values_never_raise_anything_else(obj, key, value):
         return
     assert type(back) is type(obj)
     assert decode(obj.KIND, encode(back)) == back  # whatever is accepted re-encodes
+
+
+def test_picture_decodes_either_kind_and_refuses_the_others():
+    assert decode_picture(encode(TRACK)) == TRACK
+    assert decode_picture(encode(PLAN)) == PLAN
+    with pytest.raises(PayloadError, match="unknown payload kind"):
+        decode_picture(encode(STATE))
+    with pytest.raises(PayloadError):
+        decode_picture(b"\x00")

@@ -13,12 +13,12 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as C  # noqa: N812 - the dialect's constants, re-exported
 
-from groundstation.model.geodesy import enu_to_geodetic, geodetic_to_enu
+from groundstation.protocol.geodesy import enu_to_geodetic, geodetic_to_enu
 
 __all__ = ["C", "MavlinkCodec", "Received", "CodecCounters", "SigningKeyError",
            "parse_signing_key", "load_signing_key", "signing_timestamp", "enu_to_ned", "ned_to_enu",
            "local_position_ned", "global_position_int", "enu_from_local_position_ned",
-           "enu_from_global_position_int", "encode_neighbours", "NeighbourAssembler",
+           "enu_from_global_position_int",
            "setpoint_local_ned", "command_long", "gcs_heartbeat", "px4_custom_mode",
            "px4_mode_name", "px4_mode_of_heartbeat", "PX4_MODES"]
 
@@ -338,18 +338,3 @@ def px4_mode_name(main_mode: int, sub_mode: int = 0) -> str | None:
     return None
 
 
-# the neighbour table over NAMED_VALUE_FLOAT lives in its own module, re-exported here
-from groundstation.transport.mavlink_neighbours import NEIGHBOUR_COUNT as NEIGHBOUR_COUNT  # noqa: E402
-from groundstation.transport.mavlink_neighbours import (  # noqa: E402
-    NEIGHBOUR_INDEX_PREFIX as NEIGHBOUR_INDEX_PREFIX,
-)
-from groundstation.transport.mavlink_neighbours import (  # noqa: E402
-    NEIGHBOUR_PREFIX as NEIGHBOUR_PREFIX,
-)
-from groundstation.transport.mavlink_neighbours import (  # noqa: E402
-    NeighbourAssembler as NeighbourAssembler,
-)
-from groundstation.transport.mavlink_neighbours import _text as _text  # noqa: E402
-from groundstation.transport.mavlink_neighbours import (  # noqa: E402
-    encode_neighbours as encode_neighbours,
-)

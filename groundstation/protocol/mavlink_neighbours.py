@@ -34,7 +34,8 @@ def encode_neighbours(time_boot_ms: int, table: Mapping[str, float],
     return msgs
 
 
-def _text(name: Any) -> str:
+def c_string(name: Any) -> str:
+    """A MAVLink char[] field (bytes or str, NUL-padded) as text."""
     if isinstance(name, bytes | bytearray):
         return bytes(name).split(b"\0", 1)[0].decode("ascii", "replace")
     return str(name).split("\0", 1)[0]
@@ -54,7 +55,7 @@ class NeighbourAssembler:
     _pending: dict[int, tuple[int, dict[str, float]]] = field(default_factory=dict)
 
     def feed(self, system_id: int, msg: Any) -> dict[str, float] | None:
-        name = _text(msg.name)
+        name = c_string(msg.name)
         if not name.startswith((NEIGHBOUR_PREFIX, NEIGHBOUR_INDEX_PREFIX)):
             return None
         t = int(msg.time_boot_ms)

@@ -1,0 +1,1 @@
+"""The wire contract, pure: key expressions, vocabularies, payloads, MAVLink framing, clock, geodesy."""

@@ -1,0 +1,99 @@
+"""Payloads of the common operating picture ``picture/<team>/**`` (pure).
+
+``picture/<team>/track/<vehicle>`` carries a :class:`PictureTrack` (what that team's
+planner knows of its own vehicle), ``picture/<team>/plan`` a :class:`PlanRecord` per
+update the team played. The picture is not encrypted: anyone on the Zenoh network can
+read it, an adversary included.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from groundstation.protocol import keys
+from groundstation.protocol.payload import (
+    BOOL,
+    INT,
+    NEIGHBOURS,
+    NUM,
+    OPTNUM,
+    STR,
+    STRS,
+    TEXT,
+    VEC3,
+    VEC3_MAP,
+    decode_any,
+    one_of,
+    register,
+)
+from groundstation.protocol.vocab import Mode, Vec3
+
+#: A plan record lists a setpoint per vehicle: large teams need more than the default.
+MAX_PLAN_BYTES = 1 << 20
+
+
+@dataclass(frozen=True)
+class PictureTrack:
+    """One vehicle as its own team's planner sees it.
+
+    ``t_s`` mission time of publication, ``age_s`` mission seconds since the
+    planner last heard the vehicle, ``healthy`` False once the vehicle counts as
+    lost (telemetry older than the planner's timeout).
+    """
+
+    team: str
+    vehicle_id: str
+    t_s: float
+    position_enu_m: Vec3
+    neighbours: dict[str, float]
+    mode: Mode
+    armed: bool
+    healthy: bool
+    age_s: float
+
+    KIND = "track"
+
+
+@dataclass(frozen=True)
+class PlanRecord:
+    """What a planner did in update ``k``.
+
+    ``lambda2_expected`` is the true lambda_2 of its model of the network after its
+    move (as far as it knows the network), ``latency_ms`` wall time from the
+    telemetry snapshot to the last setpoint sent, ``lost`` own vehicles it treats
+    as removed, ``stale`` other teams whose picture was stale.
+    """
+
+    team: str
+    k: int
+    t_s: float
+    lambda2_before: float
+    lambda2_expected: float
+    sdp_alpha: float | None
+    status: str
+    reason: str
+    solve_ms: float
+    solver_ms: float
+    latency_ms: float
+    setpoints: dict[str, Vec3]
+    lost: tuple[str, ...]
+    stale: tuple[str, ...]
+
+    KIND = "plan"
+
+
+register(PictureTrack, {
+    "team": STR, "vehicle_id": STR, "t_s": NUM, "position_enu_m": VEC3, "neighbours": NEIGHBOURS,
+    "mode": one_of(Mode), "armed": BOOL, "healthy": BOOL, "age_s": NUM},
+    key=keys.track_key("<team>", "<vehicle>"))
+register(PlanRecord, {
+    "team": STR, "k": INT, "t_s": NUM, "lambda2_before": NUM, "lambda2_expected": NUM,
+    "sdp_alpha": OPTNUM, "status": STR, "reason": TEXT, "solve_ms": NUM, "solver_ms": NUM,
+    "latency_ms": NUM, "setpoints": VEC3_MAP, "lost": STRS, "stale": STRS},
+    key=keys.plan_key("<team>"), max_bytes=MAX_PLAN_BYTES)
+
+
+def decode_picture(data: bytes | bytearray | memoryview) -> Any:
+    """Bytes of ``picture/**`` -> :class:`PictureTrack` or :class:`PlanRecord`; PayloadError otherwise."""
+    return decode_any(data, (PictureTrack, PlanRecord))

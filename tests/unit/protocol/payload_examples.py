@@ -1,0 +1,28 @@
+"""One example of every registered payload kind (shared by the protocol tests)."""
+
+from groundstation.protocol.picture import PictureTrack, PlanRecord
+from groundstation.protocol.sim import Beacon, GnssSpoof, Jam, Truth
+from groundstation.protocol.swarm import Command, Setpoint, VehicleState
+
+STATE = VehicleState("ugv1", "ugv", 12.5, (1.0, 3.5, 0.0), 47.39777, 8.5456, 488.0,
+                     (0.1, -0.2, 0.0), 6, 16, 0.6, {"ugv2": 0.4, "uav1": 1.0}, "offboard",
+                     True, 3)
+SPOOF = GnssSpoof("uav2", "spoofer", -110.0, (2.0, 0.6, 3.4), None, 5.0)
+TRACK = PictureTrack("uav", "uav1", 3.0, (1.0, 2.0, 3.0), {"ugv1": 0.7}, "offboard", True, True,
+                     0.1)
+PLAN = PlanRecord("ugv", 4, 6.0, 0.5, 0.6, 0.55, "shrunk", "", 12.0, 9.0, 30.0,
+                  {"ugv1": (1.0, 2.0, 0.0)}, ("ugv2",), ())
+EXAMPLES = [
+    STATE,
+    Setpoint((2.0, 3.0, 0.0), 4.0),
+    Command("arm", 1.0),
+    Truth("uav3", "uav", 2.0, (4.0, 0.0, 2.6), (0.0, 0.5, 0.0)),
+    Beacon("ugv6", "ugv", 2.2, (11.0, 4.2, 0.0)),
+    Jam(links=(("uav1", "ugv4"),), nodes=("ugv2",), until_t_s=30.0, t_s=10.0),
+    Jam(),
+    SPOOF,
+    TRACK,
+    PLAN,
+    PlanRecord("uav", 1, 0.0, 0.0, 0.1, None, "connecting", "closing gaps", 1.0, 0.5, 2.0, {},
+               (), ("ugv",)),
+]
