@@ -6,6 +6,21 @@ import time
 from collections.abc import Callable
 
 
+#: The fastest mission clock any process accepts (mission seconds per wall second).
+MAX_SPEEDUP = 1000.0
+
+
+def check_speedup(speedup: float) -> float:
+    """``speedup`` as a float if it is in (0, MAX_SPEEDUP]; ValueError naming the flag otherwise.
+
+    The one rule for every process of a drill (simulators, planners, drill, adversaries).
+    """
+    value = float(speedup)
+    if not 0.0 < value <= MAX_SPEEDUP:
+        raise ValueError(f"--speedup must be in (0, {MAX_SPEEDUP:g}], got {speedup}")
+    return value
+
+
 class MissionClock:
     """Mission time scaled from a wall clock, like ArduPilot SITL's ``--speedup``.
 
@@ -31,8 +46,7 @@ class MissionClock:
     def __init__(self, speedup: float = 1.0, t0_wall: float | None = None,
                  wall: Callable[[], float] = time.time,
                  sleep: Callable[[float], None] = time.sleep) -> None:
-        if not speedup > 0:
-            raise ValueError(f"speedup must be > 0, got {speedup}")
+        speedup = check_speedup(speedup)
         if t0_wall is not None and not abs(float(t0_wall)) < float("inf"):
             raise ValueError(f"t0_wall must be finite, got {t0_wall}")
         self.speedup = float(speedup)
