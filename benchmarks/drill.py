@@ -46,7 +46,8 @@ def main() -> int:
         args.mission.write_text(text)
     mission = load_mission(args.mission)
     updates = args.updates or mission.game.updates
-    ref = play(mission, updates=updates, with_team_optimal=False) if not args.robots else None
+    ref = play(mission.game_spec(), updates=updates, with_team_optimal=False) \
+        if not args.robots else None
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "drill"
         cmd = [str(Path(sys.executable).parent / "groundstation"), "drill", str(args.mission),

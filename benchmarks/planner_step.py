@@ -45,9 +45,10 @@ def mission_text(n_per_team: int, updates: int, edm: bool, subspace: int = 0) ->
 
 
 def step_cost(mission, repeats: int) -> dict:
-    planner = planner_for(mission)
-    x = mission.positions_enu_m
-    movers = np.flatnonzero(mission.team_index == 0)
+    spec = mission.game_spec()
+    planner = planner_for(spec)
+    x = spec.start_m
+    movers = np.flatnonzero(spec.team_array == 0)
     planner.best_response(x, movers)  # compile once
     walls, solvers = [], []
     for _ in range(repeats):
@@ -55,12 +56,11 @@ def step_cost(mission, repeats: int) -> dict:
         walls.append(r.solve_ms / r.attempts)
         solvers.append(r.solver_ms / r.attempts)
     sdp = next(iter(planner._cache.values()))
-    w, s = weights_and_slopes(x, mission.team_index, mission.links)
+    w, s = weights_and_slopes(x, spec.team_array, spec.links)
     naive = []
     for _ in range(max(2, repeats // 3)):
         t0 = time.perf_counter()
-        fresh = BestResponseSdp(sdp.topology, edm=mission.game.edm_condition,
-                                subspace=mission.game.lmi_subspace)
+        fresh = BestResponseSdp(sdp.topology, edm=spec.edm_condition, subspace=spec.lmi_subspace)
         fresh.solve(x, w, s, np.full(len(movers), 1.0), 2.0 - x[movers, 2], 4.0 - x[movers, 2])
         naive.append((time.perf_counter() - t0) * 1e3)
     wall, solver = statistics.median(walls), statistics.median(solvers)
@@ -69,12 +69,13 @@ def step_cost(mission, repeats: int) -> dict:
 
 
 def equilibrium(mission) -> dict:
-    planner = planner_for(mission)
+    spec = mission.game_spec()
+    planner = planner_for(spec)
     t0 = time.perf_counter()
-    result = play(mission, planner, with_team_optimal=False)
+    result = play(spec, planner, with_team_optimal=False)
     game_s = time.perf_counter() - t0
     final = float(result.lambda2[-1])
-    optimum = team_optimum(planner, mission, result.updates[-1].positions_m)
+    optimum = team_optimum(planner, spec, result.updates[-1].positions_m)
     return {"lambda2": final, "team_optimal": optimum, "fraction": final / optimum,
             "converged_at": result.converged_at, "game_s": game_s}
 

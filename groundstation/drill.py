@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
 import json
+import math
 import os
 import secrets
 import shutil
@@ -13,6 +15,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 from rich.console import Console
 from rich.live import Live
 from rich.table import Table
@@ -20,19 +23,25 @@ from rich.table import Table
 from groundstation.analysis import plots
 from groundstation.analysis.results import write_results
 from groundstation.drill_score import Scoreboard, drill_document
-from groundstation.mission import Mission, MissionError, load_mission
+from groundstation.mission import Mission, load_mission
 from groundstation.model.game import planner_for, team_optimum
-from groundstation.model.planning import true_lambda2
 from groundstation.protocol import keys
+from groundstation.protocol.clock import MissionClock, check_speedup
 from groundstation.recording import McapRecorder
 from groundstation.simulate import default_out
 from groundstation.supervise import Child, free_tcp_port, free_udp_ports, stop_all
 from groundstation.transport.zenoh_link import open_session, subscribe
 
+C2_CLIENTS = ("pymavlink", "mavsdk")
 
-@dataclass(frozen=True)
+
+class DrillConfigError(ValueError):
+    """A drill option is invalid; the message names the flag and the reason."""
+
+
+@dataclass(frozen=True, kw_only=True)
 class DrillConfig:
-    """What a drill runs."""
+    """What a drill runs, validated once (:class:`DrillConfigError` names the flag)."""
 
     mission_path: Path
     out_dir: Path | None = None
@@ -45,6 +54,30 @@ class DrillConfig:
     restart_planners: bool = True
     team_optimal: bool = True
     live: bool | None = None  # None: when stdout is a terminal
+
+    def __post_init__(self) -> None:
+        try:
+            object.__setattr__(self, "speedup", check_speedup(self.speedup))
+        except ValueError as exc:
+            raise DrillConfigError(str(exc)) from None
+        if self.updates is not None and self.updates < 1:
+            raise DrillConfigError(f"--updates must be >= 1, got {self.updates}")
+        if not (math.isfinite(self.warmup_s) and self.warmup_s >= 0):
+            raise DrillConfigError(f"--warmup must be a finite number >= 0, got {self.warmup_s}")
+        if self.c2 not in C2_CLIENTS:
+            raise DrillConfigError(f"--c2 must be one of {', '.join(C2_CLIENTS)}, got {self.c2!r}")
+        if not 0.0 <= self.c2_loss < 1.0:
+            raise DrillConfigError(f"--c2-loss must be in [0, 1), got {self.c2_loss}")
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> DrillConfig:
+        """The config of ``groundstation drill``'s parsed flags."""
+        return cls(mission_path=args.mission, out_dir=args.out,
+                   speedup=5.0 if args.speedup is None else args.speedup, updates=args.updates,
+                   warmup_s=args.warmup, c2=args.c2,
+                   signing=not args.no_signing and args.c2 == "pymavlink",  # MAVSDK cannot sign
+                   c2_loss=args.c2_loss, restart_planners=not args.no_restart,
+                   team_optimal=not args.no_team_optimal)
 
 
 def _exe(name: str) -> str:
@@ -134,8 +167,6 @@ class Drill:
                 subscribe(session, keys.ALL_PICTURE, board.on_picture)]
         recorder = McapRecorder(self.out / "drill.mcap", session)
         t0 = time.time() + cfg.warmup_s
-        from groundstation.protocol.clock import MissionClock
-
         clock = MissionClock(cfg.speedup, t0)
         children = build_children(m, cfg, self.out, hub, t0, updates)
         old = {s: signal.signal(s, lambda *_: self.stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -165,8 +196,7 @@ class Drill:
                     if now >= k_next * slot - 0.02 * slot:  # just before the next slot starts
                         x, gone = board.truth_state()
                         samples.append({"k": k_next, "positions": x.tolist(),
-                                        "lambda2_truth": true_lambda2(x, m.team_index, m.links,
-                                                                      removed=gone),
+                                        "lambda2_truth": board.spec.lambda2(x, removed=gone),
                                         "lambda2_believed": board.lambda2_believed()})
                         if not live:
                             s = samples[-1]
@@ -235,22 +265,20 @@ class Drill:
     def _finish(self, children: list[Child], samples: list[dict], failures: list[str],
                 board: Scoreboard, wall_s: float, updates: int) -> int:
         m = self.mission
-        lam0 = true_lambda2(m.positions_enu_m, m.team_index, m.links)
+        spec = m.game_spec()
+        lam0 = spec.lambda2(spec.start_m)
         extra = {"wall_s": wall_s, "speedup": self.cfg.speedup, "c2": self.cfg.c2,
                  "signing": self.cfg.signing and self.cfg.c2 == "pymavlink",
                  "c2_loss": self.cfg.c2_loss, "failures": failures, "events": self.events,
                  "processes": [{"name": c.name, "restarts": c.restarts, "exits": c.exits}
                                for c in children],
-                 "interrupted": self.stop.is_set(), "team_optimal_lambda2": None,
-                 "dropped_payloads": board.dropped}
+                 "interrupted": self.stop.is_set(), "dropped_payloads": board.dropped}
         with board.lock:
             plans = dict(board.plans)
-        doc = drill_document(m, samples, lam0, m.positions_enu_m, plans, extra)
+        optimum = None
         if samples and self.cfg.team_optimal and not failures:
-            import numpy as np
-
-            doc["team_optimal_lambda2"] = team_optimum(planner_for(m), m,
-                                                       np.array(samples[-1]["positions"]))
+            optimum = team_optimum(planner_for(spec), spec, np.array(samples[-1]["positions"]))
+        doc = drill_document(m, samples, lam0, spec.start_m, plans, extra, optimum)
         write_results(self.out / "results.json", doc)
         if samples:
             plots.configuration_figure(doc, m.links, self.out / "fig2a_configuration.png")
@@ -270,6 +298,5 @@ class Drill:
 
 
 def run(cfg: DrillConfig) -> int:
-    if not cfg.speedup > 0:
-        raise MissionError("--speedup must be > 0")
+    """Run one drill (``cfg`` is validated when built); returns the exit code."""
     return Drill(cfg).run()

@@ -9,13 +9,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from groundstation.analysis.results import TruthBelief, results_dict
 from groundstation.mission import Mission
-from groundstation.model.game import round_slots
-from groundstation.model.planning import true_lambda2
+from groundstation.model.game import GameResult, UpdateRecord
+from groundstation.model.metrics import converged_at
+from groundstation.model.spec import GameSpec
+from groundstation.model.vocab import UpdateStatus
 from groundstation.protocol import picture
 from groundstation.protocol.payload import PayloadError, decode
 from groundstation.protocol.sim import Truth
-from groundstation.view import Observed, assemble, believed_lambda2
+from groundstation.view import Observed, assemble
 
 
 @dataclass
@@ -32,6 +35,7 @@ class Scoreboard:
 
     def __post_init__(self) -> None:
         self.lock = threading.Lock()
+        self.spec = self.mission.game_spec()
 
     def on_truth(self, key: str, payload: bytes) -> None:
         try:
@@ -57,8 +61,8 @@ class Scoreboard:
     def truth_state(self) -> tuple[np.ndarray, list[int]]:
         """Positions (n, 3) from truth (mission start where never seen) and the indices
         of vehicles without fresh truth (their simulator is down)."""
-        ids = self.mission.vehicle_ids
-        x = self.mission.positions_enu_m.copy()
+        ids = self.spec.vehicle_ids
+        x = self.spec.start_m
         gone = []
         now = self.wall()
         with self.lock:
@@ -73,7 +77,7 @@ class Scoreboard:
 
     def lambda2_truth(self) -> float:
         x, gone = self.truth_state()
-        return true_lambda2(x, self.mission.team_index, self.mission.links, removed=gone)
+        return self.spec.lambda2(x, removed=gone)
 
     def lambda2_believed(self) -> float:
         now = self.wall()
@@ -81,7 +85,8 @@ class Scoreboard:
             obs = {v: Observed(tr.position_enu_m, tr.neighbours,
                                tr.healthy and now - seen <= self.stale_s)
                    for v, (tr, seen) in self.tracks.items()}
-        return believed_lambda2(self.mission, assemble(self.mission, obs))
+        view = assemble(self.spec, obs)
+        return self.spec.lambda2(view.positions_m, view.cut_links, view.removed)
 
     def vehicle_rows(self) -> list[tuple[str, str, str, int, bool]]:
         """(vehicle, mode, armed, links heard, healthy) per vehicle, from the picture."""
@@ -98,73 +103,70 @@ class Scoreboard:
         return rows
 
 
-def converged_from_series(lam0: float, series: list[float], rounds: int,
-                          tolerance: float) -> int | None:
-    """First update after which a whole round brought no relative gain above ``tolerance``."""
-    prev = [lam0] + series[:-1]
-    gains = [(b - a) > tolerance * max(a, 1e-9) for a, b in zip(prev, series, strict=True)]
-    for k in range(0, len(series) - rounds + 1):
-        if not any(gains[k:k + rounds]):
-            return k
-    return None
-
-
-def noise_floor(mission: Mission, positions_m: np.ndarray, samples: int = 200,
+def noise_floor(spec: GameSpec, positions_m: np.ndarray, samples: int = 200,
                 seed: int = 0) -> float:
     """Relative standard deviation of lambda_2 that GNSS noise alone causes at ``positions_m``.
 
-    Each team's ``gnss_noise_m`` per axis (not vertically for a team held on the ground):
-    a planner that sees its robots through such fixes cannot tell gains below a couple
-    of these from noise.
+    Each team's ``gnss_noise_m`` per axis (not vertically for a team held on the ground,
+    whose altitude band is a single value): a planner that sees its robots through such
+    fixes cannot tell gains below a couple of these from noise. 0 when the network is
+    disconnected or nobody is noisy.
     """
     rng = np.random.default_rng(seed)
-    sigma = np.array([[t.gnss_noise_m] * 3 for t in mission.teams for _ in t.positions_enu_m])
-    for i, t in enumerate(mission.team_index):
-        lo, hi = mission.teams[t].altitude_m
+    noise = spec.gnss_noise_m or (0.0,) * len(spec.team_names)
+    sigma = np.array([[noise[t]] * 3 for t in spec.team_index], dtype=float)
+    for i, t in enumerate(spec.team_index):
+        lo, hi = spec.limits.altitude_m[t]
         if lo == hi:
             sigma[i, 2] = 0.0
-    lam = true_lambda2(positions_m, mission.team_index, mission.links)
+    lam = spec.lambda2(positions_m)
     if lam <= 0 or not sigma.any():
         return 0.0
-    draws = [true_lambda2(positions_m + rng.normal(0.0, 1.0, positions_m.shape) * sigma,
-                          mission.team_index, mission.links) for _ in range(samples)]
+    draws = [spec.lambda2(positions_m + rng.normal(0.0, 1.0, positions_m.shape) * sigma)
+             for _ in range(samples)]
     return float(np.std(draws) / lam)
 
 
 def drill_document(mission: Mission, samples: list[dict], lam0: float, initial_x: np.ndarray,
-                   plans: dict[tuple[str, int], picture.PlanRecord], extra: dict) -> dict:
-    """results.json of a drill: the contract of DESIGN.md plus truth and belief per update."""
-    updates = []
+                   plans: dict[tuple[str, int], picture.PlanRecord], extra: dict,
+                   team_optimal_lambda2: float | None = None) -> dict:
+    """results.json of a drill: the simulate document, with TRUE lambda_2 as the game's
+    lambda_2, plus the truth/belief section.
+
+    ``samples`` holds per update ``k``, ``positions`` and ``lambda2_truth`` and
+    ``lambda2_believed`` (sampled just before the next slot); ``plans`` the planners'
+    records by (team, k). ``converged_at`` is taken at the noise tolerance
+    (``max(tolerance, 2 * noise_floor)``), ``converged_at_strict`` at the tolerance.
+    """
+    spec = mission.game_spec()
+    records, per_update = [], []
+    before = lam0
     for s in samples:
         k = s["k"]
-        team = next((t.name for t in mission.teams if t.plays_in(k - 1)), None)
+        i = spec.playing_team(k)
+        team = None if i is None else spec.team_names[i]
         plan = plans.get((team, k)) if team else None
-        updates.append({
-            "k": k, "team": team, "lambda2": s["lambda2_truth"],
-            "lambda2_truth": s["lambda2_truth"], "lambda2_believed": s["lambda2_believed"],
-            "sdp_alpha": plan.sdp_alpha if plan else None,
-            "status": plan.status if plan else ("idle" if team is None else "no plan received"),
-            "reason": plan.reason if plan else "",
-            "solve_ms": plan.solve_ms if plan else None,
-            "solver_ms": plan.solver_ms if plan else None,
+        status = plan.status if plan else (UpdateStatus.IDLE if team is None else UpdateStatus.NO_PLAN)
+        nan = float("nan")
+        records.append(UpdateRecord(
+            k, team, before, s["lambda2_truth"],
+            plan.sdp_alpha if plan and plan.sdp_alpha is not None else nan, status,
+            plan.reason if plan else "", plan.solve_ms if plan else nan,
+            plan.solver_ms if plan else nan, np.array(s["positions"], dtype=float), ()))
+        per_update.append({
             "latency_ms": plan.latency_ms if plan else None,
             "lambda2_expected": plan.lambda2_expected if plan else None,
-            "lost": list(plan.lost) if plan else [], "stale": list(plan.stale) if plan else [],
-            "positions": s["positions"], "attack": None, "attacks": [],
-        })
-    series = [s["lambda2_truth"] for s in samples]
-    rounds, tol = round_slots(mission), mission.game.tolerance
-    floor = noise_floor(mission, np.array(samples[-1]["positions"])) if samples else 0.0
+            "lost": list(plan.lost) if plan else [], "stale": list(plan.stale) if plan else []})
+        before = s["lambda2_truth"]
+    series = [r.lambda2 for r in records]
+    prior = [r.lambda2_before for r in records]
+    rounds, tol = spec.round_slots, spec.tolerance
+    floor = noise_floor(spec, records[-1].positions_m) if records else 0.0
     noise_tol = max(tol, 2.0 * floor)
-    strict = converged_from_series(lam0, series, rounds, tol)
-    conv = converged_from_series(lam0, series, rounds, noise_tol)
-    return {
-        "schema_version": 1, "mission": mission.name, "mission_file": mission.source,
-        "vehicles": list(mission.vehicle_ids), "teams": list(mission.team_of),
-        "initial_positions": initial_x.tolist(), "initial_lambda2": lam0,
-        "final_lambda2": series[-1] if series else lam0,
-        "lambda2_truth": series, "lambda2_believed": [s["lambda2_believed"] for s in samples],
-        "updates": updates, "converged_at": conv, "converged_at_strict": strict,
-        "noise_floor": floor, "noise_tolerance": noise_tol, "round_slots": rounds,
-        "tolerance": tol, "attack_analysis": [], **extra,
-    }
+    result = GameResult(spec.vehicle_ids, spec.team_of, np.asarray(initial_x, dtype=float), lam0,
+                        tuple(records), converged_at(prior, series, rounds, noise_tol), rounds,
+                        team_optimal_lambda2, attacks=())
+    truth = TruthBelief(tuple(s["lambda2_believed"] for s in samples),
+                        converged_at(prior, series, rounds, tol), floor, noise_tol,
+                        tuple(per_update))
+    return results_dict(result, mission, extra, truth)

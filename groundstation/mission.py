@@ -1,4 +1,4 @@
-"""Mission files: TOML -> validated frozen dataclasses (the only reader of missions)."""
+"""Mission files: TOML -> validated frozen dataclasses -> the model's GameSpec (the only reader)."""
 
 from __future__ import annotations
 
@@ -12,8 +12,11 @@ from typing import Any
 import numpy as np
 
 from groundstation.model.links import LinkModel, LinkParams
+from groundstation.model.schedule import WORST, AttackSpec, TeamSchedule, shared_slot
+from groundstation.model.spec import GameSpec, Limits
+from groundstation.model.vocab import AttackKind
 
-ATTACK_KINDS = ("gps", "jam", "dos")
+ATTACK_KINDS = tuple(AttackKind)
 TRANSPORTS = ("mavlink", "zenoh")
 _NAME = re.compile(r"^[a-z][a-z0-9_]*[a-z_]$|^[a-z]$")
 
@@ -64,31 +67,13 @@ class TeamConfig:
         """Ids ``<team><k>`` with k from 1."""
         return tuple(f"{self.name}{k}" for k in range(1, len(self.positions_enu_m) + 1))
 
+    @property
+    def schedule(self) -> TeamSchedule:
+        return TeamSchedule(self.period, self.offset)
+
     def plays_in(self, slot: int) -> bool:
         """True if the team plays in 0-based update slot ``slot``."""
-        return slot >= self.offset and (slot - self.offset) % self.period == 0
-
-
-@dataclass(frozen=True)
-class AttackConfig:
-    """An attack: kind, first update (1-based), duration (None: to the end), target."""
-
-    kind: str
-    start_update: int
-    duration_updates: int | None
-    target: str | tuple[str, str]
-
-    def active_at(self, k: int) -> bool:
-        """True during 1-based update ``k``."""
-        return attack_window(self.start_update, self.duration_updates, k)
-
-
-def attack_window(start_update: int, duration_updates: int | None, k: int) -> bool:
-    """True if an attack from ``start_update`` lasting ``duration_updates`` (None: to the
-    end) is in force during 1-based update ``k``."""
-    if k < start_update:
-        return False
-    return duration_updates is None or k < start_update + duration_updates
+        return self.schedule.plays_in(slot)
 
 
 @dataclass(frozen=True)
@@ -100,7 +85,7 @@ class Mission:
     links: LinkModel
     game: GameConfig
     teams: tuple[TeamConfig, ...]
-    attacks: tuple[AttackConfig, ...] = ()
+    attacks: tuple[AttackSpec, ...] = ()  # targets as vehicle indices (``vehicle_ids`` order)
     source: str = "<mission>"
 
     @property
@@ -127,8 +112,24 @@ class Mission:
                 return t
         raise MissionError(f"{self.source}: teams: no team named {name!r}")
 
-    def with_attacks(self, attacks: tuple[AttackConfig, ...]) -> Mission:
+    def with_attacks(self, attacks: tuple[AttackSpec, ...]) -> Mission:
         return replace(self, attacks=tuple(attacks))
+
+    def game_spec(self) -> GameSpec:
+        """What the model plays: the mission in plain tuples, without file or names."""
+        teams = self.teams
+        return GameSpec(
+            vehicle_ids=self.vehicle_ids,
+            team_index=tuple(i for i, t in enumerate(teams) for _ in t.positions_enu_m),
+            team_names=tuple(t.name for t in teams),
+            start_positions_enu_m=tuple(p for t in teams for p in t.positions_enu_m),
+            links=self.links,
+            limits=Limits(tuple(t.min_separation_m for t in teams),
+                          tuple(t.altitude_m for t in teams), self.game.max_step_m),
+            schedules=tuple(t.schedule for t in teams),
+            updates=self.game.updates, tolerance=self.game.tolerance, retries=self.game.retries,
+            edm_condition=self.game.edm_condition, lmi_subspace=self.game.lmi_subspace,
+            attacks=self.attacks, gnss_noise_m=tuple(t.gnss_noise_m for t in teams))
 
 
 class _Reader:
@@ -239,32 +240,36 @@ def _team(r: _Reader, doc: Any, i: int) -> TeamConfig:
     )
 
 
-def _attack(r: _Reader, doc: Any, i: int, vehicles: tuple[str, ...], updates: int) -> AttackConfig:
+def _attack(r: _Reader, doc: Any, i: int, vehicles: tuple[str, ...], updates: int) -> AttackSpec:
     where = f"attacks[{i}]"
     t = r.table(doc, where, {"kind", "start_update", "duration_updates", "target"},
                 {"kind", "start_update"})
     kind = t["kind"]
     if kind not in ATTACK_KINDS:
-        raise r.fail(f"{where}.kind", f"expected one of {ATTACK_KINDS}, got {kind!r}")
+        raise r.fail(f"{where}.kind", f"expected one of {', '.join(ATTACK_KINDS)}, got {kind!r}")
     start = r.integer(t, "start_update", where, minimum=1)
     if start > updates:
         raise r.fail(f"{where}.start_update", f"{start} is after the last update ({updates})")
     duration = None
     if "duration_updates" in t:
         duration = r.integer(t, "duration_updates", where, minimum=1)
-    target = t.get("target", "worst")
-    if kind == "jam" and target != "worst":
+    target = t.get("target", WORST)
+    if kind == AttackKind.JAM and target != WORST:
         if (not isinstance(target, list) or len(target) != 2 or target[0] == target[1]
                 or not all(isinstance(v, str) for v in target)):
             raise r.fail(f"{where}.target", f"a jam target is 'worst' or two vehicle ids, got {target!r}")
         target = (target[0], target[1])
-    elif kind != "jam" and target != "worst" and not isinstance(target, str):
+    elif kind != AttackKind.JAM and target != WORST and not isinstance(target, str):
         raise r.fail(f"{where}.target", f"expected 'worst' or a vehicle id, got {target!r}")
     names = target if isinstance(target, tuple) else (target,)
     for v in names:
-        if v != "worst" and v not in vehicles:
+        if v != WORST and v not in vehicles:
             raise r.fail(f"{where}.target", f"unknown vehicle {v!r} (known: {', '.join(vehicles)})")
-    return AttackConfig(kind, start, duration, target)
+    if isinstance(target, tuple):
+        target = (vehicles.index(target[0]), vehicles.index(target[1]))
+    elif target != WORST:
+        target = vehicles.index(target)
+    return AttackSpec(AttackKind(kind), start, duration, target)
 
 
 def parse_mission(text: str, source: str = "<mission>") -> Mission:
@@ -317,12 +322,12 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
 
 
 def _check_schedule(r: _Reader, teams: tuple[TeamConfig, ...]) -> None:
-    horizon = math.lcm(*(t.period for t in teams)) + max(t.offset for t in teams)
-    for slot in range(horizon):
-        playing = [t.name for t in teams if t.plays_in(slot)]
-        if len(playing) > 1:
-            raise r.fail("teams", f"teams {playing} would both play in update {slot + 1}; "
-                                  "choose period/offset so that teams never share a slot")
+    clash = shared_slot([t.schedule for t in teams])
+    if clash is not None:
+        slot, playing = clash
+        raise r.fail("teams", f"teams {[teams[i].name for i in playing]} would both play in "
+                              f"update {slot + 1}; choose period/offset so that teams never "
+                              "share a slot")
 
 
 def load_mission(path: str | Path) -> Mission:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 import time
 from dataclasses import dataclass
@@ -12,15 +13,21 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
 from groundstation.analysis import plots
 from groundstation.analysis.results import results_dict, write_results
-from groundstation.mission import ATTACK_KINDS, AttackConfig, Mission, MissionError, load_mission
+from groundstation.mission import Mission, MissionError, load_mission
 from groundstation.model.game import UpdateRecord, planner_for, play
+from groundstation.model.schedule import WORST, AttackSpec
+from groundstation.model.vocab import AttackKind
 
-ATTACK_CHOICES = ("mission", "none", *ATTACK_KINDS, "all")
+ATTACK_CHOICES = ("mission", "none", *AttackKind, "all")
 
 
-@dataclass(frozen=True)
+class SimulateConfigError(ValueError):
+    """A simulate option is invalid; the message names the flag and the reason."""
+
+
+@dataclass(frozen=True, kw_only=True)
 class SimulateConfig:
-    """What `simulate` was asked to do."""
+    """What `simulate` was asked to do, validated once (:class:`SimulateConfigError`)."""
 
     mission_path: Path
     out_dir: Path | None = None
@@ -31,6 +38,26 @@ class SimulateConfig:
     team_optimal: bool = True
     quiet: bool = False
 
+    def __post_init__(self) -> None:
+        if self.attack not in ATTACK_CHOICES:
+            raise SimulateConfigError(f"--attack must be one of {', '.join(ATTACK_CHOICES)}, "
+                                      f"got {self.attack!r}")
+        if self.updates is not None and self.updates < 1:
+            raise SimulateConfigError(f"--updates must be >= 1, got {self.updates}")
+        if self.attack_start < 1:
+            raise SimulateConfigError(f"--attack-start must be >= 1, got {self.attack_start}")
+        if self.attack_duration < 0:
+            raise SimulateConfigError(f"--attack-duration must be >= 0 (0: to the end), got "
+                                      f"{self.attack_duration}")
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> SimulateConfig:
+        """The config of ``groundstation simulate``'s parsed flags."""
+        return cls(mission_path=args.mission, out_dir=args.out, attack=args.attack,
+                   updates=args.updates, attack_start=args.attack_start,
+                   attack_duration=args.attack_duration, team_optimal=not args.no_team_optimal,
+                   quiet=args.quiet)
+
 
 def scenarios(mission: Mission, cfg: SimulateConfig) -> dict[str, Mission]:
     """The runs to play: name -> mission with the attacks of that run."""
@@ -38,7 +65,7 @@ def scenarios(mission: Mission, cfg: SimulateConfig) -> dict[str, Mission]:
         return {"mission": mission}
     if cfg.attack == "none":
         return {"none": mission.with_attacks(())}
-    kinds = ATTACK_KINDS if cfg.attack == "all" else (cfg.attack,)
+    kinds = tuple(AttackKind) if cfg.attack == "all" else (AttackKind(cfg.attack),)
     runs = {"none": mission.with_attacks(())} if cfg.attack == "all" else {}
     last = cfg.updates or mission.game.updates
     for kind in kinds:
@@ -48,8 +75,8 @@ def scenarios(mission: Mission, cfg: SimulateConfig) -> dict[str, Mission]:
                 raise MissionError(f"--attack-start {cfg.attack_start} is after the last update "
                                    f"({last})")
             duration = cfg.attack_duration or None
-            own = (AttackConfig(kind, cfg.attack_start, duration, "worst"),)
-        runs[kind] = mission.with_attacks(own)
+            own = (AttackSpec(kind, cfg.attack_start, duration, WORST),)
+        runs[kind.value] = mission.with_attacks(own)
     return runs
 
 
@@ -77,7 +104,7 @@ def run(cfg: SimulateConfig) -> int:
     runs = scenarios(mission, cfg)
     out = cfg.out_dir or default_out(mission)
     out.mkdir(parents=True, exist_ok=True)
-    planner = planner_for(mission)
+    planner = planner_for(mission.game_spec())
     docs: dict[str, dict] = {}
     n = cfg.updates or mission.game.updates
     for i, (name, m) in enumerate(runs.items()):
@@ -95,7 +122,7 @@ def run(cfg: SimulateConfig) -> int:
                 progress.advance(task)
 
             t0 = time.perf_counter()
-            result = play(m, planner, cfg.updates, show, cfg.team_optimal)
+            result = play(m.game_spec(), planner, cfg.updates, show, cfg.team_optimal)
         doc = results_dict(result, m, {"run": name, "wall_s": time.perf_counter() - t0})
         run_dir = out if i == 0 else out / name
         write_results(run_dir / "results.json", doc)

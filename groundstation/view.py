@@ -7,8 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.mission import Mission
-from groundstation.model.links import weight_matrix
+from groundstation.model.spec import GameSpec
 
 
 @dataclass(frozen=True)
@@ -24,9 +23,10 @@ class Observed:
 class View:
     """The network as the planner believes it: inputs of a best response.
 
-    ``positions_m`` (n, 3) in mission vehicle order (unknown vehicles at their
-    mission start), ``cut_links`` pairs the model links but no vehicle reports
-    hearing, ``removed`` vehicles dead or never seen.
+    ``positions_m`` (n, 3) in the spec's vehicle order (unknown vehicles at their
+    start), ``cut_links`` pairs the model links but no vehicle reports hearing,
+    ``removed`` vehicles dead or never seen. Its lambda_2 (what the planner believes)
+    is ``spec.lambda2(view.positions_m, view.cut_links, view.removed)``.
     """
 
     positions_m: np.ndarray
@@ -35,7 +35,7 @@ class View:
     unknown: tuple[str, ...]
 
 
-def assemble(mission: Mission, observed: Mapping[str, Observed]) -> View:
+def assemble(spec: GameSpec, observed: Mapping[str, Observed]) -> View:
     """Build the :class:`View` from what is known of each vehicle.
 
     A link (i, j) counts when either end reports hearing the other (a radio link
@@ -44,8 +44,8 @@ def assemble(mission: Mission, observed: Mapping[str, Observed]) -> View:
     hears are cut (weight 0), as are all links of dead or unknown vehicles, which
     are removed from the network (the paper's node removal).
     """
-    ids = mission.vehicle_ids
-    x = mission.positions_enu_m.copy()
+    ids = spec.vehicle_ids
+    x = spec.start_m
     removed, unknown = [], []
     for i, v in enumerate(ids):
         o = observed.get(v)
@@ -56,7 +56,7 @@ def assemble(mission: Mission, observed: Mapping[str, Observed]) -> View:
         x[i] = o.position_enu_m
         if not o.alive:
             removed.append(i)
-    w = weight_matrix(x, mission.team_index, mission.links)
+    w = spec.weights(x)
     gone = set(removed)
     cut = []
     n = len(ids)
@@ -71,10 +71,3 @@ def assemble(mission: Mission, observed: Mapping[str, Observed]) -> View:
                 cut.append((i, j))
     return View(x, tuple(cut), tuple(removed), tuple(unknown))
 
-
-def believed_lambda2(mission: Mission, view: View) -> float:
-    """lambda_2 of a view (what the planners believe), over the vehicles not removed."""
-    from groundstation.model.planning import true_lambda2
-
-    return true_lambda2(view.positions_m, mission.team_index, mission.links, view.cut_links,
-                        view.removed)

@@ -1,17 +1,20 @@
-"""results.json: the contract of DESIGN.md, written from a played game."""
+"""results.json: the contract of DESIGN.md, one builder for simulate and drill."""
 
 from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from groundstation.mission import Mission
-from groundstation.model.game import GameResult, ResolvedAttack
+from groundstation.model.game import AttackResolution, GameResult
 from groundstation.model.metrics import resilience
+from groundstation.model.vocab import AttackKind
 
 SCHEMA_VERSION = 1
 TOP_CANDIDATES = 5
@@ -33,25 +36,44 @@ def _clean(value: Any) -> Any:
     return value
 
 
-def _target(a: ResolvedAttack | Any, ids: tuple[str, ...]) -> Any:
+@dataclass(frozen=True)
+class TruthBelief:
+    """A drill's extra section: what the planners believed next to the truth.
+
+    Per update (same length as the game's updates): ``lambda2_believed`` and
+    ``per_update`` (the plan's ``latency_ms``, ``lambda2_expected``, ``lost``,
+    ``stale``). ``converged_at_strict`` is the equilibrium at the mission's tolerance;
+    the game's ``converged_at`` is then the one at ``noise_tolerance``, which GNSS noise
+    (relative ``noise_floor`` of lambda_2) cannot fake.
+    """
+
+    lambda2_believed: tuple[float, ...]
+    converged_at_strict: int | None
+    noise_floor: float
+    noise_tolerance: float
+    per_update: tuple[Mapping[str, Any], ...] = ()
+
+
+def _target(a: AttackResolution | Any, ids: tuple[str, ...]) -> Any:
     t = a.target
     return [ids[t[0]], ids[t[1]]] if isinstance(t, tuple) else ids[t]
 
 
-def attack_entry(a: ResolvedAttack, ids: tuple[str, ...]) -> dict:
+def attack_entry(a: AttackResolution, ids: tuple[str, ...]) -> dict:
     """``{"kind": ..., "target": ...}`` of an attack in force, as the contract shows it."""
     return {"kind": a.kind, "target": _target(a, ids)}
 
 
-def attack_analysis(a: ResolvedAttack, result: GameResult) -> dict:
+def attack_analysis(a: AttackResolution, result: GameResult) -> dict:
     """The attack's choice: the paper's best-scored candidates with bound and exact lambda_2."""
     ids = result.vehicles
+    start = a.spec.start_update
     ranked = sorted(a.candidates, key=lambda c: -c.score)[:TOP_CANDIDATES]
     worst_exact = min(a.candidates, key=lambda c: c.exact_lambda2) if a.candidates else None
-    rec = resilience(result.lambda2, a.start_update, result.initial_lambda2) \
-        if a.start_update <= len(result.updates) else None
+    rec = resilience(result.lambda2, start, result.initial_lambda2) \
+        if start <= len(result.updates) else None
     return {
-        "kind": a.kind, "start_update": a.start_update, "duration_updates": a.duration_updates,
+        "kind": a.kind, "start_update": start, "duration_updates": a.spec.duration_updates,
         "target": _target(a, ids), "chosen": a.chosen,
         "candidates": [{"target": _target(c, ids), "score": c.score, "bound": c.bound,
                         "exact_lambda2": c.exact_lambda2} for c in ranked],
@@ -64,18 +86,42 @@ def attack_analysis(a: ResolvedAttack, result: GameResult) -> dict:
     }
 
 
-def results_dict(result: GameResult, mission: Mission, extra: dict | None = None) -> dict:
-    """The results.json document of a game."""
+def results_dict(result: GameResult, mission: Mission, extra: dict | None = None,
+                 truth: TruthBelief | None = None) -> dict:
+    """The results.json document of a game played by ``simulate`` or recorded by a drill.
+
+    Parameters
+    ----------
+    result : GameResult
+        The updates (a drill's carry TRUE lambda_2), attacks and equilibrium.
+    mission : Mission
+        Name, file and tolerance of the game.
+    extra : dict, optional
+        Bookkeeping fields added at the top level (``run``, ``wall_s``, processes, ...).
+    truth : TruthBelief, optional
+        A drill's belief section: adds ``lambda2_truth`` and ``lambda2_believed`` (top
+        level and per update), the plan fields per update, ``converged_at_strict``,
+        ``noise_floor`` and ``noise_tolerance``.
+    """
     ids = result.vehicles
+    n = len(result.updates)
+    if truth is not None and (len(truth.lambda2_believed) != n
+                              or len(truth.per_update) not in (0, n)):
+        raise ValueError(f"truth/belief section does not cover the {n} updates")
     updates = []
-    for u in result.updates:
+    for i, u in enumerate(result.updates):
         in_force = [attack_entry(a, ids) for a in u.attacks]
-        updates.append({
+        row = {
             "k": u.k, "team": u.team, "lambda2": u.lambda2, "lambda2_before": u.lambda2_before,
             "sdp_alpha": u.sdp_alpha, "status": u.status, "reason": u.reason,
             "solve_ms": u.solve_ms, "solver_ms": u.solver_ms, "positions": u.positions_m,
             "attack": in_force[0] if in_force else None, "attacks": in_force,
-        })
+        }
+        if truth is not None:
+            row["lambda2_truth"] = u.lambda2
+            row["lambda2_believed"] = truth.lambda2_believed[i]
+            row.update(truth.per_update[i] if truth.per_update else {})
+        updates.append(row)
     optimum = result.team_optimal_lambda2
     final = float(result.lambda2[-1]) if len(result.updates) else result.initial_lambda2
     doc = {
@@ -92,6 +138,12 @@ def results_dict(result: GameResult, mission: Mission, extra: dict | None = None
         "equilibrium_fraction_of_team_optimal": None if not optimum else final / optimum,
         "attack_analysis": [attack_analysis(a, result) for a in result.attacks],
     }
+    if truth is not None:
+        doc.update({
+            "lambda2_truth": result.lambda2, "lambda2_believed": truth.lambda2_believed,
+            "converged_at_strict": truth.converged_at_strict, "noise_floor": truth.noise_floor,
+            "noise_tolerance": truth.noise_tolerance,
+        })
     doc.update(extra or {})
     return _clean(doc)
 
@@ -123,6 +175,6 @@ def check_results(doc: dict) -> list[str]:
         if len(pos) != n or any(len(p) != 3 for p in pos):
             problems.append(f"updates[{i}].positions is not {n} x 3")
         a = u.get("attack")
-        if a is not None and (set(a) != {"kind", "target"} or a["kind"] not in ("gps", "jam", "dos")):
+        if a is not None and (set(a) != {"kind", "target"} or a["kind"] not in tuple(AttackKind)):
             problems.append(f"updates[{i}].attack malformed: {a}")
     return problems

@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.model.graph import fiedler, laplacian, network_lambda2
+from groundstation.model.graph import fiedler, lambda2, laplacian
+from groundstation.model.vocab import AttackKind
 
 
 @dataclass(frozen=True)
@@ -21,7 +22,7 @@ class Candidate:
     damage of a frozen robot shows only in the planners' later moves).
     """
 
-    kind: str
+    kind: AttackKind
     target: int | tuple[int, int]
     score: float
     bound: float
@@ -31,9 +32,9 @@ class Candidate:
 def gps_candidates(adjacency: np.ndarray) -> list[Candidate]:
     """Every robot as a GPS-spoofing victim, scored by weighted degree ``sum_j w_ij``."""
     a = np.asarray(adjacency, dtype=float)
-    lam = fiedler(laplacian(a))[0]
+    lam = lambda2(a)
     degree = a.sum(axis=1)
-    return [Candidate("gps", i, float(degree[i]), lam, lam) for i in range(a.shape[0])]
+    return [Candidate(AttackKind.GPS, i, float(degree[i]), lam, lam) for i in range(a.shape[0])]
 
 
 def jam_candidates(adjacency: np.ndarray) -> list[Candidate]:
@@ -50,8 +51,8 @@ def jam_candidates(adjacency: np.ndarray) -> list[Candidate]:
         for j in range(i + 1, n):
             if a[i, j] > 0.0:
                 score = float(a[i, j] * (u[i] - u[j]) ** 2)
-                exact = network_lambda2(a, cut_links=[(i, j)])
-                out.append(Candidate("jam", (i, j), score, lam - score, exact))
+                exact = lambda2(a, cut_links=[(i, j)])
+                out.append(Candidate(AttackKind.JAM, (i, j), score, lam - score, exact))
     return out
 
 
@@ -67,24 +68,25 @@ def dos_candidates(adjacency: np.ndarray) -> list[Candidate]:
     diff2 = (u[:, None] - u[None, :]) ** 2
     scores = (a * diff2).sum(axis=1)
     return [
-        Candidate("dos", i, float(scores[i]), lam - float(scores[i]),
-                  network_lambda2(a, removed=[i]))
+        Candidate(AttackKind.DOS, i, float(scores[i]), lam - float(scores[i]),
+                  lambda2(a, removed=[i]))
         for i in range(a.shape[0])
     ]
 
 
-CANDIDATES = {"gps": gps_candidates, "jam": jam_candidates, "dos": dos_candidates}
+CANDIDATES = {AttackKind.GPS: gps_candidates, AttackKind.JAM: jam_candidates,
+              AttackKind.DOS: dos_candidates}
 
 
-def candidates(kind: str, adjacency: np.ndarray) -> list[Candidate]:
-    """All candidates of attack ``kind`` ("gps", "jam" or "dos")."""
+def candidates(kind: AttackKind | str, adjacency: np.ndarray) -> list[Candidate]:
+    """All candidates of attack ``kind`` (gps, jam or dos)."""
     try:
-        return CANDIDATES[kind](adjacency)
-    except KeyError:
+        return CANDIDATES[AttackKind(kind)](adjacency)
+    except ValueError:
         raise ValueError(f"unknown attack kind {kind!r}; expected gps, jam or dos") from None
 
 
-def worst_case(kind: str, adjacency: np.ndarray) -> Candidate:
+def worst_case(kind: AttackKind | str, adjacency: np.ndarray) -> Candidate:
     """The paper's worst-case target: the candidate of largest score (first on ties).
 
     Raises
@@ -98,7 +100,7 @@ def worst_case(kind: str, adjacency: np.ndarray) -> Candidate:
     return max(found, key=lambda c: c.score)
 
 
-def truly_worst(kind: str, adjacency: np.ndarray) -> Candidate:
+def truly_worst(kind: AttackKind | str, adjacency: np.ndarray) -> Candidate:
     """The candidate with the lowest exact lambda_2 after the attack (brute force)."""
     found = candidates(kind, adjacency)
     if not found:

@@ -6,6 +6,9 @@ from collections.abc import Iterable
 
 import numpy as np
 
+#: lambda_2 below this counts as disconnected (relative gains are measured against it at least).
+DISCONNECTED = 1e-9
+
 
 def laplacian(adjacency: np.ndarray) -> np.ndarray:
     """Weighted Laplacian ``L = D - A`` of a symmetric adjacency (n, n)."""
@@ -59,11 +62,6 @@ def fiedler(lap: np.ndarray) -> tuple[float, np.ndarray]:
     return max(float(vals[1]), 0.0), vecs[:, 1]
 
 
-def algebraic_connectivity(lap: np.ndarray) -> float:
-    """lambda_2 of a Laplacian (n, n); 0 for n < 2."""
-    return fiedler(lap)[0]
-
-
 def apply_faults(
     adjacency: np.ndarray,
     cut_links: Iterable[tuple[int, int]] = (),
@@ -95,11 +93,31 @@ def apply_faults(
     return a[np.ix_(keep, keep)], keep
 
 
-def network_lambda2(
+def lambda2(
     adjacency: np.ndarray,
     cut_links: Iterable[tuple[int, int]] = (),
     removed: Iterable[int] = (),
 ) -> float:
-    """lambda_2 of the network after cutting ``cut_links`` and removing ``removed``."""
+    """Algebraic connectivity of a network, after cutting links and removing nodes.
+
+    The one place lambda_2 is computed: from positions, compose it with
+    :func:`groundstation.model.links.weight_matrix` (or use ``GameSpec.lambda2``).
+
+    Parameters
+    ----------
+    adjacency : numpy.ndarray
+        (n, n) symmetric weighted adjacency.
+    cut_links : iterable of (int, int)
+        Links whose weight is forced to 0 (jamming, links nobody hears).
+    removed : iterable of int
+        Nodes taken out (DoS, lost): their rows and columns go away, so the value is
+        lambda_2 of the remaining nodes, not 0.
+
+    Returns
+    -------
+    float
+        Second-smallest Laplacian eigenvalue of what remains, clipped at 0; 0 when
+        fewer than two nodes remain.
+    """
     a, _ = apply_faults(adjacency, cut_links, removed)
-    return algebraic_connectivity(laplacian(a))
+    return fiedler(laplacian(a))[0]

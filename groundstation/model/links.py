@@ -30,6 +30,17 @@ class LinkModel:
     cross_team: LinkParams
 
 
+def _law(d: np.ndarray | float, rho1: np.ndarray | float, rho2: np.ndarray | float,
+         alpha: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+    """The link law and its slope, elementwise: the one place eq. `law` is written."""
+    d = np.asarray(d, dtype=float)
+    span = rho2 - rho1
+    mid = np.exp(-alpha * (d - rho1) / span)
+    w = np.where(d < rho1, 1.0, np.where(d <= rho2, mid, 0.0))
+    slope = np.where((d >= rho1) & (d <= rho2), -alpha / span * mid, 0.0)
+    return w, slope
+
+
 def weight(distance_m: np.ndarray | float, params: LinkParams) -> np.ndarray:
     """Link weight of eq. `law`.
 
@@ -46,10 +57,7 @@ def weight(distance_m: np.ndarray | float, params: LinkParams) -> np.ndarray:
         Weights in [0, 1], same shape as ``distance_m``: 1 below rho1,
         ``exp(-alpha (d - rho1) / (rho2 - rho1))`` on [rho1, rho2], 0 beyond rho2.
     """
-    d = np.asarray(distance_m, dtype=float)
-    span = params.rho2_m - params.rho1_m
-    mid = np.exp(-params.alpha * (d - params.rho1_m) / span)
-    return np.where(d < params.rho1_m, 1.0, np.where(d <= params.rho2_m, mid, 0.0))
+    return _law(distance_m, params.rho1_m, params.rho2_m, params.alpha)[0]
 
 
 def weight_derivative(distance_m: np.ndarray | float, params: LinkParams) -> np.ndarray:
@@ -70,10 +78,7 @@ def weight_derivative(distance_m: np.ndarray | float, params: LinkParams) -> np.
     numpy.ndarray
         Same shape as ``distance_m``.
     """
-    d = np.asarray(distance_m, dtype=float)
-    span = params.rho2_m - params.rho1_m
-    inside = (d >= params.rho1_m) & (d <= params.rho2_m)
-    return np.where(inside, -params.alpha / span * weight(d, params), 0.0)
+    return _law(distance_m, params.rho1_m, params.rho2_m, params.alpha)[1]
 
 
 def pair_params(team_index: np.ndarray, model: LinkModel) -> tuple[np.ndarray, ...]:
@@ -119,10 +124,7 @@ def weights_and_slopes(
     """Weights (n, n) and their distance derivatives ``dw/dd`` (n, n), zero diagonal."""
     d = distance_matrix(positions_m)
     rho1, rho2, alpha = pair_params(team_index, model)
-    span = rho2 - rho1
-    mid = np.exp(-alpha * (d - rho1) / span)
-    w = np.where(d < rho1, 1.0, np.where(d <= rho2, mid, 0.0))
-    slope = np.where((d >= rho1) & (d <= rho2), -alpha / span * mid, 0.0)
+    w, slope = _law(d, rho1, rho2, alpha)
     np.fill_diagonal(w, 0.0)
     np.fill_diagonal(slope, 0.0)
     return w, slope

@@ -1,10 +1,51 @@
-"""Resilience metrics of a lambda_2 series under attack."""
+"""Metrics of a lambda_2 series: when the game reached its equilibrium, how it took an attack."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from groundstation.model.graph import DISCONNECTED
+
+
+def converged_at(before: Sequence[float], after: Sequence[float], rounds: int, tolerance: float,
+                 connecting: Sequence[bool] | None = None) -> int | None:
+    """First update k after which a whole round of ``rounds`` slots brings no improvement.
+
+    Update i (1-based) improves when ``after - before > tolerance * max(before, 1e-9)``
+    (a relative gain) or when it closed gaps of a disconnected network.
+
+    Parameters
+    ----------
+    before, after : sequence of float
+        lambda_2 before and after each update (equal lengths). A series of values after
+        each update gives ``before = [initial, *after[:-1]]``.
+    rounds : int
+        Slots of one round (every team plays once).
+    tolerance : float
+        Relative gain below which an update brought nothing.
+    connecting : sequence of bool, optional
+        Per update, True if it was connecting a disconnected network (always a gain).
+
+    Returns
+    -------
+    int or None
+        k, so that updates k + 1 .. k + rounds all brought nothing; 0 means the start
+        already was an equilibrium; None means no such round was seen.
+    """
+    if len(before) != len(after):
+        raise ValueError(f"before and after differ in length ({len(before)} != {len(after)})")
+    if rounds < 1:
+        raise ValueError(f"rounds must be >= 1, got {rounds}")
+    links = connecting if connecting is not None else [False] * len(after)
+    flags = [bool(c) or (b - a) > tolerance * max(a, DISCONNECTED)
+             for a, b, c in zip(before, after, links, strict=True)]
+    for k in range(0, len(flags) - rounds + 1):
+        if not any(flags[k:k + rounds]):
+            return k
+    return None
 
 
 @dataclass(frozen=True)

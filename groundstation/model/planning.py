@@ -8,25 +8,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.model.graph import apply_faults, fiedler, laplacian
-from groundstation.model.links import LinkModel, pair_params, weights_and_slopes
+from groundstation.model.graph import DISCONNECTED, lambda2
+from groundstation.model.links import LinkModel, pair_params, weight_matrix, weights_and_slopes
 from groundstation.model.sdp import BestResponseSdp, Topology
+from groundstation.model.spec import Limits
+from groundstation.model.vocab import UpdateStatus
 
-DISCONNECTED = 1e-9
-
-
-@dataclass(frozen=True)
-class Limits:
-    """Per-team geometry limits, indexed by team label.
-
-    ``min_separation_m[t]`` is team t's minimum distance between its own robots,
-    ``altitude_m[t]`` its (low, high) band in metres, ``max_step_m`` the largest
-    move of one robot in one update.
-    """
-
-    min_separation_m: tuple[float, ...]
-    altitude_m: tuple[tuple[float, float], ...]
-    max_step_m: float
+__all__ = ["DISCONNECTED", "Limits", "Planner", "Response", "team_optimal"]
 
 
 @dataclass(frozen=True)
@@ -40,7 +28,7 @@ class Response:
     """
 
     positions_m: np.ndarray
-    status: str
+    status: UpdateStatus
     reason: str
     lambda2_before: float
     lambda2_after: float
@@ -48,15 +36,6 @@ class Response:
     solve_ms: float
     solver_ms: float
     attempts: int
-
-
-def true_lambda2(positions_m: np.ndarray, team_index: np.ndarray, links: LinkModel,
-                 cut_links: Iterable[tuple[int, int]] = (),
-                 removed: Iterable[int] = ()) -> float:
-    """lambda_2 from positions, after cutting links and removing nodes (global indices)."""
-    w, _ = weights_and_slopes(positions_m, team_index, links)
-    a, _ = apply_faults(w, cut_links, removed)
-    return fiedler(laplacian(a))[0]
 
 
 class Planner:
@@ -147,15 +126,16 @@ class Planner:
         for i, j in cut:
             w_all[i, j] = w_all[j, i] = s_all[i, j] = s_all[j, i] = 0.0
         w, s = w_all[np.ix_(keep, keep)], s_all[np.ix_(keep, keep)]
-        lam0 = fiedler(laplacian(w))[0]
+        lam0 = lambda2(w)
 
-        def done(status: str, reason: str, xn: np.ndarray, lam: float, alpha: float,
+        def done(status: UpdateStatus, reason: str, xn: np.ndarray, lam: float, alpha: float,
                  solver_s: float, attempts: int) -> Response:
             ms = (self.clock() - t_start) * 1e3
             return Response(xn, status, reason, lam0, lam, alpha, ms, solver_s * 1e3, attempts)
 
         if len(move) == 0 or len(keep) < 2:
-            return done("frozen", "no robot of this player can move", x, lam0, float("nan"), 0.0, 0)
+            return done(UpdateStatus.FROZEN, "no robot of this player can move", x, lam0,
+                        float("nan"), 0.0, 0)
         connecting = lam0 < DISCONNECTED
         if connecting:
             s = self._bridge_slopes(w, s, x[keep], keep, cut)
@@ -176,13 +156,14 @@ class Planner:
             if bad:
                 reason = bad
                 continue
-            lam = true_lambda2(xn, self.team_index, self.links, cut, gone)
+            lam = lambda2(weight_matrix(xn, self.team_index, self.links), cut, gone)
             if lam < lam0 - 1e-12:
                 reason = f"true lambda2 would drop ({lam0:.6g} -> {lam:.6g})"
                 continue
-            label = "connecting" if connecting else ("moved" if attempt == 0 else "shrunk")
+            label = UpdateStatus.CONNECTING if connecting else (
+                UpdateStatus.MOVED if attempt == 0 else UpdateStatus.SHRUNK)
             return done(label, "", xn, lam, alpha, solver_total, attempt + 1)
-        return done("kept", reason, x, lam0, alpha, solver_total, self.retries + 1)
+        return done(UpdateStatus.KEPT, reason, x, lam0, alpha, solver_total, self.retries + 1)
 
     def _bridge_slopes(self, w: np.ndarray, s: np.ndarray, x: np.ndarray, keep: np.ndarray,
                        cut: list[tuple[int, int]]) -> np.ndarray:
@@ -263,12 +244,13 @@ def team_optimal(planner: Planner, positions_m: np.ndarray, tolerance: float,
     x = np.array(positions_m, dtype=float)
     gone = list(removed)
     everyone = [i for i in range(len(x)) if i not in set(gone)]
-    lam = true_lambda2(x, planner.team_index, planner.links, removed=gone)
+    lam = lambda2(weight_matrix(x, planner.team_index, planner.links), removed=gone)
     for _ in range(max_rounds):
         r = planner.best_response(x, everyone, removed=gone)
         x = r.positions_m
         gain = (r.lambda2_after - lam) / max(lam, DISCONNECTED)
         lam = r.lambda2_after
-        if r.status == "kept" or (r.status != "connecting" and gain <= tolerance):
+        if r.status is UpdateStatus.KEPT or (r.status is not UpdateStatus.CONNECTING
+                                             and gain <= tolerance):
             break
     return x, lam

@@ -132,7 +132,6 @@ def test_drill_started_by_hand_on_one_machine(started, tmp_path):
 
     from groundstation.drill_score import Scoreboard
     from groundstation.mission import load_mission
-    from groundstation.model.planning import true_lambda2
     from groundstation.protocol import keys, picture
     from groundstation.protocol.clock import MissionClock
     from groundstation.recording import McapRecorder
@@ -174,7 +173,7 @@ def test_drill_started_by_hand_on_one_machine(started, tmp_path):
         exited_at: dict[str, float] = {}
         clock.sleep_until(UPDATES * SLOT_S - 0.02 * SLOT_S)  # end of the last update
         x, gone = board.truth_state()
-        truth = true_lambda2(x, mission.team_index, mission.links, removed=gone)
+        truth = mission.game_spec().lambda2(x, removed=gone)
         believed = board.lambda2_believed()
         deadline = time.monotonic() + 10.0
         while len(exited_at) < 2 and time.monotonic() < deadline:
@@ -223,7 +222,7 @@ def test_drill_started_by_hand_on_one_machine(started, tmp_path):
     assert {"picture/uav/plan", "picture/ugv/plan"} <= topics
     # truth (sim/**) and belief (picture/**) at the end of the game agree, and grew
     assert gone == []
-    lam0 = true_lambda2(mission.positions_enu_m, mission.team_index, mission.links)
+    lam0 = mission.game_spec().lambda2(mission.positions_enu_m)
     assert truth > 3 * lam0, (lam0, truth)
     assert believed == pytest.approx(truth, rel=0.15), (truth, believed)
     assert time.monotonic() - wall0 < 25.0

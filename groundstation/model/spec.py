@@ -1,0 +1,102 @@
+"""What the model consumes: the game's limits and the whole game specification."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from groundstation.model.graph import lambda2
+from groundstation.model.links import LinkModel, weight_matrix
+from groundstation.model.schedule import AttackSpec, TeamSchedule, playing_team, round_slots
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Per-team geometry limits, indexed by team label.
+
+    ``min_separation_m[t]`` is team t's minimum distance between its own robots,
+    ``altitude_m[t]`` its (low, high) band in metres, ``max_step_m`` the largest
+    move of one robot in one update.
+    """
+
+    min_separation_m: tuple[float, ...]
+    altitude_m: tuple[tuple[float, float], ...]
+    max_step_m: float
+
+
+@dataclass(frozen=True)
+class GameSpec:
+    """A two-team game as the model plays it, in plain tuples (no file, no names to resolve).
+
+    Per vehicle (``vehicle_ids`` order): ``team_index`` (index into the per-team
+    tuples) and ``start_positions_enu_m``. Per team: ``team_names``, ``schedules``,
+    ``gnss_noise_m`` (per axis) and the entries of ``limits``.
+    """
+
+    vehicle_ids: tuple[str, ...]
+    team_index: tuple[int, ...]
+    team_names: tuple[str, ...]
+    start_positions_enu_m: tuple[tuple[float, float, float], ...]
+    links: LinkModel
+    limits: Limits
+    schedules: tuple[TeamSchedule, ...]
+    updates: int
+    tolerance: float
+    retries: int = 4
+    edm_condition: bool = True
+    lmi_subspace: int = 0
+    attacks: tuple[AttackSpec, ...] = ()
+    gnss_noise_m: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        n, teams = len(self.vehicle_ids), len(self.team_names)
+        if len(self.team_index) != n or len(self.start_positions_enu_m) != n:
+            raise ValueError("game spec: team_index, start_positions_enu_m and vehicle_ids differ "
+                             "in length")
+        if len(self.schedules) != teams or any(not 0 <= t < teams for t in self.team_index):
+            raise ValueError("game spec: every team needs a schedule and every vehicle a team")
+        if self.gnss_noise_m and len(self.gnss_noise_m) != teams:
+            raise ValueError("game spec: gnss_noise_m needs one value per team")
+        if self.updates < 1 or self.tolerance < 0:
+            raise ValueError(f"game spec: need updates >= 1 and tolerance >= 0, got "
+                             f"{self.updates}, {self.tolerance}")
+
+    @property
+    def team_array(self) -> np.ndarray:
+        """(n,) team index of each vehicle."""
+        return np.array(self.team_index, dtype=int)
+
+    @property
+    def start_m(self) -> np.ndarray:
+        """(n, 3) start positions, ENU metres."""
+        return np.array(self.start_positions_enu_m, dtype=float)
+
+    @property
+    def team_of(self) -> tuple[str, ...]:
+        """Team name of each vehicle."""
+        return tuple(self.team_names[t] for t in self.team_index)
+
+    @property
+    def round_slots(self) -> int:
+        """Slots in which every team plays once."""
+        return round_slots(self.schedules)
+
+    def playing_team(self, k: int) -> int | None:
+        """Index of the team that plays 1-based update ``k``, None for an idle slot."""
+        return playing_team(self.schedules, k)
+
+    def weights(self, positions_m: np.ndarray) -> np.ndarray:
+        """(n, n) link weights of the network at ``positions_m``."""
+        return weight_matrix(positions_m, self.team_array, self.links)
+
+    def lambda2(self, positions_m: np.ndarray, cut_links: Iterable[tuple[int, int]] = (),
+                removed: Iterable[int] = ()) -> float:
+        """lambda_2 of the network at ``positions_m`` (n, 3) after cutting ``cut_links`` and
+        removing ``removed`` (vehicle indices)."""
+        return lambda2(self.weights(positions_m), cut_links, removed)
+
+    def with_attacks(self, attacks: Iterable[AttackSpec]) -> GameSpec:
+        """The same game with other attacks."""
+        return replace(self, attacks=tuple(attacks))
