@@ -31,7 +31,7 @@ from groundstation.protocol.sim import Beacon, GnssSpoof, Jam, Truth
 from groundstation.transport.zenoh_link import subscribe
 from sim_vehicles.gnss import GnssSignal
 from sim_vehicles.radio import JamState, NeighbourTable
-from sim_vehicles.vehicle import SimVehicle
+from sim_vehicles.vehicle import SimVehicle, vec3
 
 #: Upper bound of queued, unprocessed bus samples; beyond it samples are dropped (counted).
 INBOX_MAX = 20000
@@ -176,15 +176,15 @@ class PhysicsBus:
             self._next_truth_t = max(self._next_truth_t + self.truth_period_s, t_s)
             for v in self._ids:
                 veh = self.vehicles[v]
-                msg = Truth(v, veh.team, float(t_s), _vec(veh.position_enu_m),
-                            _vec(veh.velocity_enu_m_s))
+                msg = Truth(v, veh.team, float(t_s), vec3(veh.position_enu_m),
+                            vec3(veh.velocity_enu_m_s))
                 self._truth_pub[v].put(encode(msg, validate=False))
         if t_s >= self._next_beacon_t:
             self._next_beacon_t = max(self._next_beacon_t + self.beacon_period_s, t_s)
             rx_pos = self._positions()
             for i, v in enumerate(self._ids):
                 veh = self.vehicles[v]
-                beacon = Beacon(v, veh.team, float(t_s), _vec(rx_pos[i]))
+                beacon = Beacon(v, veh.team, float(t_s), vec3(rx_pos[i]))
                 self._beacon_pub[v].put(encode(beacon, validate=False))
                 self._hear(v, veh.team, rx_pos[i], t_s, rx_pos)
 
@@ -212,8 +212,3 @@ class PhysicsBus:
         for p in (*self._truth_pub.values(), *self._beacon_pub.values()):
             p.undeclare()
         self._subs = []
-
-
-def _vec(a: np.ndarray) -> tuple[float, float, float]:
-    x, y, z = (float(c) for c in np.asarray(a, dtype=float))
-    return (x, y, z)

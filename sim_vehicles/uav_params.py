@@ -27,7 +27,7 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_XY_VEL_MAX", REAL32, 0.1, 20.0, True, "max speed (m/s)"),
     ParamSpec("MPC_ACC_HOR_MAX", REAL32, 0.1, 20.0, True, "max acceleration (m/s^2)"),
     ParamSpec("COM_OF_LOSS_T", REAL32, 0.1, 60.0, True,
-              "offboard loss timeout, wall seconds without setpoints before HOLD"),
+              "offboard loss timeout, mission seconds without setpoints before HOLD"),
     ParamSpec("MIS_TAKEOFF_ALT", REAL32, 0.1, 100.0, True, "takeoff altitude above origin (m)"),
     ParamSpec("MAV_SYS_ID", INT32, 1, 255, False, "MAVLink system id (read-only here)"),
     ParamSpec("MAV_SIGN_CFG", INT32, 0, 2, False,

@@ -67,10 +67,11 @@ class UavEndpoint:
     """MAVLink system ``system_id`` (component 1, autopilot) for one :class:`SimVehicle`.
 
     ``handle(datagram, wall_s, t_s)`` and ``telemetry(wall_s, t_s, neighbours)``
-    return frames (bytes) to send to the GCS. ``wall_s`` drives stream rates and
-    the offboard-loss timeout (wall seconds, like the GCS's own clock); ``t_s`` is
-    the mission time the vehicle lives in. ``unix_offset_s`` turns ``wall_s`` into
-    Unix seconds for signing timestamps (``time.time() - time.monotonic()``).
+    return frames (bytes) to send to the GCS. ``wall_s`` drives stream rates (wall
+    seconds, like the GCS's own clock); ``t_s`` is the mission time the vehicle lives
+    in, also the clock of the offboard-loss timeout (COM_OF_LOSS_T, mission seconds).
+    ``unix_offset_s`` turns ``wall_s`` into Unix seconds for signing timestamps
+    (``time.time() - time.monotonic()``).
     """
 
     vehicle: SimVehicle
@@ -78,7 +79,6 @@ class UavEndpoint:
     codec: mc.MavlinkCodec
     origin: Any
     vehicle_ids: Sequence[str]
-    speedup: float = 1.0
     phase: float = 0.0
     unix_offset_s: float = 0.0
     trace: Callable[[str], None] | None = None
@@ -96,7 +96,7 @@ class UavEndpoint:
         self.params = up.ParamTable(
             {"MPC_XY_VEL_MAX": self.vehicle.limits.max_speed_m_s,
              "MPC_ACC_HOR_MAX": self.vehicle.limits.max_accel_m_s2,
-             "COM_OF_LOSS_T": self.vehicle.setpoint_timeout_s / self.speedup,
+             "COM_OF_LOSS_T": self.vehicle.setpoint_timeout_s,
              "MIS_TAKEOFF_ALT": self.vehicle.takeoff_alt_m, "MAV_SYS_ID": self.system_id,
              "MAV_SIGN_CFG": 2 if self.codec.key is not None else 0},
             self._param_changed,
@@ -271,7 +271,7 @@ class UavEndpoint:
         elif name == "MPC_ACC_HOR_MAX":
             v.limits = replace(v.limits, max_accel_m_s2=value)
         elif name == "COM_OF_LOSS_T":
-            v.setpoint_timeout_s = value * self.speedup  # wall seconds -> mission seconds
+            v.setpoint_timeout_s = value  # mission seconds, like --setpoint-timeout
         elif name == "MIS_TAKEOFF_ALT":
             v.takeoff_alt_m = value
 

@@ -16,6 +16,12 @@ SETPOINT_TIMEOUT_S = 1.0
 ARRIVAL_M = 0.05
 
 
+def vec3(a: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
+    """A (3,) array as the wire's ``(x, y, z)`` tuple of floats."""
+    x, y, z = (float(c) for c in np.asarray(a, dtype=float))
+    return (x, y, z)
+
+
 class SimVehicle:
     """One simulated robot, pure: time and randomness come in through :meth:`tick`.
 

@@ -175,14 +175,15 @@ def test_fuzzed_payloads_are_dropped_and_counted(start_sim, zenoh_client):
     assert sim.proc.poll() is None
     assert all(not s.armed for s in states.latest.values())  # nothing got through
     assert sim.terminate() == 0
-    assert f"dropped {sent} malformed payloads" in sim.stderr()
-    assert "ignored 1 for unknown vehicles" in sim.stderr()
+    summary = sim.proc.stdout.read().decode()
+    assert f"dropped {sent} malformed payloads" in summary
+    assert "ignored 1 for unknown vehicles" in summary
 
 
 def test_sigterm_and_sigint_exit_zero(start_sim):
     sim = start_sim("ugv", CASE_STUDY, "--speedup", SPEEDUP)
     assert sim.terminate() == 0
-    assert "stopped at mission t" in sim.stderr()
+    assert "sim-vehicles ugv: stopped at mission t = " in sim.proc.stdout.read().decode()
     sim = start_sim("ugv", CASE_STUDY, "--speedup", SPEEDUP)
     sim.proc.send_signal(2)
     assert sim.proc.wait(10) == 0

@@ -6,6 +6,7 @@ import pytest
 
 from groundstation.mission import MissionError, load_mission
 from sim_vehicles import cli, ugv
+from sim_vehicles.process import SimConfigError, build_vehicles, pick_team
 
 CASE_STUDY = Path(__file__).resolve().parents[3] / "missions" / "paper_case_study.toml"
 
@@ -30,20 +31,26 @@ def test_missing_mission_is_exit_2_one_line(capsys):
 
 def test_mavlink_team_and_bad_numbers_refused(capsys):
     assert ugv.main([str(CASE_STUDY), "--team", "uav"]) == 2
-    assert "hosts Zenoh teams" in capsys.readouterr().err
+    assert "--team uav: the team uses mavlink, not zenoh" in capsys.readouterr().err
     assert ugv.main([str(CASE_STUDY), "--team", "boats"]) == 2
     assert "no team named 'boats'" in capsys.readouterr().err
-    assert ugv.main([str(CASE_STUDY), "--speedup", "0"]) == 2
-    assert ugv.main([str(CASE_STUDY), "--c2-loss", "2"]) == 2
-    assert ugv.main([str(CASE_STUDY), "--rate-hz", "x"]) == 2
+    for flags, flag in ((["--speedup", "0"], "--speedup"), (["--c2-loss", "2"], "--c2-loss"),
+                        (["--rate-hz", "x"], "--rate-hz"), (["--rate-hz", "0"], "--rate-hz"),
+                        (["--setpoint-timeout", "-1"], "--setpoint-timeout")):
+        assert ugv.main([str(CASE_STUDY), *flags]) == 2, flags
+        err = capsys.readouterr().err
+        assert err.startswith("sim-vehicles ugv: error: ") and flag in err, err
+        assert err.count("\n") == 1, err
 
 
 def test_team_selection_and_vehicles_on_the_ground():
     mission = load_mission(CASE_STUDY)
-    assert ugv.pick_team(mission, None) == "ugv"
+    assert pick_team(mission, None, "zenoh") == "ugv"
+    with pytest.raises(SimConfigError):
+        pick_team(mission, "uav", "zenoh")
     with pytest.raises(MissionError):
-        ugv.pick_team(mission, "uav")
-    vehicles = ugv.build_vehicles(mission, "ugv")
+        pick_team(mission, "boats", "zenoh")
+    vehicles = build_vehicles(mission, "ugv", ground=True)
     assert list(vehicles) == list(mission.team("ugv").vehicle_ids)
     for v, p in zip(vehicles.values(), mission.team("ugv").positions_enu_m, strict=True):
         assert v.ground and v.position_enu_m[2] == 0.0
@@ -52,4 +59,5 @@ def test_team_selection_and_vehicles_on_the_ground():
 
 def test_non_finite_t0_wall_refused(capsys):
     assert ugv.main([str(CASE_STUDY), "--t0-wall", "nan"]) == 2
-    assert "--t0-wall finite" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--t0-wall must be a finite Unix time" in err and err.count("\n") == 1

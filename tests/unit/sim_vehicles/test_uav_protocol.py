@@ -25,10 +25,10 @@ NAN = float("nan")
 
 
 class Rig:
-    def __init__(self, speedup: float = 1.0) -> None:
+    def __init__(self, setpoint_timeout_s: float = 1.0) -> None:
         self.vehicle = SimVehicle("uav2", "uav", (2.0, 0.5, 3.0), KinematicLimits(2.0, 2.0),
-                                  GnssReceiver(noise_m=0.0), setpoint_timeout_s=1.0 * speedup)
-        self.ep = UavEndpoint(self.vehicle, 2, mc.MavlinkCodec(2, 1), ORIGIN, IDS, speedup)
+                                  GnssReceiver(noise_m=0.0), setpoint_timeout_s=setpoint_timeout_s)
+        self.ep = UavEndpoint(self.vehicle, 2, mc.MavlinkCodec(2, 1), ORIGIN, IDS)
         self.gcs = mc.MavlinkCodec(245, 190)
         self.rng = np.random.default_rng(0)
         self.t = 0.0
@@ -99,15 +99,22 @@ def test_offboard_needs_setpoints_then_flies_and_falls_back_to_hold():
     assert kinds(msgs, "HEARTBEAT")[-1].custom_mode == mc.px4_custom_mode("HOLD")
 
 
-def test_offboard_loss_timeout_is_wall_seconds_under_speedup():
-    rig = Rig(speedup=10.0)
-    assert rig.vehicle.setpoint_timeout_s == 10.0  # 1 wall second of mission time
-    [pv] = [m for m in rig.send("PARAM_REQUEST_READ", target_system=2, target_component=1,
-                                param_id=b"COM_OF_LOSS_T", param_index=-1)]
-    assert pv.param_value == pytest.approx(1.0)
-    rig.send("PARAM_SET", target_system=2, target_component=1, param_id=b"COM_OF_LOSS_T",
-             param_value=0.5, param_type=up.REAL32)
-    assert rig.vehicle.setpoint_timeout_s == pytest.approx(5.0)
+def test_com_of_loss_t_is_read_and_written_in_mission_seconds():
+    rig = Rig(setpoint_timeout_s=2.5)  # --setpoint-timeout 2.5
+    [pv] = rig.send("PARAM_REQUEST_READ", target_system=2, target_component=1,
+                    param_id=b"COM_OF_LOSS_T", param_index=-1)
+    assert pv.param_value == pytest.approx(2.5)
+    [echo] = rig.send("PARAM_SET", target_system=2, target_component=1,
+                      param_id=b"COM_OF_LOSS_T", param_value=0.5, param_type=up.REAL32)
+    assert echo.param_value == pytest.approx(0.5)
+    # the new value is the failsafe's timeout on the vehicle's (mission) clock
+    rig.ack(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    rig.setpoint((0.5, 2.0, -3.0))
+    assert rig.ack(C.MAV_CMD_DO_SET_MODE, 1, 6, 0) == C.MAV_RESULT_ACCEPTED
+    rig.run(0.4)
+    assert rig.vehicle.mode == Mode.OFFBOARD
+    rig.run(0.2)  # 0.6 s after the last setpoint
+    assert rig.vehicle.mode == Mode.HOLD and rig.vehicle.failsafes == 1
 
 
 def test_velocity_setpoint_becomes_a_carrot_and_bad_setpoints_are_counted():

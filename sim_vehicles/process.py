@@ -1,0 +1,369 @@
+"""SimProcess: what every simulator process shares (session, signals, tick loop, C2 loss, team, summary)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar, NoReturn, Self
+
+import numpy as np
+
+from groundstation.mission import Mission, load_mission
+from groundstation.protocol.clock import MissionClock, check_speedup
+from groundstation.transport.zenoh_link import (
+    MODES,
+    ZenohLinkError,
+    listen_locators,
+    open_session,
+)
+from sim_vehicles.bus import PhysicsBus
+from sim_vehicles.gnss import GnssReceiver
+from sim_vehicles.kinematics import KinematicLimits
+from sim_vehicles.radio import drop
+from sim_vehicles.vehicle import SETPOINT_TIMEOUT_S, SimVehicle
+
+#: Mission seconds of the longest physics sub-step, and the most sub-steps per tick.
+MAX_STEP_S = 0.1
+MAX_SUBSTEPS = 20
+
+
+class SimConfigError(ValueError):
+    """A bad flag or mission for a simulator process; the message is one line naming the flag."""
+
+
+def pick_team(mission: Mission, team: str | None, transport: str) -> str:
+    """``team``, or the mission's first team on ``transport``; SimConfigError otherwise.
+
+    An unknown team name raises the mission's own MissionError (file and reason).
+    """
+    if team is None:
+        for t in mission.teams:
+            if t.transport == transport:
+                return t.name
+        raise SimConfigError(f"{mission.source}: no team with transport = {transport!r}")
+    t = mission.team(team)
+    if t.transport != transport:
+        raise SimConfigError(f"{mission.source}: --team {t.name}: the team uses {t.transport}, "
+                             f"not {transport}")
+    return t.name
+
+
+def build_vehicles(mission: Mission, team: str, *, ground: bool,
+                   setpoint_timeout_s: float = SETPOINT_TIMEOUT_S) -> dict[str, SimVehicle]:
+    """The team's vehicles at their mission start positions (``ground``: on z = 0).
+
+    ``setpoint_timeout_s`` is the offboard-loss timeout in mission seconds; a UAV's
+    takeoff altitude is the middle of the team's altitude band.
+    """
+    t = mission.team(team)
+    limits = KinematicLimits(t.max_speed_m_s, t.max_accel_m_s2)
+    takeoff_alt_m = sum(t.altitude_m) / 2
+    return {vid: SimVehicle(vid, t.name, pos, limits, GnssReceiver(noise_m=t.gnss_noise_m),
+                            ground=ground, setpoint_timeout_s=setpoint_timeout_s,
+                            takeoff_alt_m=takeoff_alt_m)
+            for vid, pos in zip(t.vehicle_ids, t.positions_enu_m, strict=True)}
+
+
+class C2Loss:
+    """Loses each C2 packet with probability ``p``, both ways, like a lossy radio; counts all.
+
+    ``passed_in``/``lost_in`` count incoming packets (datagrams, samples),
+    ``passed_out``/``lost_out`` outgoing ones (frames, samples).
+    """
+
+    def __init__(self, p: float, rng: np.random.Generator) -> None:
+        self.p, self.rng = float(p), rng
+        self.passed_in = self.lost_in = self.passed_out = self.lost_out = 0
+
+    def keep_in(self) -> bool:
+        """Whether one incoming packet survives."""
+        if drop(self.rng, self.p):
+            self.lost_in += 1
+            return False
+        self.passed_in += 1
+        return True
+
+    def keep_out(self, packets: list[Any]) -> list[Any]:
+        """The outgoing ``packets`` that survive."""
+        kept = [f for f in packets if not drop(self.rng, self.p)]
+        self.lost_out += len(packets) - len(kept)
+        self.passed_out += len(kept)
+        return kept
+
+    @property
+    def seen_in(self) -> int:
+        return self.passed_in + self.lost_in
+
+    @property
+    def seen_out(self) -> int:
+        return self.passed_out + self.lost_out
+
+
+def check_finite(name: str, value: float | None, *, positive: bool = True,
+                 optional: bool = False) -> None:
+    """SimConfigError naming ``name`` unless ``value`` is finite (and > 0 if ``positive``)."""
+    if value is None and optional:
+        return
+    if value is None or not math.isfinite(value) or (positive and value <= 0):
+        raise SimConfigError(f"{name} must be a finite number{' > 0' if positive else ''}, "
+                             f"got {value}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimConfig:
+    """What every simulator process is given, validated once (built by keyword).
+
+    ``setpoint_timeout_s``: offboard-loss timeout (PX4 COM_OF_LOSS_T), MISSION seconds.
+    ``duration_s``: stop at this mission time (None: run until SIGINT/SIGTERM).
+    """
+
+    #: The team transport this kind of process hosts ("mavlink", "zenoh").
+    TRANSPORT: ClassVar[str] = "zenoh"
+
+    mission: Mission
+    team: str
+    speedup: float = 1.0
+    t0_wall: float | None = None
+    zenoh_connect: tuple[str, ...] = ()
+    zenoh_listen: tuple[str, ...] = ()
+    zenoh_mode: str = "peer"
+    seed: int = 0
+    c2_loss: float = 0.0
+    setpoint_timeout_s: float = SETPOINT_TIMEOUT_S
+    duration_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.mission, Mission):
+            raise SimConfigError(f"mission must be a loaded Mission, got {type(self.mission).__name__}")
+        pick_team(self.mission, self.team, self.TRANSPORT)
+        try:
+            check_speedup(self.speedup)
+        except ValueError as exc:
+            raise SimConfigError(str(exc)) from None
+        if self.t0_wall is not None and not math.isfinite(self.t0_wall):
+            raise SimConfigError(f"--t0-wall must be a finite Unix time, got {self.t0_wall}")
+        if self.zenoh_mode not in MODES:
+            raise SimConfigError(f"--zenoh-mode must be one of {MODES}, got {self.zenoh_mode!r}")
+        if not 0 <= self.seed:
+            raise SimConfigError(f"--seed must be >= 0, got {self.seed}")
+        if not 0.0 <= self.c2_loss <= 1.0:
+            raise SimConfigError(f"--c2-loss must be in [0, 1], got {self.c2_loss}")
+        check_finite("--setpoint-timeout", self.setpoint_timeout_s)
+        check_finite("--duration", self.duration_s, optional=True)
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> Self:
+        """The config of parsed flags (see :func:`add_common_flags`); loads the mission."""
+        return cls(**cls.kwargs_from_args(args))
+
+    @classmethod
+    def kwargs_from_args(cls, args: argparse.Namespace) -> dict[str, Any]:
+        """Keyword arguments of the shared flags; subclasses add their own."""
+        mission = load_mission(args.mission)
+        return dict(mission=mission, team=pick_team(mission, args.team, cls.TRANSPORT),
+                    speedup=args.speedup, t0_wall=args.t0_wall,
+                    zenoh_connect=tuple(args.zenoh_connect), zenoh_listen=tuple(args.zenoh_listen),
+                    zenoh_mode=args.zenoh_mode, seed=args.seed, c2_loss=args.c2_loss,
+                    setpoint_timeout_s=args.setpoint_timeout, duration_s=args.duration)
+
+
+class SimArgumentParser(argparse.ArgumentParser):
+    """argparse with one-line errors (``PROG: error: ...``, exit 2), no usage dump."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def add_common_flags(p: argparse.ArgumentParser, *, team_help: str, c2_loss_help: str) -> None:
+    """The flags every simulator process shares (the drill passes them to all)."""
+    p.add_argument("mission", help="mission TOML file")
+    p.add_argument("--team", help=team_help)
+    p.add_argument("--speedup", type=float, default=1.0,
+                   help="mission seconds per wall second, the same in every drill process "
+                        "(default %(default)s)")
+    p.add_argument("--t0-wall", type=float, default=None, metavar="T",
+                   help="Unix time (seconds) of mission time 0, shared by every drill process "
+                        "(NTP-synchronised hosts); may be in the future; default: now")
+    p.add_argument("--zenoh-connect", action="extend", nargs="+", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoints to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    p.add_argument("--zenoh-listen", action="extend", nargs="+", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoints to listen on (repeatable; default tcp/127.0.0.1:0, "
+                        "a free port, printed at start-up)")
+    p.add_argument("--zenoh-mode", choices=MODES, default="peer",
+                   help="peer (default, no router) or client of a zenohd router in --zenoh-connect")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the GNSS noise and the C2 loss (default 0)")
+    p.add_argument("--c2-loss", type=float, default=0.0, metavar="P", help=c2_loss_help)
+    p.add_argument("--setpoint-timeout", type=float, default=SETPOINT_TIMEOUT_S, metavar="S",
+                   help="offboard-loss timeout: MISSION seconds without setpoints before HOLD "
+                        "(PX4 COM_OF_LOSS_T; default %(default)s)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop at this mission time (default: run until SIGINT/SIGTERM)")
+
+
+class SimProcess:
+    """One simulator process: Zenoh session, physics bus, signals, tick loop, exit summary.
+
+    Subclasses host vehicles over their own C2 and fill in the hooks:
+    :meth:`open_c2` / :meth:`close_c2` (sockets, publishers), :meth:`wait_c2`
+    (wait up to a wall timeout for C2 input and apply it), :meth:`on_tick` (after
+    physics and the bus, at mission time ``t_s``: telemetry), :meth:`banner` (the
+    start-up line after ``zenoh listening on ...``) and :meth:`summary_lines`
+    (what to say at exit). :meth:`run` drives them; it returns the exit code.
+    """
+
+    PROG: ClassVar[str] = "sim-vehicles"
+    #: Whether the hosted vehicles are on the ground (z = 0).
+    GROUND: ClassVar[bool] = True
+
+    def __init__(self, config: SimConfig) -> None:
+        self.config = config
+        self.stop = threading.Event()
+        self.clock = MissionClock(config.speedup, config.t0_wall, sleep=self.stop.wait)
+        self.rng = np.random.default_rng(config.seed)  # GNSS noise
+        self.c2_rng = np.random.default_rng([config.seed, 2])  # C2 loss
+        self.c2 = C2Loss(config.c2_loss, self.c2_rng)
+        self.vehicles = build_vehicles(config.mission, config.team, ground=self.GROUND,
+                                       setpoint_timeout_s=config.setpoint_timeout_s)
+        self.session: Any = None
+        self.bus: PhysicsBus | None = None
+
+    # --- hooks ---------------------------------------------------------------------------
+
+    @property
+    def tick_wall_s(self) -> float:
+        """Wall seconds between physics ticks."""
+        return 0.02
+
+    def bus_options(self) -> dict[str, Any]:
+        """Keyword options of this process's :class:`PhysicsBus`."""
+        return {}
+
+    def open_c2(self) -> None:
+        """Open the vehicles' C2 (after the session and the bus exist)."""
+
+    def close_c2(self) -> None:
+        """Close what :meth:`open_c2` opened (also after a failed start)."""
+
+    def wait_c2(self, timeout_wall_s: float) -> None:
+        """Wait up to ``timeout_wall_s`` for C2 input and apply it (default: just wait)."""
+        self.stop.wait(timeout_wall_s)
+
+    def on_tick(self, t_s: float, wall_s: float) -> None:
+        """After the vehicles and the bus moved to mission time ``t_s`` (wall ``wall_s``)."""
+
+    def banner(self) -> str:
+        return f"{self.PROG}: team {self.config.team}: {', '.join(self.vehicles)}; " \
+               f"speedup {self.config.speedup}"
+
+    def summary_facts(self) -> list[str]:
+        """Clauses appended to the ``stopped at mission t`` line."""
+        return []
+
+    def summary_lines(self) -> list[str]:
+        """Further exit lines (e.g. one per vehicle)."""
+        return []
+
+    def c2_losses(self) -> Iterable[C2Loss]:
+        return (self.c2,)
+
+    # --- the process -------------------------------------------------------------------------
+
+    def run(self) -> int:
+        """Run until SIGINT/SIGTERM (or ``duration_s``), print the summary; returns 0.
+
+        Raises OSError or ZenohLinkError when a socket or the session cannot be opened.
+        """
+        previous = {s: signal.signal(s, lambda *_: self.stop.set())
+                    for s in (signal.SIGINT, signal.SIGTERM)}
+        t_s = self.clock.now_s()
+        c = self.config
+        try:
+            self.session = open_session(c.zenoh_listen or None, c.zenoh_connect or None,
+                                        c.zenoh_mode)
+            self.bus = PhysicsBus(self.session, self.vehicles, c.mission.links, self.clock,
+                                  **self.bus_options())
+            self.open_c2()
+            print(f"zenoh listening on {' '.join(listen_locators(self.session))}", flush=True)
+            print(self.banner(), flush=True)
+            t_s = self.loop()
+        finally:
+            self.close_c2()
+            if self.bus is not None:
+                self.bus.close()
+            if self.session is not None:
+                self.session.close()
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+        for line in self.summary(t_s):
+            print(line, flush=True)
+        return 0
+
+    def loop(self) -> float:
+        """Tick every :attr:`tick_wall_s` until stopped; returns the last mission time."""
+        assert self.bus is not None
+        period = self.tick_wall_s
+        t_prev = self.clock.now_s()
+        next_tick = time.monotonic()
+        while not self.stop.is_set():
+            now = time.monotonic()
+            if now < next_tick:
+                self.wait_c2(next_tick - now)
+                continue
+            next_tick = max(next_tick + period, now - period)
+            t = self.clock.now_s()
+            self.step(t_prev, t)
+            self.bus.publish(t)
+            self.on_tick(t, now)
+            t_prev = t
+            if self.config.duration_s is not None and t >= self.config.duration_s:
+                break
+        return t_prev
+
+    def step(self, t_prev: float, t: float) -> None:
+        """Move every vehicle from ``t_prev`` to ``t`` in sub-steps of at most MAX_STEP_S."""
+        assert self.bus is not None
+        dt = max(t - t_prev, 0.0)
+        n = min(MAX_SUBSTEPS, max(1, math.ceil(dt / MAX_STEP_S)))
+        for i in range(1, n + 1):
+            ti = t_prev + dt * i / n
+            for vid, v in self.vehicles.items():
+                v.tick(ti, dt / n, self.rng, self.bus.counterfeit_for(vid, ti))
+
+    def summary(self, t_s: float) -> list[str]:
+        """The exit lines: where the mission clock stopped, C2 losses, the subclass's lines."""
+        facts = "".join(f"; {f}" for f in self.summary_facts())
+        lines = [f"{self.PROG}: stopped at mission t = {t_s:.2f} s{facts}"]
+        if self.config.c2_loss > 0:
+            losses = list(self.c2_losses())
+            lost_in, seen_in = sum(x.lost_in for x in losses), sum(x.seen_in for x in losses)
+            lost_out, seen_out = sum(x.lost_out for x in losses), sum(x.seen_out for x in losses)
+            lines.append(f"{self.PROG}: c2 loss {self.config.c2_loss}: lost {lost_in} of "
+                         f"{seen_in} in, {lost_out} of {seen_out} out")
+        return lines + self.summary_lines()
+
+
+def main_for(prog: str, parser: argparse.ArgumentParser,
+             config_of: Callable[[argparse.Namespace], SimConfig],
+             run: Callable[[SimConfig], int], argv: Sequence[str] | None) -> int:
+    """Parse ``argv``, build the config, run; bad input is one line on stderr and exit 2."""
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a bad flag (2, one line printed)
+        return int(exc.code or 0)
+    try:
+        config = config_of(args)
+    except ValueError as exc:  # SimConfigError, MissionError, SigningKeyError, ...
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        return run(config)
+    except (OSError, ZenohLinkError) as exc:  # e.g. a port already taken, a bad endpoint
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
