@@ -7,14 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from groundstation.model.graph import (
-    algebraic_connectivity,
-    apply_faults,
-    block_laplacian,
-    fiedler,
-    laplacian,
-    network_lambda2,
-)
+from groundstation.model.graph import apply_faults, block_laplacian, fiedler, lambda2, laplacian
 
 
 def path(n):
@@ -24,22 +17,30 @@ def path(n):
     return a
 
 
+def cycle(n):
+    c = path(n)
+    c[0, n - 1] = c[n - 1, 0] = 1.0
+    return c
+
+
+def complete(n):
+    return np.ones((n, n)) - np.eye(n)
+
+
 @pytest.mark.parametrize("n", [2, 3, 5, 8, 13])
 def test_lambda2_of_path_cycle_and_complete_graphs(n):
-    assert algebraic_connectivity(laplacian(path(n))) == pytest.approx(2 - 2 * np.cos(np.pi / n))
+    assert lambda2(path(n)) == pytest.approx(2 - 2 * np.cos(np.pi / n))
     if n >= 3:
-        c = path(n)
-        c[0, n - 1] = c[n - 1, 0] = 1.0
-        assert algebraic_connectivity(laplacian(c)) == pytest.approx(2 - 2 * np.cos(2 * np.pi / n))
-    k = np.ones((n, n)) - np.eye(n)
-    assert algebraic_connectivity(laplacian(k)) == pytest.approx(n)
+        assert lambda2(cycle(n)) == pytest.approx(2 - 2 * np.cos(2 * np.pi / n))
+    assert lambda2(complete(n)) == pytest.approx(n)
 
 
 def test_disconnected_graph_has_zero_lambda2():
     a = np.zeros((4, 4))
     a[0, 1] = a[1, 0] = 1.0
     a[2, 3] = a[3, 2] = 1.0
-    assert algebraic_connectivity(laplacian(a)) == pytest.approx(0.0, abs=1e-12)
+    assert lambda2(a) == pytest.approx(0.0, abs=1e-12)
+    assert lambda2(np.zeros((1, 1))) == 0.0
 
 
 def test_fiedler_vector_is_unit_orthogonal_to_ones_and_an_eigenvector():
@@ -78,7 +79,7 @@ def test_lambda2_matches_networkx_on_random_weighted_graphs(n, seed, density):
                 a[i, j] = a[j, i] = w
     expected = nx.algebraic_connectivity(g, weight="weight", method="lanczos") \
         if nx.is_connected(g) else 0.0
-    assert algebraic_connectivity(laplacian(a)) == pytest.approx(expected, abs=1e-6)
+    assert lambda2(a) == pytest.approx(expected, abs=1e-6)
 
 
 weights = arrays(np.float64, (6, 6), elements=st.floats(0.0, 1.0, allow_nan=False))
@@ -95,10 +96,12 @@ def test_laplacian_is_psd_with_zero_row_sums(raw):
 
 def test_cut_links_and_removed_nodes():
     a = path(4)
-    assert network_lambda2(a, cut_links=[(1, 2)]) == pytest.approx(0.0, abs=1e-12)
+    assert lambda2(a, cut_links=[(1, 2)]) == pytest.approx(0.0, abs=1e-12)
     sub, keep = apply_faults(a, removed=[0])
     assert list(keep) == [1, 2, 3]
-    assert algebraic_connectivity(laplacian(sub)) == pytest.approx(2 - 2 * np.cos(np.pi / 3))
-    # a removed node is gone, not isolated: lambda2 is that of the rest, not 0
-    k = np.ones((5, 5)) - np.eye(5)
-    assert network_lambda2(k, removed=[2]) == pytest.approx(4.0)
+    assert lambda2(a, removed=[0]) == pytest.approx(2 - 2 * np.cos(np.pi / 3))  # P_3 remains
+    # cutting one link of the cycle C_6 leaves the path P_6
+    assert lambda2(cycle(6), cut_links=[(2, 3)]) == pytest.approx(2 - 2 * np.cos(np.pi / 6))
+    # a removed node is gone, not isolated: lambda2 is that of the rest (K_4), not 0
+    assert lambda2(complete(5), removed=[2]) == pytest.approx(4.0)
+    assert lambda2(complete(5), removed=[0, 1, 2, 3]) == 0.0
