@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from groundstation.mission import MissionError
+from groundstation.transport.c2 import link_kinds
 
 EPILOG = """examples:
   groundstation drill missions/paper_case_study.toml --speedup 5
@@ -76,7 +76,7 @@ def _plan_parser(sub) -> None:
                         "machines listen on the LAN, e.g. tcp/0.0.0.0:7448)")
     s.add_argument("--zenoh-mode", choices=("peer", "client"), default="peer",
                    help="peer (default, no router) or client of a zenohd router in --zenoh-connect")
-    s.add_argument("--c2", default="auto", choices=("auto", "pymavlink", "mavsdk", "zenoh"),
+    s.add_argument("--c2", default="auto", choices=("auto", *link_kinds()),
                    help="C2 client: MAVLink teams use pymavlink (signed) or the mavsdk package "
                         "(unsigned); Zenoh teams use zenoh (default: by the team's transport)")
     s.add_argument("--mavlink-gcs", default="udpin://127.0.0.1:14540",
@@ -116,40 +116,17 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "simulate":
             from groundstation.simulate import SimulateConfig, run
 
-            if args.updates is not None and args.updates < 1:
-                raise MissionError("--updates must be >= 1")
-            if args.attack_start < 1 or args.attack_duration < 0:
-                raise MissionError("--attack-start must be >= 1 and --attack-duration >= 0")
-            return run(SimulateConfig(args.mission, args.out, args.attack, args.updates,
-                                      args.attack_start, args.attack_duration,
-                                      not args.no_team_optimal, args.quiet))
-        if args.command in ("plan", "drill"):
-            if args.speedup is not None and not args.speedup > 0:
-                raise MissionError(f"--speedup must be > 0, got {args.speedup}")
-            if args.updates is not None and args.updates < 1:
-                raise MissionError(f"--updates must be >= 1, got {args.updates}")
+            return run(SimulateConfig.from_args(args))
         if args.command == "plan":
             from groundstation.planner import PlanConfig
             from groundstation.planner import run as plan_run
 
-            if not args.stale_s > 0:
-                raise MissionError(f"--stale-s must be > 0, got {args.stale_s}")
-            return plan_run(PlanConfig(
-                args.mission, args.team, args.out,
-                1.0 if args.speedup is None else args.speedup, args.t0_wall, args.updates,
-                tuple(args.zenoh_connect), tuple(args.zenoh_listen), args.c2, args.mavlink_gcs,
-                args.signing_key, args.stale_s, zenoh_mode=args.zenoh_mode))
+            return plan_run(PlanConfig.from_args(args))
         if args.command == "drill":
             from groundstation.drill import DrillConfig
             from groundstation.drill import run as drill_run
 
-            if args.c2_loss < 0 or args.c2_loss >= 1:
-                raise MissionError("--c2-loss must be in [0, 1)")
-            return drill_run(DrillConfig(
-                args.mission, args.out, 5.0 if args.speedup is None else args.speedup,
-                args.updates, args.warmup, args.c2,
-                not args.no_signing and args.c2 == "pymavlink", args.c2_loss, not args.no_restart,
-                not args.no_team_optimal))
+            return drill_run(DrillConfig.from_args(args))
     except ValueError as exc:  # MissionError, SigningKeyError, LinkAddressError, bad values
         print(f"groundstation: error: {exc}", file=sys.stderr)
         return 2

@@ -2,26 +2,35 @@
 
 from __future__ import annotations
 
+import argparse
 import json
+import math
 import signal
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from groundstation.mission import Mission, MissionError, load_mission
+from groundstation.mission import Mission, load_mission
 from groundstation.model.game import planner_for
 from groundstation.protocol import keys, picture
-from groundstation.protocol.clock import MissionClock
+from groundstation.protocol.clock import MissionClock, check_speedup
 from groundstation.protocol.payload import PayloadError, encode
 from groundstation.protocol.vocab import Mode
+from groundstation.recording import TlogTap
+from groundstation.transport.c2 import C2Spec, GeoOrigin, Tap, link_kinds, open_team_link, resolve_kind
 from groundstation.transport.team_link import TeamLink, Track
+from groundstation.transport.zenoh_link import MODES as ZENOH_MODES
 from groundstation.transport.zenoh_link import open_session, subscribe
-from groundstation.view import Observed, assemble, believed_lambda2
+from groundstation.view import Observed, assemble
+
+if TYPE_CHECKING:
+    from groundstation.mission import TeamConfig
 
 STREAM_HZ = 5.0  # setpoints and picture, per mission second
 #: A vehicle slower than this (m/s) is at rest: its GNSS fixes are averaged over the last
@@ -31,9 +40,18 @@ REST_M_S = 0.05
 FILTER_S = 1.5
 
 
-@dataclass(frozen=True)
+class PlanConfigError(ValueError):
+    """A planner setting is invalid; the message names the flag and the reason."""
+
+
+@dataclass(frozen=True, kw_only=True)
 class PlanConfig:
-    """One planner's settings (flags override the mission file)."""
+    """One planner's settings (flags override the mission file), validated once.
+
+    ``c2`` is ``auto`` (by the team's transport) or a kind of
+    :func:`~groundstation.transport.c2.link_kinds`; ``stale_s`` wall seconds without
+    telemetry (or picture) before a vehicle (or the other team's picture) counts as lost.
+    """
 
     mission_path: Path
     team: str
@@ -43,13 +61,43 @@ class PlanConfig:
     updates: int | None = None
     zenoh_connect: tuple[str, ...] = ()
     zenoh_listen: tuple[str, ...] = ()
-    c2: str = "auto"  # auto | pymavlink | mavsdk | zenoh
+    zenoh_mode: str = "peer"
+    c2: str = "auto"
     mavlink_gcs: str = "udpin://127.0.0.1:14540"
     signing_key: Path | None = None
-    stale_s: float = 3.0  # wall seconds without telemetry before a vehicle counts as lost
-    engage_timeout_s: float = 20.0
-    zenoh_mode: str = "peer"
-    extra: dict = field(default_factory=dict)
+    stale_s: float = 3.0
+
+    def __post_init__(self) -> None:
+        try:
+            object.__setattr__(self, "speedup", check_speedup(self.speedup))
+        except ValueError as exc:
+            raise PlanConfigError(str(exc)) from None
+        if self.t0_wall is not None and not math.isfinite(self.t0_wall):
+            raise PlanConfigError(f"--t0-wall must be finite, got {self.t0_wall}")
+        if self.updates is not None and self.updates < 1:
+            raise PlanConfigError(f"--updates must be >= 1, got {self.updates}")
+        if not self.stale_s > 0:
+            raise PlanConfigError(f"--stale-s must be > 0, got {self.stale_s}")
+        if self.c2 != "auto" and self.c2 not in link_kinds():
+            raise PlanConfigError(f"--c2 must be auto or one of {', '.join(link_kinds())}, "
+                                  f"got {self.c2!r}")
+        if self.zenoh_mode not in ZENOH_MODES:
+            raise PlanConfigError(f"--zenoh-mode must be one of {', '.join(ZENOH_MODES)}, "
+                                  f"got {self.zenoh_mode!r}")
+        if not self.team:
+            raise PlanConfigError("--team must not be empty")
+        object.__setattr__(self, "zenoh_connect", tuple(self.zenoh_connect))
+        object.__setattr__(self, "zenoh_listen", tuple(self.zenoh_listen))
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> PlanConfig:
+        """The settings of ``groundstation plan``'s parsed flags."""
+        return cls(mission_path=args.mission, team=args.team, out_dir=args.out,
+                   speedup=1.0 if args.speedup is None else args.speedup, t0_wall=args.t0_wall,
+                   updates=args.updates, zenoh_connect=tuple(args.zenoh_connect),
+                   zenoh_listen=tuple(args.zenoh_listen), zenoh_mode=args.zenoh_mode,
+                   c2=args.c2, mavlink_gcs=args.mavlink_gcs, signing_key=args.signing_key,
+                   stale_s=args.stale_s)
 
 
 class PlannerProcess:
@@ -63,7 +111,8 @@ class PlannerProcess:
         self.team = mission.team(cfg.team)
         self.team_i = [t.name for t in mission.teams].index(cfg.team)
         self.own = self.team.vehicle_ids
-        self.planner = planner_for(mission)
+        self.spec = mission.game_spec()
+        self.planner = planner_for(self.spec)
         self.targets: dict[str, tuple[float, float, float]] = {}
         self.lock = threading.Lock()
         self.others: dict[str, picture.PictureTrack] = {}
@@ -134,8 +183,9 @@ class PlannerProcess:
     def _stream_once(self, t_s: float, tracks: dict[str, Track], lost: list[str]) -> None:
         with self.lock:
             targets = dict(self.targets)
-        for v, target in targets.items():
-            self.link.send_setpoint(v, target)
+        for v, target in targets.items():  # a lost vehicle gets none until it is heard again
+            if v not in lost:
+                self.link.send_setpoint(v, target)
         for v in self.own:
             tr = tracks.get(v)
             if tr is None:
@@ -159,7 +209,8 @@ class PlannerProcess:
             if self.wall() - last_engage > 0.5:
                 last_engage = self.wall()
                 for v, tr in tracks.items():
-                    if v in self.targets and not (tr.armed and tr.mode == Mode.OFFBOARD):
+                    if (v in self.targets and v not in lost
+                            and not (tr.armed and tr.mode == Mode.OFFBOARD)):
                         self.link.engage(v)
             self._report_problems()
             self.stop.wait(period_wall)
@@ -175,9 +226,9 @@ class PlannerProcess:
         """Solve and upload this team's move of update ``k``; returns the plan record."""
         t_snap = self.wall()
         obs, lost, stale, _ = self.observe()
-        view = assemble(self.mission, obs)
+        view = assemble(self.spec, obs)
         movers = [i for i, v in enumerate(self.mission.vehicle_ids) if v in self.own]
-        before = believed_lambda2(self.mission, view)
+        before = self.spec.lambda2(view.positions_m, view.cut_links, view.removed)
         r = self.planner.best_response(view.positions_m, movers, cut_links=view.cut_links,
                                        removed=view.removed)
         setpoints = {}
@@ -256,47 +307,37 @@ class PlannerProcess:
             s.undeclare()
 
 
-def make_link(mission: Mission, cfg: PlanConfig, session, clock: MissionClock) -> TeamLink:
-    """The team's C2 link from its transport and ``--c2``."""
-    team = mission.team(cfg.team)
-    c2 = cfg.c2
-    if c2 == "auto":
-        c2 = "pymavlink" if team.transport == "mavlink" else "zenoh"
-    if (team.transport == "zenoh") != (c2 == "zenoh"):
-        raise MissionError(f"--c2 {c2} does not fit team {team.name} (transport {team.transport})")
-    if c2 == "zenoh":
-        from groundstation.transport.zenoh_team import ZenohTeamLink
+def c2_spec(mission: Mission, team: TeamConfig, cfg: PlanConfig, clock: MissionClock,
+            tap: Tap | None = None) -> C2Spec:
+    """The C2 spec of ``team`` for this planner (the signing key read from ``cfg.signing_key``)."""
+    from groundstation.protocol.mavlink_codec import load_signing_key
 
-        return ZenohTeamLink(session, team.name, team.vehicle_ids, mission_now_s=clock.now_s)
-    if c2 == "mavsdk":
-        from groundstation.transport.mavsdk_team import MavsdkTeamLink
-
-        return MavsdkTeamLink(mission, team.name, cfg.mavlink_gcs, speedup=cfg.speedup)
-    from groundstation.transport.mavlink_team import MavlinkTeamLink, read_key
-
-    key = read_key(cfg.signing_key) if cfg.signing_key else None
-    return MavlinkTeamLink(mission, team.name, cfg.mavlink_gcs, key, tlog_dir=cfg.out_dir,
-                           speedup=cfg.speedup)
+    key = load_signing_key(cfg.signing_key) if cfg.signing_key else None
+    o = mission.origin
+    return C2Spec(team=team.name, transport=team.transport, vehicle_ids=team.vehicle_ids,
+                  mission_vehicle_ids=mission.vehicle_ids,
+                  origin=GeoOrigin(o.lat_deg, o.lon_deg, o.alt_m), address=cfg.mavlink_gcs,
+                  signing_key=key if team.transport == "mavlink" else None,
+                  mission_now_s=clock.now_s, speedup=clock.speedup, tap=tap)
 
 
 def run(cfg: PlanConfig) -> int:
     """Run one planner until its last update; 0 on success, 130 when interrupted."""
     mission = load_mission(cfg.mission_path)
-    mission.team(cfg.team)
+    team = mission.team(cfg.team)
+    kind = resolve_kind(cfg.c2, team.name, team.transport)  # bad input before opening anything
     clock = MissionClock(cfg.speedup, cfg.t0_wall)
-    key_check = cfg.signing_key and mission.team(cfg.team).transport == "mavlink"
-    if key_check:  # a bad key file is bad input: say so before opening anything
-        from groundstation.protocol.mavlink_codec import load_signing_key
-
-        load_signing_key(cfg.signing_key)
+    spec = c2_spec(mission, team, cfg, clock)  # reads the key: a bad key file is bad input
     if cfg.out_dir:
         cfg.out_dir.mkdir(parents=True, exist_ok=True)
-    session = open_session(list(cfg.zenoh_listen) or None, list(cfg.zenoh_connect) or None,
-                           cfg.zenoh_mode)
-    link = proc = None
+    tlogs = TlogTap(cfg.out_dir, team.vehicle_ids) if cfg.out_dir and kind.taps_raw else None
+    session = link = proc = None
     old = {}
     try:
-        link = make_link(mission, cfg, session, clock)
+        session = open_session(list(cfg.zenoh_listen) or None, list(cfg.zenoh_connect) or None,
+                               cfg.zenoh_mode)
+        spec = replace(spec, tap=tlogs)
+        link = open_team_link(kind.name, spec, session=session)
         proc = PlannerProcess(mission, cfg, link, session, clock, say=lambda s: print(s, flush=True))
         stop = proc.stop
         old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -311,4 +352,7 @@ def run(cfg: PlanConfig) -> int:
             proc.close()
         if link is not None:
             link.close()
-        session.close()
+        if session is not None:
+            session.close()
+        if tlogs is not None:
+            tlogs.close()

@@ -101,6 +101,32 @@ class TlogWriter:
         self.close()
 
 
+class TlogTap:
+    """One :class:`TlogWriter` per vehicle, ``<directory>/<vehicle>.tlog``, fed by a C2 link's
+    ``tap(vehicle_id, direction, datagram)`` (both directions go to the same log, as
+    MAVProxy writes them). Files are created at once; :meth:`close` closes them all.
+    """
+
+    def __init__(self, directory: str | os.PathLike[str], vehicle_ids: Sequence[str],
+                 clock: Callable[[], float] = time.time) -> None:
+        os.makedirs(directory, exist_ok=True)
+        self.writers: dict[str, TlogWriter] = {}
+        try:
+            for v in vehicle_ids:
+                self.writers[v] = TlogWriter(os.path.join(directory, f"{v}.tlog"), clock)
+        except RecordingError:
+            self.close()
+            raise
+
+    def __call__(self, vehicle_id: str, direction: str, datagram: bytes) -> None:
+        self.writers[vehicle_id].write(datagram)
+
+    def close(self) -> None:
+        """Close every log; safe to call twice."""
+        for w in self.writers.values():
+            w.close()
+
+
 _PERMISSIVE = {"type": "object", "additionalProperties": True}
 #: Schema name of JSON objects that are no valid payload of the protocol registry.
 UNKNOWN_JSON_SCHEMA = "groundstation.UnknownJson"

@@ -14,6 +14,10 @@ class LinkAddressError(ValueError):
     """A MAVLink address string is not ``udpin://HOST:PORT`` or ``udpout://HOST:PORT``."""
 
 
+class LinkBindError(OSError):
+    """A UDP link cannot bind its address (a port in use); the message names the port."""
+
+
 @dataclass(frozen=True)
 class UdpAddress:
     """Where a link listens (``udpin``) or sends (``udpout``)."""
@@ -74,9 +78,14 @@ class UdpLink:
                 self._sock.bind((local, 0))
                 self.peer = (self.address.host, self.address.port)
             self._sock.setblocking(False)
-        except OSError:
+        except OSError as exc:
             self._sock.close()
-            raise
+            if self.address.mode != "udpin":
+                raise
+            err = LinkBindError(f"cannot listen on {self.address} (UDP port {self.address.port}): "
+                                f"{exc.strerror or exc}")
+            err.errno = exc.errno
+            raise err from None
 
     @property
     def local_address(self) -> tuple[str, int]:

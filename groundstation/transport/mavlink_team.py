@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import selectors
 import threading
-import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from groundstation.mission import Mission
 from groundstation.protocol import mavlink_codec as mc
 from groundstation.protocol.mavlink_codec import C
 from groundstation.protocol.vocab import Mode, Vec3
+from groundstation.transport.c2 import C2Spec, register_link
 from groundstation.transport.mavlink_link import UdpLink, parse_address, team_addresses
 from groundstation.transport.mavlink_telemetry import TelemetryAssembler
 from groundstation.transport.team_link import Track
@@ -37,11 +35,12 @@ class _Vehicle:
     """Per-UAV I/O state: socket, codec (own signing stream), receive and command times.
     What the vehicle reported lives in the team's :class:`TelemetryAssembler`."""
 
-    def __init__(self, vehicle_id: str, system_id: int, address: str, key: bytes | None) -> None:
+    def __init__(self, vehicle_id: str, system_id: int, address: str, key: bytes | None,
+                 unix_s: float) -> None:
         self.vehicle_id, self.system_id = vehicle_id, system_id
         self.link = UdpLink(address)
         self.codec = mc.MavlinkCodec(GCS_SYSTEM_ID, GCS_COMPONENT_ID, key=key, link_id=system_id,
-                                     timestamp=mc.signing_timestamp(time.time()))
+                                     timestamp=mc.signing_timestamp(unix_s))
         self.send_lock = threading.Lock()  # two threads send: stamps must leave in order
         self.received_s: float | None = None
         self.engage_sent_s: float | None = None
@@ -53,31 +52,32 @@ class _Vehicle:
 class MavlinkTeamLink:
     """The UAV team's C2 over MAVLink 2 UDP, as a ground station does it.
 
-    UAV k (system id k) sends its telemetry to ``gcs`` port + k - 1 (``udpin://HOST:BASE``,
-    the planner listens; the simulator's ``--gcs udpout://HOST:BASE``). With a key, every
-    frame we send is signed and frames that do not verify are refused and reported.
-    Every raw datagram, both ways, goes to ``<tlog_dir>/<vehicle>.tlog`` as MAVProxy writes it.
+    UAV k (system id k) sends its telemetry to ``spec.address`` port + k - 1
+    (``udpin://HOST:BASE``, the planner listens; the simulator's ``--gcs udpout://HOST:BASE``).
+    With ``spec.signing_key``, every frame we send is signed (stamps from ``spec.unix``)
+    and frames that do not verify are refused and reported. Receive, ack, engage and
+    heartbeat times are on ``spec.clock`` alone. Every raw datagram, both ways, goes to
+    ``spec.tap`` (the planner writes it to ``<vehicle>.tlog`` as MAVProxy does).
     """
 
-    def __init__(self, mission: Mission, team: str, gcs: str = "udpin://127.0.0.1:14540",
-                 key: bytes | None = None, tlog_dir: Path | None = None,
-                 clock: Callable[[], float] = time.monotonic, speedup: float = 1.0) -> None:
-        self.team = team
-        t = mission.team(team)
-        self.vehicles = t.vehicle_ids
-        base = parse_address(gcs)
+    def __init__(self, spec: C2Spec) -> None:
+        self.spec = spec
+        self.team = spec.team
+        self.vehicles = spec.vehicle_ids
+        base = parse_address(spec.address)
         if base.mode != "udpin":
-            raise ValueError(f"--mavlink-gcs must be udpin://HOST:PORT (the planner listens), got {gcs}")
-        self.key = key
-        self.origin = mission.origin
-        self.clock = clock
-        self.speedup = speedup
-        self._telemetry = TelemetryAssembler(self.vehicles, mission.vehicle_ids)
+            raise ValueError("--mavlink-gcs must be udpin://HOST:PORT (the planner listens), "
+                             f"got {spec.address}")
+        self.key = spec.signing_key
+        self.clock = spec.clock
+        self.speedup = spec.speedup
+        self._telemetry = TelemetryAssembler(self.vehicles, spec.mission_vehicle_ids)
         self._v: dict[str, _Vehicle] = {}
         try:
             for v, addr in zip(self.vehicles, team_addresses(base, len(self.vehicles)),
                                strict=True):
-                self._v[v] = _Vehicle(v, self._telemetry.system_id(v), str(addr), key)
+                self._v[v] = _Vehicle(v, self._telemetry.system_id(v), str(addr), self.key,
+                                      spec.unix())
         except OSError:
             for opened in self._v.values():
                 opened.link.close()
@@ -85,13 +85,8 @@ class MavlinkTeamLink:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._tlogs: dict[str, Any] = {}
-        if tlog_dir is not None:
-            from groundstation.recording import TlogWriter
-
-            tlog_dir.mkdir(parents=True, exist_ok=True)
-            self._tlogs = {v: TlogWriter(tlog_dir / f"{v}.tlog") for v in self.vehicles}
-        self._boot = time.monotonic()
+        self._tap_failures = 0
+        self._boot = self.clock()
 
     # -- lifecycle ------------------------------------------------------------------
     def start(self) -> None:
@@ -104,9 +99,6 @@ class MavlinkTeamLink:
             self._thread.join(timeout=2.0)
         for v in self._v.values():
             v.link.close()
-        for w in self._tlogs.values():
-            w.close()
-        self._tlogs = {}
 
     # -- receiving --------------------------------------------------------------------
     def _run(self) -> None:
@@ -119,11 +111,11 @@ class MavlinkTeamLink:
                 for key, _ in sel.select(timeout=0.1):
                     v = key.data
                     for datagram in v.link.receive():
-                        self._log(v, datagram)
+                        self._log(v, "rx", datagram)
                         for r in v.codec.parse(datagram):
                             self._on_message(v, r)
-                if time.monotonic() - last_hb >= 1.0:  # a GCS heartbeat, as MAVSDK and QGC send
-                    last_hb = time.monotonic()
+                if self.clock() - last_hb >= 1.0:  # a GCS heartbeat, as MAVSDK and QGC send
+                    last_hb = self.clock()
                     for v in self._v.values():
                         self._send(v, mc.gcs_heartbeat())
                         self._request_rates(v)
@@ -142,10 +134,10 @@ class MavlinkTeamLink:
 
     def _request_rates(self, v: _Vehicle) -> None:
         """Ask for mission-time stream rates (SET_MESSAGE_INTERVAL), thrice after first contact."""
-        if v.received_s is None or v.rate_requests >= 3 or time.monotonic() - v.rate_sent_s < 2.0:
+        if v.received_s is None or v.rate_requests >= 3 or self.clock() - v.rate_sent_s < 2.0:
             return
         v.rate_requests += 1
-        v.rate_sent_s = time.monotonic()
+        v.rate_sent_s = self.clock()
         for mid, hz in MISSION_RATES_HZ.items():
             wall_hz = min(hz * self.speedup, MAX_RATE_HZ)
             self._send(v, mc.command_long(v.system_id, C.MAV_CMD_SET_MESSAGE_INTERVAL, float(mid),
@@ -170,23 +162,22 @@ class MavlinkTeamLink:
         return {cmd: res for cmd, res in latest.items() if res != C.MAV_RESULT_ACCEPTED}
 
     # -- sending ----------------------------------------------------------------------
-    def _log(self, v: _Vehicle, datagram: bytes) -> None:
-        w = self._tlogs.get(v.vehicle_id)
-        if w is not None:
-            w.write(datagram)
+    def _log(self, v: _Vehicle, direction: str, datagram: bytes) -> None:
+        if self.spec.tap is not None and not self.spec.record(v.vehicle_id, direction, datagram):
+            self._tap_failures += 1
 
     def _send(self, v: _Vehicle, msg: Any) -> None:
         """Encode and send as one step: the receive thread (heartbeats, rates) and the caller
         (setpoints, engage) share the signing stream, whose stamps must arrive increasing."""
         with v.send_lock:
-            frame = v.codec.encode(msg, time.time())
+            frame = v.codec.encode(msg, self.spec.unix())
             sent = v.link.send(frame)
         if sent:
-            self._log(v, frame)
+            self._log(v, "tx", frame)
 
     def send_setpoint(self, vehicle_id: str, position_enu_m: Vec3) -> None:
         v = self._v[vehicle_id]
-        ms = int((time.monotonic() - self._boot) * 1000)
+        ms = int((self.clock() - self._boot) * 1000)
         self._send(v, mc.setpoint_local_ned(v.system_id, position_enu_m, time_boot_ms=ms))
 
     def engage(self, vehicle_id: str) -> None:
@@ -221,4 +212,9 @@ class MavlinkTeamLink:
                                "being refused (signing required by the vehicle?)")
                 for cmd, res in self._denied(v.vehicle_id).items():
                     out.append(f"{v.vehicle_id}: command {cmd} refused with MAV_RESULT {res}")
+            if self._tap_failures:
+                out.append(f"{self.team}: the recorder refused datagrams (a .tlog not written?)")
         return out
+
+
+register_link("pymavlink", lambda spec, session: MavlinkTeamLink(spec))

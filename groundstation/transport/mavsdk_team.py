@@ -6,16 +6,15 @@ import asyncio
 import atexit
 import json
 import threading
-import time
 from collections.abc import AsyncIterator, Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Any
 
-from groundstation.mission import Mission
 from groundstation.protocol import mavlink_codec as mc
 from groundstation.protocol import mavlink_neighbours as nb
 from groundstation.protocol.vocab import Vec3
+from groundstation.transport.c2 import C2Spec, register_link
 from groundstation.transport.mavlink_link import parse_address, team_addresses
 from groundstation.transport.mavlink_team import MAX_RATE_HZ, MISSION_RATES_HZ
 from groundstation.transport.mavlink_telemetry import track_mode
@@ -98,7 +97,8 @@ class MavsdkTeamLink:
     """The UAV team's C2 through MAVSDK 4 (``mavsdk`` native binding), unsigned.
 
     One ``Mavsdk`` instance with one ``udpin://HOST:BASE + k - 1`` connection per UAV
-    (``gcs`` is ``udpin://HOST:BASE``, the simulator's ``--gcs udpout://HOST:BASE``);
+    (``spec.address`` is ``udpin://HOST:BASE``, the simulator's ``--gcs udpout://HOST:BASE``);
+    times on ``spec.clock``, stream rates scaled by ``spec.speedup``;
     discovered systems are mapped by system id (k is the team's k-th vehicle). MAVSDK
     runs on an asyncio loop in a background thread; every TeamLink method only hands
     work to that loop and returns at once (:meth:`close` waits for the loop to end).
@@ -119,22 +119,22 @@ class MavsdkTeamLink:
     :meth:`problems` says so) and a .tlog (its udpin connections hand out decoded
     messages only; a ``raw://`` connection fed from our own sockets could give the bytes,
     and a re-signing shim, at the cost of routing N UAVs through one raw stream): use
-    :class:`MavlinkTeamLink` for both.
+    :class:`MavlinkTeamLink` for both. So ``spec.signing_key`` and ``spec.tap`` are unused.
     """
 
-    def __init__(self, mission: Mission, team: str, gcs: str = "udpin://127.0.0.1:14540",
-                 speedup: float = 1.0, clock: Callable[[], float] = time.monotonic,
-                 discovery_timeout_s: float = DISCOVERY_TIMEOUT_S) -> None:
-        self.team = team
-        self.vehicles = mission.team(team).vehicle_ids
-        base = parse_address(gcs)
+    def __init__(self, spec: C2Spec, *, discovery_timeout_s: float = DISCOVERY_TIMEOUT_S) -> None:
+        self.team = spec.team
+        self.vehicles = spec.vehicle_ids
+        base = parse_address(spec.address)
         if base.mode != "udpin":
-            raise ValueError(f"--mavlink-gcs must be udpin://HOST:PORT (the planner listens), got {gcs}")
+            raise ValueError("--mavlink-gcs must be udpin://HOST:PORT (the planner listens), "
+                             f"got {spec.address}")
         self.urls = {v: str(a) for v, a in
                      zip(self.vehicles, team_addresses(base, len(self.vehicles)), strict=True)}
         self._vehicle_of = {k + 1: v for k, v in enumerate(self.vehicles)}
-        self.speedup, self.clock, self.discovery_timeout_s = speedup, clock, discovery_timeout_s
-        self._neighbours = nb.NeighbourAssembler(tuple(mission.vehicle_ids))
+        self.speedup, self.clock = spec.speedup, spec.clock
+        self.discovery_timeout_s = discovery_timeout_s
+        self._neighbours = nb.NeighbourAssembler(spec.mission_vehicle_ids)
         self._lock = threading.Lock()
         self._seen = {v: _Seen() for v in self.vehicles}
         self._problems: dict[tuple[str, str], str] = {}
@@ -392,3 +392,6 @@ class MavsdkTeamLink:
         if self._sdk is not None:
             self._sdk.destroy()
         self._uavs.clear()
+
+
+register_link("mavsdk", lambda spec, session: MavsdkTeamLink(spec))

@@ -13,6 +13,7 @@ from groundstation.protocol import keys
 from groundstation.protocol.payload import PayloadError, decode, encode
 from groundstation.protocol.swarm import Command, Setpoint, VehicleState
 from groundstation.protocol.vocab import CommandKind, Vec3
+from groundstation.transport.c2 import C2Error, C2Spec, register_link
 from groundstation.transport.team_link import Track
 from groundstation.transport.zenoh_link import subscribe
 
@@ -77,6 +78,14 @@ class ZenohTeamLink:
         self._subs: list = []
         self._started_s: float | None = None
         self._closed = False
+
+    @classmethod
+    def from_spec(cls, spec: C2Spec, session: zenoh.Session | None) -> ZenohTeamLink:
+        """The link of ``spec`` on the process's ``session`` (team, vehicles, both clocks)."""
+        if session is None:
+            raise C2Error(f"--c2 zenoh: team {spec.team} needs an open Zenoh session")
+        return cls(session, spec.team, spec.vehicle_ids, spec.clock,
+                   mission_now_s=spec.mission_now_s)
 
     # --- lifecycle ----------------------------------------------------------------------
 
@@ -254,3 +263,6 @@ class ZenohTeamLink:
             for what, n in sorted(self._send_errors.items()):
                 out.append(f"{what} ({n} time(s))")
             return out
+
+
+register_link("zenoh", ZenohTeamLink.from_spec)

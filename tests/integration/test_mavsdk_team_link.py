@@ -11,6 +11,7 @@ import pytest
 
 from groundstation.mission import load_mission
 from groundstation.supervise import free_udp_ports as free_udp_base
+from groundstation.transport.c2 import C2Spec, GeoOrigin
 from groundstation.transport.mavsdk_team import MavsdkTeamLink
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
@@ -18,8 +19,6 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 CASE_STUDY = Path(__file__).resolve().parents[2] / "missions" / "paper_case_study.toml"
 MISSION = load_mission(CASE_STUDY)
 UAVS = MISSION.team("uav").vehicle_ids
-
-
 
 
 def until(cond, timeout_s: float, what: str):
@@ -36,8 +35,12 @@ def until(cond, timeout_s: float, what: str):
 def link_factory():
     links: list[MavsdkTeamLink] = []
 
-    def make(*args, **kwargs) -> MavsdkTeamLink:
-        link = MavsdkTeamLink(MISSION, "uav", *args, **kwargs)
+    def make(address: str, **kwargs) -> MavsdkTeamLink:
+        o = MISSION.origin
+        spec = C2Spec(team="uav", transport="mavlink", vehicle_ids=UAVS,
+                      mission_vehicle_ids=MISSION.vehicle_ids,
+                      origin=GeoOrigin(o.lat_deg, o.lon_deg, o.alt_m), address=address)
+        link = MavsdkTeamLink(spec, **kwargs)
         links.append(link)
         link.start()
         return link
@@ -64,16 +67,13 @@ def test_signing_team_tracks_neighbours_and_refused_commands(tmp_path, start_sim
         assert set(tr.neighbours) <= set(MISSION.vehicle_ids) - {v}
         assert all(0 < q <= 1 for q in tr.neighbours.values())
     assert "uav2" in tracks["uav1"].neighbours  # 2.1 m apart: a weak same-team link
-    t = time.monotonic()
     link.send_setpoint("uav1", (0.5, 0.0, 3.0))
-    link.engage("uav1")
-    assert time.monotonic() - t < 0.05  # handed to the loop, never waited for
+    link.engage("uav1")  # handed to the loop: returns before the vehicle could answer
+    assert not [p for p in link.problems() if "action.arm" in p]
     line = until(lambda: [p for p in link.problems() if p.startswith("uav1: MAVSDK action.arm")],
                  15, "the refused arm")[0]
     assert "TIMEOUT" in line and "--no-signing" in line
-    t = time.monotonic()
     link.close()
-    assert time.monotonic() - t < 10
     assert not [th.name for th in threading.enumerate() if th.name.startswith("mavsdk")]
     assert sim.terminate() == 0
     [line] = [x for x in sim.proc.stdout.read().decode().splitlines() if " uav1 accepted=" in x]

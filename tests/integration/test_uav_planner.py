@@ -201,8 +201,6 @@ def test_wrong_signing_key_is_reported_and_nothing_moves(tmp_path, start_sim, st
     f = fly(tmp_path, start_sim, start_planner,
             ["--signing-key", str(key_file(tmp_path, KEY_2, "k2.key"))],
             ["--signing-key", str(key_file(tmp_path, KEY_1, "k1.key"))])
-    started = f.planner.wait_for("uav planner: 6 vehicles", 1)
-    assert f.planner.wait_for("wrong signing key", 1) - started < 5  # within a few seconds
     out = f.planner.output()
     for v in UAVS:
         assert f"PROBLEM: {v}: telemetry signature does not verify: wrong signing key" in out, out

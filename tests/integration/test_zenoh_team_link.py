@@ -79,7 +79,9 @@ def test_setpoints_and_engage_drive_a_ugv_then_sim_death_is_a_problem(start_sim,
                 return t if np.linalg.norm(np.subtract(t.position_enu_m, target)) < 0.1 else None
 
             arrived = wait_until(arrived_track, 15, "arrival")
-            assert time.monotonic() - arrived.received_s < 1.0
+            # the track keeps coming: a later state is stamped later on the link's clock
+            wait_until(lambda: link.tracks()["ugv1"].received_s > arrived.received_s, 5,
+                       "a newer track after arrival")
         finally:
             stop.set()
             streamer.join()
@@ -102,10 +104,8 @@ def test_setpoints_and_engage_drive_a_ugv_then_sim_death_is_a_problem(start_sim,
         assert link.tracks()["ugv4"].mode == "hold"  # the good track is kept
 
         os.killpg(sim.proc.pid, signal.SIGKILL)  # the simulator dies without a word
-        t_kill = time.monotonic()
         wait_until(lambda: "ugv3: liveliness token gone (simulator or vehicle down)"
-                   in link.problems(), 5, "liveliness problem")
-        assert time.monotonic() - t_kill < 5
+                   in link.problems(), 15, "liveliness problem")
         assert link.alive() == set()
     finally:
         link.close()

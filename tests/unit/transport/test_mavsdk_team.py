@@ -3,16 +3,20 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 
-from groundstation.mission import load_mission
 from groundstation.protocol import mavlink_neighbours as nb
+from groundstation.transport.c2 import C2Spec, GeoOrigin
 from groundstation.transport.mavsdk_team import MavsdkTeamLink, NamedValueFloat, failure, named_value_float
 
-CASE_STUDY = Path(__file__).resolve().parents[3] / "missions" / "paper_case_study.toml"
 MISSION_IDS = ("uav1", "uav2", "uav3", "ugv1")
+
+
+def spec(address: str) -> C2Spec:
+    return C2Spec(team="uav", transport="mavlink", vehicle_ids=("uav1", "uav2", "uav3"),
+                  mission_vehicle_ids=MISSION_IDS, origin=GeoOrigin(47.4, 8.5, 488.0),
+                  address=address)
 
 
 def direct_json(name: str, time_boot_ms: int, value: float) -> str:
@@ -57,11 +61,10 @@ def test_failure_lines_name_vehicle_call_result_and_hint():
 
 
 def test_link_before_start_is_inert_and_refuses_udpout():
-    mission = load_mission(CASE_STUDY)
     with pytest.raises(ValueError, match="udpin"):
-        MavsdkTeamLink(mission, "uav", "udpout://127.0.0.1:14540")
-    link = MavsdkTeamLink(mission, "uav", "udpin://127.0.0.1:24540")
-    assert link.vehicles == mission.team("uav").vehicle_ids
+        MavsdkTeamLink(spec("udpout://127.0.0.1:14540"))
+    link = MavsdkTeamLink(spec("udpin://127.0.0.1:24540"))
+    assert link.vehicles == ("uav1", "uav2", "uav3")
     assert link.urls["uav3"] == "udpin://127.0.0.1:24542"
     link.send_setpoint("uav1", (0.0, 0.0, 3.0))
     link.engage("uav1")

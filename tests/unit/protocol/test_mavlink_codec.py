@@ -1,4 +1,4 @@
-"""Bytes-level tests of the MAVLink 2 codec: framing, signing, frames, neighbour encoding."""
+"""Bytes-level tests of the MAVLink 2 codec: framing, signing streams and stamps, frames, neighbours."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from pymavlink.dialects.v20 import common as mavlink2
 
 from groundstation.mission import Origin
 from groundstation.protocol import mavlink_codec as mc
@@ -280,3 +281,67 @@ def test_global_position_int_clamps_absurd_points():
     [m] = _through_bytes([mc.global_position_int(1, (0.0, 0.0, 1e12), (1e9, 0, 0), ORIGIN,
                                                  float("nan"))])
     assert m.relative_alt == 2**31 - 1 and m.vy == 32767 and m.hdg == 65535
+
+
+# --- signing streams and timestamps, on bytes signed by pymavlink itself ---------------------
+
+#: 2015-01-01T00:00:00Z, the MAVLink signing epoch (MAVLink 2 spec), and NOW in its 10 us units
+SIGNING_EPOCH = 1_420_070_400
+T_NOW = (int(NOW) - SIGNING_EPOCH) * 100_000
+
+
+def signed_by_pymavlink(link_id: int, stamp: int, system_id: int = 255,
+                        component_id: int = 190, key: bytes = KEY) -> bytes:
+    """A COMMAND_LONG signed by pymavlink's own signer with a chosen stream and timestamp."""
+    mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+    mav.signing.secret_key = key
+    mav.signing.sign_outgoing = True
+    mav.signing.link_id = link_id
+    mav.signing.timestamp = stamp
+    return bytes(mavlink2.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav))
+
+
+def signature_of(frame: bytes) -> tuple[int, int]:
+    """(link id, timestamp) of a signed MAVLink 2 frame: its last 13 bytes are
+    link id (1), timestamp (6, little endian), signature (6)."""
+    assert frame[2] & 0x01, "not signed"
+    return frame[-13], int.from_bytes(frame[-12:-6], "little")
+
+
+def test_signing_streams_are_kept_per_link_system_and_component():
+    uav = mc.MavlinkCodec(1, 1, key=KEY, timestamp=T_NOW)
+    assert len(uav.parse(signed_by_pymavlink(0, T_NOW + 100))) == 1
+    # a lower stamp on another (link id, system, component) is a new stream, not a replay
+    for link_id, sysid, compid in ((1, 255, 190), (0, 254, 190), (0, 255, 191)):
+        assert len(uav.parse(signed_by_pymavlink(link_id, T_NOW + 50, sysid, compid))) == 1
+    assert uav.counters.rejected_bad_signature == 0
+    # within one stream a stamp at or below the last accepted one is a replay
+    assert uav.parse(signed_by_pymavlink(0, T_NOW + 100)) == []
+    assert uav.parse(signed_by_pymavlink(0, T_NOW + 99)) == []
+    assert uav.parse(signed_by_pymavlink(1, T_NOW + 50)) == []
+    assert uav.counters.rejected_bad_signature == 3
+    assert len(uav.parse(signed_by_pymavlink(0, T_NOW + 101))) == 1
+    assert len(uav.parse(signed_by_pymavlink(1, T_NOW + 51))) == 1
+
+
+def test_outgoing_signing_timestamps_never_go_backwards():
+    gcs = mc.MavlinkCodec(255, 190, key=KEY, link_id=7)
+    # the wall clock steps back an hour, repeats itself, then moves on; None: no clock
+    times = [NOW, NOW + 1.0, NOW - 3600.0, NOW - 3600.0, None, NOW + 0.5, NOW + 2.0]
+    sigs = [signature_of(command(gcs, now=t)) for t in times]
+    assert {link for link, _ in sigs} == {7}
+    stamps = [s for _, s in sigs]
+    assert stamps[0] == T_NOW and stamps[1] == T_NOW + 100_000
+    assert stamps[2:6] == [stamps[1] + 1, stamps[1] + 2, stamps[1] + 3, stamps[1] + 4]
+    assert stamps[6] == T_NOW + 200_000
+    # and each of them verifies at a receiver, in order (none is a replay)
+    uav = mc.MavlinkCodec(1, 1, key=KEY)
+    gcs2 = mc.MavlinkCodec(255, 190, key=KEY, link_id=7)
+    assert [len(uav.parse(command(gcs2, now=t))) for t in times] == [1] * len(times)
+
+
+def test_a_later_stamp_heard_moves_our_own_stamps_past_it():
+    gcs = mc.MavlinkCodec(255, 190, key=KEY, timestamp=T_NOW)
+    ahead = T_NOW + 30 * 100_000  # a vehicle whose clock is 30 s ahead
+    assert len(gcs.parse(signed_by_pymavlink(0, ahead, system_id=1, component_id=1))) == 1
+    assert signature_of(command(gcs, now=NOW))[1] >= ahead  # not back at T_NOW
