@@ -1,4 +1,4 @@
-"""The MAVLink UDP link on loopback: address strings, udpout -> udpin, replies to the peer."""
+"""The MAVLink UDP link on loopback: address strings, udpout -> udpin, replies, the team link's tap."""
 
 from __future__ import annotations
 
@@ -51,3 +51,56 @@ def test_receive_is_bounded():
         time.sleep(0.1)
         assert len(server.receive(limit=5)) == 5
         assert len(server.receive()) == 15
+
+
+def test_team_link_taps_every_datagram_both_ways_and_keeps_to_its_clocks():
+    """MavlinkTeamLink hands each raw datagram, in and out, to the spec's tap, stamps
+    tracks on the injected monotonic clock and signs with the injected Unix clock."""
+    from groundstation.protocol import mavlink_codec as mc
+    from groundstation.supervise import free_udp_ports
+    from groundstation.transport.c2 import C2Spec, GeoOrigin, open_team_link
+
+    key = bytes(range(32))
+    unix_s = 1.8e9
+    mono = [500.0]
+    tapped: list[tuple[str, str, bytes]] = []
+    base = free_udp_ports(1)
+    spec = C2Spec(team="uav", transport="mavlink", vehicle_ids=("uav1",),
+                  mission_vehicle_ids=("uav1", "ugv1"), origin=GeoOrigin(47.4, 8.5, 488.0),
+                  address=f"udpin://127.0.0.1:{base}", signing_key=key, clock=lambda: mono[0],
+                  unix=lambda: unix_s, tap=lambda *a: tapped.append(a))
+    link = open_team_link("pymavlink", spec)
+    link.start()
+    try:
+        with UdpLink(f"udpout://127.0.0.1:{base}") as uav:
+            vehicle = mc.MavlinkCodec(1, 1, key=key, timestamp=mc.signing_timestamp(unix_s - 5))
+            position = vehicle.encode(mc.local_position_ned(1000, (1.0, 2.0, 3.0), (0, 0, 0)),
+                                      unix_s - 5)
+            hb = vehicle.encode(vehicle.build("HEARTBEAT", type=2, autopilot=12, base_mode=0,
+                                              custom_mode=0, system_status=3,
+                                              mavlink_version=3), unix_s - 5)
+            assert uav.send(position + hb)  # two frames in one datagram, as simulators batch
+            track = wait_for(lambda: link.tracks().get("uav1"))
+            assert track.position_enu_m == pytest.approx((1.0, 2.0, 3.0), abs=1e-4)
+            assert track.received_s == 500.0  # the injected clock, not time.monotonic()
+            assert ("uav1", "rx", position + hb) in tapped
+            mono[0] += 2.0  # a second passes on the link's clock: its GCS heartbeat is due
+            sent = wait_for(lambda: uav.receive())
+            tx = [d for v, direction, d in tapped if direction == "tx"]
+            assert sent and all(d in tx for d in sent)  # the tap saw exactly what was sent
+            [r, *_] = vehicle.parse(sent[0])
+            assert r.name == "HEARTBEAT" and r.system_id == 255 and r.signed
+            stamp = int.from_bytes(sent[0][-12:-6], "little")  # signature: link, stamp, sig
+            assert stamp >= (int(unix_s) - 1_420_070_400) * 100_000  # the injected Unix clock
+            assert stamp < (int(unix_s) + 60 - 1_420_070_400) * 100_000
+    finally:
+        link.close()
+    assert {v for v, _, _ in tapped} == {"uav1"}
+
+
+def wait_for(get, timeout_s: float = 10.0):
+    deadline = time.monotonic() + timeout_s
+    while not (got := get()):
+        assert time.monotonic() < deadline, f"nothing within {timeout_s} s"
+        time.sleep(0.02)
+    return got
