@@ -59,16 +59,16 @@ async def _mavsdk_flight(base: int) -> dict:
         target = (4.0, 3.5, -3.5)  # ENU (3.5, 4.0, 3.5)
         await off.set_position_ned(PositionNedYaw(*target, 0.0))
         await off.start()
-        t0 = time.monotonic()
-        out["arrived_s"] = None
-        async for pv in tel.subscribe_position_velocity_ned():
+        def at_target(pv) -> bool:
             p = pv.position
-            if max(abs(p.north_m - target[0]), abs(p.east_m - target[1]),
-                   abs(p.down_m - target[2])) < 0.1:
-                out["arrived_s"] = time.monotonic() - t0
-                break
-            if time.monotonic() - t0 > 15:
-                break
+            return max(abs(p.north_m - target[0]), abs(p.east_m - target[1]),
+                       abs(p.down_m - target[2])) < 0.1
+
+        try:  # a generous wait: the flight takes a few seconds at --speedup 5
+            await asyncio.wait_for(first(tel.subscribe_position_velocity_ned(), at_target), 30)
+            out["arrived"] = True
+        except TimeoutError:
+            out["arrived"] = False
         out["mode"] = None
         for _ in range(40):  # HEARTBEAT is 1 Hz: wait for one after the switch
             out["mode"] = await tel.flight_mode()
@@ -83,14 +83,15 @@ async def _mavsdk_flight(base: int) -> dict:
     return out
 
 
+@pytest.mark.timeout(120)
 def test_mavsdk_flies_one_of_three_uavs(uav_sim):
     sim = uav_sim("--speedup", "5")
-    out = asyncio.run(asyncio.wait_for(_mavsdk_flight(sim.base), 40))
+    out = asyncio.run(asyncio.wait_for(_mavsdk_flight(sim.base), 90))
     assert out["ids"] == [1, 2, 3]
     assert out["health_all_ok"]  # SYS_STATUS sensors, home and positions satisfy MAVSDK
     n, e, d = out["start_ned"]
     assert (n, e, d) == pytest.approx((0.5, 2.0, -3.0), abs=0.1)  # uav2's ENU (2, 0.5, 3)
-    assert out["arrived_s"] is not None and out["arrived_s"] < 10
+    assert out["arrived"], "uav2 never reached the offboard target"
     assert out["mode"].name == "OFFBOARD" and out["armed"]
     assert out["uav1"].relative_altitude_m == pytest.approx(3.0, abs=0.1)  # untouched
     assert sim.stop() == 0

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import os
 import random
 import socket
 import time
@@ -14,6 +16,7 @@ from uav_helpers import (
     START,
     command,
     connect,
+    free_port_base,
     send_setpoint,
     wait_for,
 )
@@ -128,26 +131,63 @@ def test_fuzzed_frames_are_dropped_and_it_keeps_answering(uav_sim):
     assert sim.stop() == 0
 
 
+def _counters(stdout: str, vehicle: str) -> dict[str, int]:
+    """The simulator's exit counters of ``vehicle`` (``name=value`` words of its line)."""
+    [line] = [ln for ln in stdout.splitlines() if ln.startswith(f"sim-vehicles uav: {vehicle} ")]
+    return {k: int(v) for k, v in (w.split("=", 1) for w in line.split()[3:] if "=" in w)
+            if v.isdigit()}
+
+
 def test_c2_loss_drops_frames_both_ways(uav_sim):
-    sim = uav_sim("--c2-loss", "0.5", "--seed", "3")
-    conn = connect(sim.base)
+    p, n_commands = 0.5, 300
+    base = free_port_base(3)
+    os.environ["MAVLINK20"] = "1"
+    mavutil.set_dialect("common")
+    mav = mavutil.mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", base))  # uav1's GCS, bound before the simulator sends anything
+    received = {"frames": 0, "acks": 0}
+    sim_addr = None
+
+    def drain(timeout_s: float) -> None:
+        nonlocal sim_addr
+        gcs.settimeout(timeout_s)
+        try:
+            while True:
+                data, sim_addr = gcs.recvfrom(65536)
+                for m in mav.parse_buffer(data) or []:
+                    assert m.get_srcSystem() == 1
+                    received["frames"] += 1
+                    received["acks"] += m.get_type() == "COMMAND_ACK"
+                gcs.settimeout(0.0)
+        except (BlockingIOError, TimeoutError):
+            pass
+
     try:
-        wait_for(conn, "HEARTBEAT", 5)
-        n, t0 = 0, time.monotonic()
-        while time.monotonic() - t0 < 2.0:
-            if conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.1):
-                n += 1
-        assert 3 <= n <= 17  # 10 Hz for 2 s, half of it lost
-        acks = 0
-        for _ in range(40):
-            conn.mav.command_long_send(1, 1, 31999, 0, 0, 0, 0, 0, 0, 0, 0)
-            if conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.3):
-                acks += 1
-        assert 1 <= acks <= 22  # each needs the command in and the ack out: about 1 in 4
+        sim = uav_sim("--c2-loss", str(p), "--seed", "3", base=base)
+        drain(5.0)
+        assert sim_addr is not None, "no telemetry from uav1"
+        for _ in range(n_commands):
+            gcs.sendto(mav.command_long_encode(1, 1, 31999, 0, 0, 0, 0, 0, 0, 0, 0).pack(mav),
+                       sim_addr)
+            drain(0.01)
+        assert sim.stop() == 0
+        drain(0.5)  # what was in flight when it stopped
     finally:
-        conn.close()
-    assert sim.stop() == 0
-    assert "c2 loss 0.5: lost" in sim.stdout()
+        gcs.close()
+    c = _counters(sim.stdout(), "uav1")
+    # exact: every datagram sent arrived (loopback) and was either lost or handled
+    assert c["datagrams_in"] == n_commands
+    assert c["commands"] == c["unsupported"] == n_commands - c["lost_in"]
+    # exact: the GCS got every frame the simulator's radio let through, no other
+    assert c["send_errors"] == 0
+    assert received["frames"] == c["frames_out"] - c["lost_out"]
+    assert 0 < received["acks"] <= c["commands"]
+    # the losses follow the seeded Bernoulli(p) law: within 5 standard deviations
+    for lost, n in ((c["lost_in"], n_commands), (c["lost_out"], c["frames_out"])):
+        assert n > 100
+        assert abs(lost - p * n) <= 5 * math.sqrt(n * p * (1 - p)), (lost, n)
+    assert "sim-vehicles uav: c2 loss 0.5: lost " in sim.stdout()
 
 
 def test_sigterm_exits_zero_and_reports(uav_sim):
@@ -176,15 +216,17 @@ def test_bad_arguments_exit_2(tmp_path, capsys):
          "2 addresses for 3 vehicles"),
         ([str(mission), "--no-signing", "--speedup", "0"], "--speedup"),
         ([str(mission), "--no-signing", "--c2-loss", "1.5"], "--c2-loss"),
+        ([str(mission), "--no-signing", "--setpoint-timeout", "0"], "--setpoint-timeout"),
+        ([str(mission), "--no-signing", "--seed", "-1"], "--seed"),
+        ([str(mission), "--no-signing", "--speedup", "fast"], "--speedup"),
     ]
     for argv, message in cases:
         assert uav.main(argv) == 2, argv
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1, err
-    with pytest.raises(SystemExit) as exc:
-        uav.main([str(mission)])  # signing must be chosen explicitly
-    assert exc.value.code == 2
-    assert "--signing-key" in capsys.readouterr().err
+    assert uav.main([str(mission)]) == 2  # signing must be chosen explicitly
+    err = capsys.readouterr().err
+    assert "--signing-key" in err and err.count("\n") == 1, err
 
 
 def test_vehicle_addresses_port_scheme():

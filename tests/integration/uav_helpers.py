@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -52,8 +51,9 @@ KEY = bytes(range(100, 132))
 
 
 def sim_command() -> list[str]:
-    script = Path(sys.executable).with_name("sim-vehicles")
-    return [str(script)] if script.exists() else [sys.executable, "-m", "sim_vehicles.cli"]
+    from proc_helpers import console_script
+
+    return [console_script("sim-vehicles")]
 
 
 
@@ -80,8 +80,9 @@ def uav_sim(tmp_path):
     mission = tmp_path / "three_uavs.toml"
     mission.write_text(MISSION)
 
-    def start(*flags: str, signing: bool = False) -> UavProcess:
-        base = free_port_base(3)
+    def start(*flags: str, signing: bool = False, base: int | None = None) -> UavProcess:
+        """``base``: the GCS port of uav1 (default: a free one); uav k sends to base + k - 1."""
+        base = free_port_base(3) if base is None else base
         key_flags = ["--no-signing"]
         if signing:
             key_file = tmp_path / "uav.key"
