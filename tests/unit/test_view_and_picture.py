@@ -7,36 +7,44 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from groundstation.drill_score import converged_from_series
 from groundstation.mission import load_mission
 from groundstation.model.links import weight_matrix
 from groundstation.protocol import picture
 from groundstation.protocol.payload import PayloadError, encode
-from groundstation.view import Observed, assemble, believed_lambda2
+from groundstation.view import Observed, assemble
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
 def mission():
-    return load_mission(ROOT / "missions" / "paper_case_study.toml")
+    return load_mission(ROOT / "missions" / "paper_case_study.toml").game_spec()
 
 
 def everyone_hears_everyone(mission):
     ids = mission.vehicle_ids
-    x = mission.positions_enu_m
-    w = weight_matrix(x, mission.team_index, mission.links)
+    x = mission.start_m
+    w = weight_matrix(x, mission.team_array, mission.links)
     return {v: Observed(tuple(x[i]), {ids[j]: float(w[i, j]) for j in range(len(ids)) if w[i, j] > 0},
                         True) for i, v in enumerate(ids)}
 
 
-def test_full_view_equals_the_model(mission):
+def test_full_view_is_the_start_configuration(mission):
     view = assemble(mission, everyone_hears_everyone(mission))
     assert view.cut_links == () and view.removed == () and view.unknown == ()
-    from groundstation.model.planning import true_lambda2
+    np.testing.assert_array_equal(view.positions_m, mission.start_m)
+    # README: the case study starts at lambda_2 = 0.016
+    assert mission.lambda2(view.positions_m, view.cut_links, view.removed) == pytest.approx(0.016,
+                                                                                          abs=5e-4)
 
-    assert believed_lambda2(mission, view) == pytest.approx(
-        true_lambda2(mission.positions_enu_m, mission.team_index, mission.links))
+
+def test_reported_position_replaces_the_start(mission):
+    obs = everyone_hears_everyone(mission)
+    obs["ugv2"] = Observed((9.0, 9.0, 0.0), obs["ugv2"].neighbours, True)
+    view = assemble(mission, obs)
+    np.testing.assert_array_equal(view.positions_m[mission.vehicle_ids.index("ugv2")], [9.0, 9.0, 0.0])
+    np.testing.assert_array_equal(mission.start_m, load_mission(
+        ROOT / "missions" / "paper_case_study.toml").positions_enu_m)  # the spec is untouched
 
 
 def test_unheard_link_is_cut_and_one_sided_report_is_enough(mission):
@@ -85,9 +93,3 @@ def test_picture_decode_raises_only_picture_errors(data):
 def test_malformed_picture_payloads_are_refused(payload):
     with pytest.raises(PayloadError):
         picture.decode_picture(payload)
-
-
-def test_convergence_from_a_truth_series():
-    assert converged_from_series(0.1, [0.2, 0.4, 0.4, 0.4], 2, 1e-3) == 2
-    assert converged_from_series(0.1, [0.2, 0.4, 0.5, 0.6], 2, 1e-3) is None
-    assert converged_from_series(1.0, list(np.full(4, 1.0)), 2, 1e-3) == 0

@@ -7,8 +7,10 @@ import pytest
 
 from groundstation.analysis import plots
 from groundstation.analysis.results import check_results, results_dict, write_results
-from groundstation.mission import AttackConfig, load_mission
+from groundstation.mission import load_mission
 from groundstation.model.game import play
+from groundstation.model.schedule import AttackSpec
+from groundstation.model.vocab import AttackKind
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -19,8 +21,8 @@ def mission():
 
 
 def test_results_document_follows_the_contract(mission, tmp_path):
-    m = mission.with_attacks((AttackConfig("jam", 2, 1, "worst"),))
-    result = play(m, updates=4, with_team_optimal=False)
+    m = mission.with_attacks((AttackSpec(AttackKind.JAM, 2, 1),))
+    result = play(m.game_spec(), updates=4, with_team_optimal=False)
     doc = results_dict(result, m)
     path = write_results(tmp_path / "results.json", doc)
     loaded = json.loads(path.read_text())
@@ -31,6 +33,9 @@ def test_results_document_follows_the_contract(mission, tmp_path):
     jam = loaded["updates"][1]["attack"]
     assert jam["kind"] == "jam" and len(jam["target"]) == 2
     assert loaded["updates"][2]["attack"] is None
+    assert loaded["updates"][1]["attacks"] == [jam]
+    assert {u["status"] for u in loaded["updates"]} <= {"moved", "shrunk", "connecting", "kept"}
+    assert "lambda2_truth" not in loaded and "converged_at_strict" not in loaded
     analysis = loaded["attack_analysis"][0]
     assert analysis["target"] == jam["target"]
     assert analysis["candidates"][0]["score"] >= analysis["candidates"][-1]["score"]
@@ -49,7 +54,7 @@ def test_check_results_finds_contract_breaks():
 
 
 def test_plots_are_png(mission, tmp_path):
-    result = play(mission, updates=2, with_team_optimal=False)
+    result = play(mission.game_spec(), updates=2, with_team_optimal=False)
     doc = results_dict(result, mission)
     for path in (plots.configuration_figure(doc, mission.links, tmp_path / "a.png"),
                  plots.lambda2_figure(doc, tmp_path / "b.png"),
