@@ -11,7 +11,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from groundstation.recording import RecordingError, TlogWriter, split_frames
+from groundstation.recording import RecordingError, TlogTap, TlogWriter, split_frames
 
 T0 = 1_797_000_000.25  # a Unix time in 2026
 
@@ -76,9 +76,8 @@ def test_default_time_is_the_injected_unix_clock_and_errors(tmp_path: Path):
 
 
 def test_mavlogdump_reads_it(tmp_path: Path):
-    tool = Path(sys.executable).with_name("mavlogdump.py")
-    if not tool.exists():
-        pytest.skip("mavlogdump.py is not installed with pymavlink here")
+    tool = Path(sys.executable).parent / "mavlogdump.py"  # pymavlink installs it beside python
+    assert tool.is_file(), f"mavlogdump.py missing at {tool}: pymavlink is not installed as it should be"
     path = tmp_path / "dump.tlog"
     with TlogWriter(path) as log:
         for k, p in enumerate(packets()):
@@ -117,3 +116,22 @@ def mavlink1_heartbeat() -> bytes:
     raw = mavlink1.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav)
     assert raw[0] == 0xFE
     return raw
+
+
+def test_a_tlog_tap_writes_each_vehicles_datagrams_both_ways_to_its_own_log(tmp_path: Path):
+    raw = packets()
+    out = tmp_path / "uav"
+    tap = TlogTap(out, ("uav1", "uav2"), clock=lambda: T0)
+    assert sorted(p.name for p in out.iterdir()) == ["uav1.tlog", "uav2.tlog"]  # at once
+    tap("uav1", "rx", raw[0])
+    tap("uav1", "tx", raw[1] + raw[2])  # a batched datagram: one record per packet
+    tap("uav2", "rx", raw[1])
+    with pytest.raises(KeyError):
+        tap("uav9", "rx", raw[0])
+    tap.close()
+    tap.close()
+    stamp = struct.pack(">Q", int(T0 * 1e6))
+    assert (out / "uav1.tlog").read_bytes() == b"".join(stamp + p for p in raw)
+    assert (out / "uav2.tlog").read_bytes() == stamp + raw[1]
+    with pytest.raises(RecordingError):
+        tap("uav1", "rx", raw[0])
