@@ -141,3 +141,29 @@ def test_liveliness_never_seen_is_reported_after_the_grace_time():
         session.close()
     with pytest.raises(ValueError):
         ZenohTeamLink(session, "ugv/*", ("ugv1",))
+
+
+def test_the_zenoh_kind_is_built_from_the_spec_and_stamps_its_mission_time():
+    from groundstation.protocol import keys
+    from groundstation.protocol.payload import decode
+    from groundstation.protocol.swarm import Setpoint
+    from groundstation.transport.c2 import C2Spec, GeoOrigin, open_team_link
+    from groundstation.transport.zenoh_link import open_session
+
+    session = open_session()
+    got: list[Setpoint] = []
+    sub = session.declare_subscriber(keys.setpoint_key("ugv", "ugv2"),
+                                     lambda s: got.append(decode(Setpoint, s.payload.to_bytes())))
+    try:
+        spec = C2Spec(team="ugv", transport="zenoh", vehicle_ids=("ugv1", "ugv2"),
+                      mission_vehicle_ids=("uav1", "ugv1", "ugv2"),
+                      origin=GeoOrigin(47.4, 8.5, 488.0), clock=lambda: 7.0,
+                      mission_now_s=lambda: 42.5)
+        link = open_team_link("zenoh", spec, session=session)
+        assert isinstance(link, ZenohTeamLink) and link.vehicles == ("ugv1", "ugv2")
+        with link:
+            wait_until(lambda: link.send_setpoint("ugv2", (1.0, 2.0, 0.0)) or got, 5, "a setpoint")
+        assert got[0].position_enu_m == (1.0, 2.0, 0.0) and got[0].t_s == 42.5  # mission time
+    finally:
+        sub.undeclare()
+        session.close()
