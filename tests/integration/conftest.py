@@ -10,21 +10,25 @@ import os
 import select
 import signal
 import subprocess
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from proc_helpers import console_script
 
 ROOT = Path(__file__).resolve().parents[2]
 CASE_STUDY = ROOT / "missions" / "paper_case_study.toml"
 
 
 def sim_vehicles_command() -> list[str]:
-    """The ``sim-vehicles`` console script of this interpreter's environment."""
-    script = Path(sys.executable).with_name("sim-vehicles")
-    return [str(script)] if script.exists() else [sys.executable, "-m", "sim_vehicles.cli"]
+    """The installed ``sim-vehicles`` console script (the test fails if it is absent)."""
+    return [console_script("sim-vehicles")]
+
+
+def groundstation_command() -> list[str]:
+    """The installed ``groundstation`` console script (the test fails if it is absent)."""
+    return [console_script("groundstation")]
 
 
 @dataclass

@@ -1,9 +1,26 @@
-"""Finding the processes a test started, by a marker in their command line (for orphan checks)."""
+"""Helpers shared by the integration tests: the installed console scripts, and finding the
+processes a test started by a marker in their command line (for orphan checks)."""
 
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
+
+import pytest
+
+
+def console_script(name: str) -> str:
+    """Path of the console script ``name`` installed beside this interpreter.
+
+    Tests run what users run: no ``python -m`` fallback that would hide a broken entry
+    point in pyproject.toml. The test fails (not skips) when the script is absent.
+    """
+    script = Path(sys.executable).parent / name
+    if not script.is_file():
+        pytest.fail(f"console script {name!r} is not installed at {script} "
+                    "(run `make install` / `pip install -e .[test]`)", pytrace=False)
+    return str(script)
 
 
 def processes_with(marker: str, exclude: tuple[str, ...] = ("pytest",)) -> list[str]:

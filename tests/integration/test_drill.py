@@ -2,27 +2,60 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
+import re
 import signal
 import subprocess
-import sys
 import threading
 import time
+from collections import defaultdict
 from pathlib import Path
 
+import numpy as np
 import pytest
-from proc_helpers import processes_with
+from drill_oracle import case_study
+from proc_helpers import console_script, processes_with
+
+pytestmark = pytest.mark.integration
 
 ROOT = Path(__file__).resolve().parents[2]
 CASE = ROOT / "missions" / "paper_case_study.toml"
-BIN = Path(sys.executable).parent
 SPEEDUP = "10"  # the default; tests that need slower clocks pass --speedup
+#: README, benchmarks: five drills of the case study ended within -3.2% .. +0.6% of
+#: simulate's 5.699: how far timing alone (telemetry and picture lag behind the robots
+#: that still move, on a busy machine) moves one drill's lambda_2.
+DRILL_SPREAD = 0.032
+NO_PLAN = "no plan received"  # the status results.json gives an update nobody played
+
+
+def belief_tolerance(noise_floor: float) -> float:
+    """Relative tolerance of BELIEVED against TRUE lambda_2 of one drill.
+
+    The belief is one draw of the GNSS noise (its relative standard deviation is the
+    run's own ``noise_floor``, about 0.9-1.2%): 3 of them, plus the documented spread
+    between drills for the lag of the picture behind the robots still moving.
+    """
+    return 3.0 * noise_floor + DRILL_SPREAD
 
 
 def drill_argv(out: Path, updates: int, *extra: str) -> list[str]:
-    return [str(BIN / "groundstation"), "drill", str(CASE), "--out", str(out), "--updates",
+    return [console_script("groundstation"), "drill", str(CASE), "--out", str(out), "--updates",
             str(updates), "--speedup", SPEEDUP, "--warmup", "10", "--no-team-optimal", *extra]
+
+
+def missing_updates(doc: dict) -> list[int]:
+    """Updates of results.json for which no planner published a plan."""
+    return [u["k"] for u in doc["updates"] if u["status"] == NO_PLAN]
+
+
+def assert_missing_updates_reported(code: int, out: str, doc: dict) -> None:
+    """The drill's contract for updates nobody played: exit 1 and a FAILURE naming them."""
+    assert missing_updates(doc), doc["updates"]
+    assert code == 1, out
+    assert re.search(r"^FAILURE: .*no plan", out, re.M), out
+    assert any("no plan" in f for f in doc["failures"]), doc["failures"]
 
 
 def descendants_alive(out: Path) -> list[str]:
@@ -83,8 +116,16 @@ class Drill:
             except subprocess.TimeoutExpired:
                 os.killpg(self.proc.pid, signal.SIGKILL)
                 self.proc.wait(10)
-        if descendants_alive(self.out):
-            subprocess.run(["pkill", "-9", "-f", str(self.out)], check=False)
+        try:  # children left behind (the drill itself was killed): their groups, by pid
+            procs = json.loads((self.out / "processes.json").read_text())
+        except (OSError, ValueError):
+            procs = []
+        for p in procs:
+            if p.get("pid"):
+                try:
+                    os.killpg(p["pid"], signal.SIGKILL)
+                except (ProcessLookupError, PermissionError):
+                    pass
 
 
 @pytest.fixture
@@ -101,19 +142,77 @@ def drill(tmp_path):
         d.kill()
 
 
+def separation_margin_m(gnss_noise_m: float) -> float:
+    """How far below ``min_separation_m`` two TRUE robots of a team may come.
+
+    The planner keeps separation between its setpoints, but a robot is driven by its
+    GNSS fix, not its truth, and it holds (offboard loss, a "kept" plan) a point taken
+    from one fix: each robot sits off its intended point by one fix's noise (sigma per
+    axis), so a pair's distance is off by N(0, 2 sigma^2) along their line. Five of those
+    standard deviations, about 14 cm at the RTK-grade 2 cm (drills measured 2-5 cm); the
+    critically damped position controller does not overshoot and its jitter from the
+    noisy fix is about 2 mm.
+    """
+    return 5.0 * np.sqrt(2.0) * gnss_noise_m
 
 
-def test_short_drill_writes_results_tlogs_and_mcap(drill):
-    d = drill(6, "--speedup", "5")
+def recorded_truth(mcap_path: Path) -> dict[tuple[str, float], dict[str, np.ndarray]]:
+    """Read drill.mcap whole: every message must validate against its recorded JSON Schema;
+    returns the TRUE positions of ``sim/truth/*`` by (team, mission time) of the tick."""
+    import jsonschema
+    from mcap.reader import make_reader
+
+    validators: dict[int, jsonschema.Draft202012Validator] = {}
+    ticks: dict[tuple[str, float], dict[str, np.ndarray]] = defaultdict(dict)
+    counts: dict[str, int] = defaultdict(int)
+    with open(mcap_path, "rb") as f:
+        reader = make_reader(f)
+        for channel in reader.get_summary().channels.values():
+            assert channel.schema_id != 0 and channel.message_encoding == "json", channel.topic
+        for schema, channel, message in reader.iter_messages():
+            assert schema is not None and schema.encoding == "jsonschema", channel.topic
+            if schema.id not in validators:
+                doc = json.loads(schema.data)
+                jsonschema.Draft202012Validator.check_schema(doc)
+                validators[schema.id] = jsonschema.Draft202012Validator(doc)
+            payload = json.loads(message.data)
+            errors = [e.message for e in validators[schema.id].iter_errors(payload)]
+            assert errors == [], (channel.topic, schema.name, errors, payload)
+            counts[channel.topic.split("/")[0]] += 1
+            if channel.topic.startswith("sim/truth/"):
+                ticks[(payload["team"], payload["t_s"])][payload["vehicle_id"]] = \
+                    np.array(payload["position_enu_m"])
+    assert set(counts) == {"swarm", "picture", "sim"}, counts
+    return ticks
+
+
+def assert_teams_kept_separation(mcap_path: Path) -> None:
+    """No two TRUE robots of one team ever closer than the team's separation minus the margin."""
+    mission = case_study(CASE)
+    closest: dict[str, float] = {}
+    for (team, _t), positions in recorded_truth(mcap_path).items():
+        for a, b in itertools.combinations(sorted(positions), 2):
+            d = float(np.linalg.norm(positions[a] - positions[b]))
+            closest[team] = min(closest.get(team, np.inf), d)
+    assert sorted(closest) == sorted(t.name for t in mission.teams), closest
+    for team in mission.teams:
+        floor = team.min_separation_m - separation_margin_m(team.gnss_noise_m)
+        assert closest[team.name] >= floor, (team.name, closest[team.name], team.min_separation_m)
+
+
+def test_drill_writes_results_tlogs_and_mcap_and_keeps_separation(drill):
+    # 12 updates: the separation constraint becomes active from about update 10
+    d = drill(12, "--speedup", "5")
     code, out = d.wait()
     assert code == 0, out
     assert descendants_alive(d.out) == []
     doc = json.loads((d.out / "results.json").read_text())
-    assert [u["k"] for u in doc["updates"]] == [1, 2, 3, 4, 5, 6]
-    assert len(doc["lambda2_truth"]) == 6 and len(doc["lambda2_believed"]) == 6
+    assert [u["k"] for u in doc["updates"]] == list(range(1, 13))
+    assert len(doc["lambda2_truth"]) == 12 and len(doc["lambda2_believed"]) == 12
     assert doc["lambda2_truth"][-1] > 3 * doc["initial_lambda2"]
-    # truth and belief agree within GNSS noise and motion
-    assert doc["lambda2_believed"][-1] == pytest.approx(doc["lambda2_truth"][-1], rel=0.1)
+    assert 0.0 < doc["noise_floor"] < 0.05, doc["noise_floor"]
+    assert doc["lambda2_believed"][-1] == pytest.approx(
+        doc["lambda2_truth"][-1], rel=belief_tolerance(doc["noise_floor"]))
     assert all(u["status"] in ("moved", "shrunk") for u in doc["updates"]), doc["updates"]
     assert doc["failures"] == []
     for k in range(1, 7):
@@ -132,6 +231,7 @@ def test_short_drill_writes_results_tlogs_and_mcap(drill):
     assert any(t.startswith("swarm/ugv/") for t in topics)
     assert any(t.startswith("picture/uav/") for t in topics)
     assert any(t.startswith("sim/truth/") for t in topics)
+    assert_teams_kept_separation(d.out / "drill.mcap")
     for name in ("uav-sim", "ugv-sim", "uav-planner", "ugv-planner"):
         assert (d.out / "logs" / f"{name}.log").exists()
     assert (d.out / "fig2b_lambda2.png").exists() and (d.out / "truth_vs_belief.png").exists()
@@ -141,7 +241,13 @@ def kill_group(pid: int) -> None:
     os.killpg(pid, signal.SIGKILL)
 
 
+def plan_records(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
 def test_ugv_simulator_killed_mid_drill(drill):
+    mission = case_study(CASE)
+    ugvs = list(mission.team("ugv").vehicle_ids)
     d = drill(10, "--speedup", "2")  # slow enough for the 3 s telemetry timeout to show
     d.wait_for_update(4)
     kill_group(d.children()["ugv-sim"]["pid"])
@@ -152,28 +258,86 @@ def test_ugv_simulator_killed_mid_drill(drill):
     doc = d.results()
     assert [u["k"] for u in doc["updates"]] == list(range(1, 11))  # the drill played on
     assert any("ugv-sim exited" in f for f in doc["failures"])
-    ugv_log = (d.out / "logs" / "ugv-planner.log").read_text()
-    assert "lost: ugv1, ugv2, ugv3, ugv4, ugv5, ugv6" in ugv_log
-    uav_plans = [json.loads(x) for x in (d.out / "uav" / "plan_uav.jsonl").read_text().splitlines()]
-    assert uav_plans[-1]["k"] == 9  # the UAV planner played its last slot, UGVs removed
-    assert doc["updates"][-1]["lambda2_truth"] > 0  # the UAVs alone stay connected
+    # the UGV planner treats its robots as lost: it says so and sends them nothing
+    ugv_plans = plan_records(d.out / "ugv" / "plan_ugv.jsonl")
+    assert [p["k"] for p in ugv_plans] == [2, 4, 6, 8, 10], ugv_plans
+    assert ugv_plans[0]["lost"] == []
+    assert ugv_plans[-1]["lost"] == ugvs and ugv_plans[-1]["setpoints"] == {}, ugv_plans[-1]
+    assert f"lost: {', '.join(ugvs)}" in (d.out / "logs" / "ugv-planner.log").read_text()
+    assert doc["updates"][-1]["lost"] == ugvs
+    # the UAV planner played its last slot over the UAVs alone: its lambda2 before the move
+    # is that of the UAV layer (UGVs removed), not of the network with the UGVs where they
+    # were left (positions: the drill's truth at the end of update 8)
+    uav_plans = plan_records(d.out / "uav" / "plan_uav.jsonl")
+    assert [p["k"] for p in uav_plans] == [1, 3, 5, 7, 9]
+    x8 = np.array(doc["updates"][7]["positions"])
+    alone, with_ugvs = mission.lambda2(x8, removed=tuple(ugvs)), mission.lambda2(x8)
+    tol = belief_tolerance(doc["noise_floor"])
+    assert uav_plans[-1]["lambda2_before"] == pytest.approx(alone, rel=tol), (alone, with_ugvs)
+    assert abs(with_ugvs - alone) > 2 * tol * alone, (alone, with_ugvs)  # the check can tell
+    # the score: TRUE and BELIEVED lambda2 over the remaining vehicles, which stay connected
+    x = np.array(doc["updates"][-1]["positions"])
+    uav_only = mission.lambda2(x, removed=tuple(ugvs))
+    assert uav_only > 0
+    assert doc["updates"][-1]["lambda2_truth"] == pytest.approx(uav_only)
+    assert doc["updates"][-1]["lambda2_believed"] == pytest.approx(uav_only, rel=tol)
 
 
 def test_planner_killed_and_restarted(drill):
+    # the uninterrupted reference runs at the same time (2 drills, not one after the other)
     reference = drill(20, "--speedup", "4", name="uninterrupted")
-    code, out = reference.wait()
-    assert code == 0, out
     d = drill(20, "--speedup", "4", name="restarted")
     d.wait_for_update(5)
     kill_group(d.children()["ugv-planner"]["pid"])
+    code_ref, out_ref = reference.wait()
+    assert code_ref == 0, out_ref
     code, out = d.wait()
-    assert code == 0, out
     assert "ugv-planner exited with code -9; restarting it" in out
     assert descendants_alive(d.out) == []
     doc = d.results()
     assert doc["processes"][[p["name"] for p in doc["processes"]].index("ugv-planner")]["restarts"] == 1
-    assert "joining the game at update" in (d.out / "logs" / "ugv-planner.log").read_text()
-    assert doc["final_lambda2"] == pytest.approx(reference.results()["final_lambda2"], rel=0.05)
+    log = (d.out / "logs" / "ugv-planner.log").read_text()
+    joined = re.search(r"joining the game at update (\d+)", log)
+    assert joined, log
+    # the UGV slots between the kill and the rejoin were not played: the drill says so (exit 1)
+    assert all(k < int(joined.group(1)) and k % 2 == 0 for k in missing_updates(doc)), doc["updates"]
+    if missing_updates(doc):
+        assert_missing_updates_reported(code, out, doc)
+    else:
+        assert code == 0, out
+    # two drills end within the documented spread of each other, plus GNSS noise
+    tol = 2 * DRILL_SPREAD + 3 * doc["noise_floor"]
+    assert doc["final_lambda2"] == pytest.approx(reference.results()["final_lambda2"], rel=tol)
+
+
+def test_drill_whose_planners_start_after_the_game_exits_1(drill):
+    # a warm-up far too short: importing a planner alone takes seconds, and the whole game
+    # (3 updates of 2 s at speedup 100: 0.06 s) is over before either planner can play
+    d = drill(3, "--speedup", "100", "--warmup", "0.5")
+    code, out = d.wait()
+    assert descendants_alive(d.out) == []
+    doc = d.results()
+    assert [u["k"] for u in doc["updates"]] == [1, 2, 3]
+    assert missing_updates(doc) == [1, 2, 3]
+    assert_missing_updates_reported(code, out, doc)
+
+
+@pytest.mark.parametrize("text, needle", [
+    (None, "cannot read"),
+    ('name = "x"\n[game]\nupdates = "many"\n', "links"),
+])
+def test_drill_on_a_bad_mission_is_one_line_exit_2(tmp_path, text, needle):
+    mission = tmp_path / "mission.toml"
+    if text is not None:
+        mission.write_text(text)
+    out = tmp_path / "out"
+    p = subprocess.run([console_script("groundstation"), "drill", str(mission), "--out", str(out)],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.startswith(f"groundstation: error: {mission}: "), p.stderr
+    assert needle in p.stderr and p.stderr.count("\n") == 1, p.stderr
+    assert "Traceback" not in p.stderr and p.stdout == ""
+    assert not out.exists()  # nothing was started, nothing written
 
 
 def test_drill_converges_with_20_percent_c2_loss(drill):
@@ -184,6 +348,8 @@ def test_drill_converges_with_20_percent_c2_loss(drill):
     assert doc["c2_loss"] == 0.2
     assert doc["converged_at"] is not None, doc["lambda2_truth"]
     assert doc["final_lambda2"] > 5.0
+    assert doc["lambda2_believed"][-1] == pytest.approx(
+        doc["lambda2_truth"][-1], rel=belief_tolerance(doc["noise_floor"]))
 
 
 def test_ctrl_c_stops_every_child_and_keeps_what_was_played(drill):

@@ -5,7 +5,6 @@ import time
 import pytest
 
 from groundstation.protocol.clock import MissionClock
-from groundstation.protocol.clock import MissionClock as ReExported
 
 
 class FakeWall:
@@ -46,10 +45,19 @@ def test_explicit_t0_and_validation():
 
 
 def test_default_wall_is_unix_time_so_clocks_agree_across_processes():
+    """No duration is asserted: readings of ``time.time`` taken before and after bracket
+    the clock's own (a monotonic or process clock would fall outside the bracket)."""
     t0 = time.time() - 50.0  # as another process would pass --t0-wall
     a = MissionClock(3.0, t0_wall=t0)
     b = MissionClock(3.0, t0_wall=t0)
-    assert a.now_s() == pytest.approx(150.0, abs=0.5)
-    assert abs(a.now_s() - b.now_s()) < 0.05
-    assert MissionClock().t0_wall == pytest.approx(time.time(), abs=1.0)
-    assert ReExported is MissionClock
+    before = time.time()
+    now_a = a.now_s()
+    after = time.time()
+    assert 3.0 * (before - t0) <= now_a <= 3.0 * (after - t0)
+    # two processes with the same --speedup and --t0-wall map mission time to one Unix time
+    for mission_t_s in (-10.0, 0.0, 150.0, 1e4):
+        assert a.wall_at(mission_t_s) == b.wall_at(mission_t_s) == t0 + mission_t_s / 3.0
+    before = time.time()
+    default = MissionClock()
+    after = time.time()
+    assert before <= default.t0_wall <= after  # t0 defaults to "now" on Unix time

@@ -1,0 +1,74 @@
+"""An oracle for the drill tests, independent of the code under test: the case study read
+straight from its TOML and lambda_2 of the paper's link law written out with numpy."""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+CASE = ROOT / "missions" / "paper_case_study.toml"
+
+
+@dataclass(frozen=True)
+class TeamFacts:
+    """What the tests need of one team, as the mission file writes it."""
+
+    name: str
+    vehicle_ids: tuple[str, ...]
+    min_separation_m: float
+    gnss_noise_m: float
+
+
+@dataclass(frozen=True)
+class CaseFacts:
+    """The mission's teams (in file order: vehicle ``k`` of team ``t`` is ``t<k>``) and link laws."""
+
+    teams: tuple[TeamFacts, ...]
+    links: dict
+    positions_enu_m: np.ndarray
+
+    @property
+    def vehicle_ids(self) -> list[str]:
+        return [v for t in self.teams for v in t.vehicle_ids]
+
+    @property
+    def team_of(self) -> list[str]:
+        return [t.name for t in self.teams for _ in t.vehicle_ids]
+
+    def team(self, name: str) -> TeamFacts:
+        return next(t for t in self.teams if t.name == name)
+
+    def lambda2(self, positions_m: np.ndarray, removed: tuple[str, ...] = ()) -> float:
+        """Second-smallest Laplacian eigenvalue over the vehicles not ``removed`` (clipped at 0).
+
+        Link weight (Chen & Zhu, eq. law): 1 below rho1, exp(-alpha (d - rho1) / (rho2 - rho1))
+        up to rho2, 0 beyond; ``same_team`` or ``cross_team`` parameters by the two ends' teams.
+        """
+        keep = [i for i, v in enumerate(self.vehicle_ids) if v not in removed]
+        x = np.asarray(positions_m, dtype=float)[keep]
+        teams = [self.team_of[i] for i in keep]
+        n = len(keep)
+        w = np.zeros((n, n))
+        for i in range(n):
+            for j in range(i + 1, n):
+                law = self.links["same_team" if teams[i] == teams[j] else "cross_team"]
+                r1, r2, a = law["rho1_m"], law["rho2_m"], law["alpha"]
+                d = float(np.linalg.norm(x[i] - x[j]))
+                w[i, j] = w[j, i] = 1.0 if d < r1 else np.exp(-a * (d - r1) / (r2 - r1)) if d <= r2 else 0.0
+        if n < 2:
+            return 0.0
+        lap = np.diag(w.sum(axis=1)) - w
+        return max(0.0, float(np.linalg.eigvalsh(lap)[1]))
+
+
+def case_study(path: Path = CASE) -> CaseFacts:
+    doc = tomllib.loads(path.read_text())
+    teams = tuple(TeamFacts(t["name"], tuple(f"{t['name']}{k}" for k in range(1, len(t["positions"]) + 1)),
+                            float(t["min_separation_m"]), float(t.get("gnss_noise_m", 0.02)))
+                  for t in doc["teams"])
+    positions = np.array([p for t in doc["teams"] for p in t["positions"]], dtype=float)
+    return CaseFacts(teams, doc["links"], positions)
