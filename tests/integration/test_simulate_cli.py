@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from groundstation.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -32,7 +34,9 @@ def test_make_demo_command_writes_results_and_plots(tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     doc = json.loads((out / "results.json").read_text())
     assert doc["converged_at"] is not None
-    assert doc["team_optimal_lambda2"] >= doc["final_lambda2"] * 0.999
+    # the drill plays through GNSS noise and real latencies: within 10% of the team optimum
+    assert doc["equilibrium_fraction_of_team_optimal"] >= 0.9
+    assert len(doc["lambda2_believed"]) == len(doc["updates"]) == 20
     assert (out / "fig2a_configuration.png").stat().st_size > 1000
     assert str(out) in proc.stdout  # says where the results are
 
@@ -46,7 +50,9 @@ def test_simulate_attack_all_writes_runs_and_comparison(tmp_path):
     assert proc.returncode == 0, proc.stderr
     doc = json.loads((out / "results.json").read_text())
     assert doc["converged_at"] is not None
-    assert doc["team_optimal_lambda2"] >= doc["final_lambda2"] * 0.999
+    # README: the equilibrium is 99.6% of the team optimum 5.725
+    assert doc["equilibrium_fraction_of_team_optimal"] >= 0.99
+    assert doc["team_optimal_lambda2"] == pytest.approx(5.725, abs=5e-3)
     for name in ("fig2a_configuration.png", "fig2b_lambda2.png", "fig3_attacks.png"):
         assert (out / name).stat().st_size > 1000
     for kind in ("gps", "jam", "dos"):
@@ -78,6 +84,19 @@ def test_bad_mission_is_one_line_and_exit_2(tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "bad.toml" in lines[0] and "links.same_team.alpha" in lines[0]
     assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize(("flags", "message"), [
+    (["--updates", "0"], "--updates must be >= 1"),
+    (["--attack-start", "0"], "--attack-start must be >= 1"),
+    (["--attack-duration", "-1"], "--attack-duration must be >= 0"),
+])
+def test_bad_flag_is_one_line_and_exit_2(tmp_path, capsys, flags, message):
+    assert main(["simulate", str(ROOT / "missions" / "paper_case_study.toml"), *flags,
+                 "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+    assert not (tmp_path / "results.json").exists()
 
 
 def test_missing_mission_file(tmp_path, capsys):

@@ -102,3 +102,15 @@ def test_lmi_subspace_must_be_a_non_negative_integer():
     bad(CASE.replace("tolerance = 1e-3", "tolerance = 1e-3\nlmi_subspace = -1"), "game.lmi_subspace")
     assert parse_mission(CASE.replace("tolerance = 1e-3", "tolerance = 1e-3\nlmi_subspace = 6")
                          ).game.lmi_subspace == 6
+
+
+def test_game_spec_names_resolved_to_indices():
+    text = CASE + '\n[[attacks]]\nkind = "jam"\nstart_update = 3\ntarget = ["uav2", "ugv1"]\n'
+    m = parse_mission(text, "case.toml")
+    spec = m.game_spec()
+    assert spec.vehicle_ids[:2] == ("uav1", "uav2") and len(spec.vehicle_ids) == 12
+    assert spec.team_names == ("uav", "ugv") and spec.team_index == (0,) * 6 + (1,) * 6
+    (attack,) = spec.attacks
+    assert attack.kind == "jam" and attack.target == (1, 6) and attack.duration_updates is None
+    assert [spec.playing_team(k) for k in (1, 2, 3)] == [0, 1, 0]
+    assert spec.limits.altitude_m[1] == (0.0, 0.0)

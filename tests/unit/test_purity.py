@@ -16,7 +16,7 @@ def test_model_imports_no_io_and_opens_no_socket():
         "socket.socket = refuse\n"
         "import groundstation.model.game as g, groundstation.mission as m\n"
         f"mission = m.load_mission(r'{ROOT / 'missions' / 'paper_case_study.toml'}')\n"
-        "g.play(mission, updates=2, with_team_optimal=False)\n"
+        "g.play(mission.game_spec(), updates=2, with_team_optimal=False)\n"
         "bad = [n for n in ('pymavlink', 'zenoh', 'matplotlib', 'mavsdk', 'rich', 'mcap')\n"
         "       if n in sys.modules]\n"
         "print(','.join(bad))\n"
@@ -41,4 +41,10 @@ def test_model_sources_import_no_io_modules():
 def test_groundstation_never_imports_sim_vehicles():
     offenders = [p.name for p in (ROOT / "groundstation").rglob("*.py")
                  if "import sim_vehicles" in p.read_text() or "from sim_vehicles" in p.read_text()]
+    assert offenders == []
+
+
+def test_model_sources_never_name_the_mission_module():
+    offenders = [p.name for p in (ROOT / "groundstation" / "model").glob("*.py")
+                 if "groundstation.mission" in p.read_text() or "import mission" in p.read_text()]
     assert offenders == []
