@@ -11,9 +11,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from groundstation.model.links import LinkModel, weight_matrix  # noqa: E402
+from groundstation.model.vocab import AttackKind  # noqa: E402
 
 TEAM_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple")
-RUN_COLOURS = {"none": "black", "gps": "tab:green", "jam": "tab:blue", "dos": "tab:red"}
+RUN_COLOURS = {"none": "black", AttackKind.GPS: "tab:green", AttackKind.JAM: "tab:blue",
+               AttackKind.DOS: "tab:red"}
 
 
 def _series(doc: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -34,7 +36,7 @@ def configuration_figure(doc: dict, links: LinkModel, path: Path) -> Path:
     removed = set()
     if doc["updates"]:
         for a in doc["updates"][-1].get("attacks", []):
-            if a["kind"] == "dos":
+            if a["kind"] == AttackKind.DOS:
                 removed.add(doc["vehicles"].index(a["target"]))
     n = len(final)
     for i in range(n):
