@@ -21,6 +21,7 @@ class TeamFacts:
     vehicle_ids: tuple[str, ...]
     min_separation_m: float
     gnss_noise_m: float
+    ground: bool  # held at one altitude (no vertical GNSS error matters)
 
 
 @dataclass(frozen=True)
@@ -64,11 +65,23 @@ class CaseFacts:
         lap = np.diag(w.sum(axis=1)) - w
         return max(0.0, float(np.linalg.eigvalsh(lap)[1]))
 
+    def noise_floor(self, positions_m: np.ndarray, samples: int = 200, seed: int = 0) -> float:
+        """Relative standard deviation of lambda_2 under each team's GNSS noise per axis
+        (none vertically for a team held on the ground), as README defines ``noise_floor``."""
+        rng = np.random.default_rng(seed)
+        sigma = np.array([[t.gnss_noise_m, t.gnss_noise_m, 0.0 if t.ground else t.gnss_noise_m]
+                          for t in self.teams for _ in t.vehicle_ids])
+        x = np.asarray(positions_m, dtype=float)
+        lam = self.lambda2(x)
+        draws = [self.lambda2(x + rng.normal(0.0, 1.0, x.shape) * sigma) for _ in range(samples)]
+        return float(np.std(draws) / lam) if lam > 0 else 0.0
+
 
 def case_study(path: Path = CASE) -> CaseFacts:
     doc = tomllib.loads(path.read_text())
     teams = tuple(TeamFacts(t["name"], tuple(f"{t['name']}{k}" for k in range(1, len(t["positions"]) + 1)),
-                            float(t["min_separation_m"]), float(t.get("gnss_noise_m", 0.02)))
+                            float(t["min_separation_m"]), float(t.get("gnss_noise_m", 0.02)),
+                            t["altitude_m"][0] == t["altitude_m"][1])
                   for t in doc["teams"])
     positions = np.array([p for t in doc["teams"] for p in t["positions"]], dtype=float)
     return CaseFacts(teams, doc["links"], positions)

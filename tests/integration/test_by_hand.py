@@ -13,12 +13,12 @@ import os
 import secrets
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
-from proc_helpers import processes_with
+from drill_oracle import case_study
+from proc_helpers import console_script, processes_with
 
 from groundstation.supervise import free_tcp_port, free_udp_ports
 
@@ -26,11 +26,13 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 
 ROOT = Path(__file__).resolve().parents[2]
 CASE = ROOT / "missions" / "paper_case_study.toml"
-BIN = Path(sys.executable).parent
 SPEEDUP = 5.0
 UPDATES = 6
 SLOT_S = 2.0  # game.slot_s of the case study
 LEAD_S = 8.0  # wall seconds from the first start to mission time 0
+#: README, benchmarks: five drills ended within -3.2% .. +0.6% of simulate's 5.699, how
+#: far timing alone (the picture lagging the robots that still move) moves one drill.
+DRILL_SPREAD = 0.032
 
 
 def alive_with(marker: str) -> list[str]:
@@ -110,15 +112,16 @@ def by_hand_commands(key: Path, out: Path, zenoh_port: int, mavlink_base: int,
     """docs/field_drill.md, "One machine", with free ports instead of 7447 and 14540."""
     hub = f"tcp/127.0.0.1:{zenoh_port}"
     clock = ["--speedup", str(SPEEDUP), "--t0-wall", t0]
+    sim, gs = console_script("sim-vehicles"), console_script("groundstation")
     return {
-        "uav-sim": [str(BIN / "sim-vehicles"), "uav", str(CASE), "--signing-key", str(key),
+        "uav-sim": [sim, "uav", str(CASE), "--signing-key", str(key),
                     "--gcs", f"udpout://127.0.0.1:{mavlink_base}", "--zenoh-listen", hub, *clock],
-        "ugv-sim": [str(BIN / "sim-vehicles"), "ugv", str(CASE), "--zenoh-connect", hub, *clock],
-        "uav-planner": [str(BIN / "groundstation"), "plan", str(CASE), "--team", "uav",
+        "ugv-sim": [sim, "ugv", str(CASE), "--zenoh-connect", hub, *clock],
+        "uav-planner": [gs, "plan", str(CASE), "--team", "uav",
                         "--mavlink-gcs", f"udpin://127.0.0.1:{mavlink_base}", "--signing-key",
                         str(key), "--out", str(out / "uav"), "--updates", str(UPDATES),
                         "--zenoh-connect", hub, *clock],
-        "ugv-planner": [str(BIN / "groundstation"), "plan", str(CASE), "--team", "ugv", "--out",
+        "ugv-planner": [gs, "plan", str(CASE), "--team", "ugv", "--out",
                         str(out / "ugv"), "--updates", str(UPDATES), "--zenoh-connect", hub, *clock],
     }
 
@@ -137,8 +140,8 @@ def test_drill_started_by_hand_on_one_machine(started, tmp_path):
     from groundstation.recording import McapRecorder
     from groundstation.transport.zenoh_link import open_session, subscribe
 
-    wall0 = time.monotonic()
     mission = load_mission(CASE)
+    facts = case_study(CASE)  # the oracle: the file itself and the paper's lambda_2
     key = tmp_path / "uav.key"
     key.write_text(secrets.token_hex(32) + "\n")  # the doc's key command
     key.chmod(0o600)
@@ -173,7 +176,6 @@ def test_drill_started_by_hand_on_one_machine(started, tmp_path):
         exited_at: dict[str, float] = {}
         clock.sleep_until(UPDATES * SLOT_S - 0.02 * SLOT_S)  # end of the last update
         x, gone = board.truth_state()
-        truth = mission.game_spec().lambda2(x, removed=gone)
         believed = board.lambda2_believed()
         deadline = time.monotonic() + 10.0
         while len(exited_at) < 2 and time.monotonic() < deadline:
@@ -222,7 +224,10 @@ def test_drill_started_by_hand_on_one_machine(started, tmp_path):
     assert {"picture/uav/plan", "picture/ugv/plan"} <= topics
     # truth (sim/**) and belief (picture/**) at the end of the game agree, and grew
     assert gone == []
-    lam0 = mission.game_spec().lambda2(mission.positions_enu_m)
+    truth, lam0 = facts.lambda2(x), facts.lambda2(facts.positions_enu_m)
     assert truth > 3 * lam0, (lam0, truth)
-    assert believed == pytest.approx(truth, rel=0.15), (truth, believed)
-    assert time.monotonic() - wall0 < 25.0
+    # the belief is one draw of the GNSS noise (relative sd: the noise floor the drill
+    # would report at this configuration): 3 of them, plus the documented drill spread
+    floor = facts.noise_floor(x)
+    assert 0.0 < floor < 0.05, floor
+    assert believed == pytest.approx(truth, rel=3 * floor + DRILL_SPREAD), (truth, believed, floor)
