@@ -166,8 +166,15 @@ def files_section() -> str:
     return MISSION + "\n" + RESULTS + "\n" + required
 
 
+def _markdown(text: str) -> str:
+    """reStructuredText literals and roles of a docstring as Markdown code."""
+    for role in (":class:", ":func:", ":data:", ":mod:", ":meth:"):
+        text = text.replace(role, "")
+    return text.replace("``", "`").replace("`~", "`")
+
+
 def _vocabulary(enum: type[StrEnum]) -> str:
-    doc = inspect.cleandoc(enum.__doc__ or "").replace("\n", " ")
+    doc = _markdown(inspect.cleandoc(enum.__doc__ or "").replace("\n", " "))
     values = ", ".join(f"`{m.value}`" for m in enum)
     return f"- `{enum.__name__}` ({enum.__module__}): {values}. {doc}"
 
@@ -185,7 +192,7 @@ def _type_name(ftype: FieldType) -> str:
 
 
 def _payload(spec: Spec) -> str:
-    doc = inspect.cleandoc(spec.cls.__doc__ or "")
+    doc = _markdown(inspect.cleandoc(spec.cls.__doc__ or ""))
     rows = "\n".join(f"| `{name}` | {_type_name(ftype)} |" for name, ftype in spec.fields)
     return (f"### `{spec.kind}`: {spec.cls.__name__} (`{spec.cls.__module__}`)\n\n"
             f"Key `{spec.key}`; at most {spec.max_bytes} bytes.\n\n{doc}\n\n"
@@ -194,7 +201,8 @@ def _payload(spec: Spec) -> str:
 
 def payloads_section() -> str:
     """Every registered payload with its key and fields, in key-space order."""
-    specs = sorted(all_payloads().values(), key=lambda s: (keys.space_of(s.key), s.key))
+    order = (keys.SWARM, keys.SIM, keys.PICTURE)
+    specs = sorted(all_payloads().values(), key=lambda s: (order.index(keys.space_of(s.key)), s.key))
     intro = (f"## Payloads\n\nEvery payload is one UTF-8 JSON object `{{\"v\": {VERSION}, \"kind\": "
              "KIND, ...fields}`. Decoding is strict: a wrong version or kind, a missing or "
              "unknown field, a wrong type, a NaN or infinity, a vector of the wrong length are "

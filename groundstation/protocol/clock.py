@@ -5,7 +5,6 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-
 #: The fastest mission clock any process accepts (mission seconds per wall second).
 MAX_SPEEDUP = 1000.0
 
