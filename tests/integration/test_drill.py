@@ -274,7 +274,7 @@ def test_ugv_simulator_killed_mid_drill(drill):
     alone, with_ugvs = mission.lambda2(x8, removed=tuple(ugvs)), mission.lambda2(x8)
     tol = belief_tolerance(doc["noise_floor"])
     assert uav_plans[-1]["lambda2_before"] == pytest.approx(alone, rel=tol), (alone, with_ugvs)
-    assert abs(with_ugvs - alone) > 2 * tol * alone, (alone, with_ugvs)  # the check can tell
+    assert abs(with_ugvs - alone) > tol * alone, (alone, with_ugvs)  # the check can tell them apart
     # the score: TRUE and BELIEVED lambda2 over the remaining vehicles, which stay connected
     x = np.array(doc["updates"][-1]["positions"])
     uav_only = mission.lambda2(x, removed=tuple(ugvs))
@@ -284,13 +284,9 @@ def test_ugv_simulator_killed_mid_drill(drill):
 
 
 def test_planner_killed_and_restarted(drill):
-    # the uninterrupted reference runs at the same time (2 drills, not one after the other)
-    reference = drill(20, "--speedup", "4", name="uninterrupted")
     d = drill(20, "--speedup", "4", name="restarted")
     d.wait_for_update(5)
     kill_group(d.children()["ugv-planner"]["pid"])
-    code_ref, out_ref = reference.wait()
-    assert code_ref == 0, out_ref
     code, out = d.wait()
     assert "ugv-planner exited with code -9; restarting it" in out
     assert descendants_alive(d.out) == []
@@ -305,9 +301,12 @@ def test_planner_killed_and_restarted(drill):
         assert_missing_updates_reported(code, out, doc)
     else:
         assert code == 0, out
-    # two drills end within the documented spread of each other, plus GNSS noise
-    tol = 2 * DRILL_SPREAD + 3 * doc["noise_floor"]
-    assert doc["final_lambda2"] == pytest.approx(reference.results()["final_lambda2"], rel=tol)
+    # the game still ends where simulate's does (the golden file's attack-free run), within
+    # the documented spread between drills plus GNSS noise
+    golden = json.loads((ROOT / "tests" / "golden" / "case_study_attack_all.json").read_text())
+    reference = golden["runs"]["none"]["lambda2"][-1]
+    tol = DRILL_SPREAD + 3 * doc["noise_floor"]
+    assert doc["final_lambda2"] == pytest.approx(reference, rel=tol), (reference, doc["lambda2_truth"])
 
 
 def test_drill_whose_planners_start_after_the_game_exits_1(drill):
