@@ -8,6 +8,8 @@ import pytest
 
 from groundstation.transport.mavlink_link import LinkAddressError, UdpLink, parse_address
 
+pytestmark = pytest.mark.integration
+
 
 def receive(link: UdpLink, timeout_s: float = 2.0) -> list[bytes]:
     deadline = time.monotonic() + timeout_s

@@ -12,6 +12,8 @@ import pytest
 
 from groundstation.cli import main
 
+pytestmark = pytest.mark.integration
+
 ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
 

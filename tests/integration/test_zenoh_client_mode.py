@@ -9,6 +9,8 @@ import zenoh
 from groundstation.supervise import free_tcp_port
 from groundstation.transport.zenoh_link import ZenohLinkError, open_session
 
+pytestmark = pytest.mark.integration
+
 
 def test_clients_talk_through_a_router():
     port = free_tcp_port()

@@ -1,5 +1,7 @@
 """``sim-vehicles`` dispatch and the UGV simulator's argument and mission errors (no sockets)."""
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -61,3 +63,14 @@ def test_non_finite_t0_wall_refused(capsys):
     assert ugv.main([str(CASE_STUDY), "--t0-wall", "nan"]) == 2
     err = capsys.readouterr().err
     assert "--t0-wall must be a finite Unix time" in err and err.count("\n") == 1
+
+
+@pytest.mark.integration  # starts the installed console script as a process
+def test_installed_console_script_dispatches_and_refuses_bad_input():
+    script = Path(sys.executable).parent / "sim-vehicles"  # what `pip install` put in the venv
+    assert script.is_file(), f"console script sim-vehicles is not installed at {script}"
+    shown = subprocess.run([str(script), "--help"], capture_output=True, text=True, timeout=60)
+    assert shown.returncode == 0 and "ugv" in shown.stdout, shown.stderr
+    bad = subprocess.run([str(script), "boat"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2
+    assert "unknown subcommand 'boat'" in bad.stderr and bad.stderr.count("\n") == 1, bad.stderr
