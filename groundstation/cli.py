@@ -23,14 +23,11 @@ def _parser() -> argparse.ArgumentParser:
         prog="groundstation", epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Ground station for two-team connectivity control (Chen & Zhu's game).")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    s = sub.add_parser(
-        "simulate", help="play the game in one process (no network) and plot it",
-        description="Play the two-team game of MISSION in one process: each team's best "
-                    "response is the paper's SDP; prints one row per update, writes "
-                    "results.json and the paper's figures (PNG) to --out.")
-    s.add_argument("mission", type=Path, help="mission file (TOML), e.g. missions/paper_case_study.toml")
-    s.add_argument("--out", type=Path, default=None,
-                   help="output folder (default: a fresh folder under runs/)")
+    s = _command(
+        sub, "simulate", "play the game in one process (no network) and plot it",
+        "Play the two-team game of MISSION in one process: each team's best response is the "
+        "paper's SDP; prints one row per update, writes results.json and the paper's figures "
+        "(PNG) to --out.", "output folder (default: a fresh folder under runs/)")
     s.add_argument("--attack", default="mission", choices=("mission", "none", "gps", "jam", "dos", "all"),
                    help="'mission': the attacks as written (default); 'none': no attack; "
                         "gps|jam|dos: only the mission's attacks of that kind, or a worst-case one "
@@ -49,6 +46,14 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _command(sub, name: str, help: str, description: str, out_help: str) -> argparse.ArgumentParser:
+    """A subcommand taking a MISSION file and an --out folder."""
+    s = sub.add_parser(name, help=help, description=description)
+    s.add_argument("mission", type=Path, help="mission file (TOML), e.g. missions/paper_case_study.toml")
+    s.add_argument("--out", type=Path, default=None, help=out_help)
+    return s
+
+
 def _common(s: argparse.ArgumentParser) -> None:
     s.add_argument("--speedup", type=float, default=None,
                    help="mission seconds per wall second, the same in every process")
@@ -56,16 +61,14 @@ def _common(s: argparse.ArgumentParser) -> None:
 
 
 def _plan_parser(sub) -> None:
-    s = sub.add_parser(
-        "plan", help="one operator's planner process (one per team)",
-        description="Play TEAM's slots of the mission clock: read own telemetry over the team's C2 "
-                    "link (MAVLink 2 for UAVs, Zenoh swarm/<team>/** for UGVs) and the other "
-                    "team's tracks from the common picture (Zenoh picture/**), solve the best "
-                    "response, upload setpoints, publish own tracks and plan records.")
-    s.add_argument("mission", type=Path, help="mission file (TOML)")
+    s = _command(
+        sub, "plan", "one operator's planner process (one per team)",
+        "Play TEAM's slots of the mission clock: read own telemetry over the team's C2 link "
+        "(MAVLink 2 for UAVs, Zenoh swarm/<team>/** for UGVs) and the other team's tracks from "
+        "the common picture (Zenoh picture/**), solve the best response, upload setpoints, "
+        "publish own tracks and plan records.",
+        "folder for plan records (plan_<team>.jsonl) and .tlog files")
     s.add_argument("--team", required=True, help="team to command, e.g. uav or ugv")
-    s.add_argument("--out", type=Path, default=None,
-                   help="folder for plan records (plan_<team>.jsonl) and .tlog files")
     _common(s)
     s.add_argument("--t0-wall", type=float, default=None, metavar="T",
                    help="Unix time of mission time 0, shared by every process (default: now)")
@@ -89,14 +92,13 @@ def _plan_parser(sub) -> None:
 
 
 def _drill_parser(sub) -> None:
-    s = sub.add_parser(
-        "drill", help="start simulators and both planners as processes, supervise, record, score",
-        description="A field-style drill on one machine: the UAV and UGV simulators and one planner "
-                    "per team, each its own OS process on loopback. Shows a live view, writes "
-                    "results.json (TRUE and BELIEVED lambda_2 per update), plots, a .tlog per UAV "
-                    "link, drill.mcap of the Zenoh traffic and every process's log to --out.")
-    s.add_argument("mission", type=Path, help="mission file (TOML)")
-    s.add_argument("--out", type=Path, default=None, help="output folder (default: fresh under runs/)")
+    s = _command(
+        sub, "drill", "start simulators and both planners as processes, supervise, record, score",
+        "A field-style drill on one machine: the UAV and UGV simulators and one planner per "
+        "team, each its own OS process on loopback. Shows a live view, writes results.json "
+        "(TRUE and BELIEVED lambda_2 per update), plots, a .tlog per UAV link, drill.mcap of the "
+        "Zenoh traffic and every process's log to --out.",
+        "output folder (default: fresh under runs/)")
     _common(s)
     s.add_argument("--c2", default="pymavlink", choices=("pymavlink", "mavsdk"),
                    help="UAV planner's MAVLink client (mavsdk cannot sign: the UAVs run unsigned)")

@@ -32,30 +32,36 @@ def _table(header: tuple[str, ...], rows: list[tuple[str, ...]]) -> str:
     return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
 
 
-_TEAM, _V = "<team>", "<vehicle>"
-_KEY_TABLE = _table(("key", "payload", "who publishes", "who subscribes"), [
-    (f"`{keys.state_key(_TEAM, _V)}`", "`state`", "the Zenoh team's simulator (10 Hz)",
-     "that team's planner"),
-    (f"`{keys.setpoint_key(_TEAM, _V)}`", "`setpoint`", "the planner", "the simulator"),
-    (f"`{keys.cmd_key(_TEAM, _V)}`", "`cmd`", "the planner", "the simulator"),
-    (f"`{keys.vehicle_key(_TEAM, _V)}`", "liveliness token", "the simulator, per vehicle",
-     "the planner (a vehicle gone)"),
-    (f"`{keys.truth_key(_V)}`", "`truth`", "every simulator", "the drill's scorer only"),
-    (f"`{keys.beacon_key(_V)}`", "`beacon`", "every simulator",
-     "the other simulators (radio model at the receiver)"),
-    (f"`{keys.gnss_key(_V)}`", "`gnss`", "a spoofer", "the simulator hosting the vehicle"),
-    (f"`{keys.jam_key('<jammer>')}`", "`jam`", "a jammer", "every simulator"),
-    (f"`{keys.track_key(_TEAM, _V)}`", "`track`", "the team's planner (5 Hz mission time)",
-     "the other planners, the drill"),
-    (f"`{keys.plan_key(_TEAM)}`", "`plan`", "the team's planner, once per update it plays",
-     "the other planners, the drill"),
-])
+#: Who publishes and who subscribes each payload kind (its key comes from the registry).
+_ROLES = {
+    "state": ("the Zenoh team's simulator (10 Hz)", "that team's planner"),
+    "setpoint": ("the planner", "the simulator"),
+    "cmd": ("the planner", "the simulator"),
+    "truth": ("every simulator", "the drill's scorer only"),
+    "beacon": ("every simulator", "the other simulators (radio model at the receiver)"),
+    "gnss": ("a spoofer", "the simulator hosting the vehicle"),
+    "jam": ("a jammer", "every simulator"),
+    "track": ("the team's planner (5 Hz mission time)", "the other planners, the drill"),
+    "plan": ("the team's planner, once per update it plays", "the other planners, the drill"),
+}
+
+
+def _key_table() -> str:
+    specs = all_payloads()
+    missing = sorted(set(specs) - set(_ROLES))
+    if missing:
+        raise KeyError(f"contracts._ROLES: say who publishes and subscribes {missing}")
+    rows = [(f"`{specs[kind].key}`", f"`{kind}`", *roles) for kind, roles in _ROLES.items()]
+    rows.insert(3, (f"`{keys.vehicle_key('<team>', '<vehicle>')}`", "liveliness token",
+                    "the simulator, per vehicle", "the planner (a vehicle gone)"))
+    return _table(("key", "payload", "who publishes", "who subscribes"), rows)
+
 
 KEYS = f"""## Zenoh key space
 
 Three key spaces, each with one owner (all spelled in `groundstation/protocol/keys.py`):
 
-{_KEY_TABLE}
+{_key_table()}
 
 Planners never subscribe to `{keys.SIM}/**`: truth is for the physics and the scorer. The
 common picture `{keys.ALL_PICTURE}` is not encrypted: anyone on the Zenoh network (an

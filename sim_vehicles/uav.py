@@ -203,14 +203,9 @@ def _batch(frames: Sequence[bytes], limit: int = 1400) -> list[bytes]:
     return out
 
 
-def run(config: UavSimConfig) -> int:
-    """Run the UAV simulator until SIGINT/SIGTERM (or ``duration_s``); returns 0."""
-    return UavSim(config).run()
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    """``sim-vehicles uav ...``: parse, validate, run. Exit 2 on bad arguments or mission."""
-    return main_for(PROG, parser(), UavSimConfig.from_args, run, argv)
+    """``sim-vehicles uav``: run the UAV simulator until signalled; 2 on bad input."""
+    return main_for(PROG, parser(), UavSimConfig.from_args, lambda c: UavSim(c).run(), argv)
 
 
 if __name__ == "__main__":

@@ -187,14 +187,9 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def run(config: UgvConfig) -> int:
-    """Run the UGV simulator until SIGINT/SIGTERM (or ``duration_s``); returns 0."""
-    return UgvSim(config).run()
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    """``sim-vehicles ugv ...``: parse, validate, run. Exit 2 on bad arguments or mission."""
-    return main_for(PROG, parser(), UgvConfig.from_args, run, argv)
+    """``sim-vehicles ugv``: run the UGV simulator until signalled; 2 on bad input."""
+    return main_for(PROG, parser(), UgvConfig.from_args, lambda c: UgvSim(c).run(), argv)
 
 
 if __name__ == "__main__":

@@ -72,12 +72,7 @@ def lambda2_figure(doc: dict, path: Path) -> Path:
     if doc.get("converged_at") is not None:
         ax.axvline(doc["converged_at"], ls=":", color="tab:green",
                    label=f"equilibrium (k = {doc['converged_at']})")
-    ax.set_xlabel("update k")
-    ax.set_ylabel("algebraic connectivity lambda_2")
-    ax.set_title("lambda_2 per update (Fig. 2b)")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    return _save(fig, path)
+    return _save_lambda2(fig, ax, "lambda_2 per update (Fig. 2b)", path)
 
 
 def attacks_figure(runs: dict[str, dict], path: Path, title: str) -> Path:
@@ -103,6 +98,16 @@ def _target_label(doc: dict) -> str:
     return ", ".join("-".join(t) if isinstance(t, list) else t for t in targets)
 
 
+def _save_lambda2(fig: plt.Figure, ax: plt.Axes, title: str, path: Path) -> Path:
+    """Label a lambda_2-per-update plot and save it."""
+    ax.set_xlabel("update k")
+    ax.set_ylabel("algebraic connectivity lambda_2")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, path)
+
+
 def _save(fig: plt.Figure, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
@@ -118,9 +123,4 @@ def truth_belief_figure(doc: dict, path: Path) -> Path:
     ax.plot(k, doc["lambda2_truth"], marker="o", ms=3, color="black", label="TRUE (sim/**)")
     believed = [np.nan if b is None else b for b in doc["lambda2_believed"]]
     ax.plot(k, believed, marker="x", ms=4, ls="--", color="tab:orange", label="BELIEVED (picture/**)")
-    ax.set_xlabel("update k")
-    ax.set_ylabel("algebraic connectivity lambda_2")
-    ax.set_title("drill: truth against belief")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    return _save(fig, path)
+    return _save_lambda2(fig, ax, "drill: truth against belief", path)

@@ -50,28 +50,21 @@ def _num(value: Any, name: str) -> float:
     return x
 
 
-def _text(value: Any, name: str) -> str:
-    if not isinstance(value, str):
-        raise PayloadError(f"{name}: expected a string, got {value!r:.40}")
-    return value
+def _typed(accepts: Callable[[Any], bool], expected: str) -> Callable[[Any, str], Any]:
+    """A checker that passes a value ``accepts`` approves and refuses others naming ``expected``."""
+
+    def check(value: Any, name: str) -> Any:
+        if not accepts(value):
+            raise PayloadError(f"{name}: expected {expected}, got {value!r:.40}")
+        return value
+
+    return check
 
 
-def _str(value: Any, name: str) -> str:
-    if not isinstance(value, str) or not value:
-        raise PayloadError(f"{name}: expected a non-empty string, got {value!r:.40}")
-    return value
-
-
-def _int(value: Any, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise PayloadError(f"{name}: expected an integer, got {value!r:.40}")
-    return value
-
-
-def _bool(value: Any, name: str) -> bool:
-    if not isinstance(value, bool):
-        raise PayloadError(f"{name}: expected true or false, got {value!r:.40}")
-    return value
+_text = _typed(lambda v: isinstance(v, str), "a string")
+_str = _typed(lambda v: isinstance(v, str) and v != "", "a non-empty string")
+_int = _typed(lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer")
+_bool = _typed(lambda v: isinstance(v, bool), "true or false")
 
 
 def _vec3(value: Any, name: str) -> tuple[float, float, float]:

@@ -42,6 +42,16 @@ def team_addresses(base: UdpAddress, count: int) -> tuple[UdpAddress, ...]:
     return tuple(base.with_port(p) for p in ports)
 
 
+def listen_addresses(gcs: str, count: int) -> tuple[UdpAddress, ...]:
+    """A ground station's listening addresses of UAVs 1..count from ``udpin://HOST:BASE``
+    (the planner listens, the simulator's ``--gcs udpout://HOST:BASE`` sends)."""
+    base = parse_address(gcs)
+    if base.mode != "udpin":
+        raise LinkAddressError(f"--mavlink-gcs must be udpin://HOST:PORT (the planner listens), "
+                               f"got {gcs}")
+    return team_addresses(base, count)
+
+
 def parse_address(text: str) -> UdpAddress:
     """``udpin://HOST:PORT`` or ``udpout://HOST:PORT`` -> :class:`UdpAddress`."""
     scheme, sep, rest = text.strip().partition("://")

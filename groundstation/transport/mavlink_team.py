@@ -11,7 +11,7 @@ from groundstation.protocol import mavlink_codec as mc
 from groundstation.protocol.mavlink_codec import C
 from groundstation.protocol.vocab import Mode, Vec3
 from groundstation.transport.c2 import C2Spec, register_link
-from groundstation.transport.mavlink_link import UdpLink, parse_address, team_addresses
+from groundstation.transport.mavlink_link import UdpLink, listen_addresses
 from groundstation.transport.mavlink_telemetry import TelemetryAssembler
 from groundstation.transport.team_link import Track
 
@@ -64,18 +64,14 @@ class MavlinkTeamLink:
         self.spec = spec
         self.team = spec.team
         self.vehicles = spec.vehicle_ids
-        base = parse_address(spec.address)
-        if base.mode != "udpin":
-            raise ValueError("--mavlink-gcs must be udpin://HOST:PORT (the planner listens), "
-                             f"got {spec.address}")
+        addresses = listen_addresses(spec.address, len(self.vehicles))
         self.key = spec.signing_key
         self.clock = spec.clock
         self.speedup = spec.speedup
         self._telemetry = TelemetryAssembler(self.vehicles, spec.mission_vehicle_ids)
         self._v: dict[str, _Vehicle] = {}
         try:
-            for v, addr in zip(self.vehicles, team_addresses(base, len(self.vehicles)),
-                               strict=True):
+            for v, addr in zip(self.vehicles, addresses, strict=True):
                 self._v[v] = _Vehicle(v, self._telemetry.system_id(v), str(addr), self.key,
                                       spec.unix())
         except OSError:

@@ -15,7 +15,7 @@ from groundstation.protocol import mavlink_codec as mc
 from groundstation.protocol import mavlink_neighbours as nb
 from groundstation.protocol.vocab import Vec3
 from groundstation.transport.c2 import C2Spec, register_link
-from groundstation.transport.mavlink_link import parse_address, team_addresses
+from groundstation.transport.mavlink_link import listen_addresses
 from groundstation.transport.mavlink_team import MAX_RATE_HZ, MISSION_RATES_HZ
 from groundstation.transport.mavlink_telemetry import track_mode
 from groundstation.transport.team_link import Track
@@ -125,12 +125,8 @@ class MavsdkTeamLink:
     def __init__(self, spec: C2Spec, *, discovery_timeout_s: float = DISCOVERY_TIMEOUT_S) -> None:
         self.team = spec.team
         self.vehicles = spec.vehicle_ids
-        base = parse_address(spec.address)
-        if base.mode != "udpin":
-            raise ValueError("--mavlink-gcs must be udpin://HOST:PORT (the planner listens), "
-                             f"got {spec.address}")
-        self.urls = {v: str(a) for v, a in
-                     zip(self.vehicles, team_addresses(base, len(self.vehicles)), strict=True)}
+        self.urls = {v: str(a) for v, a in zip(
+            self.vehicles, listen_addresses(spec.address, len(self.vehicles)), strict=True)}
         self._vehicle_of = {k + 1: v for k, v in enumerate(self.vehicles)}
         self.speedup, self.clock = spec.speedup, spec.clock
         self.discovery_timeout_s = discovery_timeout_s

@@ -19,5 +19,6 @@ def test_every_registered_payload_and_field_is_documented():
     for kind, spec in all_payloads().items():
         assert f"### `{kind}`: {spec.cls.__name__}" in page
         assert f"Key `{spec.key}`" in page
+        assert f"| `{spec.key}` | `{kind}` |" in page  # its row in the key-space table
         for name, _ in spec.fields:
             assert f"| `{name}` |" in page
