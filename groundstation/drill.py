@@ -22,9 +22,10 @@ from rich.table import Table
 
 from groundstation.analysis import plots
 from groundstation.analysis.results import write_results
-from groundstation.drill_score import Scoreboard, drill_document
+from groundstation.drill_score import Scoreboard, drill_document, missing_plans
 from groundstation.mission import Mission, load_mission
 from groundstation.model.game import planner_for, team_optimum
+from groundstation.model.vocab import UpdateStatus
 from groundstation.protocol import keys
 from groundstation.protocol.clock import MissionClock, check_speedup
 from groundstation.recording import McapRecorder
@@ -215,6 +216,7 @@ class Drill:
             while time.monotonic() < deadline and any(
                     c.poll() is None for c in children if c.name.endswith("planner")):
                 time.sleep(0.1)
+            self._supervise(children, failures, clock.now_s(), restart=False)
         finally:
             stop_all(children)
             for s, h in old.items():
@@ -241,7 +243,9 @@ class Drill:
             [{"name": c.name, "pid": c.pid, "argv": c.argv, "log": str(c.log),
               "restarts": c.restarts} for c in children], indent=1))
 
-    def _supervise(self, children: list[Child], failures: list[str], now: float) -> None:
+    def _supervise(self, children: list[Child], failures: list[str], now: float,
+                   restart: bool = True) -> None:
+        """Restart a crashed planner (``restart``) or record the exit as a failure."""
         for c in children:
             code = c.poll()
             if code is None or c.done:
@@ -250,7 +254,7 @@ class Drill:
                 c.done = True
                 continue
             c.exits.append((now, code))
-            if c.restartable and c.restarts < c.max_restarts:
+            if restart and c.restartable and c.restarts < c.max_restarts:
                 c.restarts += 1
                 self.event(f"{c.name} exited with code {code}; restarting it "
                            f"({c.restarts}/{c.max_restarts})", now)
@@ -260,7 +264,7 @@ class Drill:
                 c.done = True
                 msg = f"{c.name} exited with code {code} at mission t {now:.1f} s (log {c.log})"
                 failures.append(msg)
-                self.event(msg + "; the drill plays on", now)
+                self.event(msg + ("; the drill plays on" if restart else ""), now)
 
     def _finish(self, children: list[Child], samples: list[dict], failures: list[str],
                 board: Scoreboard, wall_s: float, updates: int) -> int:
@@ -275,6 +279,10 @@ class Drill:
                  "interrupted": self.stop.is_set(), "dropped_payloads": board.dropped}
         with board.lock:
             plans = dict(board.plans)
+        missing = missing_plans(spec, [s["k"] for s in samples], plans)
+        if missing:
+            failures.append(f"updates {', '.join(map(str, missing))} got no plan "
+                            f"({UpdateStatus.NO_PLAN}): {len(missing)} of {len(samples)} not played")
         optimum = None
         if samples and self.cfg.team_optimal and not failures:
             optimum = team_optimum(planner_for(spec), spec, np.array(samples[-1]["positions"]))

@@ -127,6 +127,17 @@ def noise_floor(spec: GameSpec, positions_m: np.ndarray, samples: int = 200,
     return float(np.std(draws) / lam)
 
 
+def missing_plans(spec: GameSpec, ks: list[int],
+                  plans: dict[tuple[str, int], picture.PlanRecord]) -> list[int]:
+    """The updates among ``ks`` whose playing team published no plan record (not played)."""
+    missing = []
+    for k in ks:
+        i = spec.playing_team(k)
+        if i is not None and (spec.team_names[i], k) not in plans:
+            missing.append(k)
+    return missing
+
+
 def drill_document(mission: Mission, samples: list[dict], lam0: float, initial_x: np.ndarray,
                    plans: dict[tuple[str, int], picture.PlanRecord], extra: dict,
                    team_optimal_lambda2: float | None = None) -> dict:

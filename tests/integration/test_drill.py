@@ -249,7 +249,7 @@ def test_ugv_simulator_killed_mid_drill(drill):
     mission = case_study(CASE)
     ugvs = list(mission.team("ugv").vehicle_ids)
     d = drill(10, "--speedup", "2")  # slow enough for the 3 s telemetry timeout to show
-    d.wait_for_update(4)
+    d.wait_for_update(3)  # 6 slots (6 wall s) before the UAVs' last move, twice the 3 s timeout
     kill_group(d.children()["ugv-sim"]["pid"])
     code, out = d.wait()
     assert code == 1, out
