@@ -165,7 +165,7 @@ class Drill:
         session = open_session([hub], None)
         board = Scoreboard(m)
         subs = [subscribe(session, keys.sim_channel(keys.TRUTH), board.on_truth),
-                subscribe(session, keys.ALL_PICTURE, board.on_picture)]
+                subscribe(session, keys.ALL_PICTURE, board.picture.on_sample)]
         recorder = McapRecorder(self.out / "drill.mcap", session)
         t0 = time.time() + cfg.warmup_s
         clock = MissionClock(cfg.speedup, t0)
@@ -230,8 +230,7 @@ class Drill:
 
     def _check_ready(self, board: Scoreboard, now: float) -> None:
         """At mission time 0 every planner should be publishing its team's tracks."""
-        with board.lock:
-            teams = {tr.team for tr, _ in board.tracks.values()}
+        teams = set(board.picture.snapshot()[1])
         for t in self.mission.teams:
             if t.name not in teams:
                 self.event(f"WARNING: {t.name} planner not ready at mission time 0: it will join "
@@ -276,9 +275,9 @@ class Drill:
                  "c2_loss": self.cfg.c2_loss, "failures": failures, "events": self.events,
                  "processes": [{"name": c.name, "restarts": c.restarts, "exits": c.exits}
                                for c in children],
-                 "interrupted": self.stop.is_set(), "dropped_payloads": board.dropped}
-        with board.lock:
-            plans = dict(board.plans)
+                 "interrupted": self.stop.is_set(), "dropped_payloads": board.dropped + board.picture.dropped}
+        with board.picture.lock:
+            plans = dict(board.picture.plans)
         missing = missing_plans(spec, [s["k"] for s in samples], plans)
         if missing:
             failures.append(f"updates {', '.join(map(str, missing))} got no plan "

@@ -18,7 +18,7 @@ from groundstation.model.vocab import UpdateStatus
 from groundstation.protocol import picture
 from groundstation.protocol.payload import PayloadError, decode
 from groundstation.protocol.sim import Truth
-from groundstation.view import Observed, assemble
+from groundstation.view import Observed, PictureFeed, assemble
 
 
 @dataclass
@@ -29,13 +29,12 @@ class Scoreboard:
     stale_s: float = 3.0
     wall: Callable[[], float] = time.monotonic
     truth: dict[str, tuple[np.ndarray, float]] = field(default_factory=dict)
-    tracks: dict[str, tuple[picture.PictureTrack, float]] = field(default_factory=dict)
-    plans: dict[tuple[str, int], picture.PlanRecord] = field(default_factory=dict)
-    dropped: int = 0
+    dropped: int = 0  # malformed truth samples
 
     def __post_init__(self) -> None:
         self.lock = threading.Lock()
         self.spec = self.mission.game_spec()
+        self.picture = PictureFeed(self.wall)
 
     def on_truth(self, key: str, payload: bytes) -> None:
         try:
@@ -45,18 +44,6 @@ class Scoreboard:
             return
         with self.lock:
             self.truth[t.vehicle_id] = (np.array(t.position_enu_m), self.wall())
-
-    def on_picture(self, key: str, payload: bytes) -> None:
-        try:
-            msg = picture.decode_picture(payload)
-        except PayloadError:
-            self.dropped += 1
-            return
-        with self.lock:
-            if isinstance(msg, picture.PictureTrack):
-                self.tracks[msg.vehicle_id] = (msg, self.wall())
-            else:
-                self.plans[(msg.team, msg.k)] = msg
 
     def truth_state(self) -> tuple[np.ndarray, list[int]]:
         """Positions (n, 3) from truth (mission start where never seen) and the indices
@@ -81,25 +68,24 @@ class Scoreboard:
 
     def lambda2_believed(self) -> float:
         now = self.wall()
-        with self.lock:
-            obs = {v: Observed(tr.position_enu_m, tr.neighbours,
-                               tr.healthy and now - seen <= self.stale_s)
-                   for v, (tr, seen) in self.tracks.items()}
+        tracks, _ = self.picture.snapshot()
+        obs = {v: Observed(tr.position_enu_m, tr.neighbours, tr.healthy and now - seen <= self.stale_s)
+               for v, (tr, seen) in tracks.items()}
         view = assemble(self.spec, obs)
         return self.spec.lambda2(view.positions_m, view.cut_links, view.removed)
 
     def vehicle_rows(self) -> list[tuple[str, str, str, int, bool]]:
         """(vehicle, mode, armed, links heard, healthy) per vehicle, from the picture."""
         rows = []
-        with self.lock:
-            for v in self.mission.vehicle_ids:
-                tr = self.tracks.get(v)
-                if tr is None:
-                    rows.append((v, "-", "-", 0, False))
-                else:
-                    p, seen = tr
-                    rows.append((v, p.mode, "armed" if p.armed else "disarmed",
-                                 len(p.neighbours), p.healthy and self.wall() - seen <= self.stale_s))
+        tracks, _ = self.picture.snapshot()
+        for v in self.mission.vehicle_ids:
+            tr = tracks.get(v)
+            if tr is None:
+                rows.append((v, "-", "-", 0, False))
+            else:
+                p, seen = tr
+                rows.append((v, p.mode, "armed" if p.armed else "disarmed",
+                             len(p.neighbours), p.healthy and self.wall() - seen <= self.stale_s))
         return rows
 
 

@@ -20,14 +20,14 @@ from groundstation.mission import Mission, load_mission
 from groundstation.model.game import planner_for
 from groundstation.protocol import keys, picture
 from groundstation.protocol.clock import MissionClock, check_speedup
-from groundstation.protocol.payload import PayloadError, encode
+from groundstation.protocol.payload import encode
 from groundstation.protocol.vocab import Mode
 from groundstation.recording import TlogTap
 from groundstation.transport.c2 import C2Spec, GeoOrigin, Tap, link_kinds, open_team_link, resolve_kind
 from groundstation.transport.team_link import TeamLink, Track
 from groundstation.transport.zenoh_link import MODES as ZENOH_MODES
 from groundstation.transport.zenoh_link import open_session, subscribe
-from groundstation.view import Observed, assemble
+from groundstation.view import Observed, PictureFeed, assemble
 
 if TYPE_CHECKING:
     from groundstation.mission import TeamConfig
@@ -115,30 +115,18 @@ class PlannerProcess:
         self.planner = planner_for(self.spec)
         self.targets: dict[str, tuple[float, float, float]] = {}
         self.lock = threading.Lock()
-        self.others: dict[str, picture.PictureTrack] = {}
-        self.other_seen: dict[str, float] = {}
-        self.dropped = 0
+        self.picture = PictureFeed(wall, ignore_team=cfg.team)
         self.stop = threading.Event()
         self.reported: set[str] = set()
         self.records: list[dict] = []
         self.history: dict[str, deque] = {v: deque() for v in self.own}
-        self._subs = [subscribe(session, keys.ALL_PICTURE, self._on_picture, remote_only=True)]
+        self._subs = [subscribe(session, keys.ALL_PICTURE, self.picture.on_sample,
+                                remote_only=True)]
         self._pub_plan = session.declare_publisher(keys.plan_key(cfg.team))
         self._pub_track = {v: session.declare_publisher(keys.track_key(cfg.team, v))
                            for v in self.own}
 
     # -- inputs ---------------------------------------------------------------------
-    def _on_picture(self, key: str, payload: bytes) -> None:
-        try:
-            msg = picture.decode_picture(payload)
-        except PayloadError:
-            self.dropped += 1
-            return
-        if isinstance(msg, picture.PictureTrack) and msg.team != self.cfg.team:
-            with self.lock:
-                self.others[msg.vehicle_id] = msg
-                self.other_seen[msg.team] = self.wall()
-
     def _alive(self, tr: Track | None) -> bool:
         return tr is not None and self.wall() - tr.received_s <= self.cfg.stale_s
 
@@ -170,12 +158,10 @@ class PlannerProcess:
             if not alive:
                 lost.append(v)
             obs[v] = Observed(self._estimate(v, tr), dict(tr.neighbours), alive)
-        with self.lock:
-            others = dict(self.others)
-            seen = dict(self.other_seen)
+        others, seen = self.picture.snapshot()
         stale = [t.name for t in self.mission.teams if t.name != self.cfg.team
                  and self.wall() - seen.get(t.name, -1e9) > self.cfg.stale_s]
-        for v, p in others.items():
+        for v, (p, _) in others.items():
             obs[v] = Observed(p.position_enu_m, p.neighbours, p.healthy)
         return obs, lost, stale, tracks
 

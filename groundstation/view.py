@@ -1,13 +1,17 @@
-"""A planner's view of the network from its own telemetry and the other teams' picture (pure)."""
+"""A planner's view of the network from its own telemetry and the other teams' picture (no I/O)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import threading
+import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from groundstation.model.spec import GameSpec
+from groundstation.protocol.payload import PayloadError
+from groundstation.protocol.picture import PictureTrack, PlanRecord, decode_picture
 
 
 @dataclass(frozen=True)
@@ -71,3 +75,43 @@ def assemble(spec: GameSpec, observed: Mapping[str, Observed]) -> View:
                 cut.append((i, j))
     return View(x, tuple(cut), tuple(removed), tuple(unknown))
 
+
+
+class PictureFeed:
+    """The common picture as heard on ``picture/**``: each vehicle's latest track with the
+    (injected) wall time it arrived, each plan record by (team, k); malformed samples are
+    dropped and counted. Thread-safe: Zenoh callbacks feed :meth:`on_sample`.
+
+    ``ignore_team``: a planner ignores its own team's picture (it has the telemetry).
+    """
+
+    def __init__(self, wall: Callable[[], float] = time.monotonic,
+                 ignore_team: str | None = None) -> None:
+        self.wall, self.ignore_team = wall, ignore_team
+        self.lock = threading.Lock()
+        self.tracks: dict[str, tuple[PictureTrack, float]] = {}
+        self.plans: dict[tuple[str, int], PlanRecord] = {}
+        self.team_seen: dict[str, float] = {}
+        self.dropped = 0
+
+    def on_sample(self, key: str, payload: bytes) -> None:
+        try:
+            msg = decode_picture(payload)
+        except PayloadError:
+            with self.lock:
+                self.dropped += 1
+            return
+        if msg.team == self.ignore_team:
+            return
+        with self.lock:
+            if isinstance(msg, PictureTrack):
+                now = self.wall()
+                self.tracks[msg.vehicle_id] = (msg, now)
+                self.team_seen[msg.team] = now
+            else:
+                self.plans[(msg.team, msg.k)] = msg
+
+    def snapshot(self) -> tuple[dict[str, tuple[PictureTrack, float]], dict[str, float]]:
+        """Copies of the tracks (with arrival times) and of the latest arrival per team."""
+        with self.lock:
+            return dict(self.tracks), dict(self.team_seen)

@@ -166,7 +166,7 @@ def test_drill_started_by_hand_on_one_machine(started, tmp_path):
             plans_seen.add((msg.team, msg.k))
 
     subs = [subscribe(observer, "picture/**", on_picture),
-            subscribe(observer, "picture/**", board.on_picture),
+            subscribe(observer, "picture/**", board.picture.on_sample),
             subscribe(observer, "sim/truth/*", board.on_truth)]
     recorder = McapRecorder(tmp_path / "observer.mcap", observer, key_exprs=("picture/**",))
     try:
