@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from proc_helpers import console_script
+from proc_helpers import console_script, kill_group
 
 ROOT = Path(__file__).resolve().parents[2]
 CASE_STUDY = ROOT / "missions" / "paper_case_study.toml"
@@ -64,17 +64,6 @@ def _read_line(proc: subprocess.Popen, deadline: float) -> str:
     return line.decode(errors="replace")
 
 
-def _kill_group(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-    proc.wait(10)
-    if proc.stdout:
-        proc.stdout.close()
-
-
 @pytest.fixture
 def sim_command() -> list[str]:
     """argv prefix that runs ``sim-vehicles``."""
@@ -105,7 +94,7 @@ def start_sim(tmp_path):
 
     yield start
     for proc in procs:
-        _kill_group(proc)
+        kill_group(proc)
 
 
 @pytest.fixture

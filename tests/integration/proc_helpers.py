@@ -4,6 +4,8 @@ processes a test started by a marker in their command line (for orphan checks)."
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
 import sys
 from pathlib import Path
 
@@ -36,3 +38,15 @@ def processes_with(marker: str, exclude: tuple[str, ...] = ("pytest",)) -> list[
         if marker in cmd and not any(e in cmd for e in exclude):
             found.append(cmd)
     return found
+
+
+def kill_group(proc: subprocess.Popen) -> None:
+    """SIGKILL the process group of ``proc`` (if it still runs), reap it, close its pipes."""
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    proc.wait(10)
+    if proc.stdout:
+        proc.stdout.close()

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
+from proc_helpers import kill_group
 from pymavlink import mavutil
 
 from groundstation.supervise import free_udp_ports as free_port_base
@@ -105,12 +106,7 @@ def uav_sim(tmp_path):
 
     yield start
     for proc in procs:
-        if proc.poll() is None:
-            try:
-                os.killpg(proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-        proc.wait(10)
+        kill_group(proc)
 
 
 def connect(port: int, key: bytes | None = None) -> mavutil.mavfile:
