@@ -109,7 +109,6 @@ class PlannerProcess:
         self.mission, self.cfg, self.link, self.session = mission, cfg, link, session
         self.clock, self.wall, self.say = clock, wall, say
         self.team = mission.team(cfg.team)
-        self.team_i = [t.name for t in mission.teams].index(cfg.team)
         self.own = self.team.vehicle_ids
         self.spec = mission.game_spec()
         self.planner = planner_for(self.spec)

@@ -1,4 +1,4 @@
-"""results.json: the contract of DESIGN.md, one builder for simulate and drill."""
+"""results.json (docs/contracts.md): one builder for simulate and drill, and its checker."""
 
 from __future__ import annotations
 

@@ -225,16 +225,26 @@ def test_a_stale_picture_of_the_other_team_is_reported_and_play_goes_on(planner,
     seen = {"ugv1": (1.2, 2.4, 0.0), "ugv2": (3.1, 2.9, 0.0)}
     pubs = {v: other.declare_publisher(keys.track_key("ugv", v)) for v in seen}
 
+    sent = [0]  # each round's tracks carry t_s = the round's number
+
     def publish_until_heard():
+        sent[0] += 1
         for v, p in seen.items():
-            pubs[v].put(encode(PictureTrack("ugv", v, 1.0, p, {"uav1": 0.5, "uav2": 0.5},
-                                            "offboard", True, True, 0.1)))
+            pubs[v].put(encode(PictureTrack("ugv", v, float(sent[0]), p,
+                                            {"uav1": 0.5, "uav2": 0.5}, "offboard", True, True,
+                                            0.1)))
         obs, _, stale, _ = proc.observe()
         return set(seen) <= set(obs) and stale == [] and obs
 
     obs = wait_until(publish_until_heard, 20, "the ugv picture")
     for v, p in seen.items():
         assert obs[v].position_enu_m == pytest.approx(p) and obs[v].alive
+
+    def last_round_arrived():  # nothing still in flight that would refresh the picture later
+        tracks, _ = proc.picture.snapshot()
+        return all(tracks[v][0].t_s == sent[0] for v in seen)
+
+    wait_until(last_round_arrived, 20, "the last round of tracks")
 
     wall.now += STALE_S + 0.5  # the other planner falls silent
     for v in ("uav1", "uav2"):
