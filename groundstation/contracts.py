@@ -14,7 +14,7 @@ from enum import StrEnum
 from groundstation.protocol import keys
 from groundstation.protocol.payload import VERSION, FieldType, Spec
 from groundstation.protocol.payloads import all_payloads
-from groundstation.protocol.vocab import CommandKind, Mode
+from groundstation.protocol.vocab import AdversaryAction, AlertKind, CommandKind, Mode
 
 HEADER = """# Contracts
 
@@ -192,7 +192,7 @@ def _type_name(ftype: FieldType) -> str:
     names = {"str": "string (non-empty)", "text": "string", "num": "number",
              "optnum": "number or null", "int": "integer", "bool": "boolean",
              "vec3": "[x, y, z] (ENU)", "neighbours": "{vehicle: quality in [0, 1]}",
-             "vec3_map": "{vehicle: [x, y, z]}", "strs": "[vehicle, ...]",
+             "vec3_map": "{vehicle: [x, y, z]}", "num_map": "{name: number}", "strs": "[vehicle, ...]",
              "pairs": "[[vehicle, vehicle], ...]"}
     return names.get(ftype.name, ftype.name)
 
@@ -222,7 +222,8 @@ def payloads_section() -> str:
 def vocabularies_section() -> str:
     from groundstation.model.vocab import AttackKind, UpdateStatus
 
-    lines = [_vocabulary(e) for e in (Mode, CommandKind, AttackKind, UpdateStatus)]
+    lines = [_vocabulary(e) for e in (Mode, CommandKind, AdversaryAction, AlertKind, AttackKind,
+                                      UpdateStatus)]
     return ("## Vocabularies\n\nEach is a `StrEnum`: its members are the strings on the wire "
             "and in files.\n\n" + "\n".join(lines) + "\n")
 

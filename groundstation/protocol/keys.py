@@ -73,7 +73,7 @@ def parse_token_key(key: str) -> tuple[str, str] | None:
 
 
 # -- sim/**: the physics bus -------------------------------------------------------------
-TRUTH, BEACON, GNSS, JAM = "truth", "beacon", "gnss", "jam"
+TRUTH, BEACON, GNSS, JAM, ADVERSARY = "truth", "beacon", "gnss", "jam", "adversary"
 
 
 def sim_key(channel: str, name: str) -> str:
@@ -97,6 +97,11 @@ def jam_key(jammer: str) -> str:
     return sim_key(JAM, jammer)
 
 
+def adversary_key(source: str) -> str:
+    """``sim/adversary/<source>``: what an adversary process actually did (for the scorer only)."""
+    return sim_key(ADVERSARY, source)
+
+
 def sim_channel(channel: str) -> str:
     """``sim/<channel>/*`` (``sim/jam/**`` for jamming, whose names may nest)."""
     return f"{SIM}/{channel}/**" if channel == JAM else f"{SIM}/{channel}/*"
@@ -111,7 +116,7 @@ def parse_sim_key(key: str) -> tuple[str, str] | None:
 
 
 # -- picture/**: the common operating picture ---------------------------------------------
-TRACK, PLAN = "track", "plan"
+TRACK, PLAN, ALERT = "track", "plan", "alert"
 
 
 def track_key(team: str, vehicle_id: str) -> str:
@@ -122,6 +127,11 @@ def track_key(team: str, vehicle_id: str) -> str:
 def plan_key(team: str) -> str:
     """``picture/<team>/plan``: one plan record per update the team played."""
     return f"{PICTURE}/{team}/{PLAN}"
+
+
+def alert_key(team: str) -> str:
+    """``picture/<team>/alert``: what a team's planner detected (spoofing, jamming, flooding)."""
+    return f"{PICTURE}/{team}/{ALERT}"
 
 
 def space_of(key: str) -> str:

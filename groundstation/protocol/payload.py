@@ -87,6 +87,12 @@ def _neighbours(value: Any, name: str) -> dict[str, float]:
     return out
 
 
+def _num_map(value: Any, name: str) -> dict[str, float]:
+    if not isinstance(value, dict):
+        raise PayloadError(f"{name}: expected an object {{name: number}}")
+    return {_str(k, f"{name} key"): _num(x, f"{name}[{k!r:.30}]") for k, x in value.items()}
+
+
 def _vec3_map(value: Any, name: str) -> dict[str, tuple[float, float, float]]:
     if not isinstance(value, dict):
         raise PayloadError(f"{name}: expected an object {{id: [x, y, z]}}")
@@ -130,6 +136,9 @@ NEIGHBOURS = FieldType("neighbours", _neighbours, {
 VEC3_MAP = FieldType("vec3_map", _vec3_map, {
     "type": "object", "additionalProperties": _VEC3_SCHEMA,
     "description": "{vehicle_id: [x, y, z] ENU metres}"}, lambda v: {k: list(p) for k, p in v.items()})
+NUM_MAP = FieldType("num_map", _num_map, {
+    "type": "object", "additionalProperties": _NUMBER,
+    "description": "{name: number}"}, dict)
 STRS = FieldType("strs", _strs, {"type": "array", "items": {"type": "string", "minLength": 1}}, list)
 PAIRS = FieldType("pairs", _pairs, {"type": "array", "items": {
     "type": "array", "items": {"type": "string", "minLength": 1}, "minItems": 2, "maxItems": 2}},

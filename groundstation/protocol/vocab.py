@@ -27,3 +27,19 @@ class CommandKind(StrEnum):
     DISARM = "disarm"
     HOLD = "hold"
     OFFBOARD = "offboard"
+
+
+class AdversaryAction(StrEnum):
+    """What an adversary process does on the physics bus (``sim/adversary/<source>``)."""
+
+    SPOOF = "spoof"            # counterfeit GNSS on one vehicle's antenna (the paper's GPS attack)
+    JAM_LINK = "jam_link"      # noise on one radio link (the paper's jamming)
+    FLOOD_NODE = "flood_node"  # one robot's mesh radio flooded (the paper's DoS)
+
+
+class AlertKind(StrEnum):
+    """What a planner detected from telemetry alone (``picture/<team>/alert``)."""
+
+    SPOOFING = "spoofing"  # a fix that disagrees with the radio ranges
+    JAMMING = "jamming"    # a link both ends should hear that neither hears
+    FLOODING = "flooding"  # a robot that hears no one and no one hears, its C2 still up
