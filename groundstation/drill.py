@@ -177,7 +177,8 @@ class Drill:
         session = open_session([hub], None)
         board = Scoreboard(m)
         subs = [subscribe(session, keys.sim_channel(keys.TRUTH), board.on_truth),
-                subscribe(session, keys.ALL_PICTURE, board.picture.on_sample)]
+                subscribe(session, keys.ALL_PICTURE, board.picture.on_sample),
+                subscribe(session, keys.sim_channel(keys.ADVERSARY), board.adversary.on_sample)]
         recorder = McapRecorder(self.out / "drill.mcap", session)
         t0 = time.time() + cfg.warmup_s
         clock = MissionClock(cfg.speedup, t0)
@@ -209,10 +210,7 @@ class Drill:
                         checked_ready = True
                         self._check_ready(board, now)
                     if now >= k_next * slot - 0.02 * slot:  # just before the next slot starts
-                        x, gone = board.truth_state()
-                        samples.append({"k": k_next, "positions": x.tolist(),
-                                        "lambda2_truth": board.spec.lambda2(x, removed=gone),
-                                        "lambda2_believed": board.lambda2_believed()})
+                        samples.append(board.sample(k_next))
                         if not live:
                             s = samples[-1]
                             self.console.print(f"update {k_next:>3}: TRUE lambda2 "
@@ -289,7 +287,8 @@ class Drill:
                  "c2_loss": self.cfg.c2_loss, "failures": failures, "events": self.events,
                  "processes": [{"name": c.name, "restarts": c.restarts, "exits": c.exits}
                                for c in children],
-                 "interrupted": self.stop.is_set(), "dropped_payloads": board.dropped + board.picture.dropped}
+                 "interrupted": self.stop.is_set(),
+                 "dropped_payloads": board.dropped + board.picture.dropped + board.adversary.dropped}
         with board.picture.lock:
             plans = dict(board.picture.plans)
         missing = missing_plans(spec, [s["k"] for s in samples], plans)
@@ -297,7 +296,7 @@ class Drill:
             failures.append(f"updates {', '.join(map(str, missing))} got no plan "
                             f"({UpdateStatus.NO_PLAN}): {len(missing)} of {len(samples)} not played")
         optimum = None
-        if samples and self.cfg.team_optimal and not failures:
+        if samples and self.cfg.team_optimal and not failures and not m.attacks:
             optimum = team_optimum(planner_for(spec), spec, np.array(samples[-1]["positions"]))
         doc = drill_document(m, samples, lam0, spec.start_m, plans, extra, optimum)
         write_results(self.out / "results.json", doc)
