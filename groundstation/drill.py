@@ -22,7 +22,7 @@ from rich.table import Table
 
 from groundstation.analysis import plots
 from groundstation.analysis.results import write_results
-from groundstation.drill_attacks import adversary_children
+from groundstation.drill_attacks import adversary_children, predict, resolutions, score_attacks
 from groundstation.drill_score import Scoreboard, drill_document, missing_plans
 from groundstation.mission import Mission, load_mission
 from groundstation.model.game import planner_for, team_optimum
@@ -299,6 +299,9 @@ class Drill:
         if samples and self.cfg.team_optimal and not failures and not m.attacks:
             optimum = team_optimum(planner_for(spec), spec, np.array(samples[-1]["positions"]))
         doc = drill_document(m, samples, lam0, spec.start_m, plans, extra, optimum)
+        _, played = resolutions(spec.attacks, [s["attacks"] for s in samples])
+        predicted, reference = predict(spec, doc, played) if played else ({}, None)
+        doc.update(score_attacks(doc, played, board.picture.alerts, predicted, reference))
         write_results(self.out / "results.json", doc)
         if samples:
             plots.configuration_figure(doc, m.links, self.out / "fig2a_configuration.png")

@@ -6,14 +6,16 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from groundstation.mission import Mission
-from groundstation.model.game import AttackResolution
+from groundstation.model.game import AttackResolution, play
 from groundstation.model.schedule import WORST, AttackSpec
+from groundstation.model.spec import GameSpec
 from groundstation.model.vocab import AttackKind
 from groundstation.protocol.payload import PayloadError, decode
 from groundstation.protocol.sim import AdversaryReport
-from groundstation.protocol.vocab import AdversaryAction
+from groundstation.protocol.vocab import AdversaryAction, AlertKind
 from groundstation.supervise import Child
 
 #: The ``sim-vehicles`` subcommand and the flags that play each attack kind.
@@ -127,3 +129,82 @@ def resolutions(specs: Sequence[AttackSpec], played: Sequence[Sequence[InForce]]
             row.append(seen[key])
         per_update.append(tuple(row))
     return per_update, tuple(seen.values())
+
+
+#: The alert a planner should raise for each attack.
+ALERT_OF = {AttackKind.GPS: AlertKind.SPOOFING, AttackKind.JAM: AlertKind.JAMMING,
+            AttackKind.DOS: AlertKind.FLOODING}
+#: Updates after an attack's end during which an alert about it still counts as right.
+ALERT_GRACE_UPDATES = 2
+
+
+def _names(target: int | tuple[int, int], ids: Sequence[str]) -> tuple[str, ...]:
+    return (ids[target[0]], ids[target[1]]) if isinstance(target, tuple) else (ids[target],)
+
+
+def _matches(alert: Any, kind: AttackKind, names: tuple[str, ...]) -> bool:
+    return AlertKind(alert.kind) is ALERT_OF[kind] and set(alert.targets) == set(names)
+
+
+def score_attacks(doc: dict, played: Sequence[AttackResolution], alerts: Sequence[Any],
+                  predicted: dict[AttackResolution, dict] | None = None,
+                  reference_final: float | None = None) -> dict:
+    """The drill's ``attacks``, ``alerts`` and ``false_alarms`` (docs/contracts.md).
+
+    ``doc`` is the drill's results document (TRUE ``lambda2`` and ``attacks`` per update),
+    ``played`` the attacks in force at some update, ``alerts`` the planners' alerts (picture
+    ``Alert`` payloads), ``predicted`` simulate's ``{"drop", "final"}`` for the same attack,
+    ``reference_final`` the attack-free equilibrium the final lambda_2 is compared with.
+    """
+    ids, updates = doc["vehicles"], doc["updates"]
+    raised = [a for a in alerts if a.active]
+    windows, rows = [], []
+    for a in played:
+        names = _names(a.target, ids)
+        entry = {"kind": a.kind.value, "target": list(names) if len(names) == 2 else names[0]}
+        ks = [u["k"] for u in updates if entry in u["attacks"]]
+        start, last = ks[0], ks[-1]
+        end = None if last == updates[-1]["k"] else last
+        windows.append((a.kind, names, start, last))
+        drop = _drop_and_final([u["lambda2"] for u in updates], doc["initial_lambda2"], start,
+                               last)["drop"]
+        hit = next((x for x in raised if _matches(x, a.kind, names) and x.k >= start), None)
+        final = doc["final_lambda2"]
+        rows.append({
+            **entry, "start_update": start, "end_update": end,
+            "detected_update": None if hit is None else hit.k,
+            "detected_as": None if hit is None else str(hit.kind),
+            "lambda2_truth_drop": drop,
+            "final_fraction": None if not reference_final else final / reference_final,
+            "predicted": (predicted or {}).get(a)})
+    false = [x for x in raised if not any(
+        _matches(x, kind, names) and start <= x.k <= last + ALERT_GRACE_UPDATES
+        for kind, names, start, last in windows)]
+    return {"attacks": rows, "false_alarms": len(false),
+            "alerts": [{"t_s": x.t_s, "update": x.k, "team": x.team, "kind": str(x.kind),
+                        "target": list(x.targets), "active": x.active, "evidence": dict(x.evidence),
+                        "text": x.text} for x in alerts]}
+
+
+def _drop_and_final(lam: Sequence[float], lam0: float, start: int, last: int) -> dict:
+    before = lam0 if start == 1 else lam[start - 2]
+    return {"drop": before - min(lam[start - 1:last]), "final": lam[-1]}
+
+
+def predict(spec: GameSpec, doc: dict, played: Sequence[AttackResolution]
+            ) -> tuple[dict[AttackResolution, dict], float]:
+    """simulate's prediction of each attack the drill played (same kind, same target, same
+    window, on the mission's start) and simulate's attack-free final lambda_2."""
+    n = len(doc["updates"])
+    calm = play(spec.with_attacks(()), updates=n, with_team_optimal=False)
+    out = {}
+    for a in played:
+        ids = doc["vehicles"]
+        names = _names(a.target, ids)
+        entry = {"kind": a.kind.value, "target": list(names) if len(names) == 2 else names[0]}
+        ks = [u["k"] for u in doc["updates"] if entry in u["attacks"]]
+        duration = None if ks[-1] == doc["updates"][-1]["k"] else ks[-1] - ks[0] + 1
+        game = play(spec.with_attacks((AttackSpec(a.kind, ks[0], duration, a.target),)), updates=n,
+                    with_team_optimal=False)
+        out[a] = _drop_and_final(list(game.lambda2), game.initial_lambda2, ks[0], ks[-1])
+    return out, float(calm.lambda2[-1])

@@ -2,7 +2,13 @@
 
 from pathlib import Path
 
-from groundstation.drill_attacks import AdversaryLog, adversary_argv, adversary_children, resolutions
+from groundstation.drill_attacks import (
+    AdversaryLog,
+    adversary_argv,
+    adversary_children,
+    resolutions,
+    score_attacks,
+)
 from groundstation.mission import parse_mission
 from groundstation.model.schedule import AttackSpec
 from groundstation.model.vocab import AttackKind
@@ -77,3 +83,34 @@ def test_resolutions_follow_what_was_in_force_per_update():
     # an attack the mission did not ask for gets a spec from the update it was seen first
     per_update, played = resolutions((), [[], [(AttackKind.DOS, 4)]])
     assert played[0].spec.start_update == 2 and played[0].chosen == "worst"
+
+
+class Alert:  # the fields of a picture Alert that the score reads
+    def __init__(self, k, kind, targets, active=True):
+        self.k, self.kind, self.targets, self.active = k, kind, tuple(targets), active
+        self.t_s, self.team, self.evidence, self.text = 2.0 * k, "uav", {"residual_m": 1.0}, ""
+
+
+def test_score_names_drop_detection_and_false_alarms_from_the_record():
+    jam = (AttackKind.JAM, (IDS.index("uav1"), IDS.index("ugv4")))
+    lam = [1.0, 2.0, 3.0, 1.5, 1.2, 2.5, 2.9, 3.0]  # TRUE lambda_2 per update
+    in_force = [[], [], [jam], [jam], [jam], [], [], []]
+    per_update, played = resolutions(MISSION.attacks, in_force)
+    entry = {"kind": "jam", "target": ["uav1", "ugv4"]}
+    doc = {"vehicles": list(IDS), "initial_lambda2": 0.5, "final_lambda2": lam[-1],
+           "updates": [{"k": k, "lambda2": x, "attacks": [entry] if r else []}
+                       for k, (x, r) in enumerate(zip(lam, per_update, strict=True), start=1)]}
+    alerts = [Alert(4, "jamming", ["ugv4", "uav1"]),      # right, one update late
+              Alert(7, "jamming", ["uav1", "ugv4"]),      # within the 2-update grace: right
+              Alert(8, "jamming", ["uav1", "ugv4"], False),  # a clearance is no alarm
+              Alert(2, "flooding", ["ugv2"]),             # nothing of the kind in force
+              Alert(6, "spoofing", ["uav1"])]             # wrong kind
+    (a,) = played
+    score = score_attacks(doc, played, alerts, {a: {"drop": 1.6, "final": 3.1}}, 3.2)
+    (row,) = score["attacks"]
+    assert row["start_update"] == 3 and row["end_update"] == 5
+    assert row["detected_update"] == 4 and row["detected_as"] == "jamming"
+    assert row["lambda2_truth_drop"] == 2.0 - 1.2  # just before it minus its minimum during it
+    assert row["final_fraction"] == 3.0 / 3.2 and row["predicted"] == {"drop": 1.6, "final": 3.1}
+    assert score["false_alarms"] == 2
+    assert [x["update"] for x in score["alerts"]] == [4, 7, 8, 2, 6]
