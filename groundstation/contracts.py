@@ -41,8 +41,12 @@ _ROLES = {
     "beacon": ("every simulator", "the other simulators (radio model at the receiver)"),
     "gnss": ("a spoofer", "the simulator hosting the vehicle"),
     "jam": ("a jammer", "every simulator"),
+    "adversary": ("the spoofer and the jammer (2 Hz while active, once at stop)",
+                  "the drill's scorer only (never a planner)"),
     "track": ("the team's planner (5 Hz mission time)", "the other planners, the drill"),
     "plan": ("the team's planner, once per update it plays", "the other planners, the drill"),
+    "alert": ("the team's planner, once when it raises a detection and once when it clears it",
+              "the other planners, the drill (scoring, live view)"),
 }
 
 
@@ -119,6 +123,9 @@ kind = "dos"               # "gps" | "jam" | "dos"
 start_update = 10          # updates are numbered from 1, as in the paper
 duration_updates = 2       # absent: until the end
 target = "worst"           # or "uav3", or ["uav1", "ugv4"] for a jammed link
+[radio]                    # optional: the simulated radios
+quality_noise = 0.02       # 1-sigma Gaussian noise of each measured link quality (absolute,
+                           # clipped to [0, 1], seeded by the simulators' --seed; 0 = exact)
 ```
 """
 

@@ -1,17 +1,24 @@
-"""A planner's view of the network from its own telemetry and the other teams' picture (no I/O)."""
+"""A planner's view of the network from its own telemetry and the other teams' picture (no I/O):
+what it observes, what it detects in it (spoofing, jamming, flooding) and the view it plans on."""
 
 from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections import deque
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from groundstation.model.detection import detect_flooding, detect_jamming, detect_spoofing, expected_links
 from groundstation.model.spec import GameSpec
 from groundstation.protocol.payload import PayloadError
-from groundstation.protocol.picture import PictureTrack, PlanRecord, decode_picture
+from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord, decode_picture
+from groundstation.protocol.vocab import AlertKind, Vec3
+
+#: Alerts a :class:`PictureFeed` keeps (the oldest are dropped first).
+MAX_ALERTS = 512
 
 
 @dataclass(frozen=True)
@@ -29,14 +36,16 @@ class View:
 
     ``positions_m`` (n, 3) in the spec's vehicle order (unknown vehicles at their
     start), ``cut_links`` pairs the model links but no vehicle reports hearing,
-    ``removed`` vehicles dead or never seen. Its lambda_2 (what the planner believes)
-    is ``spec.lambda2(view.positions_m, view.cut_links, view.removed)``.
+    ``removed`` vehicles dead or never seen, ``frozen`` vehicles planned as unable to
+    move (spoofed). Its lambda_2 (what the planner believes) is
+    ``spec.lambda2(view.positions_m, view.cut_links, view.removed)``.
     """
 
     positions_m: np.ndarray
     cut_links: tuple[tuple[int, int], ...]
     removed: tuple[int, ...]
     unknown: tuple[str, ...]
+    frozen: tuple[int, ...] = ()
 
 
 def assemble(spec: GameSpec, observed: Mapping[str, Observed]) -> View:
@@ -76,6 +85,133 @@ def assemble(spec: GameSpec, observed: Mapping[str, Observed]) -> View:
     return View(x, tuple(cut), tuple(removed), tuple(unknown))
 
 
+@dataclass(frozen=True)
+class Finding:
+    """One detection: its ``kind``, ``targets`` (a vehicle, or the two ends of a link),
+    the detector's ``evidence`` and one line of ``text``; a spoofed vehicle carries the
+    position its radio ranges give (``estimate_enu_m``)."""
+
+    kind: AlertKind
+    targets: tuple[str, ...]
+    evidence: dict[str, float] = field(default_factory=dict)
+    text: str = ""
+    estimate_enu_m: Vec3 | None = None
+
+    @property
+    def key(self) -> tuple[AlertKind, tuple[str, ...]]:
+        """What is detected, regardless of the numbers: raised once, cleared once."""
+        return self.kind, self.targets
+
+
+#: ``detector(spec, positions_m (n, 3), quality (n, n), c2_alive (n,), ignore, noise)``
+#: -> findings; ``quality[i, j]`` is how well receiver i hears transmitter j (0: not).
+Detector = Callable[[GameSpec, np.ndarray, np.ndarray, np.ndarray, tuple[int, ...], float],
+                    list[Finding]]
+
+
+def quality_matrix(spec: GameSpec, observed: Mapping[str, Observed]) -> np.ndarray:
+    """(n, n) link qualities as the vehicles report them: ``Q[i, j]`` how well vehicle i
+    hears vehicle j (its neighbour table), 0 when not heard or i is unknown."""
+    ids = spec.vehicle_ids
+    col = {v: j for j, v in enumerate(ids)}
+    q = np.zeros((len(ids), len(ids)))
+    for i, v in enumerate(ids):
+        o = observed.get(v)
+        for u, quality in (o.neighbours.items() if o is not None else ()):
+            if u in col and u != v:
+                q[i, col[u]] = float(quality)
+    return q
+
+
+def detect_attacks(spec: GameSpec, positions_m: np.ndarray, quality: np.ndarray,
+                   alive: np.ndarray, ignore: tuple[int, ...], noise: float) -> list[Finding]:
+    """The model's detectors (:mod:`groundstation.model.detection`) as a :data:`Detector`.
+
+    Flooding first (C2 up, mesh silent both ways, links predicted), then spoofing among
+    the others (fix against radio ranges, GNSS noise the largest team's), then jamming
+    among the rest (a link of model weight >= 0.1 that neither end hears).
+    """
+    ids, team = spec.vehicle_ids, spec.team_array
+    x = np.asarray(positions_m, dtype=float)
+    expected = expected_links(x, team, spec.links)
+    flooded = detect_flooding(quality, alive, expected)
+    out = [Finding(AlertKind.FLOODING, (ids[i],),
+                   {"silent_links": float(expected[i].sum())},
+                   f"{ids[i]} answers on C2 but hears no one and no one hears it "
+                   f"({int(expected[i].sum())} predicted links silent): planned as removed")
+           for i in flooded]
+    skip = set(ignore) | set(flooded)
+    spoofs = detect_spoofing(x, quality, team, spec.links, noise, ignore=skip,
+                             fix_noise_m=max(spec.gnss_noise_m, default=0.02))
+    for sv in spoofs:
+        v, est = ids[sv.index], np.array(sv.estimate_enu_m)
+        err = float(np.linalg.norm(x[sv.index] - est))
+        ev = {"residual_m": sv.residual_m, "threshold_m": sv.threshold_m, "fix_error_m": err,
+              "ranges": float(len(sv.ranges)), "disagreeing_links": float(len(sv.disagreeing))}
+        ev.update({f"range_{ids[j]}_m": r for j, r in sv.ranges})
+        out.append(Finding(AlertKind.SPOOFING, (v,), ev,
+                           f"{v}'s fix is {err:.2f} m from where {len(sv.ranges)} radio ranges "
+                           f"put it (residual {sv.residual_m:.2f} m > {sv.threshold_m:.2f} m): "
+                           "frozen at the radio estimate", sv.estimate_enu_m))
+    w = spec.weights(x)
+    d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+    for i, j in detect_jamming(x, quality, team, spec.links,
+                               ignore=skip | {sv.index for sv in spoofs}):
+        out.append(Finding(AlertKind.JAMMING, (ids[i], ids[j]),
+                           {"model_weight": float(w[i, j]), "distance_m": float(d[i, j])},
+                           f"link {ids[i]}-{ids[j]}: model weight {w[i, j]:.2f} at "
+                           f"{d[i, j]:.2f} m but neither end hears the other: cut"))
+    return out
+
+
+def scan(spec: GameSpec, observed: Mapping[str, Observed], detector: Detector,
+         quality_noise: float) -> list[Finding]:
+    """Run ``detector`` on the network as observed: reported positions (:func:`assemble`),
+    the reported qualities (:func:`quality_matrix`), C2 liveness; dead and unknown
+    vehicles are not examined."""
+    seen = assemble(spec, observed)
+    alive = np.array([v in observed and observed[v].alive for v in spec.vehicle_ids])
+    return detector(spec, seen.positions_m, quality_matrix(spec, observed), alive, seen.removed,
+                    quality_noise)
+
+
+def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[Finding]) -> View:
+    """The :class:`View` to plan on once ``findings`` are accounted for, as the paper plays
+    each attack: a spoofed vehicle is placed at its radio estimate and frozen, a flooded
+    one removed, a jammed link cut (on top of :func:`assemble`'s cut of unheard links)."""
+    ids = spec.vehicle_ids
+    obs = dict(observed)
+    frozen, jammed = [], []
+    for f in findings:
+        if f.kind is AlertKind.SPOOFING and f.targets[0] in obs:
+            if f.estimate_enu_m is not None:
+                obs[f.targets[0]] = replace(obs[f.targets[0]], position_enu_m=f.estimate_enu_m)
+            frozen.append(ids.index(f.targets[0]))
+        elif f.kind is AlertKind.FLOODING and f.targets[0] in obs:
+            obs[f.targets[0]] = replace(obs[f.targets[0]], alive=False)
+        elif f.kind is AlertKind.JAMMING:
+            jammed.append(tuple(sorted((ids.index(f.targets[0]), ids.index(f.targets[1])))))
+    view = assemble(spec, obs)
+    gone = set(view.removed)
+    cut = sorted(set(view.cut_links) | {p for p in jammed if not gone & set(p)})
+    return replace(view, cut_links=tuple(cut), frozen=tuple(sorted(set(frozen) - gone)))
+
+
+class AlertBook:
+    """Raise once, clear once: the detections in force, by :attr:`Finding.key`."""
+
+    def __init__(self) -> None:
+        self.active: dict[tuple[AlertKind, tuple[str, ...]], Finding] = {}
+
+    def update(self, findings: Iterable[Finding]) -> tuple[list[Finding], list[Finding]]:
+        """Record this update's ``findings``; returns (newly raised, cleared since last time)."""
+        now = {f.key: f for f in findings}
+        raised = [f for k, f in now.items() if k not in self.active]
+        cleared = [f for k, f in self.active.items() if k not in now]
+        self.active = now
+        return raised, cleared
+
+
 
 class PictureFeed:
     """The common picture as heard on ``picture/**``: each vehicle's latest track with the
@@ -83,14 +219,16 @@ class PictureFeed:
     dropped and counted. Thread-safe: Zenoh callbacks feed :meth:`on_sample`.
 
     ``ignore_team``: a planner ignores its own team's picture (it has the telemetry).
+    Alerts are kept in arrival order, the latest ``max_alerts``.
     """
 
     def __init__(self, wall: Callable[[], float] = time.monotonic,
-                 ignore_team: str | None = None) -> None:
+                 ignore_team: str | None = None, max_alerts: int = MAX_ALERTS) -> None:
         self.wall, self.ignore_team = wall, ignore_team
         self.lock = threading.Lock()
         self.tracks: dict[str, tuple[PictureTrack, float]] = {}
         self.plans: dict[tuple[str, int], PlanRecord] = {}
+        self.alerts: deque[Alert] = deque(maxlen=max_alerts)
         self.team_seen: dict[str, float] = {}
         self.dropped = 0
 
@@ -108,6 +246,8 @@ class PictureFeed:
                 now = self.wall()
                 self.tracks[msg.vehicle_id] = (msg, now)
                 self.team_seen[msg.team] = now
+            elif isinstance(msg, Alert):
+                self.alerts.append(msg)
             else:
                 self.plans[(msg.team, msg.k)] = msg
 
@@ -115,3 +255,8 @@ class PictureFeed:
         """Copies of the tracks (with arrival times) and of the latest arrival per team."""
         with self.lock:
             return dict(self.tracks), dict(self.team_seen)
+
+    def alert_log(self) -> list[Alert]:
+        """A copy of the alerts heard, oldest first."""
+        with self.lock:
+            return list(self.alerts)
