@@ -224,7 +224,7 @@ class PlannerProcess:
         vehicles (or links), clear what is gone, and freeze spoofed own vehicles."""
         findings = scan(self.spec, obs, self.detector, self.quality_noise)
         mine = [f for f in findings if set(f.targets) & set(self.own)]
-        raised, cleared = self.alerts.update(mine)
+        raised, cleared = self.alerts.update(mine, k)
         with self.lock:
             self.spoofed = {f.targets[0]: f.estimate_enu_m or obs[f.targets[0]].position_enu_m
                             for f in mine if f.kind is AlertKind.SPOOFING and f.targets[0] in obs}
@@ -236,11 +236,13 @@ class PlannerProcess:
 
     def _alert(self, k: int, f: Finding, active: bool) -> None:
         what = "-".join(f.targets)
-        text = f.text if active else f"{f.kind} of {what} no longer detected"
+        since = k if active else self.alerts.since.pop(f.key, k)
+        text = f.text if active else f"{f.kind} of {what} no longer detected (raised at k={since})"
+        evidence = dict(f.evidence) if active else {"raised_update": float(since)}
         msg = picture.Alert(self.cfg.team, self.clock.now_s(), k, f.kind, f.targets, active,
-                            dict(f.evidence), text)
+                            evidence, text)
         self._pub_alert.put(encode(msg))
-        numbers = " ".join(f"{n}={x:.3g}" for n, x in sorted(f.evidence.items()))
+        numbers = " ".join(f"{n}={x:.3g}" for n, x in sorted(evidence.items()))
         self.say(f"t={msg.t_s:.1f} s k={k:>3} {self.cfg.team} ALERT "
                  f"{'raised' if active else 'cleared'} {f.kind} {what}: {text} [{numbers}]")
         if self.cfg.out_dir:

@@ -198,16 +198,20 @@ def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[
 
 
 class AlertBook:
-    """Raise once, clear once: the detections in force, by :attr:`Finding.key`."""
+    """Raise once, clear once: the detections in force, by :attr:`Finding.key`, with the
+    update each was raised in (``since``)."""
 
     def __init__(self) -> None:
         self.active: dict[tuple[AlertKind, tuple[str, ...]], Finding] = {}
+        self.since: dict[tuple[AlertKind, tuple[str, ...]], int] = {}
 
-    def update(self, findings: Iterable[Finding]) -> tuple[list[Finding], list[Finding]]:
-        """Record this update's ``findings``; returns (newly raised, cleared since last time)."""
+    def update(self, findings: Iterable[Finding], k: int) -> tuple[list[Finding], list[Finding]]:
+        """Record update ``k``'s ``findings``; returns (newly raised, cleared since last time)."""
         now = {f.key: f for f in findings}
-        raised = [f for k, f in now.items() if k not in self.active]
-        cleared = [f for k, f in self.active.items() if k not in now]
+        raised = [f for key, f in now.items() if key not in self.active]
+        cleared = [f for key, f in self.active.items() if key not in now]
+        for f in raised:
+            self.since[f.key] = k
         self.active = now
         return raised, cleared
 

@@ -236,6 +236,7 @@ def test_a_spoofed_uav_is_frozen_re_estimated_and_alerted_until_its_fix_agrees(f
     both = wait_until(lambda: len(f.alerts()) == 2 and f.alerts(), 20, "the clearance")
     assert [(a.alert_kind, a.targets, a.active, a.k) for a in both][1] == (
         AlertKind.SPOOFING, ("uav2",), False, 5)
+    assert both[1].evidence == {"raised_update": 1.0}
     assert len((tmp_path / "alerts_uav.jsonl").read_text().splitlines()) == 2
 
 
