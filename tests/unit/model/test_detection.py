@@ -6,6 +6,8 @@ simulators measure them), fixes with GNSS noise per axis.
 """
 
 import math
+import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -253,6 +255,35 @@ def test_the_verdict_carries_the_evidence_and_the_liars_true_position():
     spread = math.sqrt(float(np.trace(np.linalg.inv(info))))
     assert math.dist(v.estimate_enu_m, x[2]) < 4 * spread < 0.5  # and far under the 1 m lie
     assert 0.5 * spread < v.estimate_spread_m < 2 * spread
+
+
+def test_no_verdict_on_the_case_study_as_it_forms():
+    with open(Path(__file__).parents[3] / "missions" / "paper_case_study.toml", "rb") as f:
+        start = np.array([p for team in tomllib.load(f)["teams"] for p in team["positions"]])
+    rng = np.random.default_rng(2)
+    for x in (start, case_study_network()[0]):
+        w = true_weights(x, TEAMS)
+        for _ in range(100):
+            fixes, q = observe(x, w, rng)
+            assert detect_spoofing(fixes, q, TEAMS, LINKS, NOISE, fix_noise_m=GNSS_M) == []
+
+
+def test_links_heard_by_one_end_only_are_evidence_too():
+    x, w = case_study_network()
+    fixes, q = observe(x, w, np.random.default_rng(8), liar=7, shift=np.array([-0.8, 0.5, 0.0]))
+    one_way = np.triu(q)  # only the lower-numbered end of each link reports it
+    assert [v.index for v in detect_spoofing(fixes, one_way, TEAMS, LINKS, NOISE)] == [7]
+
+
+def test_a_liar_too_thinly_linked_to_judge_flags_no_one():
+    x, _ = case_study_network()
+    x[11] = [10.0, 2.68, 0.0]  # ugv6 off the edge: weak cross links to uav4, uav5, uav6
+    w = true_weights(x, TEAMS)
+    assert set(np.nonzero(w[11])[0]) == {3, 4, 5}
+    toward = (x[5] - x[11]) / math.dist(x[5], x[11])
+    fixes, q = observe(x, w, np.random.default_rng(9), liar=11, shift=1.2 * toward)
+    q[11, 3] = q[3, 11] = 0.0  # and one of them silenced: two links are too few to judge ugv6
+    assert detect_spoofing(fixes, q, TEAMS, LINKS, NOISE) == []  # uav6 disagrees on one link only
 
 
 def test_threshold_and_ignore_are_obeyed():
