@@ -216,7 +216,8 @@ def add_common_flags(p: argparse.ArgumentParser, *, team_help: str = "",
 class SimProcess:
     """One simulator process: Zenoh session, physics bus, signals, tick loop, exit summary.
 
-    Subclasses host vehicles over their own C2 and fill in the hooks:
+    Subclasses host vehicles over their own C2 (:meth:`build_vehicles`; an adversary
+    hosts none) and fill in the hooks:
     :meth:`open_c2` / :meth:`close_c2` (sockets, publishers), :meth:`wait_c2`
     (wait up to a wall timeout for C2 input and apply it), :meth:`on_tick` (after
     physics and the bus, at mission time ``t_s``: telemetry), :meth:`banner` (the

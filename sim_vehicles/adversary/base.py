@@ -109,7 +109,7 @@ class AdversaryProcess(SimProcess):
         self.until_t_s: float | None = None
         self.signals = self.reports = 0
         self._next_signal_t = self._next_report_t = -np.inf
-        self._waiting_said = self._skew_said = False
+        self._waiting_said = self._skew_said = self._synced = False
         self.skew_s = 0.0  # the simulators' mission time minus ours, from the latest truth
         self._lock = threading.Lock()
         self._declared: list[Any] = []
@@ -181,8 +181,25 @@ class AdversaryProcess(SimProcess):
         return (f"{self.PROG}: {self.ACTION.value} from update {c.start_update} "
                 f"(t = {c.start_t_s:g} s) {end}; speedup {c.speedup}")
 
+    def sync_clock(self) -> bool:
+        """Without ``--t0-wall``, adopt the simulators' mission time from the first Truth
+        heard (once); True when the clock is the simulators'."""
+        if self.config.t0_wall is not None or self._synced:
+            return True
+        with self._lock:
+            if not self.truth:
+                return False
+            skew, self.skew_s = self.skew_s, 0.0
+        self.clock.t0_wall -= skew / self.config.speedup
+        self._synced = True
+        print(f"{self.PROG}: adopted the simulators' mission clock (t = "
+              f"{self.clock.now_s():.2f} s)", flush=True)
+        return False
+
     def on_tick(self, t_s: float, wall_s: float) -> None:
         c = self.config
+        if not self.sync_clock():
+            return
         if abs(self.skew_s) > LEASE_S / 2 and not self._skew_said:
             print(f"{self.PROG}: warning: the simulators' mission clock is {self.skew_s:+.1f} s "
                   "off ours: pass the drill's --t0-wall (signals would lapse early or late)",

@@ -130,8 +130,11 @@ def fly(f, vid: str, target: np.ndarray) -> None:
     f["states"].wait(lambda s: s[vid].armed, f"{vid} armed")
 
 
-def attacker(f, kind: str, *flags: str):
-    return f["start"](kind, f["mission"], "--speedup", SPEEDUP, "--t0-wall", f["t0"],
+def attacker(f, kind: str, *flags: str, shared_t0: bool = True):
+    """Start an adversary on the simulator's clock: the drill's ``--t0-wall``, or (not
+    ``shared_t0``) none, so that it adopts the mission time of the truth it hears."""
+    t0 = ("--t0-wall", f["t0"]) if shared_t0 else ()
+    return f["start"](kind, f["mission"], "--speedup", SPEEDUP, *t0,
                       "--zenoh-connect", *f["sim"].locators, *flags)
 
 
@@ -210,9 +213,10 @@ def test_link_jamming_of_the_worst_link_for_one_update(field):
     assert not final.active and final.until_t_s >= 2 * SLOT_S
 
 
-def test_node_flooding_silences_the_victim_both_ways_until_sigint(field):
+def test_node_flooding_silences_the_victim_both_ways_until_sigint_on_the_adopted_clock(field):
     f = field
-    jammer = attacker(f, "jammer", "--mode", "node", "--target", "ugv3")
+    time.sleep(0.5)  # the simulator's clock is ahead of a fresh process's by 2.5 s or more
+    jammer = attacker(f, "jammer", "--mode", "node", "--target", "ugv3", shared_t0=False)
     f["states"].wait(lambda s: not s["ugv3"].neighbours
                      and all("ugv3" not in s[v].neighbours for v in IDS),
                      "ugv3 hearing no one and heard by no one")
