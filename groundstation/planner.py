@@ -167,12 +167,14 @@ class PlannerProcess:
             alive = self._alive(tr)
             if not alive:
                 lost.append(v)
-            obs[v] = Observed(self._estimate(v, tr), dict(tr.neighbours), alive)
+            age_s = (self.wall() - tr.received_s) * self.clock.speedup
+            obs[v] = Observed(self._estimate(v, tr), dict(tr.neighbours), alive, age_s)
         others, seen = self.picture.snapshot()
         stale = [t.name for t in self.mission.teams if t.name != self.cfg.team
                  and self.wall() - seen.get(t.name, -1e9) > self.cfg.stale_s]
-        for v, (p, _) in others.items():
-            obs[v] = Observed(p.position_enu_m, p.neighbours, p.healthy)
+        for v, (p, arrived) in others.items():
+            age_s = p.age_s + (self.wall() - arrived) * self.clock.speedup
+            obs[v] = Observed(p.position_enu_m, p.neighbours, p.healthy, age_s)
         return obs, lost, stale, tracks
 
     # -- outputs --------------------------------------------------------------------

@@ -19,15 +19,20 @@ from groundstation.protocol.vocab import AlertKind, Vec3
 
 #: Alerts a :class:`PictureFeed` keeps (the oldest are dropped first).
 MAX_ALERTS = 512
+#: Mission seconds after which a vehicle's telemetry is too old to judge or to judge by: its
+#: neighbour table no longer matches the others' fixes (a silent simulator is no attack).
+FRESH_S = 1.0
 
 
 @dataclass(frozen=True)
 class Observed:
-    """One vehicle as a planner knows it: where, whom it hears, and whether it is alive."""
+    """One vehicle as a planner knows it: where, whom it hears, whether it is alive, and how
+    old that is (``age_s``, mission seconds)."""
 
     position_enu_m: tuple[float, float, float]
     neighbours: Mapping[str, float]
     alive: bool
+    age_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -165,14 +170,17 @@ def detect_attacks(spec: GameSpec, positions_m: np.ndarray, quality: np.ndarray,
 
 
 def scan(spec: GameSpec, observed: Mapping[str, Observed], detector: Detector,
-         quality_noise: float) -> list[Finding]:
+         quality_noise: float, fresh_s: float = FRESH_S) -> list[Finding]:
     """Run ``detector`` on the network as observed: reported positions (:func:`assemble`),
     the reported qualities (:func:`quality_matrix`), C2 liveness; dead and unknown
-    vehicles are not examined."""
+    vehicles, and those heard last more than ``fresh_s`` ago, are neither examined nor used."""
     seen = assemble(spec, observed)
-    alive = np.array([v in observed and observed[v].alive for v in spec.vehicle_ids])
-    return detector(spec, seen.positions_m, quality_matrix(spec, observed), alive, seen.removed,
-                    quality_noise)
+    old = {i for i, v in enumerate(spec.vehicle_ids) if v in observed
+           and observed[v].age_s > fresh_s}
+    alive = np.array([v in observed and observed[v].alive and i not in old
+                      for i, v in enumerate(spec.vehicle_ids)])
+    return detector(spec, seen.positions_m, quality_matrix(spec, observed), alive,
+                    tuple(sorted(set(seen.removed) | old)), quality_noise)
 
 
 def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[Finding]) -> View:

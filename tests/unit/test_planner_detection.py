@@ -283,3 +283,31 @@ def test_an_injected_detector_is_raised_once_and_cleared_once(field):
     assert [(a.targets, a.active, a.k) for a in got] == [(("uav1", "ugv2"), True, 1),
                                                         (("uav1", "ugv2"), False, 5)]
     assert sum("ALERT" in s for s in f.said) == 2
+
+
+
+def test_a_simulator_gone_silent_is_no_attack(field):
+    """The uav simulator dies: the planner keeps its UAVs' last fixes and neighbour tables
+    while the UGVs drive on and stop hearing the UAVs. Old tables against new fixes look
+    like lies: a vehicle heard last more than FRESH_S ago is not judged (nor judged by)."""
+    f = field()
+    f.settle({})
+    f.proc.play_update(1)
+    f.wall.now += 2.0  # the UAVs' telemetry is 2 s old: older than FRESH_S, not yet stale_s
+    moved = {v: (TRUTH[v][0] + 1.5, TRUTH[v][1], 0.0) for v in f.pubs}
+    uavs = set(MISSION.team("uav").vehicle_ids)
+
+    def landed():
+        f.round += 1
+        for v, pub in f.pubs.items():
+            pub.put(encode(PictureTrack("ugv", v, float(f.round), moved[v],
+                                        heard(v, {**TRUTH, **moved}, silent=uavs), "offboard",
+                                        True, True, 0.1)))
+        mine, _ = f.proc.picture.snapshot()
+        return all(mine[v][0].t_s == f.round for v in f.pubs)
+
+    wait_until(landed, 20, "the moved ugv picture")
+    assert f.proc.observe()[1] == []  # not lost yet
+    f.proc.play_update(3)
+    wait_until(lambda: ("uav", 3) in f.feed.plans, 20, "plan record 3")
+    assert f.alerts() == [] and not any("ALERT" in s for s in f.said)
