@@ -103,7 +103,8 @@ class AdversaryProcess(SimProcess):
         super().__init__(config)
         self.config: AdversaryConfig = config
         self.truth: dict[str, Vec3] = {}
-        self.plans: dict[str, PlanRecord] = {}  # latest plan of each team (largest k)
+        #: per vehicle, the (t_s, k) and position of the latest plan record that moved it
+        self.setpoints: dict[str, tuple[tuple[float, int], Vec3]] = {}
         self.targets: tuple[str, ...] = ()
         self.since_t_s: float | None = None
         self.until_t_s: float | None = None
@@ -143,16 +144,17 @@ class AdversaryProcess(SimProcess):
         except PayloadError:
             return
         with self._lock:
-            old = self.plans.get(p.team)
-            if old is None or p.k >= old.k:
-                self.plans[p.team] = p
+            for v, target in p.setpoints.items():  # a plan without v told v nothing new
+                old = self.setpoints.get(v)
+                if old is None or (p.t_s, p.k) >= old[0]:
+                    self.setpoints[v] = ((p.t_s, p.k), target)
 
     def latest_setpoint(self, vehicle_id: str) -> Vec3 | None:
-        """Where the picture last told ``vehicle_id`` to go (None: no plan moved it yet)."""
+        """Where the picture last told ``vehicle_id`` to go (None: no plan moved it yet);
+        plans that leave it out (e.g. once its planner froze it) do not change it."""
         with self._lock:
-            best = max((p for p in self.plans.values() if vehicle_id in p.setpoints),
-                       key=lambda p: (p.t_s, p.k), default=None)
-        return None if best is None else best.setpoints[vehicle_id]
+            found = self.setpoints.get(vehicle_id)
+        return None if found is None else found[1]
 
     def true_position(self, vehicle_id: str) -> np.ndarray:
         with self._lock:

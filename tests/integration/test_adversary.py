@@ -148,6 +148,10 @@ def test_hold_spoof_freezes_the_body_while_the_operator_sees_it_arrive_then_sigt
     f["client"].put(keys.plan_key("ugv"), encode(plan))  # the picture: where it was told to go
     f["reports"].wait(lambda r: np.allclose(r["spoofer"].claimed_enu_m[victim], planned),
                       "the counterfeit claiming the planned point")
+    # a later plan that leaves the victim out (its planner froze it) tells it nothing new
+    later = PlanRecord("ugv", 2, 2.0, 0.0, 0.0, None, "optimal", "", 0.0, 0.0, 0.0,
+                       {"ugv1": tuple(START["ugv1"])}, (), ())
+    f["client"].put(keys.plan_key("ugv"), encode(later))
     fly(f, victim, planned)
     f["states"].wait(lambda s: np.linalg.norm(pos(s[victim]) - planned) < 0.1,
                      "the reported position at the planned point")
@@ -158,6 +162,7 @@ def test_hold_spoof_freezes_the_body_while_the_operator_sees_it_arrive_then_sigt
     assert drift < 0.3, track[::10]  # the body stayed put: the paper's frozen robot
     report = f["reports"].latest["spoofer"]
     assert report.action == "spoof" and report.targets == (victim,) and report.strategy == "hold"
+    assert np.allclose(report.claimed_enu_m[victim], planned)
     assert report.since_t_s is not None and report.since_t_s < report.t_s
 
     spoofer.proc.send_signal(signal.SIGTERM)
