@@ -34,13 +34,15 @@ def target_arg(attack: AttackSpec, vehicle_ids: Sequence[str]) -> str:
 
 
 def adversary_argv(attack: AttackSpec, mission: Mission, exe: Callable[[str], str],
-                   common: Sequence[str]) -> list[str]:
+                   common: Sequence[str], name: str | None = None) -> list[str]:
     """The command line of the process that plays ``attack`` (it keeps the attack's window
-    on the shared mission clock itself: started with the drill, it waits)."""
+    on the shared mission clock itself: started with the drill, it waits); ``name`` is its
+    source name on the bus (``sim/adversary/<name>``), distinct per attack."""
     sub, mode = ADVERSARY[attack.kind]
     flag = "--victim" if attack.kind is AttackKind.GPS else "--target"
-    argv = [exe("sim-vehicles"), sub, str(mission.source), *mode,
-            flag, target_arg(attack, mission.vehicle_ids), "--start-update", str(attack.start_update)]
+    argv = [exe("sim-vehicles"), sub, str(mission.source), *(("--name", name) if name else ()),
+            *mode, flag, target_arg(attack, mission.vehicle_ids),
+            "--start-update", str(attack.start_update)]
     if attack.duration_updates is not None:
         argv += ["--duration-updates", str(attack.duration_updates)]
     return argv + list(common)
@@ -53,7 +55,7 @@ def adversary_children(mission: Mission, exe: Callable[[str], str], common: Sequ
     children = []
     for i, attack in enumerate(mission.attacks, start=1):
         name = f"{attack.kind}-{ADVERSARY[attack.kind][0]}{i}"
-        children.append(Child(name, adversary_argv(attack, mission, exe, common),
+        children.append(Child(name, adversary_argv(attack, mission, exe, common, name),
                               logs / f"{name}.log", finishes=True))
     return children
 

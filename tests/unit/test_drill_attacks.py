@@ -41,11 +41,12 @@ def test_each_attack_is_its_adversary_process_with_its_window():
     assert [c.name for c in children] == ["gps-spoofer1", "jam-jammer2", "dos-jammer3"]
     assert all(c.finishes and not c.restartable for c in children)
     spoof, jam, dos = (c.argv for c in children)
-    assert spoof == ["/bin/sim-vehicles", "spoofer", "attacked.toml", "--victim", "worst",
-                     "--start-update", "3", "--speedup", "5"]
-    assert jam[1:] == ["jammer", "attacked.toml", "--mode", "link", "--target", "uav1-ugv4",
-                       "--start-update", "5", "--duration-updates", "2", "--speedup", "5"]
-    assert dos[1:5] == ["jammer", "attacked.toml", "--mode", "node"]
+    assert spoof == ["/bin/sim-vehicles", "spoofer", "attacked.toml", "--name", "gps-spoofer1",
+                     "--victim", "worst", "--start-update", "3", "--speedup", "5"]
+    assert jam[1:] == ["jammer", "attacked.toml", "--name", "jam-jammer2", "--mode", "link",
+                       "--target", "uav1-ugv4", "--start-update", "5", "--duration-updates", "2",
+                       "--speedup", "5"]
+    assert dos[1:7] == ["jammer", "attacked.toml", "--name", "dos-jammer3", "--mode", "node"]
     assert dos[dos.index("--target") + 1] == "ugv2"
     assert adversary_argv(AttackSpec(AttackKind.DOS, 1, None, 9), MISSION, str, [])[6] == IDS[9]
 
