@@ -201,7 +201,7 @@ class Drill:
                 live.start()
             try:
                 slot = m.game.slot_s
-                k_next = 1
+                k_next, alerts_shown = 1, 0
                 checked_ready = False
                 while not self.stop.is_set() and k_next <= updates:
                     now = clock.now_s()
@@ -209,6 +209,7 @@ class Drill:
                     if not checked_ready and now >= 0.0:
                         checked_ready = True
                         self._check_ready(board, now)
+                    alerts_shown = self._show_alerts(board, alerts_shown, now)
                     if now >= k_next * slot - 0.02 * slot:  # just before the next slot starts
                         samples.append(board.sample(k_next))
                         if not live:
@@ -239,6 +240,14 @@ class Drill:
             session.close()
         wall_s = time.monotonic() - wall0
         return self._finish(children, samples, failures, board, wall_s, updates)
+
+    def _show_alerts(self, board: Scoreboard, shown: int, now: float) -> int:
+        """Print the planners' alerts that arrived since the last call; returns how many were."""
+        alerts = board.picture.alert_log()
+        for a in alerts[shown:]:
+            self.event(f"ALERT {a.team} planner {'raised' if a.active else 'cleared'} {a.kind} on "
+                       f"{'-'.join(a.targets)} (update {a.k}): {a.text}", now)
+        return len(alerts)
 
     def _check_ready(self, board: Scoreboard, now: float) -> None:
         """At mission time 0 every planner should be publishing its team's tracks."""
@@ -301,7 +310,7 @@ class Drill:
         doc = drill_document(m, samples, lam0, spec.start_m, plans, extra, optimum)
         _, played = resolutions(spec.attacks, [s["attacks"] for s in samples])
         predicted, reference = predict(spec, doc, played) if played else ({}, None)
-        doc.update(score_attacks(doc, played, board.picture.alerts, predicted, reference))
+        doc.update(score_attacks(doc, played, board.picture.alert_log(), predicted, reference))
         write_results(self.out / "results.json", doc)
         if samples:
             plots.configuration_figure(doc, m.links, self.out / "fig2a_configuration.png")
