@@ -27,7 +27,7 @@ from groundstation.transport.c2 import C2Spec, GeoOrigin, Tap, link_kinds, open_
 from groundstation.transport.team_link import TeamLink, Track
 from groundstation.transport.zenoh_link import MODES as ZENOH_MODES
 from groundstation.transport.zenoh_link import open_session, subscribe
-from groundstation.view import AlertBook, Observed, PictureFeed, defend, detect_attacks, scan
+from groundstation.view import AlertBook, Observed, PictureFeed, TableAges, defend, detect_attacks, scan
 
 if TYPE_CHECKING:
     from groundstation.mission import TeamConfig
@@ -116,7 +116,7 @@ class PlannerProcess:
         self.detector = detector or detect_attacks
         radio = getattr(mission, "radio", None)
         self.quality_noise = float(getattr(radio, "quality_noise", 0.02))
-        self.alerts = AlertBook()
+        self.alerts, self.tables = AlertBook(), TableAges()
         self.spoofed: dict[str, tuple[float, float, float]] = {}  # own, frozen: radio estimate
         self.team = mission.team(cfg.team)
         self.own = self.team.vehicle_ids
@@ -175,6 +175,8 @@ class PlannerProcess:
         for v, (p, arrived) in others.items():
             age_s = p.age_s + (self.wall() - arrived) * self.clock.speedup
             obs[v] = Observed(p.position_enu_m, p.neighbours, p.healthy, age_s)
+        for v, wall_s in self.tables.update(obs, self.own, self.wall()).items():  # fix or table
+            obs[v] = replace(obs[v], age_s=max(obs[v].age_s, wall_s * self.clock.speedup))
         return obs, lost, stale, tracks
 
     # -- outputs --------------------------------------------------------------------
@@ -188,7 +190,8 @@ class PlannerProcess:
             tr = tracks.get(v)
             if tr is None:
                 continue
-            age = (self.wall() - tr.received_s) * self.clock.speedup
+            age = (max(self.wall() - tr.received_s, self.tables.age.get(v, 0.0))
+                   * self.clock.speedup)
             where = spoofed[v] if v in spoofed else self._estimate(v, tr)
             msg = picture.PictureTrack(self.cfg.team, v, t_s, where,
                                        dict(tr.neighbours), tr.mode, tr.armed, v not in lost, age)

@@ -22,6 +22,8 @@ MAX_ALERTS = 512
 #: Mission seconds after which a vehicle's telemetry is too old to judge or to judge by: its
 #: neighbour table no longer matches the others' fixes (a silent simulator is no attack).
 FRESH_S = 1.0
+#: Metres a vehicle may move before a neighbour table taken earlier stops describing it.
+MOVED_M = 0.1
 
 
 @dataclass(frozen=True)
@@ -203,6 +205,39 @@ def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[
     gone = set(view.removed)
     cut = sorted(set(view.cut_links) | {p for p in jammed if not gone & set(p)})
     return replace(view, cut_links=tuple(cut), frozen=tuple(sorted(set(frozen) - gone)))
+
+
+class TableAges:
+    """How old each vehicle's neighbour table is, from when its content last changed (a link
+    may deliver a new fix every 0.1 s and a new table every few seconds, e.g. under C2 loss).
+    An unchanged table counts as new while neither its vehicle nor any vehicle it hears moved
+    more than ``MOVED_M`` since it changed: a network at rest reports the same qualities.
+    Thread-safe; times in the caller's (wall) seconds."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.changed: dict[str, tuple[dict[str, float], float, dict[str, Vec3]]] = {}
+        self.age: dict[str, float] = {}
+
+    def update(self, observed: Mapping[str, Observed], vehicles: Iterable[str],
+               now: float) -> dict[str, float]:
+        """Note the tables of ``vehicles`` observed at ``now``; returns their ages."""
+        out = {}
+        with self.lock:
+            for v in vehicles:
+                if v not in observed:
+                    continue
+                table = dict(observed[v].neighbours)
+                here = {u: observed[u].position_enu_m for u in (v, *table) if u in observed}
+                last = self.changed.get(v)
+                if last is None or last[0] != table:
+                    self.changed[v], out[v] = (table, now, here), 0.0
+                    continue
+                moved = any(float(np.linalg.norm(np.subtract(p, last[2][u]))) > MOVED_M
+                            for u, p in here.items() if u in last[2])
+                out[v] = now - last[1] if moved else 0.0
+            self.age.update(out)
+        return out
 
 
 class AlertBook:

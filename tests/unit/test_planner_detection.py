@@ -140,10 +140,12 @@ class Field:
         self.pubs = {v: other.declare_publisher(keys.track_key("ugv", v))
                      for v in MISSION.team("ugv").vehicle_ids}
         self.round = 0
+        self.rng = np.random.default_rng(11)  # the radios' quality noise, as the simulators'
 
     def tell(self, fixes: dict, silent=frozenset(), rng=None) -> None:
         """One round of telemetry (uav fixes as given) and ugv picture, radios from TRUTH."""
         self.round += 1
+        rng = rng or self.rng
         for v in MISSION.team("uav").vehicle_ids:
             self.link.hear(v, fixes.get(v, TRUTH[v]), heard(v, TRUTH, silent, rng), self.wall.now)
         for v, pub in self.pubs.items():
@@ -286,11 +288,14 @@ def test_an_injected_detector_is_raised_once_and_cleared_once(field):
 
 
 
-def test_a_simulator_gone_silent_is_no_attack(field):
-    """The uav simulator dies: the planner keeps its UAVs' last fixes and neighbour tables
-    while the UGVs drive on and stop hearing the UAVs. Old tables against new fixes look
-    like lies: a vehicle heard last more than FRESH_S ago is not judged (nor judged by)."""
+@pytest.mark.parametrize("fixes_go_on", [False, True])
+def test_old_neighbour_tables_are_no_attack(field, fixes_go_on):
+    """The UAVs' telemetry stops (their simulator died), or only their neighbour tables do
+    (C2 loss: a table needs all of its datagrams, a fix one), while the UGVs drive on and stop
+    hearing the UAVs. Old tables against new fixes look like lies: a vehicle heard last more
+    than FRESH_S ago, or whose table predates a move, is not judged (nor judged by)."""
     f = field()
+    f.rng = None  # exact radios: judged, the old tables would be flagged as a spoof
     f.settle({})
     f.proc.play_update(1)
     f.wall.now += 2.0  # the UAVs' telemetry is 2 s old: older than FRESH_S, not yet stale_s
@@ -307,6 +312,9 @@ def test_a_simulator_gone_silent_is_no_attack(field):
         return all(mine[v][0].t_s == f.round for v in f.pubs)
 
     wait_until(landed, 20, "the moved ugv picture")
+    if fixes_go_on:  # same fixes, same (old) tables, heard just now
+        for v, tr in f.link.tracks().items():
+            f.link.hear(v, tr.position_enu_m, dict(tr.neighbours), f.wall.now)
     assert f.proc.observe()[1] == []  # not lost yet
     f.proc.play_update(3)
     wait_until(lambda: ("uav", 3) in f.feed.plans, 20, "plan record 3")

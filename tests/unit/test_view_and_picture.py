@@ -16,6 +16,7 @@ from groundstation.view import (
     Finding,
     Observed,
     PictureFeed,
+    TableAges,
     assemble,
     defend,
     detect_attacks,
@@ -149,3 +150,18 @@ def test_defend_removes_the_flooded_and_cuts_the_jammed(mission):
                                  Finding(AlertKind.JAMMING, ("ugv1", "uav1"))])
     assert ids.index("ugv2") in view.removed
     assert tuple(sorted((ids.index("uav1"), ids.index("ugv1")))) in view.cut_links
+
+
+def test_a_neighbour_table_ages_from_its_last_change_once_something_it_describes_moves(mission):
+    obs = everyone_hears_everyone(mission)
+    ages = TableAges()
+    assert ages.update(obs, ["uav1"], 10.0) == {"uav1": 0.0}
+    assert ages.update(obs, ["uav1"], 14.0) == {"uav1": 0.0}  # all at rest: still true
+    neighbour = next(iter(obs["uav1"].neighbours))
+    p = obs[neighbour].position_enu_m
+    obs[neighbour] = Observed((p[0] + 0.5, p[1], p[2]), obs[neighbour].neighbours, True)
+    assert ages.update(obs, ["uav1"], 15.0) == {"uav1": 5.0}  # same table, a neighbour moved
+    assert ages.age == {"uav1": 5.0}
+    fresh = dict(obs["uav1"].neighbours, **{neighbour: 0.01})
+    obs["uav1"] = Observed(obs["uav1"].position_enu_m, fresh, True)
+    assert ages.update(obs, ["uav1"], 16.0) == {"uav1": 0.0}  # a new table
