@@ -175,9 +175,7 @@ class PlannerProcess:
         for v, (p, arrived) in others.items():
             age_s = p.age_s + (self.wall() - arrived) * self.clock.speedup
             obs[v] = Observed(p.position_enu_m, p.neighbours, p.healthy, age_s)
-        for v, wall_s in self.tables.update(obs, self.own, self.wall()).items():  # fix or table
-            obs[v] = replace(obs[v], age_s=max(obs[v].age_s, wall_s * self.clock.speedup))
-        return obs, lost, stale, tracks
+        return self.tables.update(obs), lost, stale, tracks
 
     # -- outputs --------------------------------------------------------------------
     def _stream_once(self, t_s: float, tracks: dict[str, Track], lost: list[str]) -> None:
@@ -190,8 +188,7 @@ class PlannerProcess:
             tr = tracks.get(v)
             if tr is None:
                 continue
-            age = (max(self.wall() - tr.received_s, self.tables.age.get(v, 0.0))
-                   * self.clock.speedup)
+            age = (self.wall() - tr.received_s) * self.clock.speedup
             where = spoofed[v] if v in spoofed else self._estimate(v, tr)
             msg = picture.PictureTrack(self.cfg.team, v, t_s, where,
                                        dict(tr.neighbours), tr.mode, tr.armed, v not in lost, age)

@@ -28,13 +28,15 @@ MOVED_M = 0.1
 
 @dataclass(frozen=True)
 class Observed:
-    """One vehicle as a planner knows it: where, whom it hears, whether it is alive, and how
-    old that is (``age_s``, mission seconds)."""
+    """One vehicle as a planner knows it: where, whom it hears, whether it is alive, how old
+    that is (``age_s``, mission seconds) and whether its neighbour table still describes the
+    positions (``current``: taken after the last move of it or of anyone it hears)."""
 
     position_enu_m: tuple[float, float, float]
     neighbours: Mapping[str, float]
     alive: bool
     age_s: float = 0.0
+    current: bool = True
 
 
 @dataclass(frozen=True)
@@ -178,7 +180,7 @@ def scan(spec: GameSpec, observed: Mapping[str, Observed], detector: Detector,
     vehicles, and those heard last more than ``fresh_s`` ago, are neither examined nor used."""
     seen = assemble(spec, observed)
     old = {i for i, v in enumerate(spec.vehicle_ids) if v in observed
-           and observed[v].age_s > fresh_s}
+           and (observed[v].age_s > fresh_s or not observed[v].current)}
     alive = np.array([v in observed and observed[v].alive and i not in old
                       for i, v in enumerate(spec.vehicle_ids)])
     return detector(spec, seen.positions_m, quality_matrix(spec, observed), alive,
@@ -208,35 +210,30 @@ def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[
 
 
 class TableAges:
-    """How old each vehicle's neighbour table is, from when its content last changed (a link
-    may deliver a new fix every 0.1 s and a new table every few seconds, e.g. under C2 loss).
-    An unchanged table counts as new while neither its vehicle nor any vehicle it hears moved
-    more than ``MOVED_M`` since it changed: a network at rest reports the same qualities.
-    Thread-safe; times in the caller's (wall) seconds."""
+    """Whether each vehicle's neighbour table still describes the positions: a link may
+    deliver a fix every 0.1 s and a table every few seconds (under C2 loss a table needs all
+    of its datagrams), and the picture relays both late. A table is current from when its
+    content changes until its vehicle or any vehicle it hears moves more than ``MOVED_M``
+    (an unchanged table of a network at rest stays current). Thread-safe."""
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
-        self.changed: dict[str, tuple[dict[str, float], float, dict[str, Vec3]]] = {}
-        self.age: dict[str, float] = {}
+        self.changed: dict[str, tuple[dict[str, float], dict[str, Vec3]]] = {}
 
-    def update(self, observed: Mapping[str, Observed], vehicles: Iterable[str],
-               now: float) -> dict[str, float]:
-        """Note the tables of ``vehicles`` observed at ``now``; returns their ages."""
-        out = {}
+    def update(self, observed: Mapping[str, Observed]) -> dict[str, Observed]:
+        """Note every observed table; returns the observations with ``current`` set."""
+        out = dict(observed)
         with self.lock:
-            for v in vehicles:
-                if v not in observed:
-                    continue
-                table = dict(observed[v].neighbours)
+            for v, o in observed.items():
+                table = dict(o.neighbours)
                 here = {u: observed[u].position_enu_m for u in (v, *table) if u in observed}
                 last = self.changed.get(v)
                 if last is None or last[0] != table:
-                    self.changed[v], out[v] = (table, now, here), 0.0
+                    self.changed[v] = (table, here)
                     continue
-                moved = any(float(np.linalg.norm(np.subtract(p, last[2][u]))) > MOVED_M
-                            for u, p in here.items() if u in last[2])
-                out[v] = now - last[1] if moved else 0.0
-            self.age.update(out)
+                moved = any(float(np.linalg.norm(np.subtract(p, last[1][u]))) > MOVED_M
+                            for u, p in here.items() if u in last[1])
+                out[v] = replace(o, current=not moved)
         return out
 
 

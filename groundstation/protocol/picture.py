@@ -40,8 +40,7 @@ class PictureTrack:
     """One vehicle as its own team's planner sees it.
 
     ``t_s`` mission time of publication, ``age_s`` mission seconds since the
-    planner last heard the vehicle (its fix, or a neighbour table that still describes
-    it: whichever is older), ``healthy`` False once the vehicle counts as
+    planner last heard the vehicle, ``healthy`` False once the vehicle counts as
     lost (telemetry older than the planner's timeout).
     """
 

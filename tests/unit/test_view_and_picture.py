@@ -152,16 +152,18 @@ def test_defend_removes_the_flooded_and_cuts_the_jammed(mission):
     assert tuple(sorted((ids.index("uav1"), ids.index("ugv1")))) in view.cut_links
 
 
-def test_a_neighbour_table_ages_from_its_last_change_once_something_it_describes_moves(mission):
+
+def test_a_neighbour_table_stops_being_current_when_something_it_describes_moves(mission):
     obs = everyone_hears_everyone(mission)
-    ages = TableAges()
-    assert ages.update(obs, ["uav1"], 10.0) == {"uav1": 0.0}
-    assert ages.update(obs, ["uav1"], 14.0) == {"uav1": 0.0}  # all at rest: still true
+    tables = TableAges()
+    assert all(o.current for o in tables.update(obs).values())
+    assert all(o.current for o in tables.update(obs).values())  # all at rest: still current
     neighbour = next(iter(obs["uav1"].neighbours))
     p = obs[neighbour].position_enu_m
     obs[neighbour] = Observed((p[0] + 0.5, p[1], p[2]), obs[neighbour].neighbours, True)
-    assert ages.update(obs, ["uav1"], 15.0) == {"uav1": 5.0}  # same table, a neighbour moved
-    assert ages.age == {"uav1": 5.0}
+    seen = tables.update(obs)
+    assert not seen["uav1"].current  # same table, a vehicle it hears moved
+    assert seen["uav1"].position_enu_m == obs["uav1"].position_enu_m
     fresh = dict(obs["uav1"].neighbours, **{neighbour: 0.01})
     obs["uav1"] = Observed(obs["uav1"].position_enu_m, fresh, True)
-    assert ages.update(obs, ["uav1"], 16.0) == {"uav1": 0.0}  # a new table
+    assert tables.update(obs)["uav1"].current  # a new table
