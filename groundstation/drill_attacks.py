@@ -69,8 +69,10 @@ InForce = tuple[AttackKind, int | tuple[int, int]]
 class AdversaryLog:
     """What the adversary processes say they did (``sim/adversary/**``), for the scorer.
 
-    An attack is in force while its latest report says ``active`` and is at most
-    ``stale_s`` wall seconds old (a killed adversary's noise lapses too). Thread-safe.
+    Each report gives the attack's interval on the mission clock (``since_t_s``, and
+    ``until_t_s`` once it ended or when it is planned to end); an active attack whose
+    reports stop for ``stale_s`` wall seconds (a killed adversary, whose noise lapses)
+    ended when it was last heard. Thread-safe.
     """
 
     def __init__(self, vehicle_ids: Sequence[str], stale_s: float = 3.0,
@@ -91,13 +93,19 @@ class AdversaryLog:
         with self.lock:
             self.latest[report.source] = (report, self.wall())
 
-    def in_force(self) -> list[InForce]:
-        """(kind, target index or index pair) of every attack in force now."""
+    def in_force(self, t_s: float) -> list[InForce]:
+        """(kind, target index or index pair) of every attack in force at mission time ``t_s``
+        (the drill asks at the middle of each update slot, where no boundary is near)."""
         now = self.wall()
         with self.lock:
-            reports = [r for r, seen in self.latest.values() if r.active and now - seen <= self.stale_s]
+            latest = list(self.latest.values())
         out: list[InForce] = []
-        for r in reports:
+        for r, seen in latest:
+            until = r.until_t_s
+            if r.active and now - seen > self.stale_s:
+                until = r.t_s if until is None else min(until, r.t_s)
+            if r.since_t_s is None or t_s < r.since_t_s or (until is not None and t_s >= until):
+                continue
             idx = [self.index[v] for v in r.targets if v in self.index]
             kind = KIND_OF[AdversaryAction(r.action)]
             if kind is AttackKind.JAM and len(idx) == 2:

@@ -64,15 +64,18 @@ class Scoreboard:
                     gone.append(i)
         return x, gone
 
-    def lambda2_truth(self) -> float:
-        return self.sample(0)["lambda2_truth"]
+    def lambda2_truth(self, t_s: float = float("inf")) -> float:
+        """TRUE lambda_2 now, counting the attacks in force at mission time ``t_s``."""
+        return self.sample(0, t_s)["lambda2_truth"]
 
-    def sample(self, k: int) -> dict:
+    def sample(self, k: int, t_s: float | None = None) -> dict:
         """Update ``k`` as it stands: TRUE positions, TRUE lambda_2 (counting what the
-        adversary really did: jammed links cut, flooded robots removed, as simulate counts
-        them), BELIEVED lambda_2 and the attacks in force."""
+        adversary really did during update ``k``, at ``t_s`` (default: the middle of its slot):
+        jammed links cut, flooded robots removed, as simulate counts them), BELIEVED lambda_2
+        and the attacks in force."""
         x, gone = self.truth_state()
-        in_force = self.adversary.in_force()
+        mid = (k - 0.5) * self.mission.game.slot_s if t_s is None else t_s
+        in_force = self.adversary.in_force(mid)
         cut, flooded = AdversaryLog.faults(in_force)
         return {"k": k, "positions": x.tolist(),
                 "lambda2_truth": self.spec.lambda2(x, cut, sorted(set(gone) | set(flooded))),

@@ -51,27 +51,29 @@ def test_each_attack_is_its_adversary_process_with_its_window():
     assert adversary_argv(AttackSpec(AttackKind.DOS, 1, None, 9), MISSION, str, [])[6] == IDS[9]
 
 
-def report(source, action, targets, active=True, t_s=10.0):
-    return encode(AdversaryReport(source, action, tuple(targets), active, t_s, 9.0, None, "", {}))
+def report(source, action, targets, active=True, t_s=10.0, since=9.0, until=None):
+    return encode(AdversaryReport(source, action, tuple(targets), active, t_s, since, until, "", {}))
 
 
-def test_reports_put_attacks_in_force_until_they_stop_or_fall_silent():
+def test_reports_put_attacks_in_force_for_their_interval_on_the_mission_clock():
     now = [100.0]
     log = AdversaryLog(IDS, stale_s=3.0, wall=lambda: now[0])
     log.on_sample("k", report("jam1", "jam_link", ["uav1", "ugv4"]))
-    log.on_sample("k", report("jam2", "flood_node", ["ugv2"]))
-    log.on_sample("k", report("spoof", "spoof", ["uav3"]))
+    log.on_sample("k", report("jam2", "flood_node", ["ugv2"], until=14.0))
+    log.on_sample("k", report("spoof", "spoof", ["uav3"], since=None))  # waiting for its window
     log.on_sample("k", b"not json")
     assert log.dropped == 1
-    uav1, ugv4, ugv2, uav3 = (IDS.index(v) for v in ("uav1", "ugv4", "ugv2", "uav3"))
-    assert set(log.in_force()) == {(AttackKind.JAM, (uav1, ugv4)), (AttackKind.DOS, ugv2),
-                                   (AttackKind.GPS, uav3)}
-    assert AdversaryLog.faults(log.in_force()) == ([(uav1, ugv4)], [ugv2])
-    log.on_sample("k", report("jam2", "flood_node", ["ugv2"], active=False))
-    now[0] += 2.0
-    assert (AttackKind.DOS, ugv2) not in log.in_force()  # it said it stopped
-    now[0] += 2.0  # the other two are 4 s old: a killed adversary's attack lapses
-    assert log.in_force() == []
+    uav1, ugv4, ugv2 = (IDS.index(v) for v in ("uav1", "ugv4", "ugv2"))
+    assert log.in_force(8.9) == []  # before both started
+    assert set(log.in_force(13.0)) == {(AttackKind.JAM, (uav1, ugv4)), (AttackKind.DOS, ugv2)}
+    assert AdversaryLog.faults(log.in_force(13.0)) == ([(uav1, ugv4)], [ugv2])
+    assert log.in_force(14.0) == [(AttackKind.JAM, (uav1, ugv4))]  # the flood's planned end
+    log.on_sample("k", report("jam1", "jam_link", ["uav1", "ugv4"], False, 16.0, until=15.5))
+    assert log.in_force(15.0) == [(AttackKind.JAM, (uav1, ugv4))]  # it said it stopped at 15.5
+    assert log.in_force(15.6) == []
+    log.on_sample("k", report("jam3", "jam_link", ["uav2", "uav3"], t_s=20.0, since=19.0))
+    now[0] += 4.0  # jam3 falls silent: a killed jammer's noise ended when it was last heard
+    assert log.in_force(19.5) != [] and log.in_force(20.5) == []
 
 
 def test_resolutions_follow_what_was_in_force_per_update():

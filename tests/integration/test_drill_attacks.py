@@ -1,0 +1,92 @@
+"""Drills under attack: the adversary as processes, caught by the planners, scored against truth.
+
+Each drill is the case study for 8 updates at speedup 5 with one worst-case attack from
+update 4 for 3 updates (the network is still forming, so every plan moves robots).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from drill_oracle import case_study
+from test_drill import Drill, descendants_alive
+
+pytestmark = pytest.mark.integration
+
+CASE = case_study()
+START, DURATION, UPDATES = 4, 3, 8
+ALERT = {"gps": "spoofing", "jam": "jamming", "dos": "flooding"}
+
+
+@pytest.fixture
+def attacked(tmp_path):
+    started: list[Drill] = []
+
+    def start(kind: str) -> Drill:
+        d = Drill(tmp_path / kind, UPDATES, "--speedup", "5", "--attack", kind,
+                  "--attack-start", str(START), "--attack-duration", str(DURATION))
+        started.append(d)
+        return d
+
+    yield start
+    for d in started:
+        d.kill()
+
+
+def played(doc: dict) -> dict:
+    (row,) = doc["attacks"]
+    assert (row["start_update"], row["end_update"]) == (START, START + DURATION - 1), row
+    return row
+
+
+@pytest.mark.parametrize("kind", ["jam", "dos"])
+def test_jamming_and_flooding_are_played_detected_and_counted_as_simulate_counts_them(
+        attacked, kind):
+    d = attacked(kind)
+    code, out = d.wait()
+    assert code == 0, out
+    assert descendants_alive(d.out) == []
+    doc = d.results()
+    row = played(doc)
+    # the planners saw it from their radios alone, within 2 updates of its start
+    assert row["detected_as"] == ALERT[kind], doc["alerts"]
+    assert START <= row["detected_update"] <= START + 2, doc["alerts"]
+    assert doc["false_alarms"] == 0, doc["alerts"]
+    assert "ALERT " in out and ALERT[kind] in out
+    target = row["target"]
+    for u in doc["updates"]:
+        in_force = START <= u["k"] < START + DURATION
+        assert (u["attack"] == {"kind": kind, "target": target}) == in_force, u["attack"]
+        x = np.array(u["positions"])
+        # TRUE lambda_2 counts what the adversary really did, like simulate: a jammed link
+        # weighs nothing, a flooded robot is not in the network (independent oracle)
+        cut = (tuple(target),) if kind == "jam" and in_force else ()
+        removed = (target,) if kind == "dos" and in_force else ()
+        assert u["lambda2"] == pytest.approx(CASE.lambda2(x, removed=removed, cut=cut), rel=1e-6)
+    # simulate's prediction of the same attack, and the drill against simulate's calm game
+    assert row["predicted"]["final"] > 0 and 0.0 < row["final_fraction"] < 1.5, row
+    (analysis,) = doc["attack_analysis"]
+    assert analysis["kind"] == kind and analysis["target"] == target
+
+
+def test_a_hold_spoof_freezes_its_victim_and_is_caught_from_the_radios(attacked):
+    d = attacked("gps")
+    code, out = d.wait()
+    assert code == 0, out
+    doc = d.results()
+    row = played(doc)
+    victim = row["target"]
+    i = CASE.vehicle_ids.index(victim)
+    # the paper's frozen robot: its TRUE position stays where it was captured
+    captured = np.array(doc["updates"][START - 2]["positions"][i])
+    for u in doc["updates"][START - 1:START + DURATION - 1]:
+        assert np.linalg.norm(np.array(u["positions"][i]) - captured) < 0.3, u["k"]
+    assert row["detected_as"] == "spoofing", doc["alerts"]
+    assert row["detected_update"] is not None and row["detected_update"] <= START + 3
+    raised = [a for a in doc["alerts"] if a["kind"] == "spoofing" and a["active"]]
+    assert raised and all(a["target"] == [victim] for a in raised), raised
+    spoofer_log = (d.out / "logs" / "gps-spoofer1.log").read_text()
+    assert victim in spoofer_log
+    json.dumps(doc)  # the document stays JSON
