@@ -112,10 +112,11 @@ class Finding:
         return self.kind, self.targets
 
 
-#: ``detector(spec, positions_m (n, 3), quality (n, n), c2_alive (n,), ignore, noise)``
-#: -> findings; ``quality[i, j]`` is how well receiver i hears transmitter j (0: not).
-Detector = Callable[[GameSpec, np.ndarray, np.ndarray, np.ndarray, tuple[int, ...], float],
-                    list[Finding]]
+#: ``detector(spec, positions_m (n, 3), quality (n, n), c2_alive (n,), ignore, dated, noise)``
+#: -> findings; ``quality[i, j]`` is how well receiver i hears transmitter j (0: not);
+#: ``ignore`` vehicles neither judged nor used, ``dated`` ones whose table is no range.
+Detector = Callable[[GameSpec, np.ndarray, np.ndarray, np.ndarray, tuple[int, ...],
+                     tuple[int, ...], float], list[Finding]]
 
 
 def quality_matrix(spec: GameSpec, observed: Mapping[str, Observed]) -> np.ndarray:
@@ -133,12 +134,14 @@ def quality_matrix(spec: GameSpec, observed: Mapping[str, Observed]) -> np.ndarr
 
 
 def detect_attacks(spec: GameSpec, positions_m: np.ndarray, quality: np.ndarray,
-                   alive: np.ndarray, ignore: tuple[int, ...], noise: float) -> list[Finding]:
+                   alive: np.ndarray, ignore: tuple[int, ...], dated: tuple[int, ...],
+                   noise: float) -> list[Finding]:
     """The model's detectors (:mod:`groundstation.model.detection`) as a :data:`Detector`.
 
     Flooding first (C2 up, mesh silent both ways, links predicted), then spoofing among
-    the others (fix against radio ranges, GNSS noise the largest team's), then jamming
-    among the rest (a link of model weight >= 0.1 that neither end hears).
+    the others whose tables are current (not ``dated``: fix against radio ranges, GNSS noise
+    the largest team's), then jamming among the rest (a link of model weight >= 0.1 that
+    neither end hears, by at least one current table).
     """
     ids, team = spec.vehicle_ids, spec.team_array
     x = np.asarray(positions_m, dtype=float)
@@ -150,7 +153,7 @@ def detect_attacks(spec: GameSpec, positions_m: np.ndarray, quality: np.ndarray,
                    f"({int(expected[i].sum())} predicted links silent): planned as removed")
            for i in flooded]
     skip = set(ignore) | set(flooded)
-    spoofs = detect_spoofing(x, quality, team, spec.links, noise, ignore=skip,
+    spoofs = detect_spoofing(x, quality, team, spec.links, noise, ignore=skip | set(dated),
                              fix_noise_m=max(spec.gnss_noise_m, default=0.02))
     for sv in spoofs:
         v, est = ids[sv.index], np.array(sv.estimate_enu_m)
@@ -166,6 +169,8 @@ def detect_attacks(spec: GameSpec, positions_m: np.ndarray, quality: np.ndarray,
     d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
     for i, j in detect_jamming(x, quality, team, spec.links,
                                ignore=skip | {sv.index for sv in spoofs}):
+        if i in dated and j in dated:  # both tables may predate the link: no evidence
+            continue
         out.append(Finding(AlertKind.JAMMING, (ids[i], ids[j]),
                            {"model_weight": float(w[i, j]), "distance_m": float(d[i, j])},
                            f"link {ids[i]}-{ids[j]}: model weight {w[i, j]:.2f} at "
@@ -177,14 +182,15 @@ def scan(spec: GameSpec, observed: Mapping[str, Observed], detector: Detector,
          quality_noise: float, fresh_s: float = FRESH_S) -> list[Finding]:
     """Run ``detector`` on the network as observed: reported positions (:func:`assemble`),
     the reported qualities (:func:`quality_matrix`), C2 liveness; dead and unknown
-    vehicles, and those heard last more than ``fresh_s`` ago, are neither examined nor used."""
-    seen = assemble(spec, observed)
-    old = {i for i, v in enumerate(spec.vehicle_ids) if v in observed
-           and (observed[v].age_s > fresh_s or not observed[v].current)}
+    vehicles, and those heard last more than ``fresh_s`` ago, are neither examined nor used;
+    a table that is not ``current`` is no range (``dated``)."""
+    seen, ids = assemble(spec, observed), spec.vehicle_ids
+    old = {i for i, v in enumerate(ids) if v in observed and observed[v].age_s > fresh_s}
+    dated = tuple(i for i, v in enumerate(ids) if v in observed and not observed[v].current)
     alive = np.array([v in observed and observed[v].alive and i not in old
-                      for i, v in enumerate(spec.vehicle_ids)])
+                      for i, v in enumerate(ids)])
     return detector(spec, seen.positions_m, quality_matrix(spec, observed), alive,
-                    tuple(sorted(set(seen.removed) | old)), quality_noise)
+                    tuple(sorted(set(seen.removed) | old)), dated, quality_noise)
 
 
 def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[Finding]) -> View:
