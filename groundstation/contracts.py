@@ -167,6 +167,23 @@ lambda_2 that GNSS noise alone causes at the final configuration),
 in a drill), `converged_at_strict` (with the mission's `tolerance`), `speedup`, `c2`,
 `signing`, `c2_loss`, `processes` (restarts and exits), `failures`, `events`,
 `interrupted` and `dropped_payloads`.
+
+A drill under attack (`--attack`, or the mission's `[[attacks]]`) fills `attack` and
+`attacks` per update from what the adversary processes report on `sim/adversary/*`
+(an attack counts for update k when its interval covers the middle of slot k), and
+its TRUE `lambda2` counts a jammed link as cut and a flooded robot as removed, as
+simulate does. It adds at the top:
+
+- `attacks[]`: per attack played `kind`, `target` (resolved ids), `start_update`,
+  `end_update` (null: to the end), `detected_update` and `detected_as` (the first
+  alert of the matching kind and target from the attack's start, or null),
+  `lambda2_truth_drop` (TRUE lambda_2 just before the attack minus its minimum during
+  it), `final_fraction` (final TRUE lambda_2 over simulate's attack-free one) and
+  `predicted` (`drop`, `final`: simulate's game with the same attack, target and window);
+- `alerts[]`: every alert of the planners (`t_s`, `update`, `team`, `kind`, `target`,
+  `active`: raised or cleared, `evidence`, `text`);
+- `false_alarms`: raised alerts that match no attack in force (kind and target, within
+  its window plus 2 updates).
 """
 
 
