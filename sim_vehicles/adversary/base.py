@@ -110,6 +110,7 @@ class AdversaryProcess(SimProcess):
         self.until_t_s: float | None = None
         self.signals = self.reports = 0
         self._next_signal_t = self._next_report_t = -np.inf
+        self._new_plan = False  # a plan moved a target since the last signal: signal at once
         self._waiting_said = self._skew_said = self._synced = False
         self.skew_s = 0.0  # the simulators' mission time minus ours, from the latest truth
         self._lock = threading.Lock()
@@ -148,6 +149,7 @@ class AdversaryProcess(SimProcess):
                 old = self.setpoints.get(v)
                 if old is None or (p.t_s, p.k) >= old[0]:
                     self.setpoints[v] = ((p.t_s, p.k), target)
+                    self._new_plan = self._new_plan or v in self.targets
 
     def latest_setpoint(self, vehicle_id: str) -> Vec3 | None:
         """Where the picture last told ``vehicle_id`` to go (None: no plan moved it yet);
@@ -237,7 +239,9 @@ class AdversaryProcess(SimProcess):
             self.finish(t_s)
             self.stop.set()
             return
-        if t_s >= self._next_signal_t:
+        with self._lock:
+            new_plan, self._new_plan = self._new_plan, False
+        if t_s >= self._next_signal_t or new_plan:  # a victim told to move: follow at once
             self._next_signal_t = max(self._next_signal_t + SIGNAL_PERIOD_S, t_s)
             self.attack(t_s, t_s + LEASE_S)
             self.signals += 1

@@ -1,7 +1,10 @@
 """Drills under attack: the adversary as processes, caught by the planners, scored against truth.
 
-Each drill is the case study for 8 updates at speedup 5 with one worst-case attack from
-update 4 for 3 updates (the network is still forming, so every plan moves robots).
+Each drill is the case study for 8 updates at speedup 5 with one worst-case attack while
+the network is still forming, so that every plan moves robots: jamming and flooding from
+update 4 for 3 updates; the spoof from update 3 for 4, so that the victim's team plans it
+twice (a hold spoof is seen only once the lie and the body have parted by more than the
+radio noise resolves, about 0.55 m: one plan may move the victim less).
 """
 
 from __future__ import annotations
@@ -24,9 +27,9 @@ ALERT = {"gps": "spoofing", "jam": "jamming", "dos": "flooding"}
 def attacked(tmp_path):
     started: list[Drill] = []
 
-    def start(kind: str) -> Drill:
+    def start(kind: str, start: int = START, duration: int = DURATION) -> Drill:
         d = Drill(tmp_path / kind, UPDATES, "--speedup", "5", "--attack", kind,
-                  "--attack-start", str(START), "--attack-duration", str(DURATION))
+                  "--attack-start", str(start), "--attack-duration", str(duration))
         started.append(d)
         return d
 
@@ -35,9 +38,9 @@ def attacked(tmp_path):
         d.kill()
 
 
-def played(doc: dict) -> dict:
+def played(doc: dict, start: int = START, duration: int = DURATION) -> dict:
     (row,) = doc["attacks"]
-    assert (row["start_update"], row["end_update"]) == (START, START + DURATION - 1), row
+    assert (row["start_update"], row["end_update"]) == (start, start + duration - 1), row
     return row
 
 
@@ -72,21 +75,24 @@ def test_jamming_and_flooding_are_played_detected_and_counted_as_simulate_counts
 
 
 def test_a_hold_spoof_freezes_its_victim_and_is_caught_from_the_radios(attacked):
-    d = attacked("gps")
+    start, duration = 3, 4
+    d = attacked("gps", start, duration)
     code, out = d.wait()
     assert code == 0, out
     doc = d.results()
-    row = played(doc)
+    row = played(doc, start, duration)
     victim = row["target"]
     i = CASE.vehicle_ids.index(victim)
-    # the paper's frozen robot: its TRUE position stays where it was captured
-    captured = np.array(doc["updates"][START - 2]["positions"][i])
-    for u in doc["updates"][START - 1:START + DURATION - 1]:
-        assert np.linalg.norm(np.array(u["positions"][i]) - captured) < 0.3, u["k"]
+    # the paper's frozen robot: while its receiver is captured the TRUE body stays put
+    # (the first sample is 2 s after the capture: a robot caught moving has stopped)
+    window = [np.array(u["positions"][i]) for u in doc["updates"][start - 1:start + duration - 1]]
+    for k, x in enumerate(window, start=start):
+        assert np.linalg.norm(x - window[0]) < 0.3, (k, window)
     assert row["detected_as"] == "spoofing", doc["alerts"]
-    assert row["detected_update"] is not None and row["detected_update"] <= START + 3
+    assert start <= row["detected_update"] <= start + duration, doc["alerts"]
     raised = [a for a in doc["alerts"] if a["kind"] == "spoofing" and a["active"]]
     assert raised and all(a["target"] == [victim] for a in raised), raised
+    assert doc["false_alarms"] == 0, doc["alerts"]
     spoofer_log = (d.out / "logs" / "gps-spoofer1.log").read_text()
-    assert victim in spoofer_log
+    assert f"spoof {victim} (hold)" in spoofer_log
     json.dumps(doc)  # the document stays JSON
