@@ -224,9 +224,16 @@ def test_a_spoofed_uav_is_frozen_re_estimated_and_alerted_until_its_fix_agrees(f
     # the streamer sends it nothing, and the picture shows where the radios put it
     f.link.setpoints.clear()
     f.settle({"uav2": lie})
+
+    def shows_the_radio_estimate():  # tracks published before the freeze may still arrive
+        _, _, _, tracks = f.proc.observe()
+        f.proc._stream_once(f.proc.clock.now_s(), tracks, [])
+        tr = f.feed.snapshot()[0].get("uav2")
+        return tr is not None and np.linalg.norm(np.subtract(tr[0].position_enu_m,
+                                                             TRUTH["uav2"])) < 0.1
+
+    wait_until(shows_the_radio_estimate, 20, "uav2's radio estimate on the picture")
     assert "uav2" not in {v for v, _ in f.link.setpoints}
-    shown = f.feed.snapshot()[0]["uav2"][0].position_enu_m
-    assert np.linalg.norm(np.subtract(shown, TRUTH["uav2"])) < 0.1
     # seen again next update: not re-published
     f.proc.play_update(3)
     assert len(f.alerts()) == 1
