@@ -111,6 +111,7 @@ class AdversaryProcess(SimProcess):
         self.signals = self.reports = 0
         self._next_signal_t = self._next_report_t = -np.inf
         self._new_plan = False  # a plan moved a target since the last signal: signal at once
+        self.dropped = 0  # malformed samples seen on sim/truth/* and picture/*/plan
         self._waiting_said = self._skew_said = self._synced = False
         self.skew_s = 0.0  # the simulators' mission time minus ours, from the latest truth
         self._lock = threading.Lock()
@@ -130,19 +131,24 @@ class AdversaryProcess(SimProcess):
 
     # --- what an adversary sees (Zenoh threads) ------------------------------------------
 
-    def _on_truth(self, key: str, payload: bytes) -> None:
+    def _decoded(self, cls: type, payload: bytes) -> Any:
+        """The payload, or None for a malformed one (dropped and counted)."""
         try:
-            t = decode(Truth, payload)
+            return decode(cls, payload)
         except PayloadError:
+            with self._lock:
+                self.dropped += 1
+            return None
+
+    def _on_truth(self, key: str, payload: bytes) -> None:
+        if (t := self._decoded(Truth, payload)) is None:
             return
         with self._lock:
             self.truth[t.vehicle_id] = t.position_enu_m
             self.skew_s = t.t_s - self.clock.now_s()
 
     def _on_plan(self, key: str, payload: bytes) -> None:
-        try:
-            p = decode(PlanRecord, payload)
-        except PayloadError:
+        if (p := self._decoded(PlanRecord, payload)) is None:
             return
         with self._lock:
             for v, target in p.setpoints.items():  # a plan without v told v nothing new
@@ -266,11 +272,12 @@ class AdversaryProcess(SimProcess):
         self.reports += 1
 
     def summary_facts(self) -> list[str]:
+        dropped = f"dropped {self.dropped} malformed samples"
         if self.since_t_s is None:
-            return ["never attacked"]
+            return ["never attacked", dropped]
         end = "" if self.until_t_s is None else f" to t = {self.until_t_s:.2f} s"
         return [f"{self.ACTION.value} {'-'.join(self.targets)} from t = {self.since_t_s:.2f} s"
-                f"{end}", f"{self.signals} signals, {self.reports} reports"]
+                f"{end}", f"{self.signals} signals, {self.reports} reports", dropped]
 
     # --- subclass hooks ----------------------------------------------------------------------
 

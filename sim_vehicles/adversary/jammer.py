@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -123,7 +122,3 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """``sim-vehicles jammer``: run the jammer until its window ends or it is signalled."""
     return main_for(PROG, parser(), JammerConfig.from_args, lambda c: Jammer(c).run(), argv)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -149,7 +148,3 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """``sim-vehicles spoofer``: run the spoofer until its window ends or it is signalled."""
     return main_for(PROG, parser(), SpooferConfig.from_args, lambda c: Spoofer(c).run(), argv)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
