@@ -220,7 +220,9 @@ class TableAges:
     deliver a fix every 0.1 s and a table every few seconds (under C2 loss a table needs all
     of its datagrams), and the picture relays both late. A table is current from when its
     content changes until its vehicle or any vehicle it hears moves more than ``MOVED_M``
-    (an unchanged table of a network at rest stays current). Thread-safe."""
+    (an unchanged table of a network at rest stays current); a vehicle heard before its
+    position is known (its picture not yet arrived) is measured from where it is first seen,
+    else its later moves would never date the table. Thread-safe."""
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
@@ -237,8 +239,10 @@ class TableAges:
                 if last is None or last[0] != table:
                     self.changed[v] = (table, here)
                     continue
+                for u, p in here.items():  # first seen since the change (the picture
+                    last[1].setdefault(u, p)  # relays late): where it was is where it is
                 moved = any(float(np.linalg.norm(np.subtract(p, last[1][u]))) > MOVED_M
-                            for u, p in here.items() if u in last[1])
+                            for u, p in here.items())
                 out[v] = replace(o, current=not moved)
         return out
 
