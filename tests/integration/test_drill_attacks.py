@@ -21,6 +21,8 @@ pytestmark = pytest.mark.integration
 CASE = case_study()
 START, DURATION, UPDATES = 4, 3, 8
 ALERT = {"gps": "spoofing", "jam": "jamming", "dos": "flooding"}
+#: How far a frozen (hold-spoofed) body may creep while the spoofer catches up with a plan.
+FROZEN_M = 0.5
 #: A hold spoof whose lie (planned setpoint against the TRUE body) exceeds this is always seen.
 SEEN_LIE_M = 1.2
 
@@ -89,9 +91,14 @@ def test_a_hold_spoof_freezes_its_victim_and_is_caught_from_the_radios(attacked)
     # the paper's frozen robot: while its receiver is captured the TRUE body stays put (the
     # first sample is 2 s after the capture: a robot caught moving has stopped; the window's
     # last sample is taken at its end, when the released robot may already drive off)
+    # A new plan reaches the body over C2 at once and the spoofer through the picture a
+    # little later: until its claim follows, the body starts towards the setpoint from rest,
+    # covering a t^2 / 2 (a = max_accel_m_s2 = 2 m/s^2): 0.5 m for a reaction of 0.7 mission s
+    # (0.14 wall s at speedup 5, on 2 cores shared by two drills). A robot that follows its
+    # plan moves up to max_step_m = 1 m per plan.
     window = [np.array(u["positions"][i]) for u in doc["updates"][start - 1:start + duration - 2]]
     for k, x in enumerate(window, start=start):
-        assert np.linalg.norm(x - window[0]) < 0.3, (k, window)
+        assert np.linalg.norm(x - window[0]) < FROZEN_M, (k, window)
     # the lie: where its plans told it to go (its receiver claims it got there) against where
     # its body is; the radios can tell once that exceeds what the noise resolves (about
     # 0.55 m for 90% of cases at 0.02 noise, less well early in the formation, where links
