@@ -44,9 +44,9 @@ class CaseFacts:
         return next(t for t in self.teams if t.name == name)
 
     def lambda2(self, positions_m: np.ndarray, removed: tuple[str, ...] = (),
-                cut: tuple[tuple[str, str], ...] = ()) -> float:
+                cut: tuple[tuple[str, str], ...] = (), min_weight: float = 0.0) -> float:
         """Second-smallest Laplacian eigenvalue over the vehicles not ``removed`` (clipped at 0),
-        the links ``cut`` (pairs of ids) weighing nothing.
+        the links ``cut`` (pairs of ids) and those weaker than ``min_weight`` weighing nothing.
 
         Link weight (Chen & Zhu, eq. law): 1 below rho1, exp(-alpha (d - rho1) / (rho2 - rho1))
         up to rho2, 0 beyond; ``same_team`` or ``cross_team`` parameters by the two ends' teams.
@@ -64,7 +64,7 @@ class CaseFacts:
                 r1, r2, a = law["rho1_m"], law["rho2_m"], law["alpha"]
                 d = float(np.linalg.norm(x[i] - x[j]))
                 w[i, j] = w[j, i] = 1.0 if d < r1 else np.exp(-a * (d - r1) / (r2 - r1)) if d <= r2 else 0.0
-                if frozenset((ids[i], ids[j])) in gone:
+                if frozenset((ids[i], ids[j])) in gone or w[i, j] < min_weight:
                     w[i, j] = w[j, i] = 0.0
         if n < 2:
             return 0.0
