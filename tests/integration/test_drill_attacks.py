@@ -16,7 +16,8 @@ import pytest
 from drill_oracle import case_study
 from test_drill import Drill, descendants_alive
 
-pytestmark = pytest.mark.integration
+#: Drills run one at a time (one xdist worker): each is five or six processes on 2 cores.
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
 
 CASE = case_study()
 START, DURATION, UPDATES = 4, 3, 8
