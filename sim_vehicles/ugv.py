@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import threading
 from collections import Counter, deque
 from collections.abc import Sequence
@@ -189,3 +190,7 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """``sim-vehicles ugv``: run the UGV simulator until signalled; 2 on bad input."""
     return main_for(PROG, parser(), UgvConfig.from_args, lambda c: UgvSim(c).run(), argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,1 +1,0 @@
-"""Adversary processes on the physics bus: ``sim-vehicles spoofer`` and ``sim-vehicles jammer``."""
