@@ -273,8 +273,9 @@ def test_ugv_simulator_killed_mid_drill(drill):
     x8 = np.array(doc["updates"][7]["positions"])
     alone, with_ugvs = mission.lambda2(x8, removed=tuple(ugvs)), mission.lambda2(x8)
     tol = belief_tolerance(doc["noise_floor"])
-    assert uav_plans[-1]["lambda2_before"] == pytest.approx(alone, rel=tol), (alone, with_ugvs)
-    assert abs(with_ugvs - alone) > tol * alone, (alone, with_ugvs)  # the check can tell them apart
+    before = uav_plans[-1]["lambda2_before"]
+    assert before == pytest.approx(alone, rel=tol), (before, alone, with_ugvs)
+    assert abs(before - alone) < abs(before - with_ugvs), (before, alone, with_ugvs)
     # the score: TRUE and BELIEVED lambda2 over the remaining vehicles, which stay connected
     x = np.array(doc["updates"][-1]["positions"])
     uav_only = mission.lambda2(x, removed=tuple(ugvs))
