@@ -23,7 +23,7 @@ simulate: $(STAMP)
 	$(BIN)/groundstation simulate missions/paper_case_study.toml --attack all --out runs/simulate
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 tests
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup tests  # drills share one worker
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -28,16 +28,8 @@ def _parser() -> argparse.ArgumentParser:
         "Play the two-team game of MISSION in one process: each team's best response is the "
         "paper's SDP; prints one row per update, writes results.json and the paper's figures "
         "(PNG) to --out.", "output folder (default: a fresh folder under runs/)")
-    s.add_argument("--attack", default="mission", choices=("mission", "none", "gps", "jam", "dos", "all"),
-                   help="'mission': the attacks as written (default); 'none': no attack; "
-                        "gps|jam|dos: only the mission's attacks of that kind, or a worst-case one "
-                        "at --attack-start; 'all': no attack and each kind, one run each, "
-                        "plotted together (Fig. 3)")
+    _attack_flags(s, "'all': no attack and each kind, one run each, plotted together (Fig. 3)")
     s.add_argument("--updates", type=int, default=None, help="number of update slots (default: mission's)")
-    s.add_argument("--attack-start", type=int, default=6,
-                   help="first update of an attack the mission does not define (default 6)")
-    s.add_argument("--attack-duration", type=int, default=2,
-                   help="its duration in updates; 0 = until the end (default 2)")
     s.add_argument("--no-team-optimal", action="store_true",
                    help="skip the centralized benchmark (faster)")
     s.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -52,6 +44,18 @@ def _command(sub, name: str, help: str, description: str, out_help: str) -> argp
     s.add_argument("mission", type=Path, help="mission file (TOML), e.g. missions/paper_case_study.toml")
     s.add_argument("--out", type=Path, default=None, help=out_help)
     return s
+
+
+def _attack_flags(s: argparse.ArgumentParser, how: str) -> None:
+    """--attack, --attack-start, --attack-duration: the same meaning for simulate and drill."""
+    s.add_argument("--attack", default="mission", choices=("mission", "none", "gps", "jam", "dos", "all"),
+                   help="'mission': the attacks as written (default); 'none': no attack; "
+                        "gps|jam|dos: only the mission's attacks of that kind, or a worst-case one "
+                        f"at --attack-start; {how}")
+    s.add_argument("--attack-start", type=int, default=6,
+                   help="first update of an attack the mission does not define (default 6)")
+    s.add_argument("--attack-duration", type=int, default=2,
+                   help="its duration in updates; 0 = until the end (default 2)")
 
 
 def _common(s: argparse.ArgumentParser) -> None:
@@ -109,6 +113,9 @@ def _drill_parser(sub) -> None:
     s.add_argument("--no-team-optimal", action="store_true", help="skip the centralized benchmark")
     s.add_argument("--warmup", type=float, default=6.0,
                    help="wall seconds from launch to mission time 0 (default 6)")
+    _attack_flags(s, "each attack is played by an adversary process (sim-vehicles spoofer or "
+                     "jammer) on the physics bus; 'all': one drill per kind into sub-folders, "
+                     "with comparison.json and Fig. 3")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -41,8 +41,12 @@ _ROLES = {
     "beacon": ("every simulator", "the other simulators (radio model at the receiver)"),
     "gnss": ("a spoofer", "the simulator hosting the vehicle"),
     "jam": ("a jammer", "every simulator"),
+    "adversary": ("the spoofer and the jammer (2 Hz while active, once at stop)",
+                  "the drill's scorer only (never a planner)"),
     "track": ("the team's planner (5 Hz mission time)", "the other planners, the drill"),
     "plan": ("the team's planner, once per update it plays", "the other planners, the drill"),
+    "alert": ("the team's planner, once when it raises a detection and once when it clears it",
+              "the other planners, the drill (scoring, live view)"),
 }
 
 
@@ -119,6 +123,9 @@ kind = "dos"               # "gps" | "jam" | "dos"
 start_update = 10          # updates are numbered from 1, as in the paper
 duration_updates = 2       # absent: until the end
 target = "worst"           # or "uav3", or ["uav1", "ugv4"] for a jammed link
+[radio]                    # optional: the simulated radios
+quality_noise = 0.02       # 1-sigma Gaussian noise of each measured link quality (absolute,
+                           # clipped to [0, 1], seeded by the simulators' --seed; 0 = exact)
 ```
 """
 
@@ -160,6 +167,23 @@ lambda_2 that GNSS noise alone causes at the final configuration),
 in a drill), `converged_at_strict` (with the mission's `tolerance`), `speedup`, `c2`,
 `signing`, `c2_loss`, `processes` (restarts and exits), `failures`, `events`,
 `interrupted` and `dropped_payloads`.
+
+A drill under attack (`--attack`, or the mission's `[[attacks]]`) fills `attack` and
+`attacks` per update from what the adversary processes report on `sim/adversary/*`
+(an attack counts for update k when its interval covers the middle of slot k), and
+its TRUE `lambda2` counts a jammed link as cut and a flooded robot as removed, as
+simulate does. It adds at the top:
+
+- `attacks[]`: per attack played `kind`, `target` (resolved ids), `start_update`,
+  `end_update` (null: to the end), `detected_update` and `detected_as` (the first
+  alert of the matching kind and target from the attack's start, or null),
+  `lambda2_truth_drop` (TRUE lambda_2 just before the attack minus its minimum during
+  it), `final_fraction` (final TRUE lambda_2 over simulate's attack-free one) and
+  `predicted` (`drop`, `final`: simulate's game with the same attack, target and window);
+- `alerts[]`: every alert of the planners (`t_s`, `update`, `team`, `kind`, `target`,
+  `active`: raised or cleared, `evidence`, `text`);
+- `false_alarms`: raised alerts that match no attack in force (kind and target, within
+  its window plus 2 updates).
 """
 
 

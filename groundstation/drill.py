@@ -22,6 +22,7 @@ from rich.table import Table
 
 from groundstation.analysis import plots
 from groundstation.analysis.results import write_results
+from groundstation.drill_attacks import adversary_children, predict, resolutions, score_attacks
 from groundstation.drill_score import Scoreboard, drill_document, missing_plans
 from groundstation.mission import Mission, load_mission
 from groundstation.model.game import planner_for, team_optimum
@@ -29,7 +30,7 @@ from groundstation.model.vocab import UpdateStatus
 from groundstation.protocol import keys
 from groundstation.protocol.clock import MissionClock, check_speedup
 from groundstation.recording import McapRecorder
-from groundstation.simulate import default_out
+from groundstation.simulate import ATTACK_CHOICES, compare_to_baseline, default_out, scenarios
 from groundstation.supervise import Child, free_tcp_port, free_udp_ports, stop_all
 from groundstation.transport.zenoh_link import open_session, subscribe
 
@@ -55,8 +56,17 @@ class DrillConfig:
     restart_planners: bool = True
     team_optimal: bool = True
     live: bool | None = None  # None: when stdout is a terminal
+    attack: str = "mission"  # as simulate's --attack: mission | none | gps | jam | dos | all
+    attack_start: int = 6
+    attack_duration: int = 2  # 0: until the end
 
     def __post_init__(self) -> None:
+        if self.attack not in ATTACK_CHOICES:
+            raise DrillConfigError(f"--attack must be one of {', '.join(ATTACK_CHOICES)}, "
+                                   f"got {self.attack!r}")
+        if self.attack_start < 1 or self.attack_duration < 0:
+            raise DrillConfigError("--attack-start must be >= 1 and --attack-duration >= 0 "
+                                   f"(0: to the end), got {self.attack_start}, {self.attack_duration}")
         try:
             object.__setattr__(self, "speedup", check_speedup(self.speedup))
         except ValueError as exc:
@@ -78,7 +88,8 @@ class DrillConfig:
                    warmup_s=args.warmup, c2=args.c2,
                    signing=not args.no_signing and args.c2 == "pymavlink",  # MAVSDK cannot sign
                    c2_loss=args.c2_loss, restart_planners=not args.no_restart,
-                   team_optimal=not args.no_team_optimal)
+                   team_optimal=not args.no_team_optimal, attack=args.attack,
+                   attack_start=args.attack_start, attack_duration=args.attack_duration)
 
 
 def _exe(name: str) -> str:
@@ -113,7 +124,7 @@ def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, t0: 
                 "--c2", cfg.c2, "--mavlink-gcs", f"udpin://127.0.0.1:{base}", *key_args,
                 "--out", str(out / team.name), "--updates", str(updates), *common]
         children.append(Child(f"{team.name}-planner", plan, logs / f"{team.name}-planner.log",
-                              restartable=cfg.restart_planners))
+                              restartable=cfg.restart_planners, finishes=True))
     for team in mission.teams:
         if team.transport != "zenoh":
             continue
@@ -124,7 +135,7 @@ def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, t0: 
         plan = [_exe("groundstation"), "plan", str(mission.source), "--team", team.name,
                 "--out", str(out / team.name), "--updates", str(updates), *common]
         children.append(Child(f"{team.name}-planner", plan, logs / f"{team.name}-planner.log",
-                              restartable=cfg.restart_planners))
+                              restartable=cfg.restart_planners, finishes=True))
     return children
 
 
@@ -143,10 +154,11 @@ def _table(board: Scoreboard, k: int, t_s: float, children: list[Child]) -> Tabl
 class Drill:
     """One drill run; :meth:`run` returns the exit code."""
 
-    def __init__(self, cfg: DrillConfig) -> None:
+    def __init__(self, cfg: DrillConfig, mission: Mission | None = None,
+                 out: Path | None = None) -> None:
         self.cfg = cfg
-        self.mission = load_mission(cfg.mission_path)
-        self.out = cfg.out_dir or default_out(self.mission)
+        self.mission = mission or load_mission(cfg.mission_path)
+        self.out = out or cfg.out_dir or default_out(self.mission)
         self.out.mkdir(parents=True, exist_ok=True)
         self.console = Console(highlight=False, soft_wrap=True)
         self.stop = threading.Event()
@@ -165,11 +177,14 @@ class Drill:
         session = open_session([hub], None)
         board = Scoreboard(m)
         subs = [subscribe(session, keys.sim_channel(keys.TRUTH), board.on_truth),
-                subscribe(session, keys.ALL_PICTURE, board.picture.on_sample)]
+                subscribe(session, keys.ALL_PICTURE, board.picture.on_sample),
+                subscribe(session, keys.sim_channel(keys.ADVERSARY), board.adversary.on_sample)]
         recorder = McapRecorder(self.out / "drill.mcap", session)
         t0 = time.time() + cfg.warmup_s
         clock = MissionClock(cfg.speedup, t0)
         children = build_children(m, cfg, self.out, hub, t0, updates)
+        common = ["--speedup", str(cfg.speedup), "--t0-wall", f"{t0:.6f}", "--zenoh-connect", hub]
+        children += adversary_children(m, _exe, common, self.out / "logs")
         old = {s: signal.signal(s, lambda *_: self.stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
         samples: list[dict] = []
         failures: list[str] = []
@@ -186,7 +201,7 @@ class Drill:
                 live.start()
             try:
                 slot = m.game.slot_s
-                k_next = 1
+                k_next, alerts_shown = 1, 0
                 checked_ready = False
                 while not self.stop.is_set() and k_next <= updates:
                     now = clock.now_s()
@@ -194,11 +209,9 @@ class Drill:
                     if not checked_ready and now >= 0.0:
                         checked_ready = True
                         self._check_ready(board, now)
+                    alerts_shown = self._show_alerts(board, alerts_shown, now)
                     if now >= k_next * slot - 0.02 * slot:  # just before the next slot starts
-                        x, gone = board.truth_state()
-                        samples.append({"k": k_next, "positions": x.tolist(),
-                                        "lambda2_truth": board.spec.lambda2(x, removed=gone),
-                                        "lambda2_believed": board.lambda2_believed()})
+                        samples.append(board.sample(k_next))
                         if not live:
                             s = samples[-1]
                             self.console.print(f"update {k_next:>3}: TRUE lambda2 "
@@ -228,6 +241,14 @@ class Drill:
         wall_s = time.monotonic() - wall0
         return self._finish(children, samples, failures, board, wall_s, updates)
 
+    def _show_alerts(self, board: Scoreboard, shown: int, now: float) -> int:
+        """Print the planners' alerts that arrived since the last call; returns how many were."""
+        alerts = board.picture.alert_log()
+        for a in alerts[shown:]:
+            self.event(f"ALERT {a.team} planner {'raised' if a.active else 'cleared'} {a.kind} on "
+                       f"{'-'.join(a.targets)} (update {a.k}): {a.text}", now)
+        return len(alerts)
+
     def _check_ready(self, board: Scoreboard, now: float) -> None:
         """At mission time 0 every planner should be publishing its team's tracks."""
         teams = set(board.picture.snapshot()[1])
@@ -249,7 +270,7 @@ class Drill:
             code = c.poll()
             if code is None or c.done:
                 continue
-            if code == 0 and c.name.endswith("planner"):
+            if code == 0 and c.finishes:
                 c.done = True
                 continue
             c.exits.append((now, code))
@@ -275,7 +296,8 @@ class Drill:
                  "c2_loss": self.cfg.c2_loss, "failures": failures, "events": self.events,
                  "processes": [{"name": c.name, "restarts": c.restarts, "exits": c.exits}
                                for c in children],
-                 "interrupted": self.stop.is_set(), "dropped_payloads": board.dropped + board.picture.dropped}
+                 "interrupted": self.stop.is_set(),
+                 "dropped_payloads": board.dropped + board.picture.dropped + board.adversary.dropped}
         with board.picture.lock:
             plans = dict(board.picture.plans)
         missing = missing_plans(spec, [s["k"] for s in samples], plans)
@@ -283,9 +305,12 @@ class Drill:
             failures.append(f"updates {', '.join(map(str, missing))} got no plan "
                             f"({UpdateStatus.NO_PLAN}): {len(missing)} of {len(samples)} not played")
         optimum = None
-        if samples and self.cfg.team_optimal and not failures:
+        if samples and self.cfg.team_optimal and not failures and not m.attacks:
             optimum = team_optimum(planner_for(spec), spec, np.array(samples[-1]["positions"]))
         doc = drill_document(m, samples, lam0, spec.start_m, plans, extra, optimum)
+        _, played = resolutions(spec.attacks, [s["attacks"] for s in samples])
+        predicted, reference = predict(spec, doc, played) if played else ({}, None)
+        doc.update(score_attacks(doc, played, board.picture.alert_log(), predicted, reference))
         write_results(self.out / "results.json", doc)
         if samples:
             plots.configuration_figure(doc, m.links, self.out / "fig2a_configuration.png")
@@ -305,5 +330,24 @@ class Drill:
 
 
 def run(cfg: DrillConfig) -> int:
-    """Run one drill (``cfg`` is validated when built); returns the exit code."""
-    return Drill(cfg).run()
+    """Run the drill, or one drill per scenario of ``--attack`` (``all``: no attack and each
+    kind, into sub-folders, with comparison.json and Fig. 3); returns the exit code."""
+    mission = load_mission(cfg.mission_path)
+    runs = scenarios(mission, cfg.attack, cfg.updates, cfg.attack_start, cfg.attack_duration)
+    out = cfg.out_dir or default_out(mission)
+    if len(runs) == 1:
+        return Drill(cfg, next(iter(runs.values())), out).run()
+    codes, docs = [], {}
+    for i, (name, m) in enumerate(runs.items()):
+        run_dir = out if i == 0 else out / name
+        code = Drill(cfg, m, run_dir).run()
+        codes.append(code)
+        if (run_dir / "results.json").exists():
+            docs[name] = json.loads((run_dir / "results.json").read_text())
+        if code == 130:
+            return 130
+    if "none" in docs and len(docs) > 1:
+        write_results(out / "comparison.json", compare_to_baseline(docs))
+        plots.attacks_figure(docs, out / "fig3_attacks.png",
+                             f"{mission.name}: TRUE lambda_2 of drills under attack (Fig. 3)")
+    return max(codes)

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from groundstation.analysis.results import TruthBelief, results_dict
+from groundstation.drill_attacks import AdversaryLog, resolutions
 from groundstation.mission import Mission
 from groundstation.model.game import GameResult, UpdateRecord
 from groundstation.model.metrics import converged_at
@@ -35,6 +36,7 @@ class Scoreboard:
         self.lock = threading.Lock()
         self.spec = self.mission.game_spec()
         self.picture = PictureFeed(self.wall)
+        self.adversary = AdversaryLog(self.spec.vehicle_ids, self.stale_s, self.wall)
 
     def on_truth(self, key: str, payload: bytes) -> None:
         try:
@@ -62,9 +64,22 @@ class Scoreboard:
                     gone.append(i)
         return x, gone
 
-    def lambda2_truth(self) -> float:
+    def lambda2_truth(self, t_s: float = float("inf")) -> float:
+        """TRUE lambda_2 now, counting the attacks in force at mission time ``t_s``."""
+        return self.sample(0, t_s)["lambda2_truth"]
+
+    def sample(self, k: int, t_s: float | None = None) -> dict:
+        """Update ``k`` as it stands: TRUE positions, TRUE lambda_2 (counting what the
+        adversary really did during update ``k``, at ``t_s`` (default: the middle of its slot):
+        jammed links cut, flooded robots removed, as simulate counts them), BELIEVED lambda_2
+        and the attacks in force."""
         x, gone = self.truth_state()
-        return self.spec.lambda2(x, removed=gone)
+        mid = (k - 0.5) * self.mission.game.slot_s if t_s is None else t_s
+        in_force = self.adversary.in_force(mid)
+        cut, flooded = AdversaryLog.faults(in_force)
+        return {"k": k, "positions": x.tolist(),
+                "lambda2_truth": self.spec.lambda2(x, cut, sorted(set(gone) | set(flooded))),
+                "lambda2_believed": self.lambda2_believed(), "attacks": in_force}
 
     def lambda2_believed(self) -> float:
         now = self.wall()
@@ -137,8 +152,9 @@ def drill_document(mission: Mission, samples: list[dict], lam0: float, initial_x
     """
     spec = mission.game_spec()
     records, per_update = [], []
+    in_force, played = resolutions(spec.attacks, [s.get("attacks", []) for s in samples])
     before = lam0
-    for s in samples:
+    for s, attacks in zip(samples, in_force, strict=True):
         k = s["k"]
         i = spec.playing_team(k)
         team = None if i is None else spec.team_names[i]
@@ -149,7 +165,7 @@ def drill_document(mission: Mission, samples: list[dict], lam0: float, initial_x
             k, team, before, s["lambda2_truth"],
             plan.sdp_alpha if plan and plan.sdp_alpha is not None else nan, status,
             plan.reason if plan else "", plan.solve_ms if plan else nan,
-            plan.solver_ms if plan else nan, np.array(s["positions"], dtype=float), ()))
+            plan.solver_ms if plan else nan, np.array(s["positions"], dtype=float), attacks))
         per_update.append({
             "latency_ms": plan.latency_ms if plan else None,
             "lambda2_expected": plan.lambda2_expected if plan else None,
@@ -162,7 +178,7 @@ def drill_document(mission: Mission, samples: list[dict], lam0: float, initial_x
     noise_tol = max(tol, 2.0 * floor)
     result = GameResult(spec.vehicle_ids, spec.team_of, np.asarray(initial_x, dtype=float), lam0,
                         tuple(records), converged_at(prior, series, rounds, noise_tol), rounds,
-                        team_optimal_lambda2, attacks=())
+                        team_optimal_lambda2, attacks=played)
     truth = TruthBelief(tuple(s["lambda2_believed"] for s in samples),
                         converged_at(prior, series, rounds, tol), floor, noise_tol,
                         tuple(per_update))

@@ -77,6 +77,14 @@ class TeamConfig:
 
 
 @dataclass(frozen=True)
+class RadioConfig:
+    """The simulated radios: ``quality_noise`` is the 1-sigma Gaussian noise (absolute, on
+    [0, 1]) of each link quality a receiver measures (``[radio]``, optional)."""
+
+    quality_noise: float = 0.02
+
+
+@dataclass(frozen=True)
 class Mission:
     """A validated mission."""
 
@@ -87,6 +95,7 @@ class Mission:
     teams: tuple[TeamConfig, ...]
     attacks: tuple[AttackSpec, ...] = ()  # targets as vehicle indices (``vehicle_ids`` order)
     source: str = "<mission>"
+    radio: RadioConfig = RadioConfig()
 
     @property
     def vehicle_ids(self) -> tuple[str, ...]:
@@ -279,7 +288,7 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise MissionError(f"{source}: malformed TOML: {exc}") from None
-    r.table(doc, "", {"name", "origin", "links", "game", "teams", "attacks"},
+    r.table(doc, "", {"name", "origin", "links", "game", "teams", "attacks", "radio"},
             {"name", "origin", "links", "game", "teams"})
     if not isinstance(doc["name"], str):
         raise r.fail("name", "expected a string")
@@ -318,7 +327,11 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
     if not isinstance(raw_attacks, list):
         raise r.fail("attacks", "expected [[attacks]] tables")
     attacks = tuple(_attack(r, a, i, vehicles, game.updates) for i, a in enumerate(raw_attacks))
-    return Mission(doc["name"], origin, links, game, teams, attacks, source)
+    rd = r.table(doc.get("radio", {}), "radio", {"quality_noise"}, set())
+    noise = r.number(rd, "quality_noise", "radio", default=0.02, minimum=0.0)
+    if noise > 1.0:
+        raise r.fail("radio.quality_noise", f"must be <= 1 (qualities are in [0, 1]), got {noise}")
+    return Mission(doc["name"], origin, links, game, teams, attacks, source, RadioConfig(noise))
 
 
 def _check_schedule(r: _Reader, teams: tuple[TeamConfig, ...]) -> None:

@@ -21,16 +21,17 @@ from groundstation.model.game import planner_for
 from groundstation.protocol import keys, picture
 from groundstation.protocol.clock import MissionClock, check_speedup
 from groundstation.protocol.payload import encode
-from groundstation.protocol.vocab import Mode
+from groundstation.protocol.vocab import AlertKind, Mode
 from groundstation.recording import TlogTap
 from groundstation.transport.c2 import C2Spec, GeoOrigin, Tap, link_kinds, open_team_link, resolve_kind
 from groundstation.transport.team_link import TeamLink, Track
 from groundstation.transport.zenoh_link import MODES as ZENOH_MODES
 from groundstation.transport.zenoh_link import open_session, subscribe
-from groundstation.view import Observed, PictureFeed, assemble
+from groundstation.view import AlertBook, Observed, PictureFeed, TableAges, defend, detect_attacks, scan
 
 if TYPE_CHECKING:
     from groundstation.mission import TeamConfig
+    from groundstation.view import Detector, Finding
 
 STREAM_HZ = 5.0  # setpoints and picture, per mission second
 #: A vehicle slower than this (m/s) is at rest: its GNSS fixes are averaged over the last
@@ -101,13 +102,22 @@ class PlanConfig:
 
 
 class PlannerProcess:
-    """The planner's loop; I/O comes in through ``link`` and ``session`` (both injected)."""
+    """The planner's loop; I/O comes in through ``link`` and ``session`` (both injected).
+
+    ``detector`` finds spoofing, jamming and flooding in the observed network (default
+    :func:`groundstation.view.detect_attacks`, the model's detectors).
+    """
 
     def __init__(self, mission: Mission, cfg: PlanConfig, link: TeamLink, session,
                  clock: MissionClock, wall: Callable[[], float] = time.monotonic,
-                 say: Callable[[str], None] = print) -> None:
+                 say: Callable[[str], None] = print, detector: Detector | None = None) -> None:
         self.mission, self.cfg, self.link, self.session = mission, cfg, link, session
         self.clock, self.wall, self.say = clock, wall, say
+        self.detector = detector or detect_attacks
+        radio = getattr(mission, "radio", None)
+        self.quality_noise = float(getattr(radio, "quality_noise", 0.02))
+        self.alerts, self.tables = AlertBook(), TableAges()
+        self.spoofed: dict[str, tuple[float, float, float]] = {}  # own, frozen: radio estimate
         self.team = mission.team(cfg.team)
         self.own = self.team.vehicle_ids
         self.spec = mission.game_spec()
@@ -122,6 +132,7 @@ class PlannerProcess:
         self._subs = [subscribe(session, keys.ALL_PICTURE, self.picture.on_sample,
                                 remote_only=True)]
         self._pub_plan = session.declare_publisher(keys.plan_key(cfg.team))
+        self._pub_alert = session.declare_publisher(keys.alert_key(cfg.team))
         self._pub_track = {v: session.declare_publisher(keys.track_key(cfg.team, v))
                            for v in self.own}
 
@@ -156,27 +167,30 @@ class PlannerProcess:
             alive = self._alive(tr)
             if not alive:
                 lost.append(v)
-            obs[v] = Observed(self._estimate(v, tr), dict(tr.neighbours), alive)
+            age_s = (self.wall() - tr.received_s) * self.clock.speedup
+            obs[v] = Observed(self._estimate(v, tr), dict(tr.neighbours), alive, age_s)
         others, seen = self.picture.snapshot()
         stale = [t.name for t in self.mission.teams if t.name != self.cfg.team
                  and self.wall() - seen.get(t.name, -1e9) > self.cfg.stale_s]
-        for v, (p, _) in others.items():
-            obs[v] = Observed(p.position_enu_m, p.neighbours, p.healthy)
-        return obs, lost, stale, tracks
+        for v, (p, arrived) in others.items():
+            age_s = p.age_s + (self.wall() - arrived) * self.clock.speedup
+            obs[v] = Observed(p.position_enu_m, p.neighbours, p.healthy, age_s)
+        return self.tables.update(obs), lost, stale, tracks
 
     # -- outputs --------------------------------------------------------------------
     def _stream_once(self, t_s: float, tracks: dict[str, Track], lost: list[str]) -> None:
         with self.lock:
-            targets = dict(self.targets)
-        for v, target in targets.items():  # a lost vehicle gets none until it is heard again
-            if v not in lost:
+            targets, spoofed = dict(self.targets), dict(self.spoofed)
+        for v, target in targets.items():  # a lost or spoofed vehicle gets none
+            if v not in lost and v not in spoofed:
                 self.link.send_setpoint(v, target)
         for v in self.own:
             tr = tracks.get(v)
             if tr is None:
                 continue
             age = (self.wall() - tr.received_s) * self.clock.speedup
-            msg = picture.PictureTrack(self.cfg.team, v, t_s, self._estimate(v, tr),
+            where = spoofed[v] if v in spoofed else self._estimate(v, tr)
+            msg = picture.PictureTrack(self.cfg.team, v, t_s, where,
                                        dict(tr.neighbours), tr.mode, tr.armed, v not in lost, age)
             self._pub_track[v].put(encode(msg))
 
@@ -187,8 +201,8 @@ class PlannerProcess:
             obs, lost, _, tracks = self.observe()
             for v in self.own:  # hold where it is until the first plan: offboard needs setpoints
                 tr = tracks.get(v)
-                if tr is not None:
-                    with self.lock:
+                with self.lock:
+                    if tr is not None and v not in self.spoofed:
                         self.targets.setdefault(v, tuple(tr.position_enu_m))
             self._stream_once(self.clock.now_s(), tracks, lost)
             if self.wall() - last_engage > 0.5:
@@ -206,20 +220,51 @@ class PlannerProcess:
                 self.reported.add(p)
                 self.say(f"{self.cfg.team} planner: PROBLEM: {p}")
 
+    # -- detection ------------------------------------------------------------------
+    def detect(self, k: int, obs: dict[str, Observed]) -> list[Finding]:
+        """Run the detector on the observed network; alert what is new to this team's
+        vehicles (or links), clear what is gone, and freeze spoofed own vehicles."""
+        findings = scan(self.spec, obs, self.detector, self.quality_noise)
+        mine = [f for f in findings if set(f.targets) & set(self.own)]
+        raised, cleared = self.alerts.update(mine, k)
+        with self.lock:
+            self.spoofed = {f.targets[0]: f.estimate_enu_m or obs[f.targets[0]].position_enu_m
+                            for f in mine if f.kind is AlertKind.SPOOFING and f.targets[0] in obs}
+            for v in self.spoofed:
+                self.targets.pop(v, None)  # no more setpoints until the fix agrees again
+        for f, active in [(f, True) for f in raised] + [(f, False) for f in cleared]:
+            self._alert(k, f, active)
+        return findings
+
+    def _alert(self, k: int, f: Finding, active: bool) -> None:
+        what = "-".join(f.targets)
+        since = k if active else self.alerts.since.pop(f.key, k)
+        text = f.text if active else f"{f.kind} of {what} no longer detected (raised at k={since})"
+        evidence = dict(f.evidence) if active else {"raised_update": float(since)}
+        msg = picture.Alert(self.cfg.team, self.clock.now_s(), k, f.kind, f.targets, active,
+                            evidence, text)
+        self._pub_alert.put(encode(msg))
+        numbers = " ".join(f"{n}={x:.3g}" for n, x in sorted(evidence.items()))
+        self.say(f"t={msg.t_s:.1f} s k={k:>3} {self.cfg.team} ALERT "
+                 f"{'raised' if active else 'cleared'} {f.kind} {what}: {text} [{numbers}]")
+        if self.cfg.out_dir:
+            with open(self.cfg.out_dir / f"alerts_{self.cfg.team}.jsonl", "a") as fh:
+                fh.write(encode(msg).decode() + "\n")
+
     # -- the game -------------------------------------------------------------------
     def play_update(self, k: int) -> dict:
         """Solve and upload this team's move of update ``k``; returns the plan record."""
         t_snap = self.wall()
         obs, lost, stale, _ = self.observe()
-        view = assemble(self.spec, obs)
+        view = defend(self.spec, obs, self.detect(k, obs))
         movers = [i for i, v in enumerate(self.mission.vehicle_ids) if v in self.own]
         before = self.spec.lambda2(view.positions_m, view.cut_links, view.removed)
-        r = self.planner.best_response(view.positions_m, movers, cut_links=view.cut_links,
-                                       removed=view.removed)
+        r = self.planner.best_response(view.positions_m, movers, frozen=view.frozen,
+                                       cut_links=view.cut_links, removed=view.removed)
         setpoints = {}
         for i in movers:
             v = self.mission.vehicle_ids[i]
-            if v in lost:
+            if v in lost or v in self.spoofed:
                 continue
             setpoints[v] = tuple(float(c) for c in r.positions_m[i])
         with self.lock:
@@ -237,6 +282,8 @@ class PlannerProcess:
             note += f"; lost: {', '.join(lost)}"
         if stale:
             note += f"; picture of {', '.join(stale)} stale, playing on with the last one"
+        if self.spoofed:
+            note += f"; frozen (spoofed): {', '.join(sorted(self.spoofed))}"
         self.say(f"k={k:>3} {self.cfg.team} {r.status:>10} lambda2 {before:.4f} -> "
                  f"{r.lambda2_after:.4f} solve {r.solve_ms:.0f} ms latency {latency_ms:.0f} ms{note}")
         doc = json.loads(encode(rec))
@@ -278,6 +325,8 @@ class PlannerProcess:
                     break
                 if self.team.plays_in(k - 1):
                     self.play_update(k)
+                else:  # another team's move: watch for attacks all the same
+                    self.detect(k, self.observe()[0])
             self._wait_until(updates * slot)
             interrupted = self.stop.is_set()
         finally:

@@ -59,23 +59,28 @@ class SimulateConfig:
                    quiet=args.quiet)
 
 
-def scenarios(mission: Mission, cfg: SimulateConfig) -> dict[str, Mission]:
-    """The runs to play: name -> mission with the attacks of that run."""
-    if cfg.attack == "mission":
+def scenarios(mission: Mission, attack: str, updates: int | None = None, attack_start: int = 6,
+              attack_duration: int = 2) -> dict[str, Mission]:
+    """The runs to play (``simulate`` and ``drill`` alike): name -> mission with its attacks.
+
+    ``attack``: "mission" (as written), "none", a kind (only the mission's attacks of that
+    kind, or a worst-case one from ``attack_start`` for ``attack_duration`` updates, 0: to
+    the end) or "all" (no attack, then one run per kind).
+    """
+    if attack == "mission":
         return {"mission": mission}
-    if cfg.attack == "none":
+    if attack == "none":
         return {"none": mission.with_attacks(())}
-    kinds = tuple(AttackKind) if cfg.attack == "all" else (AttackKind(cfg.attack),)
-    runs = {"none": mission.with_attacks(())} if cfg.attack == "all" else {}
-    last = cfg.updates or mission.game.updates
+    kinds = tuple(AttackKind) if attack == "all" else (AttackKind(attack),)
+    runs = {"none": mission.with_attacks(())} if attack == "all" else {}
+    last = updates or mission.game.updates
     for kind in kinds:
         own = tuple(a for a in mission.attacks if a.kind == kind)
         if not own:
-            if cfg.attack_start > last:
-                raise MissionError(f"--attack-start {cfg.attack_start} is after the last update "
+            if attack_start > last:
+                raise MissionError(f"--attack-start {attack_start} is after the last update "
                                    f"({last})")
-            duration = cfg.attack_duration or None
-            own = (AttackSpec(kind, cfg.attack_start, duration, WORST),)
+            own = (AttackSpec(kind, attack_start, attack_duration or None, WORST),)
         runs[kind.value] = mission.with_attacks(own)
     return runs
 
@@ -101,7 +106,7 @@ def run(cfg: SimulateConfig) -> int:
     """Play every requested scenario, write results.json and the plots; 0 on success."""
     console = Console(highlight=False, quiet=cfg.quiet, soft_wrap=True)
     mission = load_mission(cfg.mission_path)
-    runs = scenarios(mission, cfg)
+    runs = scenarios(mission, cfg.attack, cfg.updates, cfg.attack_start, cfg.attack_duration)
     out = cfg.out_dir or default_out(mission)
     out.mkdir(parents=True, exist_ok=True)
     planner = planner_for(mission.game_spec())

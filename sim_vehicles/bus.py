@@ -30,7 +30,7 @@ from groundstation.protocol.payload import PayloadError, decode, encode
 from groundstation.protocol.sim import Beacon, GnssSpoof, Jam, Truth
 from groundstation.transport.zenoh_link import subscribe
 from sim_vehicles.gnss import GnssSignal
-from sim_vehicles.radio import JamState, NeighbourTable
+from sim_vehicles.radio import JamState, NeighbourTable, measured_quality
 from sim_vehicles.vehicle import SimVehicle, vec3
 
 #: Upper bound of queued, unprocessed bus samples; beyond it samples are dropped (counted).
@@ -55,6 +55,14 @@ class PhysicsBus:
         Mission-time rates of the beacon and truth streams.
     neighbour_window_s : float
         A neighbour is listed while its latest beacon is at most this old.
+    quality_noise : float
+        1-sigma absolute noise of each heard quality (:func:`measured_quality`;
+        the mission's ``radio.quality_noise``); 0: the model's exact quality.
+    rng : numpy.random.Generator, optional
+        Seeded source of that noise (default: seed 0).
+
+    A bus hosting no vehicles (an adversary process) subscribes to nothing and
+    publishes nothing.
 
     Use, once per simulator tick at mission time ``t_s`` (after ticking the vehicles):
     ``bus.publish(t_s)`` (processes received samples, then publishes truth and
@@ -67,9 +75,14 @@ class PhysicsBus:
 
     def __init__(self, session: zenoh.Session, vehicles: Mapping[str, SimVehicle],
                  links: LinkModel, clock: MissionClock, *, beacon_rate_hz: float = 5.0,
-                 truth_rate_hz: float = 10.0, neighbour_window_s: float = 1.0) -> None:
+                 truth_rate_hz: float = 10.0, neighbour_window_s: float = 1.0,
+                 quality_noise: float = 0.0, rng: np.random.Generator | None = None) -> None:
         if not (beacon_rate_hz > 0 and truth_rate_hz > 0):
             raise ValueError("beacon_rate_hz and truth_rate_hz must be > 0")
+        if not quality_noise >= 0:
+            raise ValueError(f"quality_noise must be >= 0, got {quality_noise}")
+        self.quality_noise = float(quality_noise)
+        self.rng = np.random.default_rng(0) if rng is None else rng
         self.session = session
         self.vehicles = dict(vehicles)
         self.links = links
@@ -91,7 +104,7 @@ class PhysicsBus:
         self._lock = threading.Lock()
         self._truth_pub = {v: session.declare_publisher(keys.truth_key(v)) for v in self._ids}
         self._beacon_pub = {v: session.declare_publisher(keys.beacon_key(v)) for v in self._ids}
-        self._subs = [
+        self._subs = [] if not self.vehicles else [
             subscribe(session, keys.sim_channel(keys.BEACON), self._enqueue, remote_only=True),
             subscribe(session, keys.sim_channel(keys.JAM), self._enqueue),
             subscribe(session, keys.sim_channel(keys.GNSS), self._enqueue),
@@ -156,12 +169,14 @@ class PhysicsBus:
 
     def _hear(self, tx_id: str, tx_team: str, tx_pos: np.ndarray, t_s: float,
               rx_pos: np.ndarray | None = None) -> None:
-        """Every hosted receiver hears a beacon with the model quality at TRUE positions."""
+        """Every hosted receiver hears a beacon with the model quality at TRUE positions,
+        plus measurement noise (a reading clipped to 0 is not heard this time)."""
         if rx_pos is None:
             rx_pos = self._positions()
         d = np.linalg.norm(rx_pos - tx_pos[None, :], axis=1)
         same = self._teams == tx_team
         q = np.where(same, weight(d, self.links.same_team), weight(d, self.links.cross_team))
+        q = measured_quality(q, self.quality_noise, self.rng)
         jam_any = bool(self.jam.links or self.jam.nodes)
         for i in np.flatnonzero(q > 0.0):
             rx = self._ids[i]

@@ -6,18 +6,22 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-USAGE = """usage: sim-vehicles {uav,ugv} MISSION [options]
+USAGE = """usage: sim-vehicles {uav,ugv,spoofer,jammer} MISSION [options]
 
 Simulated vehicles for SITL drills; every process is its own OS process.
 
 subcommands:
   uav   the mission's MAVLink team (UAVs): MAVLink 2 over UDP, physics bus sim/** on Zenoh
   ugv   the mission's Zenoh team (UGVs): swarm/<team>/<id>/{state,setpoint,cmd} on Zenoh
+  spoofer  a GPS spoofer on the physics bus (counterfeit GNSS on one vehicle)
+  jammer   a jammer on the physics bus (one radio link, or one robot's mesh radio)
 
-Run `sim-vehicles uav --help` or `sim-vehicles ugv --help` for their options.
+Run `sim-vehicles SUBCOMMAND --help` for its options.
 """
 
-SUBCOMMANDS = {"uav": "sim_vehicles.uav", "ugv": "sim_vehicles.ugv"}
+SUBCOMMANDS = {"uav": "sim_vehicles.uav", "ugv": "sim_vehicles.ugv",
+               "spoofer": "sim_vehicles.adversary.spoofer",
+               "jammer": "sim_vehicles.adversary.jammer"}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -28,7 +32,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0 if args else 2
     name, rest = args[0], args[1:]
     if name not in SUBCOMMANDS:
-        print(f"sim-vehicles: error: unknown subcommand {name!r} (choose from uav, ugv)",
+        print(f"sim-vehicles: error: unknown subcommand {name!r} "
+              f"(choose from {', '.join(SUBCOMMANDS)})",
               file=sys.stderr)
         return 2
     try:

@@ -123,7 +123,7 @@ class SimConfig:
     ``duration_s``: stop at this mission time (None: run until SIGINT/SIGTERM).
     """
 
-    #: The team transport this kind of process hosts ("mavlink", "zenoh").
+    #: The team transport this kind of process hosts ("mavlink", "zenoh"; "": no vehicles).
     TRANSPORT: ClassVar[str] = "zenoh"
 
     mission: Mission
@@ -141,7 +141,8 @@ class SimConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.mission, Mission):
             raise SimConfigError(f"mission must be a loaded Mission, got {type(self.mission).__name__}")
-        pick_team(self.mission, self.team, self.TRANSPORT)
+        if self.TRANSPORT:
+            pick_team(self.mission, self.team, self.TRANSPORT)
         try:
             check_speedup(self.speedup)
         except ValueError as exc:
@@ -180,10 +181,13 @@ class SimArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def add_common_flags(p: argparse.ArgumentParser, *, team_help: str, c2_loss_help: str) -> None:
-    """The flags every simulator process shares (the drill passes them to all)."""
+def add_common_flags(p: argparse.ArgumentParser, *, team_help: str = "",
+                     c2_loss_help: str = "", vehicles: bool = True) -> None:
+    """The flags every simulator process shares (the drill passes them to all);
+    ``vehicles=False`` (an adversary): without --team, --c2-loss, --setpoint-timeout."""
     p.add_argument("mission", help="mission TOML file")
-    p.add_argument("--team", help=team_help)
+    if vehicles:
+        p.add_argument("--team", help=team_help)
     p.add_argument("--speedup", type=float, default=1.0,
                    help="mission seconds per wall second, the same in every drill process "
                         "(default %(default)s)")
@@ -198,11 +202,13 @@ def add_common_flags(p: argparse.ArgumentParser, *, team_help: str, c2_loss_help
     p.add_argument("--zenoh-mode", choices=MODES, default="peer",
                    help="peer (default, no router) or client of a zenohd router in --zenoh-connect")
     p.add_argument("--seed", type=int, default=0,
-                   help="seed of the GNSS noise and the C2 loss (default 0)")
-    p.add_argument("--c2-loss", type=float, default=0.0, metavar="P", help=c2_loss_help)
-    p.add_argument("--setpoint-timeout", type=float, default=SETPOINT_TIMEOUT_S, metavar="S",
-                   help="offboard-loss timeout: MISSION seconds without setpoints before HOLD "
-                        "(PX4 COM_OF_LOSS_T; default %(default)s)")
+                   help="seed of the GNSS noise, the link quality noise and the C2 loss "
+                        "(default 0)")
+    if vehicles:
+        p.add_argument("--c2-loss", type=float, default=0.0, metavar="P", help=c2_loss_help)
+        p.add_argument("--setpoint-timeout", type=float, default=SETPOINT_TIMEOUT_S,
+                       metavar="S", help="offboard-loss timeout: MISSION seconds without "
+                       "setpoints before HOLD (PX4 COM_OF_LOSS_T; default %(default)s)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop at this mission time (default: run until SIGINT/SIGTERM)")
 
@@ -210,7 +216,8 @@ def add_common_flags(p: argparse.ArgumentParser, *, team_help: str, c2_loss_help
 class SimProcess:
     """One simulator process: Zenoh session, physics bus, signals, tick loop, exit summary.
 
-    Subclasses host vehicles over their own C2 and fill in the hooks:
+    Subclasses host vehicles over their own C2 (:meth:`build_vehicles`; an adversary
+    hosts none) and fill in the hooks:
     :meth:`open_c2` / :meth:`close_c2` (sockets, publishers), :meth:`wait_c2`
     (wait up to a wall timeout for C2 input and apply it), :meth:`on_tick` (after
     physics and the bus, at mission time ``t_s``: telemetry), :meth:`banner` (the
@@ -228,13 +235,19 @@ class SimProcess:
         self.clock = MissionClock(config.speedup, config.t0_wall, sleep=self.stop.wait)
         self.rng = np.random.default_rng(config.seed)  # GNSS noise
         self.c2_rng = np.random.default_rng([config.seed, 2])  # C2 loss
+        self.radio_rng = np.random.default_rng([config.seed, 3])  # link quality noise
         self.c2 = C2Loss(config.c2_loss, self.c2_rng)
-        self.vehicles = build_vehicles(config.mission, config.team, ground=self.GROUND,
-                                       setpoint_timeout_s=config.setpoint_timeout_s)
+        self.vehicles = self.build_vehicles()
         self.session: Any = None
         self.bus: PhysicsBus | None = None
 
     # --- hooks ---------------------------------------------------------------------------
+
+    def build_vehicles(self) -> dict[str, SimVehicle]:
+        """The hosted vehicles (default: the config's team; an adversary hosts none)."""
+        c = self.config
+        return build_vehicles(c.mission, c.team, ground=self.GROUND,
+                              setpoint_timeout_s=c.setpoint_timeout_s)
 
     @property
     def tick_wall_s(self) -> float:
@@ -288,7 +301,8 @@ class SimProcess:
             self.session = open_session(c.zenoh_listen or None, c.zenoh_connect or None,
                                         c.zenoh_mode)
             self.bus = PhysicsBus(self.session, self.vehicles, c.mission.links, self.clock,
-                                  **self.bus_options())
+                                  quality_noise=c.mission.radio.quality_noise,
+                                  rng=self.radio_rng, **self.bus_options())
             self.open_c2()
             print(f"zenoh listening on {' '.join(listen_locators(self.session))}", flush=True)
             print(self.banner(), flush=True)

@@ -32,6 +32,32 @@ def link_quality(rx_position_enu_m: np.ndarray, tx_position_enu_m: np.ndarray, s
     return float(weight(d, links.same_team if same_team else links.cross_team))
 
 
+def measured_quality(quality: np.ndarray, noise: float, rng: np.random.Generator) -> np.ndarray:
+    """What receivers measure of true link ``quality``: Gaussian noise, clipped to [0, 1].
+
+    Parameters
+    ----------
+    quality : numpy.ndarray
+        (m,) true qualities in [0, 1]; a 0 (beyond rho2: unheard) stays 0.
+    noise : float
+        1-sigma of the absolute measurement noise (the mission's ``radio.quality_noise``).
+    rng : numpy.random.Generator
+        The seeded source of the noise (not drawn from when ``noise`` is 0).
+
+    Returns
+    -------
+    numpy.ndarray
+        (m,) ``clip(quality + N(0, noise^2), 0, 1)`` where ``quality > 0``, else 0.
+    """
+    q = np.asarray(quality, dtype=float)
+    if noise < 0:
+        raise ValueError(f"noise must be >= 0, got {noise}")
+    if noise == 0 or q.size == 0:
+        return q.copy()
+    noisy = np.clip(q + rng.normal(0.0, noise, q.shape), 0.0, 1.0)
+    return np.where(q > 0.0, noisy, 0.0)
+
+
 def _active(until_t_s: float | None, t_s: float) -> bool:
     return until_t_s is None or t_s < until_t_s
 

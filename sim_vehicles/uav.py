@@ -206,7 +206,3 @@ def _batch(frames: Sequence[bytes], limit: int = 1400) -> list[bytes]:
 def main(argv: Sequence[str] | None = None) -> int:
     """``sim-vehicles uav``: run the UAV simulator until signalled; 2 on bad input."""
     return main_for(PROG, parser(), UavSimConfig.from_args, lambda c: UavSim(c).run(), argv)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

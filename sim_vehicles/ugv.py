@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import threading
 from collections import Counter, deque
 from collections.abc import Sequence
@@ -190,7 +189,3 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """``sim-vehicles ugv``: run the UGV simulator until signalled; 2 on bad input."""
     return main_for(PROG, parser(), UgvConfig.from_args, lambda c: UgvSim(c).run(), argv)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

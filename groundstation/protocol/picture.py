@@ -2,8 +2,9 @@
 
 ``picture/<team>/track/<vehicle>`` carries a :class:`PictureTrack` (what that team's
 planner knows of its own vehicle), ``picture/<team>/plan`` a :class:`PlanRecord` per
-update the team played. The picture is not encrypted: anyone on the Zenoh network can
-read it, an adversary included.
+update the team played, ``picture/<team>/alert`` an :class:`Alert` each time that
+team's planner raises or clears a detection (spoofing, jamming, flooding). The picture
+is not encrypted: anyone on the Zenoh network can read it, an adversary included.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from groundstation.protocol.payload import (
     INT,
     NEIGHBOURS,
     NUM,
+    NUM_MAP,
     OPTNUM,
     STR,
     STRS,
@@ -27,7 +29,7 @@ from groundstation.protocol.payload import (
     one_of,
     register,
 )
-from groundstation.protocol.vocab import Mode, Vec3
+from groundstation.protocol.vocab import AlertKind, Mode, Vec3
 
 #: A plan record lists a setpoint per vehicle: large teams need more than the default.
 MAX_PLAN_BYTES = 1 << 20
@@ -83,6 +85,33 @@ class PlanRecord:
     KIND = "plan"
 
 
+@dataclass(frozen=True)
+class Alert:
+    """A detection raised (``active``) or cleared by a team's planner in update ``k``.
+
+    ``alert_kind`` what was detected (the envelope already has a ``kind``: "alert"),
+    ``targets`` one vehicle (spoofing, flooding) or the two ends of a link (jamming),
+    ``evidence`` the detector's numbers (``residual_m``, ``ranges``, ``silent_links``,
+    ...), ``text`` one human-readable line; ``t_s`` mission time of publication.
+    """
+
+    team: str
+    t_s: float
+    k: int
+    alert_kind: AlertKind
+    targets: tuple[str, ...]
+    active: bool
+    evidence: dict[str, float]
+    text: str
+
+    KIND = "alert"
+
+    @property
+    def kind(self) -> AlertKind:
+        """Alias of ``alert_kind`` (on the wire ``kind`` is the envelope's: "alert")."""
+        return self.alert_kind
+
+
 register(PictureTrack, {
     "team": STR, "vehicle_id": STR, "t_s": NUM, "position_enu_m": VEC3, "neighbours": NEIGHBOURS,
     "mode": one_of(Mode), "armed": BOOL, "healthy": BOOL, "age_s": NUM},
@@ -92,8 +121,13 @@ register(PlanRecord, {
     "sdp_alpha": OPTNUM, "status": STR, "reason": TEXT, "solve_ms": NUM, "solver_ms": NUM,
     "latency_ms": NUM, "setpoints": VEC3_MAP, "lost": STRS, "stale": STRS},
     key=keys.plan_key("<team>"), max_bytes=MAX_PLAN_BYTES)
+register(Alert, {
+    "team": STR, "t_s": NUM, "k": INT, "alert_kind": one_of(AlertKind), "targets": STRS,
+    "active": BOOL, "evidence": NUM_MAP, "text": TEXT},
+    key=keys.alert_key("<team>"))
 
 
 def decode_picture(data: bytes | bytearray | memoryview) -> Any:
-    """Bytes of ``picture/**`` -> :class:`PictureTrack` or :class:`PlanRecord`; PayloadError otherwise."""
-    return decode_any(data, (PictureTrack, PlanRecord))
+    """Bytes of ``picture/**`` -> :class:`PictureTrack`, :class:`PlanRecord` or :class:`Alert`;
+    PayloadError otherwise."""
+    return decode_any(data, (PictureTrack, PlanRecord, Alert))

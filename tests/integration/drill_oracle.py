@@ -43,8 +43,10 @@ class CaseFacts:
     def team(self, name: str) -> TeamFacts:
         return next(t for t in self.teams if t.name == name)
 
-    def lambda2(self, positions_m: np.ndarray, removed: tuple[str, ...] = ()) -> float:
-        """Second-smallest Laplacian eigenvalue over the vehicles not ``removed`` (clipped at 0).
+    def lambda2(self, positions_m: np.ndarray, removed: tuple[str, ...] = (),
+                cut: tuple[tuple[str, str], ...] = (), min_weight: float = 0.0) -> float:
+        """Second-smallest Laplacian eigenvalue over the vehicles not ``removed`` (clipped at 0),
+        the links ``cut`` (pairs of ids) and those weaker than ``min_weight`` weighing nothing.
 
         Link weight (Chen & Zhu, eq. law): 1 below rho1, exp(-alpha (d - rho1) / (rho2 - rho1))
         up to rho2, 0 beyond; ``same_team`` or ``cross_team`` parameters by the two ends' teams.
@@ -52,6 +54,8 @@ class CaseFacts:
         keep = [i for i, v in enumerate(self.vehicle_ids) if v not in removed]
         x = np.asarray(positions_m, dtype=float)[keep]
         teams = [self.team_of[i] for i in keep]
+        ids = [self.vehicle_ids[i] for i in keep]
+        gone = {frozenset(c) for c in cut}
         n = len(keep)
         w = np.zeros((n, n))
         for i in range(n):
@@ -60,6 +64,8 @@ class CaseFacts:
                 r1, r2, a = law["rho1_m"], law["rho2_m"], law["alpha"]
                 d = float(np.linalg.norm(x[i] - x[j]))
                 w[i, j] = w[j, i] = 1.0 if d < r1 else np.exp(-a * (d - r1) / (r2 - r1)) if d <= r2 else 0.0
+                if frozenset((ids[i], ids[j])) in gone or w[i, j] < min_weight:
+                    w[i, j] = w[j, i] = 0.0
         if n < 2:
             return 0.0
         lap = np.diag(w.sum(axis=1)) - w

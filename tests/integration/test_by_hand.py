@@ -22,7 +22,7 @@ from proc_helpers import console_script, processes_with
 
 from groundstation.supervise import free_tcp_port, free_udp_ports
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(60), pytest.mark.xdist_group("drills")]
 
 ROOT = Path(__file__).resolve().parents[2]
 CASE = ROOT / "missions" / "paper_case_study.toml"
@@ -33,6 +33,7 @@ LEAD_S = 8.0  # wall seconds from the first start to mission time 0
 #: README, benchmarks: five drills ended within -3.2% .. +0.6% of simulate's 5.699, how
 #: far timing alone (the picture lagging the robots that still move) moves one drill.
 DRILL_SPREAD = 0.032
+QUALITY_NOISE = 0.02  # the simulators' default radio.quality_noise (the mission sets none)
 
 
 def alive_with(marker: str) -> list[str]:
@@ -230,4 +231,9 @@ def test_drill_started_by_hand_on_one_machine(started, tmp_path):
     # would report at this configuration): 3 of them, plus the documented drill spread
     floor = facts.noise_floor(x)
     assert 0.0 < floor < 0.05, floor
-    assert believed == pytest.approx(truth, rel=3 * floor + DRILL_SPREAD), (truth, believed, floor)
+    # and the radios measure link quality with noise (radio.quality_noise, 0.02): a link
+    # weaker than 3 sigma may go unheard by both ends, and the planners then count it as cut
+    tol = 3 * floor + DRILL_SPREAD
+    weak_unheard = facts.lambda2(x, min_weight=3 * QUALITY_NOISE)
+    assert min(weak_unheard, truth) * (1 - tol) <= believed <= truth * (1 + tol), (
+        truth, weak_unheard, believed, floor)

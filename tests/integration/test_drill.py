@@ -18,7 +18,8 @@ import pytest
 from drill_oracle import case_study
 from proc_helpers import console_script, processes_with
 
-pytestmark = pytest.mark.integration
+#: Drills run one at a time (one xdist worker): each is five processes on a 2-core machine.
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
 
 ROOT = Path(__file__).resolve().parents[2]
 CASE = ROOT / "missions" / "paper_case_study.toml"

@@ -122,7 +122,8 @@ def test_pymavlink_sees_streams_params_and_acks(uav_sim):
                     tables.append(t)
         # the radio (physics bus) hears uav2 2.12 m away; uav1 (4.03 m) is beyond rho2 = 3 m
         expected = float(weight(math.dist(START[1], START[2]), LinkParams(1.0, 3.0, 5.0)))
-        assert tables and tables[-1] == {"uav2": pytest.approx(expected, rel=1e-5)}
+        # measured with the mission's default radio.quality_noise (0.02): within 5 sigma
+        assert tables and tables[-1] == {"uav2": pytest.approx(expected, abs=0.1)}
         for kind in ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "GPS_RAW_INT", "ATTITUDE",
                      "SYS_STATUS", "EXTENDED_SYS_STATE", "HOME_POSITION", "NAMED_VALUE_FLOAT"):
             assert kind in seen, kind

@@ -280,7 +280,9 @@ def test_physics_bus_truth_spoofing_jamming_and_remote_beacons(uav_sim):
             session.put("sim/beacon/ugv1",
                         zc.encode(zsim.Beacon("ugv1", "ugv", 0.0, (0.0, 0.0, 2.0))))
             time.sleep(0.1)
-        table(conn1, 1, lambda t: t.get("ugv1") == pytest.approx(1.0))
+        # at full strength (1 m < rho1), measured with the default radio.quality_noise of
+        # 0.02 and clipped at 1: within 5 sigma below 1
+        table(conn1, 1, lambda t: "ugv1" in t and 1.0 - 5 * 0.02 <= t["ugv1"] <= 1.0)
         # flooding uav2 (DoS) empties uav3's table
         session.put("sim/jam/jammer", zc.encode(zsim.Jam(nodes=("uav2",))))
         table(conn3, 3, lambda t: t == {})

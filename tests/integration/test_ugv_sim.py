@@ -95,8 +95,10 @@ def test_arm_offboard_setpoint_arrival_then_failsafe_hold(start_sim, zenoh_clien
     assert sim.terminate() == 0
 
 
-def test_neighbours_follow_radio_model_beacons_and_jamming(start_sim, zenoh_client):
-    sim = start_sim("ugv", CASE_STUDY, "--speedup", SPEEDUP)
+def test_neighbours_follow_radio_model_beacons_and_jamming(start_sim, zenoh_client, tmp_path):
+    exact = tmp_path / "exact_radio.toml"  # the model's qualities without measurement noise
+    exact.write_text(CASE_STUDY.read_text() + "\n[radio]\nquality_noise = 0.0\n")
+    sim = start_sim("ugv", exact, "--speedup", SPEEDUP)
     client = zenoh_client(sim.locators)
     states = States(client).wait(all_seen, what="all UGV states")
     tokens = {str(r.ok.key_expr) for r in client.liveliness().get("swarm/ugv/*", timeout=2.0)

@@ -1,14 +1,17 @@
 """PlannerProcess on a fake TeamLink, fake clocks and real loopback Zenoh sessions: the rest
-filter, stale -> lost -> removed, a UAV lost mid-game, the other team's picture going stale."""
+filter, stale -> lost -> removed, a UAV lost mid-game, the other team's picture going stale.
+Radios report the link law at the positions told (an honest field: no attack detected)."""
 
 from __future__ import annotations
 
 import json
 import time
 
+import numpy as np
 import pytest
 
 from groundstation.mission import parse_mission
+from groundstation.model.links import weight
 from groundstation.planner import PlanConfig, PlannerProcess
 from groundstation.protocol import keys
 from groundstation.protocol.clock import MissionClock
@@ -56,6 +59,19 @@ START = dict(zip(MISSION.vehicle_ids, (p for t in MISSION.teams for p in t.posit
                  strict=True))
 
 
+def law(v: str, world: dict) -> dict[str, float]:
+    """v's neighbour table in ``world`` ({id: position}): the link law at the distances."""
+    links = MISSION.game_spec().links
+    out = {}
+    for u, p in world.items():
+        if u != v:
+            q = float(weight(np.linalg.norm(np.subtract(p, world[v])),
+                             links.same_team if u[:3] == v[:3] else links.cross_team))
+            if q > 0.0:
+                out[u] = q
+    return out
+
+
 class Wall:
     """A settable clock (seconds), for the planner's monotonic wall and the mission clock."""
 
@@ -74,11 +90,12 @@ class FakeLink:
         self.heard: dict[str, Track] = {}
         self.setpoints: list[tuple[str, tuple[float, float, float]]] = []
         self.engaged: list[str] = []
+        self.world = dict(START)
 
     def hear(self, v: str, position, received_s: float, velocity=(0.0, 0.0, 0.0)) -> None:
-        others = {u: 0.8 for u in MISSION.vehicle_ids if u != v}
-        self.heard[v] = Track(v, tuple(position), tuple(velocity), others, "offboard", True,
-                              received_s)
+        self.world[v] = tuple(position)
+        self.heard[v] = Track(v, tuple(position), tuple(velocity), law(v, self.world), "offboard",
+                              True, received_s)
 
     def start(self) -> None:
         pass
@@ -231,7 +248,7 @@ def test_a_stale_picture_of_the_other_team_is_reported_and_play_goes_on(planner,
         sent[0] += 1
         for v, p in seen.items():
             pubs[v].put(encode(PictureTrack("ugv", v, float(sent[0]), p,
-                                            {"uav1": 0.5, "uav2": 0.5}, "offboard", True, True,
+                                            law(v, {**START, **seen}), "offboard", True, True,
                                             0.1)))
         obs, _, stale, _ = proc.observe()
         return set(seen) <= set(obs) and stale == [] and obs

@@ -1,7 +1,7 @@
 """One example of every registered payload kind (shared by the protocol tests)."""
 
-from groundstation.protocol.picture import PictureTrack, PlanRecord
-from groundstation.protocol.sim import Beacon, GnssSpoof, Jam, Truth
+from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord
+from groundstation.protocol.sim import AdversaryReport, Beacon, GnssSpoof, Jam, Truth
 from groundstation.protocol.swarm import Command, Setpoint, VehicleState
 
 STATE = VehicleState("ugv1", "ugv", 12.5, (1.0, 3.5, 0.0), 47.39777, 8.5456, 488.0,
@@ -21,6 +21,12 @@ EXAMPLES = [
     Jam(links=(("uav1", "ugv4"),), nodes=("ugv2",), until_t_s=30.0, t_s=10.0),
     Jam(),
     SPOOF,
+    AdversaryReport("spoofer", "spoof", ("uav2",), True, 12.0, 10.0, None, "hold",
+                    {"uav2": (2.0, 0.6, 3.4)}),
+    AdversaryReport("jammer", "jam_link", ("uav1", "ugv4"), False, 14.0, 10.0, 14.0, "link", {}),
+    Alert("uav", 12.0, 6, "spoofing", ("uav2",), True, {"residual_m": 1.1, "ranges": 3.0},
+          "uav2's fix is 1.1 m from where 3 radio ranges put it: frozen"),
+    Alert("ugv", 20.0, 10, "jamming", ("uav1", "ugv4"), False, {}, "link uav1-ugv4 heard again"),
     TRACK,
     PLAN,
     PlanRecord("uav", 1, 0.0, 0.0, 0.1, None, "connecting", "closing gaps", 1.0, 0.5, 2.0, {},

@@ -1,0 +1,399 @@
+"""Attack detectors from telemetry alone: GNSS fixes, neighbour tables, C2 liveness.
+
+A planner knows each robot's reported fix (spoofable), the quality ``Q[i, j]`` receiver
+``i`` measures from transmitter ``j`` (0 = not heard; Gaussian noise of standard deviation
+``noise``, clipped to [0, 1]) and whether its C2 still answers. Between rho1 and rho2 the
+link law is invertible, so a heard link is a range. Indices are rows of the positions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from groundstation.model.links import LinkModel, LinkParams, distance_matrix, pair_params, weight_matrix
+
+K_SIGMA = 4.5  # half-width of a consistency interval in standard deviations (tail 7e-6)
+MIN_SLOPED_LINKS = 3  # a robot with fewer heard sloped links is not judged for spoofing
+MIN_DISAGREEING_LINKS = 2  # an honest neighbour of one liar disagrees on one link only
+DEFAULT_MIN_WEIGHT = 0.1  # model weight from which an unheard link is jamming (5 sigma of 0.02)
+_REGULARISATION = 1e-6  # pull towards x0 of an under-determined multilateration
+
+
+def law_range(quality: float, params: LinkParams) -> float:
+    """Distance the link law gives for a link quality (its inverse, clipped).
+
+    Parameters
+    ----------
+    quality : float
+        Measured link quality; values at or above 1 give ``rho1_m``, values at or
+        below ``exp(-alpha)`` (the law's value at rho2) give ``rho2_m``.
+    params : LinkParams
+        The link law; ``alpha`` must be positive (a flat law has no inverse).
+
+    Returns
+    -------
+    float
+        ``rho1 - (rho2 - rho1) ln(q) / alpha`` clipped to [rho1_m, rho2_m], metres.
+    """
+    if params.alpha <= 0.0:
+        raise ValueError("a link law with alpha 0 is flat and has no inverse")
+    q = float(quality)
+    if q >= 1.0 or q <= 0.0:
+        return float(params.rho1_m if q >= 1.0 else params.rho2_m)
+    span = params.rho2_m - params.rho1_m
+    d = params.rho1_m - span * np.log(q) / params.alpha
+    return float(min(max(d, params.rho1_m), params.rho2_m))
+
+
+def range_interval(
+    quality: float, params: LinkParams, noise: float, k: float = K_SIGMA
+) -> tuple[float, float]:
+    """Distances consistent with a measured quality within ``+- k * noise``.
+
+    Parameters
+    ----------
+    quality : float
+        Measured quality of a heard link, in (0, 1].
+    params : LinkParams
+        The link law.
+    noise : float
+        Standard deviation of the measured quality (absolute).
+    k : float
+        Half-width of the quality interval in standard deviations.
+
+    Returns
+    -------
+    tuple of float
+        ``(lo_m, hi_m)``: ``lo_m = law_range(q + k noise)``, or 0 when ``q + k noise``
+        reaches 1 (a full-quality link only says "closer than rho1 + slack");
+        ``hi_m = law_range(q - k noise)``, which is ``rho2_m`` when ``q - k noise``
+        falls below the law's value at rho2 (a heard link is never beyond rho2).
+    """
+    q = float(quality)
+    half = k * float(noise)
+    lo = 0.0 if q + half >= 1.0 else law_range(q + half, params)
+    hi = law_range(q - half, params)
+    return lo, hi
+
+
+def multilaterate(
+    anchors_m: np.ndarray,
+    ranges_m: np.ndarray,
+    x0_m: np.ndarray,
+    weights: np.ndarray | None = None,
+) -> np.ndarray:
+    """Weighted least-squares position from ranges to known anchors.
+
+    Minimises ``sum_k w_k (||x - a_k|| - r_k)^2`` from ``x0_m`` (trust-region
+    least squares). With fewer than 3 ranges the point is not determined; a tiny
+    pull towards ``x0_m`` (weight 1e-6 of the mean range weight) is added so the
+    answer is the point satisfying the ranges that lies closest to ``x0_m``: ``x0``
+    moved as little as possible, and ``x0`` itself with no range at all. With 3
+    ranges in 3-D the local solution on ``x0``'s side of the anchors' plane is given.
+
+    Parameters
+    ----------
+    anchors_m : numpy.ndarray
+        (m, 3) anchor positions, metres.
+    ranges_m : numpy.ndarray
+        (m,) measured distances to the anchors, metres.
+    x0_m : numpy.ndarray
+        (3,) starting point (e.g. the reported fix), metres.
+    weights : numpy.ndarray, optional
+        (m,) non-negative weights, typically ``1 / sigma_k^2``; default all 1.
+
+    Returns
+    -------
+    numpy.ndarray
+        (3,) estimated position, metres.
+    """
+    a = np.asarray(anchors_m, dtype=float).reshape(-1, 3)
+    r = np.asarray(ranges_m, dtype=float).reshape(-1)
+    x0 = np.asarray(x0_m, dtype=float).reshape(3)
+    if a.shape[0] != r.shape[0]:
+        raise ValueError(f"{a.shape[0]} anchors but {r.shape[0]} ranges")
+    w = np.ones_like(r) if weights is None else np.asarray(weights, dtype=float).reshape(-1)
+    if w.shape != r.shape or np.any(w < 0):
+        raise ValueError("weights must be (m,) and non-negative")
+    if r.size == 0 or not np.any(w > 0):
+        return x0.copy()
+    sw = np.sqrt(w)
+    pull = np.sqrt(_REGULARISATION * float(w.mean())) if r.size < 3 else 0.0
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        res = sw * (np.linalg.norm(x[None, :] - a, axis=1) - r)
+        return np.concatenate([res, pull * (x - x0)]) if pull else res
+
+    start = x0.copy()
+    if np.any(np.linalg.norm(a - x0[None, :], axis=1) < 1e-9):  # no gradient on an anchor
+        start = start + 1e-6
+    sol = least_squares(residuals, start, method="trf", x_scale=1.0, xtol=1e-14, ftol=1e-14,
+                        gtol=1e-14, max_nfev=200)
+    return sol.x
+
+
+@dataclass(frozen=True)
+class SpoofVerdict:
+    """One robot whose GNSS fix disagrees with its radios.
+
+    ``residual_m`` is the root-sum-square, over the robot's heard links, of how far
+    the distance between the fixes lies outside the range interval of the link
+    (0 for an agreeing link); ``threshold_m`` is what it was compared with;
+    ``estimate_enu_m`` is its position multilaterated from the other robots' fixes;
+    ``estimate_spread_m`` is its expected error, ``sqrt(trace((J^T W J)^-1))`` of the
+    weighted ranges at the estimate (inf with fewer than 3 ranges: then the estimate is
+    the fix moved as little as the ranges allow); ``ranges`` are ``(neighbour,
+    range_m)`` of the sloped links used for it; ``disagreeing`` the neighbours whose
+    link contradicts the fix.
+    """
+
+    index: int
+    residual_m: float
+    threshold_m: float
+    estimate_enu_m: tuple[float, float, float]
+    estimate_spread_m: float
+    ranges: tuple[tuple[int, float], ...]
+    disagreeing: tuple[int, ...]
+
+
+def default_threshold_m(links: LinkModel, noise: float, fix_noise_m: float) -> float:
+    """Default residual threshold of :func:`detect_spoofing`, metres.
+
+    ``noise * max(span / alpha) + sqrt(2) * fix_noise_m``: one standard deviation of
+    the range a quality error gives at the law's flattest slope at rho1 (``|dw/dd| =
+    alpha / span`` there), over both laws, plus that of the distance between two
+    fixes with ``fix_noise_m`` per axis. It is applied on top of the ``k_sigma``
+    intervals, so honest data stays far below it.
+    """
+    spans = [p.rho2_m - p.rho1_m for p in (links.same_team, links.cross_team)]
+    alphas = [max(p.alpha, 1e-12) for p in (links.same_team, links.cross_team)]
+    return float(noise * max(s / a for s, a in zip(spans, alphas, strict=True))
+                 + np.sqrt(2.0) * fix_noise_m)
+
+
+def _spread_m(anchors_m: np.ndarray, weights: np.ndarray, x_m: np.ndarray) -> float:
+    """Expected error of a multilaterated point: ``sqrt(trace((J^T W J)^-1))``."""
+    if anchors_m.shape[0] < 3:
+        return float("inf")
+    d = x_m[None, :] - anchors_m
+    u = d / np.maximum(np.linalg.norm(d, axis=1), 1e-12)[:, None]
+    info = (u * weights[:, None]).T @ u
+    if np.linalg.cond(info) > 1e12:
+        return float("inf")
+    return float(np.sqrt(np.trace(np.linalg.inv(info))))
+
+
+def _link_quality(quality: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean heard quality of each pair over both directions (n, n) and how many heard it."""
+    q = np.asarray(quality, dtype=float)
+    heard = q > 0.0
+    count = heard.astype(int) + heard.T.astype(int)
+    total = np.where(heard, q, 0.0) + np.where(heard.T, q.T, 0.0)
+    mean = np.divide(total, count, out=np.zeros_like(total), where=count > 0)
+    np.fill_diagonal(mean, 0.0)
+    np.fill_diagonal(count, 0)
+    return mean, count
+
+
+def detect_spoofing(
+    positions_m: np.ndarray,
+    quality: np.ndarray,
+    team_index: np.ndarray,
+    links: LinkModel,
+    noise: float,
+    threshold_m: float | None = None,
+    ignore: Iterable[int] = (),
+    fix_noise_m: float = 0.02,
+    k_sigma: float = K_SIGMA,
+) -> list[SpoofVerdict]:
+    """Robots whose reported fix disagrees with the ranges their radios measure.
+
+    Each heard link (the mean of ``Q[i, j]`` and ``Q[j, i]`` where both are heard,
+    noise ``noise / sqrt(count)``) gives a range interval (:func:`range_interval`,
+    ``k_sigma`` wide) widened by ``k_sigma * sqrt(2) * fix_noise_m``; a link
+    disagrees by how far the distance between the two fixes lies outside it. A
+    robot's residual is the root-sum-square of its links' disagreements. Robots with
+    fewer than ``MIN_SLOPED_LINKS`` heard links below full quality are not judged.
+    The judged robot with the largest residual above the threshold and at least
+    ``MIN_DISAGREEING_LINKS`` disagreeing links is flagged, its links are dropped,
+    and the rest is checked again: one liar makes each honest neighbour disagree on
+    one link only, so it does not flag them. Unheard links are no evidence here
+    (jamming and flooding silence links; see :func:`detect_jamming`).
+
+    Parameters
+    ----------
+    positions_m : numpy.ndarray
+        (n, 3) reported ENU fixes, metres.
+    quality : numpy.ndarray
+        (n, n) measured qualities, ``Q[i, j]`` heard by ``i`` from ``j``, 0 = not heard.
+    team_index : numpy.ndarray
+        (n,) team label of each robot.
+    links : LinkModel
+        Same-team and cross-team link laws.
+    noise : float
+        Standard deviation of a measured quality.
+    threshold_m : float, optional
+        Residual above which a robot is flagged; default :func:`default_threshold_m`.
+    ignore : iterable of int
+        Robots neither judged nor used (e.g. flooded ones).
+    fix_noise_m : float
+        GNSS noise per axis of the fixes (``teams.gnss_noise_m``); raise it to cover
+        the motion between a fix and the neighbour table it is compared with.
+    k_sigma : float
+        Half-width of the quality and fix intervals in standard deviations.
+
+    Returns
+    -------
+    list of SpoofVerdict
+        In the order flagged (largest residual first).
+    """
+    x = np.asarray(positions_m, dtype=float)
+    n = x.shape[0]
+    mean_q, count = _link_quality(quality)
+    if mean_q.shape != (n, n):
+        raise ValueError(f"quality must be ({n}, {n}), got {mean_q.shape}")
+    thr = default_threshold_m(links, noise, fix_noise_m) if threshold_m is None else float(threshold_m)
+    rho1, rho2, alpha = pair_params(np.asarray(team_index), links)
+    dist = distance_matrix(x)
+    slack = k_sigma * np.sqrt(2.0) * fix_noise_m
+    sigma = np.where(count > 0, noise / np.sqrt(np.maximum(count, 1)), 0.0)
+
+    excess = np.zeros((n, n))
+    sloped = np.zeros((n, n), dtype=bool)
+    rng = np.zeros((n, n))
+    range_w = np.zeros((n, n))
+    for i, j in zip(*np.nonzero(np.triu(count > 0, 1)), strict=True):
+        p = LinkParams(float(rho1[i, j]), float(rho2[i, j]), float(alpha[i, j]))
+        lo, hi = range_interval(mean_q[i, j], p, sigma[i, j], k_sigma)
+        e = max(lo - slack - dist[i, j], dist[i, j] - hi - slack, 0.0)
+        excess[i, j] = excess[j, i] = e
+        if lo > 0.0 and mean_q[i, j] > np.exp(-p.alpha):  # on the law's slope
+            sloped[i, j] = sloped[j, i] = True
+            rng[i, j] = rng[j, i] = law_range(mean_q[i, j], p)
+            sd = sigma[i, j] * (p.rho2_m - p.rho1_m) / (p.alpha * mean_q[i, j])
+            range_w[i, j] = range_w[j, i] = 1.0 / (sd**2 + 2.0 * fix_noise_m**2 + 1e-12)
+
+    active = np.ones(n, dtype=bool)
+    for k in ignore:
+        active[int(k)] = False
+    verdicts: list[SpoofVerdict] = []
+    while True:
+        use = active[:, None] & active[None, :]
+        n_sloped = (sloped & use).sum(axis=1)
+        disagree = (excess > 0) & use
+        rss = np.sqrt(np.where(use, excess**2, 0.0).sum(axis=1))
+        ok = active & (n_sloped >= MIN_SLOPED_LINKS) & (disagree.sum(axis=1) >= MIN_DISAGREEING_LINKS)
+        ok &= rss > thr
+        if not ok.any():
+            return verdicts
+        i = int(np.argmax(np.where(ok, rss, -1.0)))
+        nb = np.nonzero(sloped[i] & use[i])[0]
+        est = multilaterate(x[nb], rng[i, nb], x[i], range_w[i, nb])
+        spread = _spread_m(x[nb], range_w[i, nb], est)
+        verdicts.append(SpoofVerdict(
+            index=i,
+            residual_m=float(rss[i]),
+            threshold_m=thr,
+            estimate_enu_m=(float(est[0]), float(est[1]), float(est[2])),
+            estimate_spread_m=spread,
+            ranges=tuple((int(j), float(rng[i, j])) for j in nb),
+            disagreeing=tuple(int(j) for j in np.nonzero(disagree[i])[0]),
+        ))
+        active[i] = False
+
+
+def expected_links(
+    positions_m: np.ndarray, team_index: np.ndarray, links: LinkModel,
+    min_weight: float = DEFAULT_MIN_WEIGHT,
+) -> np.ndarray:
+    """Links the model says are clearly up, (n, n) bool: weight >= ``min_weight``.
+
+    ``positions_m`` (n, 3) ENU metres, ``team_index`` (n,); the diagonal is False.
+    """
+    w = weight_matrix(np.asarray(positions_m, dtype=float), np.asarray(team_index), links)
+    up = w >= min_weight
+    np.fill_diagonal(up, False)
+    return up
+
+
+def detect_jamming(
+    positions_m: np.ndarray,
+    quality: np.ndarray,
+    team_index: np.ndarray,
+    links: LinkModel,
+    min_weight: float = DEFAULT_MIN_WEIGHT,
+    ignore: Iterable[int] = (),
+) -> list[tuple[int, int]]:
+    """Links clearly inside range at the reported positions that neither end hears.
+
+    A link whose model weight is at least ``min_weight`` (default 0.1, five standard
+    deviations of 0.02 quality noise above "not heard") and for which ``Q[i, j]``
+    and ``Q[j, i]`` are both 0. A weak edge link that fades out is not jamming.
+    Pass flooded and spoofed robots in ``ignore``: a flooded robot silences all its
+    links, and a spoofed fix predicts links that are not there.
+
+    Parameters
+    ----------
+    positions_m : numpy.ndarray
+        (n, 3) reported ENU fixes, metres.
+    quality : numpy.ndarray
+        (n, n) measured qualities, 0 = not heard.
+    team_index : numpy.ndarray
+        (n,) team labels; ``links`` their laws.
+    min_weight : float
+        Smallest model weight of a link that must be heard.
+    ignore : iterable of int
+        Robots whose links are not judged.
+
+    Returns
+    -------
+    list of tuple of int
+        ``(i, j)`` with ``i < j``, sorted.
+    """
+    q = np.asarray(quality, dtype=float)
+    up = expected_links(positions_m, team_index, links, min_weight)
+    silent = (q <= 0.0) & (q.T <= 0.0)
+    skip = set(int(k) for k in ignore)
+    return [(int(i), int(j)) for i, j in zip(*np.nonzero(np.triu(up & silent, 1)), strict=True)
+            if int(i) not in skip and int(j) not in skip]
+
+
+def detect_flooding(
+    quality: np.ndarray, alive: np.ndarray, expected: np.ndarray
+) -> list[int]:
+    """Robots whose C2 answers but whose mesh radio is silent both ways.
+
+    Robot ``i`` is flooded when ``alive[i]``, it hears no one (row ``i`` of ``Q`` all
+    0), no one hears it (column ``i`` all 0) and the model predicts at least one link
+    for it (``expected[i, j]`` for some ``j != i``, e.g. from :func:`expected_links`).
+    A robot with no predicted link is silent for a reason and not flooded; a robot
+    whose C2 is gone is lost, not flooded.
+
+    Parameters
+    ----------
+    quality : numpy.ndarray
+        (n, n) measured qualities, 0 = not heard.
+    alive : numpy.ndarray
+        (n,) bool, whether each robot's C2 still answers.
+    expected : numpy.ndarray
+        (n, n) bool, links the model predicts at the reported positions.
+
+    Returns
+    -------
+    list of int
+        Indices, ascending.
+    """
+    q = np.asarray(quality, dtype=float).copy()
+    e = np.asarray(expected, dtype=bool).copy()
+    live = np.asarray(alive, dtype=bool).reshape(-1)
+    n = live.shape[0]
+    if q.shape != (n, n) or e.shape != (n, n):
+        raise ValueError(f"quality and expected must be ({n}, {n})")
+    np.fill_diagonal(q, 0.0)
+    np.fill_diagonal(e, False)
+    silent = ~(q > 0).any(axis=1) & ~(q > 0).any(axis=0)
+    return [int(i) for i in np.nonzero(live & silent & (e | e.T).any(axis=1))[0]]

@@ -1,0 +1,150 @@
+"""``sim-vehicles spoofer``: captures one vehicle's GNSS receiver with a counterfeit stronger
+than the sky (``sim/gnss/<victim>``) and reports what it did on ``sim/adversary/<name>``."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from groundstation.model.vocab import AttackKind
+from groundstation.protocol import keys
+from groundstation.protocol.payload import encode
+from groundstation.protocol.sim import GnssSpoof
+from groundstation.protocol.vocab import AdversaryAction, Vec3
+from sim_vehicles.adversary.base import AdversaryConfig, AdversaryProcess, add_adversary_flags
+from sim_vehicles.adversary.target import TargetError, parse_target, worst_target
+from sim_vehicles.gnss import GnssReceiver
+from sim_vehicles.process import SimArgumentParser, SimConfigError, check_finite, main_for
+from sim_vehicles.vehicle import vec3
+
+PROG = "sim-vehicles spoofer"
+STRATEGIES = ("hold", "drag")
+SKY_DBM = GnssReceiver.sky_power_dbm
+
+
+@dataclass(frozen=True, kw_only=True)
+class SpooferConfig(AdversaryConfig):
+    """``victim``: "worst" or an id; ``strategy`` hold|drag; ``drag_m_s`` the drag speed;
+    ``power_dbm`` the counterfeit's power at the antenna (must beat the sky's -130 dBm)."""
+
+    name: str = "spoofer"
+    victim: str = "worst"
+    strategy: str = "hold"
+    drag_m_s: float = 0.5
+    power_dbm: float = -100.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        try:
+            parse_target("--victim", self.victim, self.mission, link=False)
+        except TargetError as exc:
+            raise SimConfigError(str(exc)) from None
+        if self.strategy not in STRATEGIES:
+            raise SimConfigError(f"--strategy must be hold or drag, got {self.strategy!r}")
+        check_finite("--drag-m-s", self.drag_m_s)
+        if not (math.isfinite(self.power_dbm) and self.power_dbm > SKY_DBM):
+            raise SimConfigError(f"--power-dbm must be a finite power above the sky's "
+                                 f"{SKY_DBM:g} dBm to capture a receiver, got {self.power_dbm}")
+
+    @classmethod
+    def kwargs_from_args(cls, args: argparse.Namespace) -> dict[str, Any]:
+        return super().kwargs_from_args(args) | dict(
+            victim=args.victim, strategy=args.strategy, drag_m_s=args.drag_m_s,
+            power_dbm=args.power_dbm)
+
+
+def drag_heading(seed: int) -> np.ndarray:
+    """(3,) horizontal unit vector the ``drag`` counterfeit walks along (seeded azimuth)."""
+    azimuth = np.random.default_rng([seed, 7]).uniform(0.0, 2 * np.pi)
+    return np.array([math.cos(azimuth), math.sin(azimuth), 0.0])
+
+
+class Spoofer(AdversaryProcess):
+    """GPS spoofing of one victim: ``hold`` claims its latest planned setpoint (before any
+    plan: its TRUE position at capture); ``drag`` claims its TRUE position plus an offset
+    growing at ``drag_m_s`` along :func:`drag_heading`."""
+
+    PROG = PROG
+    ACTION: ClassVar[AdversaryAction] = AdversaryAction.SPOOF
+
+    def __init__(self, config: SpooferConfig) -> None:
+        super().__init__(config)
+        self.config: SpooferConfig = config
+        self.capture_enu_m: np.ndarray | None = None
+        self.heading = drag_heading(config.seed)
+        self._claim: Vec3 | None = None
+        self._pub: Any = None
+
+    def named_targets(self) -> tuple[str, ...] | None:
+        c = self.config
+        return parse_target("--victim", c.victim, c.mission, link=False)
+
+    def choose(self, positions_enu_m: np.ndarray) -> tuple[str, ...]:
+        return worst_target(AttackKind.GPS, self.config.mission, positions_enu_m)
+
+    def capture(self, t_s: float) -> None:
+        self.capture_enu_m = self.true_position(self.targets[0])
+        self._pub = self.session.declare_publisher(keys.gnss_key(self.targets[0]))
+        self._declared.append(self._pub)
+
+    def claim(self, t_s: float) -> np.ndarray:
+        """The position the counterfeit claims at mission time ``t_s``."""
+        assert self.capture_enu_m is not None and self.since_t_s is not None
+        victim = self.targets[0]
+        if self.config.strategy == "hold":
+            planned = self.latest_setpoint(victim)
+            return self.capture_enu_m if planned is None else np.array(planned, dtype=float)
+        offset = self.heading * self.config.drag_m_s * (t_s - self.since_t_s)
+        return self.true_position(victim) + offset
+
+    def _put(self, t_s: float, claim: np.ndarray, until_t_s: float) -> None:
+        self._claim = vec3(claim)
+        msg = GnssSpoof(self.targets[0], self.config.name, float(self.config.power_dbm),
+                        self._claim, float(until_t_s), float(t_s))
+        self._pub.put(encode(msg))
+
+    def attack(self, t_s: float, until_t_s: float) -> None:
+        self._put(t_s, self.claim(t_s), until_t_s)
+
+    def release(self, t_s: float) -> None:
+        """A signal whose ``until_t_s`` is now: the receiver returns to the sky."""
+        self._put(t_s, self.claim(t_s), t_s)
+        self._claim = None
+
+    def strategy(self) -> str:
+        return self.config.strategy
+
+    def claimed(self) -> dict[str, Vec3]:
+        return {} if self._claim is None else {self.targets[0]: self._claim}
+
+
+def parser() -> argparse.ArgumentParser:
+    p = SimArgumentParser(
+        prog=PROG, description="GPS spoofer: captures one vehicle's GNSS receiver with a "
+        f"counterfeit on {keys.gnss_key('<victim>')}, from the TRUE positions on "
+        f"{keys.sim_channel(keys.TRUTH)} and the unencrypted picture; reports on "
+        f"{keys.adversary_key('<name>')}. Exits when its window ends; on SIGINT/SIGTERM "
+        "it releases the receiver first. See docs/adversary.md.")
+    add_adversary_flags(p, "spoofer")
+    p.add_argument("--victim", default="worst", metavar="worst|ID",
+                   help="vehicle to spoof; worst: max weighted degree sum_j w_ij from the "
+                        "TRUE geometry at the start (default)")
+    p.add_argument("--strategy", choices=STRATEGIES, default="hold",
+                   help="hold: claim the victim's latest planned setpoint (it stays put); "
+                        "drag: claim the truth plus an offset growing at --drag-m-s")
+    p.add_argument("--drag-m-s", type=float, default=0.5, metavar="V",
+                   help="drag speed of the counterfeit, m/s (default %(default)s)")
+    p.add_argument("--power-dbm", type=float, default=-100.0, metavar="P",
+                   help="counterfeit power at the antenna, above the sky's -130 dBm "
+                        "(default %(default)s)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``sim-vehicles spoofer``: run the spoofer until its window ends or it is signalled."""
+    return main_for(PROG, parser(), SpooferConfig.from_args, lambda c: Spoofer(c).run(), argv)

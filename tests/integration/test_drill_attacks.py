@@ -1,0 +1,121 @@
+"""Drills under attack: the adversary as processes, caught by the planners, scored against truth.
+
+Each drill is the case study for 8 updates at speedup 5 with one worst-case attack while
+the network is still forming, so that every plan moves robots: jamming and flooding from
+update 4 for 3 updates; the spoof from update 3 for 4, so that the victim's team plans it
+twice (a hold spoof is seen only once the lie and the body have parted by more than the
+radio noise resolves, about 0.55 m: one plan may move the victim less).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from drill_oracle import case_study
+from test_drill import Drill, descendants_alive
+
+#: Drills run one at a time (one xdist worker): each is five or six processes on 2 cores.
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
+
+CASE = case_study()
+START, DURATION, UPDATES = 4, 3, 8
+ALERT = {"gps": "spoofing", "jam": "jamming", "dos": "flooding"}
+#: How far a frozen (hold-spoofed) body may creep while the spoofer catches up with a plan.
+FROZEN_M = 0.5
+#: A hold spoof whose lie (planned setpoint against the TRUE body) exceeds this is always seen.
+SEEN_LIE_M = 1.2
+
+
+@pytest.fixture
+def attacked(tmp_path):
+    started: list[Drill] = []
+
+    def start(kind: str, start: int = START, duration: int = DURATION) -> Drill:
+        d = Drill(tmp_path / kind, UPDATES, "--speedup", "5", "--attack", kind,
+                  "--attack-start", str(start), "--attack-duration", str(duration))
+        started.append(d)
+        return d
+
+    yield start
+    for d in started:
+        d.kill()
+
+
+def played(doc: dict, start: int = START, duration: int = DURATION) -> dict:
+    (row,) = doc["attacks"]
+    assert (row["start_update"], row["end_update"]) == (start, start + duration - 1), row
+    return row
+
+
+@pytest.mark.parametrize("kind", ["jam", "dos"])
+def test_jamming_and_flooding_are_played_detected_and_counted_as_simulate_counts_them(
+        attacked, kind):
+    d = attacked(kind)
+    code, out = d.wait()
+    assert code == 0, out
+    assert descendants_alive(d.out) == []
+    doc = d.results()
+    row = played(doc)
+    # the planners saw it from their radios alone while it lasted (on an idle machine within
+    # 1-2 updates of its start: benchmarks/drill_attacks.py; here two drills share 2 cores)
+    assert row["detected_as"] == ALERT[kind], doc["alerts"]
+    assert START <= row["detected_update"] <= START + DURATION, doc["alerts"]
+    assert doc["false_alarms"] == 0, doc["alerts"]
+    assert "ALERT " in out and ALERT[kind] in out
+    target = row["target"]
+    for u in doc["updates"]:
+        in_force = START <= u["k"] < START + DURATION
+        assert (u["attack"] == {"kind": kind, "target": target}) == in_force, u["attack"]
+        x = np.array(u["positions"])
+        # TRUE lambda_2 counts what the adversary really did, like simulate: a jammed link
+        # weighs nothing, a flooded robot is not in the network (independent oracle)
+        cut = (tuple(target),) if kind == "jam" and in_force else ()
+        removed = (target,) if kind == "dos" and in_force else ()
+        assert u["lambda2"] == pytest.approx(CASE.lambda2(x, removed=removed, cut=cut), rel=1e-6)
+    # simulate's prediction of the same attack, and the drill against simulate's calm game
+    assert row["predicted"]["final"] > 0 and 0.0 < row["final_fraction"] < 1.5, row
+    (analysis,) = doc["attack_analysis"]
+    assert analysis["kind"] == kind and analysis["target"] == target
+
+
+def test_a_hold_spoof_freezes_its_victim_and_is_caught_from_the_radios(attacked):
+    start, duration = 3, 4
+    d = attacked("gps", start, duration)
+    code, out = d.wait()
+    assert code == 0, out
+    doc = d.results()
+    row = played(doc, start, duration)
+    victim = row["target"]
+    i = CASE.vehicle_ids.index(victim)
+    # the paper's frozen robot: while its receiver is captured the TRUE body stays put (the
+    # first sample is 2 s after the capture: a robot caught moving has stopped; the window's
+    # last sample is taken at its end, when the released robot may already drive off)
+    # A new plan reaches the body over C2 at once and the spoofer through the picture a
+    # little later: until its claim follows, the body starts towards the setpoint from rest,
+    # covering a t^2 / 2 (a = max_accel_m_s2 = 2 m/s^2): 0.5 m for a reaction of 0.7 mission s
+    # (0.14 wall s at speedup 5, on 2 cores shared by two drills). A robot that follows its
+    # plan moves up to max_step_m = 1 m per plan.
+    window = [np.array(u["positions"][i]) for u in doc["updates"][start - 1:start + duration - 2]]
+    for k, x in enumerate(window, start=start):
+        assert np.linalg.norm(x - window[0]) < FROZEN_M, (k, window)
+    # the lie: where its plans told it to go (its receiver claims it got there) against where
+    # its body is; the radios can tell once that exceeds what the noise resolves (about
+    # 0.55 m for 90% of cases at 0.02 noise, less well early in the formation, where links
+    # are weak): a lie of SEEN_LIE_M must be caught, a smaller one may pass unseen, harmless
+    team = victim.rstrip("0123456789")
+    plans = [json.loads(line) for line in
+             (d.out / team / f"plan_{team}.jsonl").read_text().splitlines()]
+    lies = [np.linalg.norm(np.subtract(p["setpoints"][victim], doc["updates"][p["k"] - 1]
+                                       ["positions"][i]))
+            for p in plans if victim in p["setpoints"] and start <= p["k"] < start + duration]
+    raised = [a for a in doc["alerts"] if a["kind"] == "spoofing" and a["active"]]
+    assert all(a["target"] == [victim] for a in raised), raised  # never an honest neighbour
+    assert doc["false_alarms"] == 0, doc["alerts"]
+    if max(lies, default=0.0) > SEEN_LIE_M:
+        assert row["detected_as"] == "spoofing", (lies, doc["alerts"])
+        assert start <= row["detected_update"] <= start + duration, doc["alerts"]
+    spoofer_log = (d.out / "logs" / "gps-spoofer1.log").read_text()
+    assert f"spoof {victim} (hold)" in spoofer_log
+    json.dumps(doc)  # the document stays JSON
