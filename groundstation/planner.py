@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from groundstation.defence import Watch, defend, detect_attacks
 from groundstation.mission import Mission, load_mission
 from groundstation.model.game import planner_for
 from groundstation.protocol import keys, picture
@@ -27,11 +28,11 @@ from groundstation.transport.c2 import C2Spec, GeoOrigin, Tap, link_kinds, open_
 from groundstation.transport.team_link import TeamLink, Track
 from groundstation.transport.zenoh_link import MODES as ZENOH_MODES
 from groundstation.transport.zenoh_link import open_session, subscribe
-from groundstation.view import AlertBook, Observed, PictureFeed, TableAges, defend, detect_attacks, scan
+from groundstation.view import Observed, PictureFeed
 
 if TYPE_CHECKING:
+    from groundstation.defence import Detector, Finding
     from groundstation.mission import TeamConfig
-    from groundstation.view import Detector, Finding
 
 STREAM_HZ = 5.0  # setpoints and picture, per mission second
 #: A vehicle slower than this (m/s) is at rest: its GNSS fixes are averaged over the last
@@ -39,6 +40,9 @@ STREAM_HZ = 5.0  # setpoints and picture, per mission second
 #: chasing 2 cm RTK noise moves the whole game to another equilibrium).
 REST_M_S = 0.05
 FILTER_S = 1.5
+#: Scans for attacks between the slots, per mission second, and at most per wall second.
+SCAN_HZ = 4.0
+SCAN_MAX_WALL_HZ = 10.0
 
 
 class PlanConfigError(ValueError):
@@ -105,7 +109,8 @@ class PlannerProcess:
     """The planner's loop; I/O comes in through ``link`` and ``session`` (both injected).
 
     ``detector`` finds spoofing, jamming and flooding in the observed network (default
-    :func:`groundstation.view.detect_attacks`, the model's detectors).
+    :func:`groundstation.defence.detect_attacks`, the model's detectors); it scans the
+    telemetry between the slots too, so that what lasts is raised before the next plan.
     """
 
     def __init__(self, mission: Mission, cfg: PlanConfig, link: TeamLink, session,
@@ -116,12 +121,12 @@ class PlannerProcess:
         self.detector = detector or detect_attacks
         radio = getattr(mission, "radio", None)
         self.quality_noise = float(getattr(radio, "quality_noise", 0.02))
-        self.alerts, self.tables = AlertBook(), TableAges()
         self.spoofed: dict[str, tuple[float, float, float]] = {}  # own, frozen: radio estimate
         self.team = mission.team(cfg.team)
         self.own = self.team.vehicle_ids
         self.spec = mission.game_spec()
         self.planner = planner_for(self.spec)
+        self.watch = Watch(self.spec, self.detector, self.quality_noise, self.clock.speedup)
         self.targets: dict[str, tuple[float, float, float]] = {}
         self.lock = threading.Lock()
         self.picture = PictureFeed(wall, ignore_team=cfg.team)
@@ -175,7 +180,7 @@ class PlannerProcess:
         for v, (p, arrived) in others.items():
             age_s = p.age_s + (self.wall() - arrived) * self.clock.speedup
             obs[v] = Observed(p.position_enu_m, p.neighbours, p.healthy, age_s)
-        return self.tables.update(obs), lost, stale, tracks
+        return obs, lost, stale, tracks
 
     # -- outputs --------------------------------------------------------------------
     def _stream_once(self, t_s: float, tracks: dict[str, Track], lost: list[str]) -> None:
@@ -196,9 +201,14 @@ class PlannerProcess:
 
     def _streamer(self) -> None:
         period_wall = 1.0 / (STREAM_HZ * self.clock.speedup)
-        last_engage = 0.0
+        last_engage = last_scan = 0.0
+        scan_wall = max(1.0 / (SCAN_HZ * self.clock.speedup), 1.0 / SCAN_MAX_WALL_HZ)
+        slot = self.mission.game.slot_s
         while not self.stop.is_set():
             obs, lost, _, tracks = self.observe()
+            if self.wall() - last_scan >= scan_wall:  # alerts now are for the next plan
+                last_scan = self.wall()
+                self.detect(int(np.floor(self.clock.now_s() / slot)) + 2, obs)
             for v in self.own:  # hold where it is until the first plan: offboard needs setpoints
                 tr = tracks.get(v)
                 with self.lock:
@@ -222,11 +232,16 @@ class PlannerProcess:
 
     # -- detection ------------------------------------------------------------------
     def detect(self, k: int, obs: dict[str, Observed]) -> list[Finding]:
-        """Run the detector on the observed network; alert what is new to this team's
-        vehicles (or links), clear what is gone, and freeze spoofed own vehicles."""
-        findings = scan(self.spec, obs, self.detector, self.quality_noise)
-        mine = [f for f in findings if set(f.targets) & set(self.own)]
-        raised, cleared = self.alerts.update(mine, k)
+        """Scan the observed network (:class:`~groundstation.defence.Watch`: alerts raised
+        now are for update ``k``); alert what is newly confirmed on this team's vehicles (or
+        links), clear what is gone, and freeze spoofed own vehicles. Returns the findings
+        in force, for :func:`~groundstation.defence.defend`."""
+        raised, cleared = self.watch.scan(obs, self.wall() * self.clock.speedup, k)
+        findings = self.watch.active
+        own = set(self.own)
+        mine = [f for f in findings if set(f.targets) & own]
+        raised = [f for f in raised if set(f.targets) & own]
+        cleared = [f for f in cleared if set(f.targets) & own]
         with self.lock:
             self.spoofed = {f.targets[0]: f.estimate_enu_m or obs[f.targets[0]].position_enu_m
                             for f in mine if f.kind is AlertKind.SPOOFING and f.targets[0] in obs}
@@ -238,7 +253,7 @@ class PlannerProcess:
 
     def _alert(self, k: int, f: Finding, active: bool) -> None:
         what = "-".join(f.targets)
-        since = k if active else self.alerts.since.pop(f.key, k)
+        since = k if active else self.watch.raised_for(f, default=k)
         text = f.text if active else f"{f.kind} of {what} no longer detected (raised at k={since})"
         evidence = dict(f.evidence) if active else {"raised_update": float(since)}
         msg = picture.Alert(self.cfg.team, self.clock.now_s(), k, f.kind, f.targets, active,

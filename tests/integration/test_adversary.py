@@ -26,6 +26,8 @@ pytestmark = pytest.mark.integration
 
 SPEEDUP = "5"
 SLOT_S = 2.0
+#: Wall seconds a fresh adversary process may take to come up on a loaded machine.
+LAUNCH_WALL_S = 4.0
 # Two clusters joined by the single link ugv3-ugv4 (1.1 m; rho2 = 1.5 m): the worst link to
 # jam is that bridge, and ugv3 (two full links and the bridge) has the largest degree.
 MISSION_TEXT = f"""
@@ -204,18 +206,22 @@ def heard(states, a: str, b: str) -> bool:
 def test_link_jamming_of_the_worst_link_for_one_update(field):
     f = field
     assert all(heard(f["states"].latest, *link) for link in [("ugv3", "ugv4"), ("ugv1", "ugv2")])
-    jammer = attacker(f, "jammer", "--mode", "link", "--target", "worst", "--start-update", "2",
-                      "--duration-updates", "1")
+    # one update that starts well after the jammer is up (a fresh process takes a second or
+    # more on a loaded machine, five mission seconds at this speedup)
+    now_s = (time.time() - float(f["t0"])) * float(SPEEDUP)
+    k = int(now_s // SLOT_S) + 1 + int(np.ceil(LAUNCH_WALL_S * float(SPEEDUP) / SLOT_S))
+    jammer = attacker(f, "jammer", "--mode", "link", "--target", "worst", "--start-update",
+                      str(k), "--duration-updates", "1")
     f["states"].wait(lambda s: not heard(s, "ugv3", "ugv4") and "ugv4" not in s["ugv3"].neighbours,
-                     "the bridge unheard at both ends")
+                     "the bridge unheard at both ends", timeout_s=30.0)
     assert heard(f["states"].latest, "ugv1", "ugv2")  # other links untouched
     report = f["reports"].latest["jammer"]
     assert report.action == "jam_link" and report.targets == ("ugv3", "ugv4") and report.active
-    assert report.since_t_s >= SLOT_S and report.until_t_s == 2 * SLOT_S  # update 2
-    assert jammer.proc.wait(20) == 0  # the window ended: the jammer leaves by itself
+    assert report.since_t_s >= (k - 1) * SLOT_S and report.until_t_s == k * SLOT_S  # update k
+    assert jammer.proc.wait(30) == 0  # the window ended: the jammer leaves by itself
     f["states"].wait(lambda s: heard(s, "ugv3", "ugv4"), "the bridge heard again")
     final = f["reports"].latest["jammer"]
-    assert not final.active and final.until_t_s >= 2 * SLOT_S
+    assert not final.active and final.until_t_s >= k * SLOT_S
 
 
 def test_node_flooding_silences_the_victim_both_ways_until_sigint_on_the_adopted_clock(field):

@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 
+from groundstation.defence import Finding
 from groundstation.mission import parse_mission
 from groundstation.model.links import weight
 from groundstation.planner import PlanConfig, PlannerProcess
@@ -20,7 +21,7 @@ from groundstation.protocol.picture import PictureTrack
 from groundstation.protocol.vocab import AlertKind
 from groundstation.transport.team_link import Track
 from groundstation.transport.zenoh_link import listen_locators, open_session, subscribe
-from groundstation.view import Finding, PictureFeed
+from groundstation.view import PictureFeed
 
 # Three UAVs 1.4 m apart at 2 m, three UGVs under them: every link heard, on the law's slope.
 MISSION = parse_mission("""
@@ -166,6 +167,15 @@ class Field:
                     and all(v in theirs for v in self.proc.own))
         wait_until(landed, 20, "the picture both ways")
 
+    def scans(self, fixes: dict, k: int, silent=frozenset(), rng=None, n: int = 8,
+              step_s: float = 0.5) -> None:
+        """``n`` scans ``step_s`` wall seconds apart (speedup 1), each on fresh telemetry (the
+        planner's streamer scans between the slots: a finding must last to be raised)."""
+        for _ in range(n):
+            self.wall.now += step_s
+            self.settle(fixes, silent, rng)
+            self.proc.detect(k, self.proc.observe()[0])
+
     def alerts(self):
         return [a for a in self.feed.alert_log() if a.team == "uav"]
 
@@ -201,7 +211,7 @@ def test_an_honest_noisy_picture_raises_no_alert(field):
     f = field()
     rng = np.random.default_rng(7)
     for k in (1, 3, 5):
-        f.settle({}, rng=rng)
+        f.scans({}, k, rng=rng, n=6)
         rec = f.proc.play_update(k)
         wait_until(lambda k=k: ("uav", k) in f.feed.plans, 20, f"plan record {k}")
         assert sorted(rec["setpoints"]) == ["uav1", "uav2", "uav3"]
@@ -211,7 +221,7 @@ def test_an_honest_noisy_picture_raises_no_alert(field):
 def test_a_spoofed_uav_is_frozen_re_estimated_and_alerted_until_its_fix_agrees(field, tmp_path):
     f = field()
     lie = (1.4, -1.0, 2.0)  # uav2's receiver says 1 m south of where its radios put it
-    f.settle({"uav2": lie})
+    f.scans({"uav2": lie}, 1)
     rec = f.proc.play_update(1)
     assert sorted(rec["setpoints"]) == ["uav1", "uav3"]  # frozen: no setpoint for uav2
     assert "uav2" not in {v for v, _ in f.link.setpoints}
@@ -238,8 +248,7 @@ def test_a_spoofed_uav_is_frozen_re_estimated_and_alerted_until_its_fix_agrees(f
     f.proc.play_update(3)
     assert len(f.alerts()) == 1
     # the spoofer stops: the fix agrees with the radios (the rest filter forgets the lie)
-    f.wall.now += 2.0
-    f.settle({})
+    f.scans({}, 5, n=12)
     rec = f.proc.play_update(5)
     assert sorted(rec["setpoints"]) == ["uav1", "uav2", "uav3"]
     both = wait_until(lambda: len(f.alerts()) == 2 and f.alerts(), 20, "the clearance")
@@ -251,7 +260,7 @@ def test_a_spoofed_uav_is_frozen_re_estimated_and_alerted_until_its_fix_agrees(f
 
 def test_a_flooded_uav_is_planned_as_removed_and_alerted(field):
     f = field()
-    f.settle({}, silent={"uav3"})
+    f.scans({}, 1, silent={"uav3"})
     rec = f.proc.play_update(1)
     x = np.array([TRUTH[v] for v in IDS])
     remaining = MISSION.game_spec().lambda2(x, removed=[IDS.index("uav3")])
@@ -266,7 +275,7 @@ def test_a_flooded_uav_is_planned_as_removed_and_alerted(field):
 def test_a_jammed_link_is_cut_and_alerted(field):
     f = field()
     jammed = frozenset(("uav1", "ugv1"))
-    f.settle({}, silent={jammed})
+    f.scans({}, 1, silent={jammed})
     rec = f.proc.play_update(1)
     x = np.array([TRUTH[v] for v in IDS])
     cut = MISSION.game_spec().lambda2(x, cut_links=[(IDS.index("uav1"), IDS.index("ugv1"))])
@@ -284,9 +293,12 @@ def test_an_injected_detector_is_raised_once_and_cleared_once(field):
     f.settle({})
     verdicts.append(Finding(AlertKind.JAMMING, ("uav1", "ugv2"), {"model_weight": 0.5}, "cut"))
     verdicts.append(Finding(AlertKind.FLOODING, ("ugv3",), {}, "not ours"))  # the ugv's to say
-    for k in (1, 2, 3):
-        f.proc.play_update(k) if k % 2 else f.proc.detect(k, f.proc.observe()[0])
+    f.scans({}, 1, n=4)
+    f.proc.play_update(1)
+    f.scans({}, 2, n=2)
+    f.proc.play_update(3)
     verdicts.clear()
+    f.scans({}, 5, n=8)
     f.proc.play_update(5)
     got = wait_until(lambda: len(f.alerts()) >= 2 and f.alerts(), 20, "raise and clear")
     assert [(a.targets, a.active, a.k) for a in got] == [(("uav1", "ugv2"), True, 1),
@@ -300,12 +312,12 @@ def test_old_neighbour_tables_are_no_attack(field, fixes_go_on):
     """The UAVs' telemetry stops (their simulator died), or only their neighbour tables do
     (C2 loss: a table needs all of its datagrams, a fix one), while the UGVs drive on and stop
     hearing the UAVs. Old tables against new fixes look like lies: a vehicle heard last more
-    than FRESH_S ago, or whose table predates a move, is not judged (nor judged by)."""
+    than FRESH_S ago, or whose noisy table stopped changing, is not judged (nor judged by)."""
     f = field()
-    f.rng = None  # exact radios: judged, the old tables would be flagged as a spoof
-    f.settle({})
+    f.scans({}, 1, n=4)
     f.proc.play_update(1)
-    f.wall.now += 2.0  # the UAVs' telemetry is 2 s old: older than FRESH_S, not yet stale_s
+    old = {v: dict(tr.neighbours) for v, tr in f.link.tracks().items()}
+    f.wall.now += 1.5  # the UAVs' telemetry is 1.5 s old: older than FRESH_S, not stale_s
     moved = {v: (TRUTH[v][0] + 1.5, TRUTH[v][1], 0.0) for v in f.pubs}
     uavs = set(MISSION.team("uav").vehicle_ids)
 
@@ -313,16 +325,19 @@ def test_old_neighbour_tables_are_no_attack(field, fixes_go_on):
         f.round += 1
         for v, pub in f.pubs.items():
             pub.put(encode(PictureTrack("ugv", v, float(f.round), moved[v],
-                                        heard(v, {**TRUTH, **moved}, silent=uavs), "offboard",
-                                        True, True, 0.1)))
+                                        heard(v, {**TRUTH, **moved}, silent=uavs, rng=f.rng),
+                                        "offboard", True, True, 0.1)))
         mine, _ = f.proc.picture.snapshot()
         return all(mine[v][0].t_s == f.round for v in f.pubs)
 
-    wait_until(landed, 20, "the moved ugv picture")
-    if fixes_go_on:  # same fixes, same (old) tables, heard just now
-        for v, tr in f.link.tracks().items():
-            f.link.hear(v, tr.position_enu_m, dict(tr.neighbours), f.wall.now)
-    assert f.proc.observe()[1] == []  # not lost yet
+    for _ in range(6):  # the UGVs' picture moves on, fresh radios each time
+        f.wall.now += 0.2
+        wait_until(landed, 20, "the moved ugv picture")
+        if fixes_go_on:  # same fixes, same (old) tables, heard just now
+            for v, tr in f.link.tracks().items():
+                f.link.hear(v, tr.position_enu_m, old[v], f.wall.now)
+        assert f.proc.observe()[1] == []  # not lost yet
+        f.proc.detect(3, f.proc.observe()[0])
     f.proc.play_update(3)
     wait_until(lambda: ("uav", 3) in f.feed.plans, 20, "plan record 3")
     assert f.alerts() == [] and not any("ALERT" in s for s in f.said)

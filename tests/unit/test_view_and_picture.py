@@ -1,4 +1,4 @@
-"""The planner's view (heard links, lost vehicles, detected attacks) and the picture codec."""
+"""The planner's view (heard links, lost vehicles) and the picture codec."""
 
 from pathlib import Path
 
@@ -11,18 +11,7 @@ from groundstation.mission import load_mission
 from groundstation.model.links import weight_matrix
 from groundstation.protocol import picture
 from groundstation.protocol.payload import PayloadError, encode
-from groundstation.protocol.vocab import AlertKind
-from groundstation.view import (
-    Finding,
-    Observed,
-    PictureFeed,
-    TableAges,
-    assemble,
-    defend,
-    detect_attacks,
-    quality_matrix,
-    scan,
-)
+from groundstation.view import Observed, PictureFeed, assemble
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -117,53 +106,3 @@ def test_alert_round_trip_and_the_feed_keeps_the_latest_alerts_in_order():
         "ugv", 9.0, 9, "flooding", ("ugv2",), True, {}, "own team: ignored")))
     feed.on_sample("picture/uav/alert", b'{"v": 1, "kind": "alert", "team": "uav"}')
     assert feed.alert_log() == alerts[2:] and feed.dropped == 1
-
-
-def test_an_honest_case_study_is_not_flagged_and_defend_changes_nothing(mission):
-    obs = everyone_hears_everyone(mission)
-    assert scan(mission, obs, detect_attacks, 0.02) == []
-    plain, defended = assemble(mission, obs), defend(mission, obs, [])
-    assert defended.cut_links == plain.cut_links and defended.removed == plain.removed
-    assert defended.frozen == () and np.array_equal(defended.positions_m, plain.positions_m)
-
-
-def test_one_lying_fix_is_flagged_alone_and_re_estimated_from_its_ranges(mission):
-    obs = everyone_hears_everyone(mission)  # radios from the start positions (the truth)
-    truth = obs["uav3"].position_enu_m
-    lie = (truth[0] + 1.0, truth[1], truth[2])
-    obs["uav3"] = Observed(lie, obs["uav3"].neighbours, True)
-    q = quality_matrix(mission, obs)
-    ids = mission.vehicle_ids
-    assert q[ids.index("uav3"), ids.index("uav2")] == obs["uav3"].neighbours["uav2"]
-    found = scan(mission, obs, detect_attacks, 0.02)
-    assert [(f.kind, f.targets) for f in found] == [(AlertKind.SPOOFING, ("uav3",))]
-    assert np.linalg.norm(np.subtract(found[0].estimate_enu_m, truth)) < 0.1
-    view = defend(mission, obs, found)
-    i = ids.index("uav3")
-    assert view.frozen == (i,) and np.linalg.norm(view.positions_m[i] - truth) < 0.1
-
-
-def test_defend_removes_the_flooded_and_cuts_the_jammed(mission):
-    obs = everyone_hears_everyone(mission)
-    ids = mission.vehicle_ids
-    view = defend(mission, obs, [Finding(AlertKind.FLOODING, ("ugv2",)),
-                                 Finding(AlertKind.JAMMING, ("ugv1", "uav1"))])
-    assert ids.index("ugv2") in view.removed
-    assert tuple(sorted((ids.index("uav1"), ids.index("ugv1")))) in view.cut_links
-
-
-
-def test_a_neighbour_table_stops_being_current_when_something_it_describes_moves(mission):
-    obs = everyone_hears_everyone(mission)
-    tables = TableAges()
-    assert all(o.current for o in tables.update(obs).values())
-    assert all(o.current for o in tables.update(obs).values())  # all at rest: still current
-    neighbour = next(iter(obs["uav1"].neighbours))
-    p = obs[neighbour].position_enu_m
-    obs[neighbour] = Observed((p[0] + 0.5, p[1], p[2]), obs[neighbour].neighbours, True)
-    seen = tables.update(obs)
-    assert not seen["uav1"].current  # same table, a vehicle it hears moved
-    assert seen["uav1"].position_enu_m == obs["uav1"].position_enu_m
-    fresh = dict(obs["uav1"].neighbours, **{neighbour: 0.01})
-    obs["uav1"] = Observed(obs["uav1"].position_enu_m, fresh, True)
-    assert tables.update(obs)["uav1"].current  # a new table
