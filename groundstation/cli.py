@@ -109,6 +109,9 @@ def _drill_parser(sub) -> None:
     s.add_argument("--no-signing", action="store_true", help="run the MAVLink team unsigned")
     s.add_argument("--c2-loss", type=float, default=0.0,
                    help="probability that the simulators lose a C2 packet (default 0)")
+    s.add_argument("--seed", type=int, default=0,
+                   help="seed of the simulators' GNSS, radio and C2-loss noise; each simulator "
+                        "draws its own stream from it (default 0)")
     s.add_argument("--no-restart", action="store_true", help="do not restart a crashed planner")
     s.add_argument("--no-team-optimal", action="store_true", help="skip the centralized benchmark")
     s.add_argument("--warmup", type=float, default=6.0,

@@ -5,9 +5,9 @@ neighbour tables and C2 liveness, never the simulators' truth. Telemetry arrives
 at different rates (a fix every 0.1 s, a UAV's table every 0.5 wall s, the other team's
 through its planner), so two rules keep a busy machine from raising false alarms:
 
-- a table is evidence about a pair only when it arrived at least ``SETTLE_S`` mission
-  seconds after both ends last moved as seen (:class:`Settling`): a table taken while a
-  robot moved describes positions nobody reported;
+- a pair's consistency interval is widened by how far its two ends moved over the lag
+  between a table and a fix (:class:`Motion`), and a noisy table that stopped changing is
+  no evidence: a table taken while a robot moved describes positions nobody reported;
 - a finding is raised only once every scan over ``CONFIRM_S`` mission seconds has seen it,
   and cleared only once ``CLEAR_S`` of scans that could judge it have not
   (:class:`Confirmer`): a race between a fresh table and a late fix lasts one lag, an
@@ -17,6 +17,7 @@ through its planner), so two rules keep a busy machine from raising false alarms
 from __future__ import annotations
 
 import threading
+from collections import deque
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
 
@@ -28,6 +29,7 @@ from groundstation.model.detection import (
     detect_jamming,
     detect_spoofing,
     expected_links,
+    silent_weight,
 )
 from groundstation.model.spec import GameSpec
 from groundstation.protocol.vocab import AlertKind, Vec3
@@ -36,15 +38,20 @@ from groundstation.view import Observed, View, assemble
 #: Mission seconds after which a vehicle's telemetry is too old to judge or to judge by: its
 #: neighbour table no longer matches the others' fixes (a silent simulator is no attack).
 FRESH_S = 1.0
-#: Metres a vehicle may move (as reported) before the tables taken earlier stop describing it.
-MOVED_M = 0.1
-#: Mission seconds between a pair's last reported move and a table that may judge it.
-SETTLE_S = 0.5
-#: Wall seconds of delay a busy host adds to each (at speedup s, ``s`` times as many mission
-#: seconds), added to SETTLE_S, STILL_S, CONFIRM_S and CLEAR_S.
-WALL_LAG_S = 0.1
-#: Mission seconds of stillness after which a noise-free table that did not change is evidence.
-STILL_S = 3.0
+#: Mission seconds of delay between a table and a fix that no timestamp shows, on an idle
+#: host (a beacon in a table is up to 0.2 s old).
+PAIR_LAG_S = 0.2
+#: Mission seconds over which a vehicle's speed is taken from its reports.
+SPEED_WINDOW_S = 0.5
+#: Mission seconds a noisy table may stay unchanged before it counts as not refreshed.
+REFRESH_S = 1.0
+#: Wall seconds of delay a busy host adds (at speedup s, ``s`` times as many mission
+#: seconds), added to PAIR_LAG_S, CONFIRM_S and CLEAR_S; REFRESH_S gets one wall second
+#: more (a UAV sends its table at 2 wall Hz).
+WALL_LAG_S = 0.05
+REFRESH_WALL_S = 1.0
+#: A pair with more slack than this (metres) says nothing about a spoof in this scan.
+JUDGE_SLACK_M = 0.25
 #: Mission seconds a finding must be seen in every scan before it is raised, and not seen
 #: (where it could be judged) before it is cleared.
 CONFIRM_S = 1.0
@@ -72,11 +79,12 @@ class Finding:
         return self.kind, self.targets
 
 
-#: ``detector(spec, positions_m (n, 3), quality (n, n), known (n, n), c2_alive (n,), ignore,
-#: noise)`` -> findings; ``quality[i, j]`` is how well receiver i hears transmitter j (0:
-#: not), ``known[i, j]`` whether i's table is evidence about the pair (i, j) (see
-#: :class:`Settling`); ``ignore`` vehicles are neither judged nor used.
-Detector = Callable[[GameSpec, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+#: ``detector(spec, positions_m (n, 3), quality (n, n), known (n, n), slack_m (n, n),
+#: c2_alive (n,), ignore, noise)`` -> findings; ``quality[i, j]`` is how well receiver i
+#: hears transmitter j (0: not), ``known[i, j]`` whether i's table is evidence about the pair
+#: (i, j), ``slack_m`` how far a pair may have moved since (see :class:`Motion`); ``ignore``
+#: vehicles are neither judged nor used.
+Detector = Callable[[GameSpec, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                      tuple[int, ...], float], list[Finding]]
 
 
@@ -95,20 +103,24 @@ def quality_matrix(spec: GameSpec, observed: Mapping[str, Observed]) -> np.ndarr
 
 
 def detect_attacks(spec: GameSpec, positions_m: np.ndarray, quality: np.ndarray,
-                   known: np.ndarray, alive: np.ndarray, ignore: tuple[int, ...],
-                   noise: float) -> list[Finding]:
+                   known: np.ndarray, slack_m: np.ndarray, alive: np.ndarray,
+                   ignore: tuple[int, ...], noise: float) -> list[Finding]:
     """The model's detectors (:mod:`groundstation.model.detection`) as a :data:`Detector`.
 
-    Only pairs some ``known`` table speaks for are evidence. Flooding first (C2 up, mesh
-    silent both ways, a known link predicted), then spoofing among the others (fix against
-    the known tables' radio ranges, GNSS noise the largest team's), then jamming among the
-    rest (a link of model weight >= 0.1 that neither end hears, by at least one known table).
+    Only pairs some ``known`` table speaks for are evidence, each with its ``slack_m``.
+    Flooding first (C2 up, mesh silent both ways, a known link predicted even ``slack_m``
+    farther apart), then spoofing among the others (fix against the known tables' radio
+    ranges, GNSS noise the largest team's), then jamming among the rest (a link of model
+    weight at ``slack_m`` farther of at least ``silent_weight(noise)`` that neither end
+    hears, by a known table).
     """
     ids, team = spec.vehicle_ids, spec.team_array
     x = np.asarray(positions_m, dtype=float)
     k = np.asarray(known, dtype=bool)
     either = k | k.T
-    expected = expected_links(x, team, spec.links) & either
+    slack_m = np.maximum(slack_m, np.asarray(slack_m).T)  # one interval per pair: the wider
+    floor = silent_weight(noise)
+    expected = expected_links(x, team, spec.links, floor, slack_m) & either
     flooded = detect_flooding(quality, alive, expected)
     out = [Finding(AlertKind.FLOODING, (ids[i],),
                    {"silent_links": float(expected[i].sum())},
@@ -117,7 +129,7 @@ def detect_attacks(spec: GameSpec, positions_m: np.ndarray, quality: np.ndarray,
            for i in flooded]
     skip = set(ignore) | set(flooded)
     spoofs = detect_spoofing(x, np.where(k, quality, 0.0), team, spec.links, noise, ignore=skip,
-                             fix_noise_m=max(spec.gnss_noise_m, default=0.02))
+                             fix_noise_m=max(spec.gnss_noise_m, default=0.02), slack_m=slack_m)
     for sv in spoofs:
         v, est = ids[sv.index], np.array(sv.estimate_enu_m)
         err = float(np.linalg.norm(x[sv.index] - est))
@@ -131,7 +143,7 @@ def detect_attacks(spec: GameSpec, positions_m: np.ndarray, quality: np.ndarray,
                            "frozen", sv.estimate_enu_m))
     w = spec.weights(x)
     d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
-    for i, j in detect_jamming(x, quality, team, spec.links,
+    for i, j in detect_jamming(x, quality, team, spec.links, floor, slack_m=slack_m,
                                ignore=skip | {sv.index for sv in spoofs}):
         if not either[i, j]:  # neither table may describe the link yet: no evidence
             continue
@@ -145,19 +157,22 @@ def detect_attacks(spec: GameSpec, positions_m: np.ndarray, quality: np.ndarray,
 @dataclass(frozen=True)
 class Evidence:
     """What one scan could judge: ``known`` (n, n) table-pair evidence, ``judged`` vehicles
-    (alive, fresh, not removed) and the findings."""
+    (alive, fresh, not removed), the findings and the positions they were judged at."""
 
     known: np.ndarray
     judged: frozenset[int]
     findings: list[Finding]
+    positions_m: np.ndarray
 
 
 def scan(spec: GameSpec, observed: Mapping[str, Observed], known: np.ndarray | None,
-         detector: Detector, quality_noise: float, fresh_s: float = FRESH_S) -> Evidence:
+         detector: Detector, quality_noise: float, fresh_s: float = FRESH_S,
+         slack_m: np.ndarray | None = None) -> Evidence:
     """Run ``detector`` on the network as observed: reported positions (:func:`assemble`),
     the reported qualities (:func:`quality_matrix`), C2 liveness; dead and unknown
     vehicles, and those heard last more than ``fresh_s`` ago, are neither examined nor used.
-    ``known`` (default: every table) says which table speaks for which pair."""
+    ``known`` (default: every table) says which table speaks for which pair, ``slack_m``
+    (default 0) how far each pair may have moved since."""
     seen, ids = assemble(spec, observed), spec.vehicle_ids
     n = len(ids)
     old = {i for i, v in enumerate(ids) if v in observed and observed[v].age_s > fresh_s}
@@ -168,9 +183,11 @@ def scan(spec: GameSpec, observed: Mapping[str, Observed], known: np.ndarray | N
         k[i, :] = k[:, i] = False
     alive = np.array([v in observed and observed[v].alive and i not in old
                       for i, v in enumerate(ids)])
-    findings = detector(spec, seen.positions_m, quality_matrix(spec, observed), k, alive,
+    slack = np.zeros((n, n)) if slack_m is None else np.asarray(slack_m, dtype=float)
+    findings = detector(spec, seen.positions_m, quality_matrix(spec, observed), k, slack, alive,
                         tuple(sorted(gone)), quality_noise)
-    return Evidence(k, frozenset(i for i in range(n) if i not in gone), findings)
+    return Evidence(k, frozenset(i for i in range(n) if i not in gone), findings,
+                    seen.positions_m)
 
 
 def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[Finding]) -> View:
@@ -197,50 +214,73 @@ def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[
     return replace(view, cut_links=tuple(cut), frozen=tuple(sorted(set(frozen) - gone)))
 
 
-class Settling:
-    """Which table speaks for which pair: ``known[i, j]`` when vehicle i's table arrived
-    (its content last changed) ``settle_s`` mission seconds or more after both i and j last
-    moved more than ``moved_m`` as reported. Noisy radios change every table, so a table's
-    arrival is when it was measured, give or take its link's lag, and a table that stops
-    changing is not being refreshed (a lost datagram, C2 trouble); the reported positions lag
-    too, which ``settle_s`` covers. Radios without noise (``noisy`` False) change their
-    tables only when something moves: there a pair also counts as known once both ends have
-    been still for ``still_s``. Times are the caller's mission seconds. Thread-safe."""
+class Motion:
+    """How far each pair may have moved between a neighbour table and the fixes it is
+    checked against, and which tables are being refreshed.
 
-    def __init__(self, ids: tuple[str, ...], settle_s: float = SETTLE_S,
-                 moved_m: float = MOVED_M, noisy: bool = True,
-                 still_s: float | None = None) -> None:
-        self.ids, self.settle_s, self.moved_m = tuple(ids), settle_s, moved_m
-        self.noisy = noisy
-        self.still_s = 4.0 * settle_s if still_s is None else still_s
+    A table is taken as measured when its content last changed (``tau_i``; noisy radios
+    change every table). Row i's table is checked against the latest fixes, so the pair
+    (i, j) gets ``slack = d_i + d_j + m_i + m_j``: ``d_w`` how far w moved (as reported)
+    since ``tau_i``, and ``m_w = speed_w * (age_w + lag_s)`` how far it may be from its
+    report (``age_w`` how old the report is; ``lag_s`` the delays nobody measured: queues on
+    a busy host, the table's own trip). A noisy table unchanged for ``refresh_s`` is not
+    being refreshed (a lost datagram, C2 trouble) and is no evidence; noise-free tables
+    change only with motion and always count (``noisy`` False). Mission seconds. Thread-safe.
+    """
+
+    def __init__(self, ids: tuple[str, ...], lag_s: float = PAIR_LAG_S,
+                 refresh_s: float = REFRESH_S, noisy: bool = True) -> None:
+        self.ids, self.lag_s, self.refresh_s, self.noisy = tuple(ids), lag_s, refresh_s, noisy
+        self.keep_s = refresh_s + SPEED_WINDOW_S
         self.lock = threading.Lock()
-        self.anchor: dict[str, tuple[Vec3, float]] = {}  # position and time of the last move
+        self.track: dict[str, deque[tuple[float, np.ndarray]]] = {v: deque() for v in ids}
         self.table: dict[str, tuple[dict[str, float], float]] = {}  # content and its arrival
 
-    def update(self, observed: Mapping[str, Observed], t_s: float) -> np.ndarray:
-        """Note the observations at mission time ``t_s``; returns ``known`` (n, n)."""
+    @staticmethod
+    def _at(h: deque[tuple[float, np.ndarray]], t_s: float) -> np.ndarray:
+        """The report in force at ``t_s`` (the oldest kept if ``t_s`` is older)."""
+        found = h[0][1]
+        for t, p in h:
+            if t > t_s:
+                break
+            found = p
+        return found
+
+    def update(self, observed: Mapping[str, Observed],
+               t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Note the observations at mission time ``t_s``; returns ``known`` (n, n), whether
+        row i's table is evidence, and ``slack_m`` (n, n), metres per pair (row: table)."""
         n = len(self.ids)
-        moved = np.full(n, np.inf)
-        arrived = np.full(n, -np.inf)
+        fresh = np.zeros(n, dtype=bool)
+        slack = np.zeros((n, n))
         with self.lock:
+            here, tau, margin = {}, {}, np.zeros(n)
             for i, v in enumerate(self.ids):
                 o = observed.get(v)
                 if o is None:
                     continue
-                last = self.anchor.get(v)
-                if last is None or float(np.linalg.norm(
-                        np.subtract(o.position_enu_m, last[0]))) > self.moved_m:
-                    self.anchor[v] = last = (tuple(o.position_enu_m), t_s)
+                here[i] = np.asarray(o.position_enu_m, dtype=float)
+                h = self.track[v]
+                h.append((t_s, here[i]))
+                while len(h) > 1 and h[1][0] <= t_s - self.keep_s:
+                    h.popleft()  # keep one sample at or before the window's start
+                past = self._at(h, t_s - SPEED_WINDOW_S)
+                speed = float(np.linalg.norm(here[i] - past)) / SPEED_WINDOW_S
+                margin[i] = speed * (max(o.age_s, 0.0) + self.lag_s)
                 table = dict(o.neighbours)
                 if v not in self.table or self.table[v][0] != table:
                     self.table[v] = (table, t_s)
-                moved[i], arrived[i] = last[1], self.table[v][1]
-        both = np.maximum(moved[:, None], moved[None, :])
-        known = arrived[:, None] >= both + self.settle_s
-        if not self.noisy:
-            known |= np.isfinite(arrived)[:, None] & (t_s >= both + self.still_s)
+                tau[i] = self.table[v][1]
+                fresh[i] = not self.noisy or t_s - tau[i] <= self.refresh_s
+            for i in tau:
+                for j in here:
+                    if j != i:
+                        d = [float(np.linalg.norm(here[w] - self._at(self.track[self.ids[w]],
+                                                                      tau[i]))) for w in (i, j)]
+                        slack[i, j] = d[0] + d[1] + margin[i] + margin[j]
+        known = np.repeat(fresh[:, None], n, axis=1)
         np.fill_diagonal(known, False)
-        return known
+        return known, slack
 
 
 class Confirmer:
@@ -298,7 +338,7 @@ class Confirmer:
 
 
 class Watch:
-    """A planner's detection: :class:`Settling`, :func:`scan` with its ``detector`` and a
+    """A planner's detection: :class:`Motion`, :func:`scan` with its ``detector`` and a
     :class:`Confirmer`, fed with observations at any rate; :attr:`active` is what the next
     plan accounts for. Thread-safe (the planner scans from its streamer and at its slots)."""
 
@@ -306,8 +346,8 @@ class Watch:
                  speedup: float = 1.0) -> None:
         self.spec, self.detector, self.quality_noise = spec, detector, quality_noise
         lag_s = WALL_LAG_S * speedup  # a busy host's delays are wall time
-        self.settling = Settling(spec.vehicle_ids, SETTLE_S + lag_s, noisy=quality_noise > 0,
-                                 still_s=STILL_S + 2.0 * lag_s)
+        self.motion = Motion(spec.vehicle_ids, PAIR_LAG_S + lag_s,
+                             REFRESH_S + REFRESH_WALL_S * speedup, noisy=quality_noise > 0)
         self.book = Confirmer(CONFIRM_S + lag_s, CLEAR_S + lag_s)
         self.lock = threading.Lock()
 
@@ -316,20 +356,29 @@ class Watch:
         """Scan the observations at mission time ``t_s`` (alerts raised now are for update
         ``k``); returns (newly raised, cleared)."""
         with self.lock:
-            known = self.settling.update(observed, t_s)
-            ev = scan(self.spec, observed, known, self.detector, self.quality_noise)
+            known, slack = self.motion.update(observed, t_s)
+            ev = scan(self.spec, observed, known, self.detector, self.quality_noise,
+                      slack_m=slack)
             ids = self.spec.vehicle_ids
 
+            pair = np.maximum(slack, slack.T)
+            either = ev.known | ev.known.T
+            up = expected_links(ev.positions_m, self.spec.team_array, self.spec.links,
+                                silent_weight(self.quality_noise), pair) & either
+
             def judged(f: Finding) -> bool:
+                """Could this scan have seen ``f``? Not with a vehicle gone, too few calm
+                known pairs for a spoof, or a link (or every link) too uncertain to miss."""
                 idx = [ids.index(v) for v in f.targets if v in ids]
                 if len(idx) != len(f.targets) or not set(idx) <= ev.judged:
                     return False
+                i = idx[0]
                 if f.kind is AlertKind.SPOOFING:
-                    either = ev.known[idx[0]] | ev.known[:, idx[0]]
-                    return int(either.sum()) >= MIN_SLOPED_LINKS
+                    calm = either[i] & (pair[i] <= JUDGE_SLACK_M)
+                    return int(calm.sum()) >= MIN_SLOPED_LINKS
                 if f.kind is AlertKind.JAMMING:
-                    return bool(ev.known[idx[0], idx[1]] or ev.known[idx[1], idx[0]])
-                return True
+                    return bool(up[i, idx[1]])
+                return bool(up[i].any())
 
             return self.book.update(ev.findings, t_s, k, judged)
 

@@ -59,6 +59,7 @@ class DrillConfig:
     attack: str = "mission"  # as simulate's --attack: mission | none | gps | jam | dos | all
     attack_start: int = 6
     attack_duration: int = 2  # 0: until the end
+    seed: int = 0  # of the simulators' noise (GNSS, radio, C2 loss): one stream per simulator
 
     def __post_init__(self) -> None:
         if self.attack not in ATTACK_CHOICES:
@@ -75,6 +76,8 @@ class DrillConfig:
             raise DrillConfigError(f"--updates must be >= 1, got {self.updates}")
         if not (math.isfinite(self.warmup_s) and self.warmup_s >= 0):
             raise DrillConfigError(f"--warmup must be a finite number >= 0, got {self.warmup_s}")
+        if self.seed < 0:
+            raise DrillConfigError(f"--seed must be >= 0, got {self.seed}")
         if self.c2 not in C2_CLIENTS:
             raise DrillConfigError(f"--c2 must be one of {', '.join(C2_CLIENTS)}, got {self.c2!r}")
         if not 0.0 <= self.c2_loss < 1.0:
@@ -89,7 +92,8 @@ class DrillConfig:
                    signing=not args.no_signing and args.c2 == "pymavlink",  # MAVSDK cannot sign
                    c2_loss=args.c2_loss, restart_planners=not args.no_restart,
                    team_optimal=not args.no_team_optimal, attack=args.attack,
-                   attack_start=args.attack_start, attack_duration=args.attack_duration)
+                   attack_start=args.attack_start, attack_duration=args.attack_duration,
+                   seed=args.seed)
 
 
 def _exe(name: str) -> str:
@@ -104,6 +108,8 @@ def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, t0: 
     logs = out / "logs"
     children = []
     key_args: list[str] = []
+    seeds = {t.name: ["--seed", str(cfg.seed * len(mission.teams) + i)]
+             for i, t in enumerate(mission.teams)}  # seed 0: the uav sim's stream is 0
     for team in mission.teams:
         if team.transport != "mavlink":
             continue
@@ -116,7 +122,8 @@ def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, t0: 
         else:
             key_args = []
         sim = [_exe("sim-vehicles"), "uav", str(mission.source), "--team", team.name,
-               "--gcs", f"udpout://127.0.0.1:{base}", *(key_args or ["--no-signing"]), *common]
+               "--gcs", f"udpout://127.0.0.1:{base}", *(key_args or ["--no-signing"]),
+               *seeds[team.name], *common]
         if cfg.c2_loss:
             sim += ["--c2-loss", str(cfg.c2_loss)]
         children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log"))
@@ -128,7 +135,8 @@ def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, t0: 
     for team in mission.teams:
         if team.transport != "zenoh":
             continue
-        sim = [_exe("sim-vehicles"), "ugv", str(mission.source), "--team", team.name, *common]
+        sim = [_exe("sim-vehicles"), "ugv", str(mission.source), "--team", team.name,
+               *seeds[team.name], *common]
         if cfg.c2_loss:
             sim += ["--c2-loss", str(cfg.c2_loss)]
         children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log"))

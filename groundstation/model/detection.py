@@ -14,12 +14,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from groundstation.model.links import LinkModel, LinkParams, distance_matrix, pair_params, weight_matrix
+from groundstation.model.links import LinkModel, LinkParams, distance_matrix, pair_params, weight
 
 K_SIGMA = 4.5  # half-width of a consistency interval in standard deviations (tail 7e-6)
 MIN_SLOPED_LINKS = 3  # a robot with fewer heard sloped links is not judged for spoofing
 MIN_DISAGREEING_LINKS = 2  # an honest neighbour of one liar disagrees on one link only
 DEFAULT_MIN_WEIGHT = 0.1  # model weight from which an unheard link is jamming (5 sigma of 0.02)
+SILENT_SIGMA = 3.0  # a link this many noise sigmas strong is heard by one end or the other
+MIN_SILENT_WEIGHT = 0.01  # and never weaker than this (a noise-free radio hears any w > 0)
 _REGULARISATION = 1e-6  # pull towards x0 of an under-determined multilateration
 
 
@@ -209,6 +211,7 @@ def detect_spoofing(
     ignore: Iterable[int] = (),
     fix_noise_m: float = 0.02,
     k_sigma: float = K_SIGMA,
+    slack_m: np.ndarray | None = None,
 ) -> list[SpoofVerdict]:
     """Robots whose reported fix disagrees with the ranges their radios measure.
 
@@ -241,10 +244,12 @@ def detect_spoofing(
     ignore : iterable of int
         Robots neither judged nor used (e.g. flooded ones).
     fix_noise_m : float
-        GNSS noise per axis of the fixes (``teams.gnss_noise_m``); raise it to cover
-        the motion between a fix and the neighbour table it is compared with.
+        GNSS noise per axis of the fixes (``teams.gnss_noise_m``).
     k_sigma : float
         Half-width of the quality and fix intervals in standard deviations.
+    slack_m : numpy.ndarray, optional
+        (n, n) metres by which each pair's interval is widened on top: how far the two
+        may have moved between the fixes and the table they are compared with.
 
     Returns
     -------
@@ -259,7 +264,7 @@ def detect_spoofing(
     thr = default_threshold_m(links, noise, fix_noise_m) if threshold_m is None else float(threshold_m)
     rho1, rho2, alpha = pair_params(np.asarray(team_index), links)
     dist = distance_matrix(x)
-    slack = k_sigma * np.sqrt(2.0) * fix_noise_m
+    slack = k_sigma * np.sqrt(2.0) * fix_noise_m + _pairs(slack_m, n)
     sigma = np.where(count > 0, noise / np.sqrt(np.maximum(count, 1)), 0.0)
 
     excess = np.zeros((n, n))
@@ -269,7 +274,7 @@ def detect_spoofing(
     for i, j in zip(*np.nonzero(np.triu(count > 0, 1)), strict=True):
         p = LinkParams(float(rho1[i, j]), float(rho2[i, j]), float(alpha[i, j]))
         lo, hi = range_interval(mean_q[i, j], p, sigma[i, j], k_sigma)
-        e = max(lo - slack - dist[i, j], dist[i, j] - hi - slack, 0.0)
+        e = max(lo - slack[i, j] - dist[i, j], dist[i, j] - hi - slack[i, j], 0.0)
         excess[i, j] = excess[j, i] = e
         if lo > 0.0 and mean_q[i, j] > np.exp(-p.alpha):  # on the law's slope
             sloped[i, j] = sloped[j, i] = True
@@ -306,15 +311,41 @@ def detect_spoofing(
         active[i] = False
 
 
+def _pairs(slack_m: np.ndarray | None, n: int) -> np.ndarray:
+    """(n, n) non-negative per-pair slack, zeros by default."""
+    if slack_m is None:
+        return np.zeros((n, n))
+    s = np.asarray(slack_m, dtype=float)
+    if s.shape != (n, n) or np.any(s < 0):
+        raise ValueError(f"slack_m must be ({n}, {n}) and non-negative")
+    return s
+
+
+def silent_weight(noise: float) -> float:
+    """Model weight from which a link unheard by both ends is no fade: ``SILENT_SIGMA``
+    standard deviations of the quality noise (both ends miss it with probability below
+    ``Phi(-3)^2 = 2e-6``), at least ``MIN_SILENT_WEIGHT``."""
+    return max(SILENT_SIGMA * float(noise), MIN_SILENT_WEIGHT)
+
+
 def expected_links(
     positions_m: np.ndarray, team_index: np.ndarray, links: LinkModel,
-    min_weight: float = DEFAULT_MIN_WEIGHT,
+    min_weight: float = DEFAULT_MIN_WEIGHT, slack_m: np.ndarray | None = None,
 ) -> np.ndarray:
     """Links the model says are clearly up, (n, n) bool: weight >= ``min_weight``.
 
-    ``positions_m`` (n, 3) ENU metres, ``team_index`` (n,); the diagonal is False.
+    ``positions_m`` (n, 3) ENU metres, ``team_index`` (n,); the diagonal is False. With
+    ``slack_m`` (n, n) the weight is taken ``slack_m`` farther apart (the pair may have
+    moved that much since the table that is checked against it).
     """
-    w = weight_matrix(np.asarray(positions_m, dtype=float), np.asarray(team_index), links)
+    x = np.asarray(positions_m, dtype=float)
+    d = distance_matrix(x) + _pairs(slack_m, x.shape[0])
+    rho1, rho2, alpha = pair_params(np.asarray(team_index), links)
+    w = np.zeros_like(d)
+    for r1, r2, a in {(float(a), float(b), float(c)) for a, b, c in
+                      zip(rho1.ravel(), rho2.ravel(), alpha.ravel(), strict=True)}:
+        sel = (rho1 == r1) & (rho2 == r2) & (alpha == a)
+        w[sel] = weight(d[sel], LinkParams(r1, r2, a))
     up = w >= min_weight
     np.fill_diagonal(up, False)
     return up
@@ -327,6 +358,7 @@ def detect_jamming(
     links: LinkModel,
     min_weight: float = DEFAULT_MIN_WEIGHT,
     ignore: Iterable[int] = (),
+    slack_m: np.ndarray | None = None,
 ) -> list[tuple[int, int]]:
     """Links clearly inside range at the reported positions that neither end hears.
 
@@ -348,6 +380,9 @@ def detect_jamming(
         Smallest model weight of a link that must be heard.
     ignore : iterable of int
         Robots whose links are not judged.
+    slack_m : numpy.ndarray, optional
+        (n, n) metres the pair may have moved apart since the tables (see
+        :func:`expected_links`).
 
     Returns
     -------
@@ -355,7 +390,7 @@ def detect_jamming(
         ``(i, j)`` with ``i < j``, sorted.
     """
     q = np.asarray(quality, dtype=float)
-    up = expected_links(positions_m, team_index, links, min_weight)
+    up = expected_links(positions_m, team_index, links, min_weight, slack_m)
     silent = (q <= 0.0) & (q.T <= 0.0)
     skip = set(int(k) for k in ignore)
     return [(int(i), int(j)) for i, j in zip(*np.nonzero(np.triu(up & silent, 1)), strict=True)

@@ -9,10 +9,9 @@ import pytest
 from groundstation.defence import (
     CLEAR_S,
     CONFIRM_S,
-    SETTLE_S,
     Confirmer,
     Finding,
-    Settling,
+    Motion,
     Watch,
     defend,
     detect_attacks,
@@ -78,32 +77,38 @@ def test_defend_removes_the_flooded_and_cuts_the_jammed(mission):
 
 
 
-def test_a_table_speaks_for_a_pair_only_once_both_ends_have_settled(mission):
+def test_a_pair_gets_the_slack_its_ends_moved_and_a_noisy_table_that_stops_changing_is_out(
+        mission):
     ids = mission.vehicle_ids
+    n = len(ids)
     obs = everyone_hears_everyone(mission, rng=np.random.default_rng(1))
-    settling = Settling(ids)
-    first = settling.update(obs, 0.0)
-    assert not first.any()  # everything was just seen for the first time: it may be moving
-    obs = everyone_hears_everyone(mission, rng=np.random.default_rng(2))  # a new table each
-    known = settling.update(obs, SETTLE_S)
-    assert known.sum() == len(ids) * (len(ids) - 1)  # all at rest since: every pair known
-    # uav1 drives off half a metre; uav2's next table arrives a moment later
-    i, j = ids.index("uav1"), ids.index("uav2")
+    motion = Motion(ids, lag_s=0.5, refresh_s=1.0)
+    known, slack = motion.update(obs, 0.0)
+    assert known.sum() == n * (n - 1) and not slack.any()  # fresh tables, nothing moved
+    i, j, k = ids.index("uav1"), ids.index("uav2"), ids.index("ugv1")
     p = obs["uav1"].position_enu_m
-    obs["uav1"] = Observed((p[0] + 0.5, p[1], p[2]), obs["uav1"].neighbours, True)
-    obs["uav2"] = Observed(obs["uav2"].position_enu_m, {**obs["uav2"].neighbours, "uav1": 0.3},
-                           True)
-    known = settling.update(obs, 2.0)
-    assert not known[j, i] and not known[i, j]  # neither end's table describes the new pair
-    assert not known[:, i].any() and not known[i, :].any()  # nor any pair of the mover
-    k = ids.index("ugv1")
-    assert known[j, k] and known[k, j]  # pairs of vehicles at rest stay known
-    obs["uav2"] = Observed(obs["uav2"].position_enu_m, {**obs["uav2"].neighbours, "uav1": 0.31},
-                           True)
-    assert not settling.update(obs, 2.0 + SETTLE_S / 2)[j, i]  # too soon after the move
-    obs["uav2"] = Observed(obs["uav2"].position_enu_m, {**obs["uav2"].neighbours, "uav1": 0.32},
-                           True)
-    assert settling.update(obs, 2.0 + SETTLE_S)[j, i]  # a table taken after it settled
+    obs = everyone_hears_everyone(mission, rng=np.random.default_rng(2))
+    obs["uav1"] = Observed((p[0] + 0.3, p[1] + 0.4, p[2]), obs["uav1"].neighbours, True)
+    known, slack = motion.update(obs, 0.2)  # uav1 moved 0.5 m within the lag
+    # the lag may run either way: twice the distance moved, for every pair of the mover
+    assert slack[i, j] == pytest.approx(1.0) and slack[k, i] == pytest.approx(1.0)
+    assert slack[j, k] == 0.0
+    obs = everyone_hears_everyone(mission, mission.start_m, np.random.default_rng(3))
+    obs["uav1"] = Observed((p[0] + 0.3, p[1] + 0.4, p[2]), obs["uav1"].neighbours, True)
+    known, slack = motion.update(obs, 0.8)  # still since 0.2: the lag has passed
+    assert not slack.any() and known.sum() == n * (n - 1)
+    # uav2's table stops changing (its datagrams lost) while the others go on
+    frozen = obs["uav2"]
+    for t in (1.4, 2.0):
+        obs = everyone_hears_everyone(mission, mission.start_m, np.random.default_rng(int(t * 10)))
+        obs["uav1"] = Observed((p[0] + 0.3, p[1] + 0.4, p[2]), obs["uav1"].neighbours, True)
+        obs["uav2"] = frozen
+        known, _ = motion.update(obs, t)
+    assert not known[j].any() and known[i].sum() == n - 1  # 1.2 s unchanged: out
+    quiet = Motion(ids, lag_s=0.5, refresh_s=1.0, noisy=False)  # exact radios never change
+    for t in (0.0, 5.0):
+        known, _ = quiet.update(obs, t)
+    assert known.sum() == n * (n - 1)
 
 
 def test_a_lie_in_one_scan_is_no_alert_and_a_lasting_one_is_raised_once_and_cleared_once():
