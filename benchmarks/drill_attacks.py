@@ -6,8 +6,9 @@ mission's attack of that kind) and reports per attack: the update the planners f
 alerted it (and how many updates after its start), false alarms, the TRUE lambda_2 drop
 against simulate's for the same attack, target and window, and the final TRUE lambda_2
 against simulate's; then which attack hurt most (final loss against the drill's own
-attack-free run). Optional extra attack-free drills of the case study count false alarms.
-Run: .venv/bin/python benchmarks/drill_attacks.py [--speedup 5] [--calm 3] [--missions M ...]
+attack-free run). Then attack-free drills of the case study, one per simulator seed
+(``--seed``: other GNSS and radio noise), count false alarms.
+Run: .venv/bin/python benchmarks/drill_attacks.py [--speedup 5] [--calm 10] [--missions M ...]
 """
 
 from __future__ import annotations
@@ -63,7 +64,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--speedup", type=float, default=5.0)
     ap.add_argument("--missions", type=Path, nargs="+", default=MISSIONS)
-    ap.add_argument("--calm", type=int, default=0, help="extra attack-free case-study drills")
+    ap.add_argument("--calm", type=int, default=10,
+                    help="attack-free case-study drills, seeds 1..N (default 10)")
     args = ap.parse_args()
     print("| mission | attack | alerted at update | false alarms | TRUE drop drill / simulate | "
           "final TRUE drill / simulate | final loss vs the drill without attack |")
@@ -74,13 +76,22 @@ def main() -> int:
             drill(mission, out, args.speedup, "--attack", "all")
             for row in rows_of(mission, out):
                 print(row, flush=True)
-        alarms = []
-        for i in range(args.calm):
+        alarms, finals = [], []
+        for i in range(1, args.calm + 1):
             out = Path(tmp) / f"calm{i}"
-            drill(ROOT / "missions" / "paper_case_study.toml", out, args.speedup)
-            alarms.append(json.loads((out / "results.json").read_text())["false_alarms"])
+            code = drill(ROOT / "missions" / "paper_case_study.toml", out, args.speedup,
+                         "--attack", "none", "--seed", str(i))
+            if code not in (0, 1) or not (out / "results.json").exists():
+                alarms.append("failed")
+                continue
+            doc = json.loads((out / "results.json").read_text())
+            alarms.append(doc["false_alarms"])
+            finals.append(doc["final_lambda2"])
         if alarms:
-            print(f"\nattack-free case-study drills: {len(alarms)}, false alarms {alarms}")
+            print(f"\nattack-free case-study drills (seeds 1-{args.calm}): false alarms "
+                  f"{alarms}, total {sum(a for a in alarms if a != 'failed')}; final TRUE "
+                  f"lambda2 {min(finals, default=float('nan')):.3f}-"
+                  f"{max(finals, default=float('nan')):.3f}", flush=True)
     return 0
 
 

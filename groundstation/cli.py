@@ -112,6 +112,10 @@ def _drill_parser(sub) -> None:
     s.add_argument("--seed", type=int, default=0,
                    help="seed of the simulators' GNSS, radio and C2-loss noise; each simulator "
                         "draws its own stream from it (default 0)")
+    s.add_argument("--spoof-strategy", choices=("hold", "drag"), default="hold",
+                   help="what a GPS spoofer claims: hold (the victim's planned point: it stays "
+                        "put, the paper's frozen robot; default) or drag (the truth plus a "
+                        "growing offset: the victim is dragged away); docs/adversary.md")
     s.add_argument("--no-restart", action="store_true", help="do not restart a crashed planner")
     s.add_argument("--no-team-optimal", action="store_true", help="skip the centralized benchmark")
     s.add_argument("--warmup", type=float, default=6.0,

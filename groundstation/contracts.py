@@ -165,8 +165,9 @@ number), `lambda2_believed` (from the common picture), `lambda2_expected`,
 lambda_2 that GNSS noise alone causes at the final configuration),
 `noise_tolerance = max(tolerance, 2 noise_floor)` (the tolerance `converged_at` uses
 in a drill), `converged_at_strict` (with the mission's `tolerance`), `speedup`, `c2`,
-`signing`, `c2_loss`, `processes` (restarts and exits), `failures`, `events`,
-`interrupted` and `dropped_payloads`.
+`signing`, `c2_loss`, `seed` (of the simulators' noise), `spoof_strategy` (hold or
+drag), `processes` (restarts and exits), `failures`, `events`, `interrupted` and
+`dropped_payloads`.
 
 A drill under attack (`--attack`, or the mission's `[[attacks]]`) fills `attack` and
 `attacks` per update from what the adversary processes report on `sim/adversary/*`

@@ -16,8 +16,8 @@ through its planner), so two rules keep a busy machine from raising false alarms
 
 from __future__ import annotations
 
+import bisect
 import threading
-from collections import deque
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
 
@@ -233,18 +233,14 @@ class Motion:
         self.ids, self.lag_s, self.refresh_s, self.noisy = tuple(ids), lag_s, refresh_s, noisy
         self.keep_s = refresh_s + SPEED_WINDOW_S
         self.lock = threading.Lock()
-        self.track: dict[str, deque[tuple[float, np.ndarray]]] = {v: deque() for v in ids}
+        self.track: dict[str, tuple[list[float], list[np.ndarray]]] = {v: ([], []) for v in ids}
         self.table: dict[str, tuple[dict[str, float], float]] = {}  # content and its arrival
 
-    @staticmethod
-    def _at(h: deque[tuple[float, np.ndarray]], t_s: float) -> np.ndarray:
-        """The report in force at ``t_s`` (the oldest kept if ``t_s`` is older)."""
-        found = h[0][1]
-        for t, p in h:
-            if t > t_s:
-                break
-            found = p
-        return found
+    def _at(self, v: str, t_s: float) -> np.ndarray:
+        """``v``'s report in force at ``t_s`` (the oldest kept if ``t_s`` is older)."""
+        h = self.track[v]
+        k = bisect.bisect_right(h[0], t_s) - 1
+        return h[1][max(k, 0)]
 
     def update(self, observed: Mapping[str, Observed],
                t_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -252,32 +248,39 @@ class Motion:
         row i's table is evidence, and ``slack_m`` (n, n), metres per pair (row: table)."""
         n = len(self.ids)
         fresh = np.zeros(n, dtype=bool)
-        slack = np.zeros((n, n))
+        seen = np.zeros(n, dtype=bool)
+        tau = np.zeros(n)
+        margin = np.zeros(n)
+        here = np.zeros((n, 3))
         with self.lock:
-            here, tau, margin = {}, {}, np.zeros(n)
             for i, v in enumerate(self.ids):
                 o = observed.get(v)
                 if o is None:
                     continue
-                here[i] = np.asarray(o.position_enu_m, dtype=float)
-                h = self.track[v]
-                h.append((t_s, here[i]))
-                while len(h) > 1 and h[1][0] <= t_s - self.keep_s:
-                    h.popleft()  # keep one sample at or before the window's start
-                past = self._at(h, t_s - SPEED_WINDOW_S)
-                speed = float(np.linalg.norm(here[i] - past)) / SPEED_WINDOW_S
-                margin[i] = speed * (max(o.age_s, 0.0) + self.lag_s)
+                seen[i] = True
+                here[i] = o.position_enu_m
+                times, points = self.track[v]
+                times.append(t_s)
+                points.append(here[i].copy())
+                drop = bisect.bisect_right(times, t_s - self.keep_s) - 1
+                if drop > 0:  # keep one sample at or before the window's start
+                    del times[:drop], points[:drop]
+                speed = float(np.linalg.norm(here[i] - self._at(v, t_s - SPEED_WINDOW_S)))
+                margin[i] = speed / SPEED_WINDOW_S * (max(o.age_s, 0.0) + self.lag_s)
                 table = dict(o.neighbours)
                 if v not in self.table or self.table[v][0] != table:
                     self.table[v] = (table, t_s)
                 tau[i] = self.table[v][1]
                 fresh[i] = not self.noisy or t_s - tau[i] <= self.refresh_s
-            for i in tau:
-                for j in here:
-                    if j != i:
-                        d = [float(np.linalg.norm(here[w] - self._at(self.track[self.ids[w]],
-                                                                      tau[i]))) for w in (i, j)]
-                        slack[i, j] = d[0] + d[1] + margin[i] + margin[j]
+            rows = np.flatnonzero(seen)
+            moved = np.zeros((n, n))  # moved[i, w]: how far w moved since row i's table
+            for i in rows:
+                then = np.array([self._at(self.ids[w], tau[i]) for w in rows])
+                moved[i, rows] = np.linalg.norm(here[rows] - then, axis=1)
+        slack = np.diag(moved)[:, None] + moved + margin[:, None] + margin[None, :]
+        slack[~seen, :] = 0.0
+        slack[:, ~seen] = 0.0
+        np.fill_diagonal(slack, 0.0)
         known = np.repeat(fresh[:, None], n, axis=1)
         np.fill_diagonal(known, False)
         return known, slack

@@ -60,6 +60,7 @@ class DrillConfig:
     attack_start: int = 6
     attack_duration: int = 2  # 0: until the end
     seed: int = 0  # of the simulators' noise (GNSS, radio, C2 loss): one stream per simulator
+    spoof_strategy: str = "hold"  # or "drag": what a GPS spoofer's counterfeit claims
 
     def __post_init__(self) -> None:
         if self.attack not in ATTACK_CHOICES:
@@ -76,6 +77,9 @@ class DrillConfig:
             raise DrillConfigError(f"--updates must be >= 1, got {self.updates}")
         if not (math.isfinite(self.warmup_s) and self.warmup_s >= 0):
             raise DrillConfigError(f"--warmup must be a finite number >= 0, got {self.warmup_s}")
+        if self.spoof_strategy not in ("hold", "drag"):
+            raise DrillConfigError(f"--spoof-strategy must be hold or drag, got "
+                                   f"{self.spoof_strategy!r}")
         if self.seed < 0:
             raise DrillConfigError(f"--seed must be >= 0, got {self.seed}")
         if self.c2 not in C2_CLIENTS:
@@ -93,7 +97,7 @@ class DrillConfig:
                    c2_loss=args.c2_loss, restart_planners=not args.no_restart,
                    team_optimal=not args.no_team_optimal, attack=args.attack,
                    attack_start=args.attack_start, attack_duration=args.attack_duration,
-                   seed=args.seed)
+                   seed=args.seed, spoof_strategy=args.spoof_strategy)
 
 
 def _exe(name: str) -> str:
@@ -192,7 +196,8 @@ class Drill:
         clock = MissionClock(cfg.speedup, t0)
         children = build_children(m, cfg, self.out, hub, t0, updates)
         common = ["--speedup", str(cfg.speedup), "--t0-wall", f"{t0:.6f}", "--zenoh-connect", hub]
-        children += adversary_children(m, _exe, common, self.out / "logs")
+        children += adversary_children(m, _exe, common, self.out / "logs",
+                                       self.cfg.spoof_strategy)
         old = {s: signal.signal(s, lambda *_: self.stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
         samples: list[dict] = []
         failures: list[str] = []
@@ -301,7 +306,9 @@ class Drill:
         lam0 = spec.lambda2(spec.start_m)
         extra = {"wall_s": wall_s, "speedup": self.cfg.speedup, "c2": self.cfg.c2,
                  "signing": self.cfg.signing and self.cfg.c2 == "pymavlink",
-                 "c2_loss": self.cfg.c2_loss, "failures": failures, "events": self.events,
+                 "c2_loss": self.cfg.c2_loss, "seed": self.cfg.seed,
+                 "spoof_strategy": self.cfg.spoof_strategy, "failures": failures,
+                 "events": self.events,
                  "processes": [{"name": c.name, "restarts": c.restarts, "exits": c.exits}
                                for c in children],
                  "interrupted": self.stop.is_set(),

@@ -34,10 +34,12 @@ def target_arg(attack: AttackSpec, vehicle_ids: Sequence[str]) -> str:
 
 
 def adversary_argv(attack: AttackSpec, mission: Mission, exe: Callable[[str], str],
-                   common: Sequence[str], name: str | None = None) -> list[str]:
+                   common: Sequence[str], name: str | None = None,
+                   spoof_strategy: str = "hold") -> list[str]:
     """The command line of the process that plays ``attack`` (it keeps the attack's window
     on the shared mission clock itself: started with the drill, it waits); ``name`` is its
-    source name on the bus (``sim/adversary/<name>``), distinct per attack."""
+    source name on the bus (``sim/adversary/<name>``), distinct per attack; a spoofer plays
+    ``spoof_strategy`` (hold or drag)."""
     sub, mode = ADVERSARY[attack.kind]
     flag = "--victim" if attack.kind is AttackKind.GPS else "--target"
     argv = [exe("sim-vehicles"), sub, str(mission.source), *(("--name", name) if name else ()),
@@ -45,18 +47,20 @@ def adversary_argv(attack: AttackSpec, mission: Mission, exe: Callable[[str], st
             "--start-update", str(attack.start_update)]
     if attack.duration_updates is not None:
         argv += ["--duration-updates", str(attack.duration_updates)]
+    if attack.kind is AttackKind.GPS:
+        argv += ["--strategy", spoof_strategy]
     return argv + list(common)
 
 
 def adversary_children(mission: Mission, exe: Callable[[str], str], common: Sequence[str],
-                       logs: Path) -> list[Child]:
+                       logs: Path, spoof_strategy: str = "hold") -> list[Child]:
     """One child per attack of ``mission``, named ``<kind>-<spoofer|jammer><i>`` (never
     restarted: a crashed adversary is a failure of the drill, not a planner's hiccup)."""
     children = []
     for i, attack in enumerate(mission.attacks, start=1):
         name = f"{attack.kind}-{ADVERSARY[attack.kind][0]}{i}"
-        children.append(Child(name, adversary_argv(attack, mission, exe, common, name),
-                              logs / f"{name}.log", finishes=True))
+        argv = adversary_argv(attack, mission, exe, common, name, spoof_strategy)
+        children.append(Child(name, argv, logs / f"{name}.log", finishes=True))
     return children
 
 

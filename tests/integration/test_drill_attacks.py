@@ -32,9 +32,9 @@ SEEN_LIE_M = 1.2
 def attacked(tmp_path):
     started: list[Drill] = []
 
-    def start(kind: str, start: int = START, duration: int = DURATION) -> Drill:
+    def start(kind: str, start: int = START, duration: int = DURATION, *extra: str) -> Drill:
         d = Drill(tmp_path / kind, UPDATES, "--speedup", "5", "--attack", kind,
-                  "--attack-start", str(start), "--attack-duration", str(duration))
+                  "--attack-start", str(start), "--attack-duration", str(duration), *extra)
         started.append(d)
         return d
 
@@ -119,3 +119,28 @@ def test_a_hold_spoof_freezes_its_victim_and_is_caught_from_the_radios(attacked)
     spoofer_log = (d.out / "logs" / "gps-spoofer1.log").read_text()
     assert f"spoof {victim} (hold)" in spoofer_log
     json.dumps(doc)  # the document stays JSON
+
+
+def test_a_drag_spoof_is_caught_and_its_victim_frozen(attacked):
+    """The counterfeit walks away from the truth at 0.5 m/s and the victim's controller keeps
+    its false fix on the plan: the body is dragged while the operator sees it in place,
+    until the radios disagree by more than the noise resolves (about a second)."""
+    start, duration = 3, 4
+    d = attacked("gps", start, duration, "--spoof-strategy", "drag")
+    code, out = d.wait()
+    assert code == 0, out
+    doc = d.results()
+    row = played(doc, start, duration)
+    victim = row["target"]
+    assert doc["spoof_strategy"] == "drag"
+    assert f"spoof {victim} (drag)" in (d.out / "logs" / "gps-spoofer1.log").read_text()
+    assert row["detected_as"] == "spoofing", doc["alerts"]
+    assert start <= row["detected_update"] <= start + duration, doc["alerts"]
+    raised = [a for a in doc["alerts"] if a["kind"] == "spoofing" and a["active"]]
+    assert all(a["target"] == [victim] for a in raised), raised  # never an honest neighbour
+    assert doc["false_alarms"] == 0, doc["alerts"]
+    team = victim.rstrip("0123456789")
+    plans = [json.loads(line) for line in
+             (d.out / team / f"plan_{team}.jsonl").read_text().splitlines()]
+    frozen = [p["k"] for p in plans if p["k"] > row["detected_update"] and p["k"] < start + duration]
+    assert all(victim not in p["setpoints"] for p in plans if p["k"] in frozen), plans

@@ -81,31 +81,37 @@ def test_a_pair_gets_the_slack_its_ends_moved_and_a_noisy_table_that_stops_chang
         mission):
     ids = mission.vehicle_ids
     n = len(ids)
+    i, j, k = ids.index("uav1"), ids.index("uav2"), ids.index("ugv1")
+    lag_s = 0.5
+    motion = Motion(ids, lag_s=lag_s, refresh_s=1.0)
     obs = everyone_hears_everyone(mission, rng=np.random.default_rng(1))
-    motion = Motion(ids, lag_s=0.5, refresh_s=1.0)
     known, slack = motion.update(obs, 0.0)
     assert known.sum() == n * (n - 1) and not slack.any()  # fresh tables, nothing moved
-    i, j, k = ids.index("uav1"), ids.index("uav2"), ids.index("ugv1")
+    old_table = obs["uav2"]
     p = obs["uav1"].position_enu_m
+    moved = (p[0] + 0.3, p[1] + 0.4, p[2])  # 0.5 m in 0.2 s, reported 0.3 s late
     obs = everyone_hears_everyone(mission, rng=np.random.default_rng(2))
-    obs["uav1"] = Observed((p[0] + 0.3, p[1] + 0.4, p[2]), obs["uav1"].neighbours, True)
-    known, slack = motion.update(obs, 0.2)  # uav1 moved 0.5 m within the lag
-    # the lag may run either way: twice the distance moved, for every pair of the mover
-    assert slack[i, j] == pytest.approx(1.0) and slack[k, i] == pytest.approx(1.0)
-    assert slack[j, k] == 0.0
-    obs = everyone_hears_everyone(mission, mission.start_m, np.random.default_rng(3))
-    obs["uav1"] = Observed((p[0] + 0.3, p[1] + 0.4, p[2]), obs["uav1"].neighbours, True)
-    known, slack = motion.update(obs, 0.8)  # still since 0.2: the lag has passed
+    obs["uav1"] = Observed(moved, obs["uav1"].neighbours, True, age_s=0.3)
+    obs["uav2"] = old_table  # uav2's table is still the one from t = 0
+    known, slack = motion.update(obs, 0.2)
+    # uav1's speed over the last 0.5 s is 1 m/s: it may be 1 m/s x (0.3 + lag) from its report
+    margin = 1.0 * (0.3 + lag_s)
+    assert slack[j, i] == pytest.approx(0.5 + margin)  # uav2's old table: also the 0.5 m moved
+    assert slack[k, i] == pytest.approx(margin)  # a table taken after the move
+    assert slack[i, j] == pytest.approx(margin)
+    assert slack[j, k] == 0.0 and slack[k, j] == 0.0  # neither end moved
+    obs = everyone_hears_everyone(mission, rng=np.random.default_rng(3))
+    obs["uav1"] = Observed(moved, obs["uav1"].neighbours, True)
+    known, slack = motion.update(obs, 0.8)  # uav1 still for 0.6 s, new tables everywhere
     assert not slack.any() and known.sum() == n * (n - 1)
-    # uav2's table stops changing (its datagrams lost) while the others go on
-    frozen = obs["uav2"]
+    frozen = obs["uav2"]  # its datagrams are lost from now on
     for t in (1.4, 2.0):
-        obs = everyone_hears_everyone(mission, mission.start_m, np.random.default_rng(int(t * 10)))
-        obs["uav1"] = Observed((p[0] + 0.3, p[1] + 0.4, p[2]), obs["uav1"].neighbours, True)
+        obs = everyone_hears_everyone(mission, rng=np.random.default_rng(int(t * 10)))
+        obs["uav1"] = Observed(moved, obs["uav1"].neighbours, True)
         obs["uav2"] = frozen
         known, _ = motion.update(obs, t)
-    assert not known[j].any() and known[i].sum() == n - 1  # 1.2 s unchanged: out
-    quiet = Motion(ids, lag_s=0.5, refresh_s=1.0, noisy=False)  # exact radios never change
+    assert not known[j].any() and known[i].sum() == n - 1  # 1.2 s unchanged: no evidence
+    quiet = Motion(ids, lag_s=lag_s, refresh_s=1.0, noisy=False)  # exact radios: unchanged is fine
     for t in (0.0, 5.0):
         known, _ = quiet.update(obs, t)
     assert known.sum() == n * (n - 1)
