@@ -54,7 +54,7 @@ REFRESH_WALL_S = 1.0
 JUDGE_SLACK_M = 0.25
 #: Mission seconds a finding must be seen in every scan before it is raised, and not seen
 #: (where it could be judged) before it is cleared.
-CONFIRM_S = 1.0
+CONFIRM_S = 0.6
 CLEAR_S = 2.0
 #: A spoofed vehicle is planned at its radio estimate only when that is better than this
 #: (metres of expected error); else at its last fix, frozen all the same.
@@ -64,14 +64,17 @@ ESTIMATE_SPREAD_M = 0.5
 @dataclass(frozen=True)
 class Finding:
     """One detection: its ``kind``, ``targets`` (a vehicle, or the two ends of a link),
-    the detector's ``evidence`` and one line of ``text``; a spoofed vehicle carries the
-    position its radio ranges give (``estimate_enu_m``)."""
+    the detector's ``evidence`` (finite numbers: they go on the wire) and one line of
+    ``text``; a spoofed vehicle carries the position its radio ranges give
+    (``estimate_enu_m``) and that estimate's expected error (``estimate_spread_m``, inf
+    with fewer than 3 ranges)."""
 
     kind: AlertKind
     targets: tuple[str, ...]
     evidence: dict[str, float] = field(default_factory=dict)
     text: str = ""
     estimate_enu_m: Vec3 | None = None
+    estimate_spread_m: float = float("inf")
 
     @property
     def key(self) -> tuple[AlertKind, tuple[str, ...]]:
@@ -134,13 +137,14 @@ def detect_attacks(spec: GameSpec, positions_m: np.ndarray, quality: np.ndarray,
         v, est = ids[sv.index], np.array(sv.estimate_enu_m)
         err = float(np.linalg.norm(x[sv.index] - est))
         ev = {"residual_m": sv.residual_m, "threshold_m": sv.threshold_m, "fix_error_m": err,
-              "estimate_spread_m": sv.estimate_spread_m, "ranges": float(len(sv.ranges)),
-              "disagreeing_links": float(len(sv.disagreeing))}
+              "ranges": float(len(sv.ranges)), "disagreeing_links": float(len(sv.disagreeing))}
+        if np.isfinite(sv.estimate_spread_m):
+            ev["estimate_spread_m"] = sv.estimate_spread_m
         ev.update({f"range_{ids[j]}_m": r for j, r in sv.ranges})
         out.append(Finding(AlertKind.SPOOFING, (v,), ev,
                            f"{v}'s fix is {err:.2f} m from where {len(sv.ranges)} radio ranges "
                            f"put it (residual {sv.residual_m:.2f} m > {sv.threshold_m:.2f} m): "
-                           "frozen", sv.estimate_enu_m))
+                           "frozen", sv.estimate_enu_m, sv.estimate_spread_m))
     w = spec.weights(x)
     d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
     for i, j in detect_jamming(x, quality, team, spec.links, floor, slack_m=slack_m,
@@ -190,6 +194,15 @@ def scan(spec: GameSpec, observed: Mapping[str, Observed], known: np.ndarray | N
                     seen.positions_m)
 
 
+def frozen_at(f: Finding, fix_enu_m: Vec3) -> Vec3:
+    """Where a spoofed vehicle is planned (and shown): its radio estimate when that is better
+    than ``ESTIMATE_SPREAD_M``, else its last fix (a poor estimate would move others into
+    its true place as surely as the lie)."""
+    if f.estimate_enu_m is not None and f.estimate_spread_m <= ESTIMATE_SPREAD_M:
+        return f.estimate_enu_m
+    return fix_enu_m
+
+
 def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[Finding]) -> View:
     """The :class:`View` to plan on once ``findings`` are accounted for, as the paper plays
     each attack: a spoofed vehicle is frozen (placed at its radio estimate when that is
@@ -200,9 +213,8 @@ def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[
     frozen, jammed = [], []
     for f in findings:
         if f.kind is AlertKind.SPOOFING and f.targets[0] in obs:
-            if f.estimate_enu_m is not None and (
-                    f.evidence.get("estimate_spread_m", 0.0) <= ESTIMATE_SPREAD_M):
-                obs[f.targets[0]] = replace(obs[f.targets[0]], position_enu_m=f.estimate_enu_m)
+            o = obs[f.targets[0]]
+            obs[f.targets[0]] = replace(o, position_enu_m=frozen_at(f, o.position_enu_m))
             frozen.append(ids.index(f.targets[0]))
         elif f.kind is AlertKind.FLOODING and f.targets[0] in obs:
             obs[f.targets[0]] = replace(obs[f.targets[0]], alive=False)
@@ -224,8 +236,10 @@ class Motion:
     since ``tau_i``, and ``m_w = speed_w * (age_w + lag_s)`` how far it may be from its
     report (``age_w`` how old the report is; ``lag_s`` the delays nobody measured: queues on
     a busy host, the table's own trip). A noisy table unchanged for ``refresh_s`` is not
-    being refreshed (a lost datagram, C2 trouble) and is no evidence; noise-free tables
-    change only with motion and always count (``noisy`` False). Mission seconds. Thread-safe.
+    being refreshed (a lost datagram, C2 trouble) and is no evidence; an empty table (a
+    robot that hears no one) has no noise to change and counts as taken now; noise-free
+    tables change only with motion and always count (``noisy`` False). Mission seconds.
+    Thread-safe.
     """
 
     def __init__(self, ids: tuple[str, ...], lag_s: float = PAIR_LAG_S,
@@ -268,9 +282,9 @@ class Motion:
                 speed = float(np.linalg.norm(here[i] - self._at(v, t_s - SPEED_WINDOW_S)))
                 margin[i] = speed / SPEED_WINDOW_S * (max(o.age_s, 0.0) + self.lag_s)
                 table = dict(o.neighbours)
-                if v not in self.table or self.table[v][0] != table:
-                    self.table[v] = (table, t_s)
-                tau[i] = self.table[v][1]
+                if v not in self.table or self.table[v][0] != table or not table:
+                    self.table[v] = (table, t_s)  # an empty table has no noise to change:
+                tau[i] = self.table[v][1]  # "hears no one" is about now, as fresh as its fix
                 fresh[i] = not self.noisy or t_s - tau[i] <= self.refresh_s
             rows = np.flatnonzero(seen)
             moved = np.zeros((n, n))  # moved[i, w]: how far w moved since row i's table
@@ -289,18 +303,20 @@ class Motion:
 class Confirmer:
     """Raise once, clear once, and only what lasts. A finding is pending from the first scan
     that sees it; each later scan that could judge it is a hit or a miss, and one that could
-    not (a vehicle moving, a table too old) ends the pending (a race between a table and a
-    late fix shows as a finding until the move is seen). It is raised once it has been
-    pending ``confirm_s`` mission seconds with at least two hits and twice as many hits as
-    misses (noisy radios miss a weak lie now and then); dropped when misses outnumber hits;
-    cleared when the scans that could judge it have not seen it for ``clear_s``. ``since``
-    holds the update each active finding was raised for."""
+    not (a vehicle moving too fast, a table too old) is neither. It is raised once its hits
+    span ``confirm_s`` mission seconds, are at least three and at least twice its misses
+    (noisy radios miss a weak lie now and then; a race between a table and a late fix gives
+    a few hits and then misses); dropped when misses outnumber hits or nothing hit it for
+    ``clear_s``; cleared when the scans that could judge it have not seen it for
+    ``clear_s``. ``since`` holds the update each active finding was raised for."""
 
     def __init__(self, confirm_s: float = CONFIRM_S, clear_s: float = CLEAR_S) -> None:
         self.confirm_s, self.clear_s = confirm_s, clear_s
         self.active: dict[tuple[AlertKind, tuple[str, ...]], Finding] = {}
         self.since: dict[tuple[AlertKind, tuple[str, ...]], int] = {}
-        self.pending: dict[tuple[AlertKind, tuple[str, ...]], tuple[float, int, int, Finding]] = {}
+        #: first and last hit, hits, misses, the latest finding
+        self.pending: dict[tuple[AlertKind, tuple[str, ...]],
+                           tuple[float, float, int, int, Finding]] = {}
         self.absent: dict[tuple[AlertKind, tuple[str, ...]], float] = {}
 
     def update(self, findings: Iterable[Finding], t_s: float, k: int,
@@ -314,19 +330,17 @@ class Confirmer:
             if key in self.active:
                 self.active[key] = f
                 continue
-            first, hits, misses, _ = self.pending.get(key, (t_s, 0, 0, f))
-            self.pending[key] = (first, hits + 1, misses, f)
-        for key, (first, hits, misses, f) in list(self.pending.items()):
-            if key not in now:
-                if not judged(f):
-                    del self.pending[key]
-                    continue
+            first, last, hits, misses, _ = self.pending.get(key, (t_s, t_s, 0, 0, f))
+            if t_s - last > self.clear_s:  # an old pending: start afresh
+                first, hits, misses = t_s, 0, 0
+            self.pending[key] = (first, t_s, hits + 1, misses, f)
+        for key, (first, last, hits, misses, f) in list(self.pending.items()):
+            if key not in now and judged(f):
                 misses += 1
-                self.pending[key] = (first, hits, misses, f)
-            if misses > hits:
+                self.pending[key] = (first, last, hits, misses, f)
+            if misses > hits or t_s - last > self.clear_s:
                 del self.pending[key]
-            elif t_s - first >= self.confirm_s and hits >= 2 and hits >= 2 * misses:
-                f = now.get(key, f)
+            elif last - first >= self.confirm_s and hits >= 3 and hits >= 2 * misses:
                 self.active[key], self.since[key] = f, k
                 del self.pending[key]
                 raised.append(f)

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from groundstation.defence import Watch, defend, detect_attacks
+from groundstation.defence import Watch, defend, detect_attacks, frozen_at
 from groundstation.mission import Mission, load_mission
 from groundstation.model.game import planner_for
 from groundstation.protocol import keys, picture
@@ -42,7 +42,7 @@ REST_M_S = 0.05
 FILTER_S = 1.5
 #: Scans for attacks between the slots, per mission second, and at most per wall second.
 SCAN_HZ = 4.0
-SCAN_MAX_WALL_HZ = 10.0
+SCAN_MAX_WALL_HZ = 20.0
 
 
 class PlanConfigError(ValueError):
@@ -243,7 +243,7 @@ class PlannerProcess:
         raised = [f for f in raised if set(f.targets) & own]
         cleared = [f for f in cleared if set(f.targets) & own]
         with self.lock:
-            self.spoofed = {f.targets[0]: f.estimate_enu_m or obs[f.targets[0]].position_enu_m
+            self.spoofed = {f.targets[0]: frozen_at(f, obs[f.targets[0]].position_enu_m)
                             for f in mine if f.kind is AlertKind.SPOOFING and f.targets[0] in obs}
             for v in self.spoofed:
                 self.targets.pop(v, None)  # no more setpoints until the fix agrees again

@@ -121,15 +121,26 @@ def test_a_lie_in_one_scan_is_no_alert_and_a_lasting_one_is_raised_once_and_clea
     lie = Finding(AlertKind.SPOOFING, ("uav3",), {"residual_m": 1.0})
     book = Confirmer()
     always = lambda f: True  # noqa: E731
+    never = lambda f: False  # noqa: E731
     assert book.update([lie], 0.0, 1, always) == ([], [])
     assert book.update([], 0.5, 1, always) == ([], [])  # gone at once: a race, not an attack
-    assert book.update([], 0.6, 1, always) == ([], [])
-    assert book.update([lie], 0.7, 1, always) == ([], [])  # seen, then the mover is seen
-    assert book.update([], 0.8, 1, lambda f: False) == ([], [])  # moving: the pending ends
-    assert book.update([lie], 5.0, 1, always) == ([], [])  # long after: a fresh start
-    t = 5.0 + CONFIRM_S / 3
-    assert book.update([lie], t, 1, always) == ([], [])
-    assert book.update([], t + 0.1, 1, always) == ([], [])  # one miss in three: noise
+    assert book.update([], 0.6, 1, always) == ([], [])  # more misses than hits: dropped
+    assert book.pending == {}
+    # a race at a move's start: two hits, the move is seen (no judgement), then at rest misses
+    for t in (1.0, 1.1):
+        assert book.update([lie], t, 1, always) == ([], [])
+    for t in np.arange(1.2, 4.0, 0.1):
+        assert book.update([], t, 1, never) == ([], [])
+    assert book.update([lie], 4.05, 1, always) == ([], [])  # late hit: over clear_s, afresh
+    assert book.update([], 4.1, 1, always) == ([], [])
+    assert book.update([], 4.2, 1, always) == ([], [])
+    assert book.pending == {}
+    # a lasting lie, missed once by the noise and not judged for a while
+    assert book.update([lie], 5.0, 1, always) == ([], [])
+    assert book.update([], 5.0 + CONFIRM_S / 4, 1, always) == ([], [])  # one miss: noise
+    assert book.update([lie], 5.0 + CONFIRM_S / 3, 1, always) == ([], [])
+    assert book.update([], 5.0 + CONFIRM_S / 2, 1, never) == ([], [])  # neither hit nor miss
+    assert book.update([lie], 5.0 + 2 * CONFIRM_S / 3, 1, always) == ([], [])  # 3 hits: short
     raised, cleared = book.update([lie], 5.0 + CONFIRM_S, 2, always)
     assert raised == [lie] and cleared == [] and book.since[lie.key] == 2
     t = 5.0 + CONFIRM_S

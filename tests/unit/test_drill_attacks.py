@@ -42,7 +42,8 @@ def test_each_attack_is_its_adversary_process_with_its_window():
     assert all(c.finishes and not c.restartable for c in children)
     spoof, jam, dos = (c.argv for c in children)
     assert spoof == ["/bin/sim-vehicles", "spoofer", "attacked.toml", "--name", "gps-spoofer1",
-                     "--victim", "worst", "--start-update", "3", "--speedup", "5"]
+                     "--victim", "worst", "--start-update", "3", "--strategy", "hold",
+                     "--speedup", "5"]
     assert jam[1:] == ["jammer", "attacked.toml", "--name", "jam-jammer2", "--mode", "link",
                        "--target", "uav1-ugv4", "--start-update", "5", "--duration-updates", "2",
                        "--speedup", "5"]
