@@ -340,7 +340,7 @@ class Confirmer:
                 self.pending[key] = (first, last, hits, misses, f)
             if misses > hits or t_s - last > self.clear_s:
                 del self.pending[key]
-            elif last - first >= self.confirm_s and hits >= 3 and hits >= 2 * misses:
+            elif last - first >= self.confirm_s - 1e-9 and hits >= 3 and hits >= 2 * misses:
                 self.active[key], self.since[key] = f, k
                 del self.pending[key]
                 raised.append(f)
