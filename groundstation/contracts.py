@@ -164,7 +164,8 @@ number), `lambda2_believed` (from the common picture), `lambda2_expected`,
 `lambda2_truth[]`, `lambda2_believed[]`, `noise_floor` (relative standard deviation of
 lambda_2 that GNSS noise alone causes at the final configuration),
 `noise_tolerance = max(tolerance, 2 noise_floor)` (the tolerance `converged_at` uses
-in a drill), `converged_at_strict` (with the mission's `tolerance`), `speedup`, `c2`,
+in a drill), `converged_at_strict` (with the mission's `tolerance`), `speedup`,
+`t0_wall` (Unix time of mission time 0: mission t = (Unix t - t0_wall) x speedup), `c2`,
 `signing`, `c2_loss`, `seed` (of the simulators' noise), `spoof_strategy` (hold or
 drag), `processes` (restarts and exits), `failures`, `events`, `interrupted` and
 `dropped_payloads`.

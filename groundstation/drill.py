@@ -193,6 +193,7 @@ class Drill:
                 subscribe(session, keys.sim_channel(keys.ADVERSARY), board.adversary.on_sample)]
         recorder = McapRecorder(self.out / "drill.mcap", session)
         t0 = time.time() + cfg.warmup_s
+        self.t0_wall = t0  # Unix time of mission time 0: the key from log stamps to the mission
         clock = MissionClock(cfg.speedup, t0)
         children = build_children(m, cfg, self.out, hub, t0, updates)
         common = ["--speedup", str(cfg.speedup), "--t0-wall", f"{t0:.6f}", "--zenoh-connect", hub]
@@ -304,7 +305,8 @@ class Drill:
         m = self.mission
         spec = m.game_spec()
         lam0 = spec.lambda2(spec.start_m)
-        extra = {"wall_s": wall_s, "speedup": self.cfg.speedup, "c2": self.cfg.c2,
+        extra = {"wall_s": wall_s, "speedup": self.cfg.speedup, "t0_wall": self.t0_wall,
+                 "c2": self.cfg.c2,
                  "signing": self.cfg.signing and self.cfg.c2 == "pymavlink",
                  "c2_loss": self.cfg.c2_loss, "seed": self.cfg.seed,
                  "spoof_strategy": self.cfg.spoof_strategy, "failures": failures,

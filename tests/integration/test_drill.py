@@ -216,6 +216,8 @@ def test_drill_writes_results_tlogs_and_mcap_and_keeps_separation(drill):
         doc["lambda2_truth"][-1], rel=belief_tolerance(doc["noise_floor"]))
     assert all(u["status"] in ("moved", "shrunk") for u in doc["updates"]), doc["updates"]
     assert doc["failures"] == []
+    # no adversary played: the planners' detectors, on noisy radios, raise nothing
+    assert doc["attacks"] == [] and doc["alerts"] == [] and doc["false_alarms"] == 0
     for k in range(1, 7):
         assert (d.out / "uav" / f"uav{k}.tlog").stat().st_size > 0
     from pymavlink import mavutil
@@ -347,6 +349,7 @@ def test_drill_converges_with_20_percent_c2_loss(drill):
     assert code == 0, out
     doc = d.results()
     assert doc["c2_loss"] == 0.2
+    assert doc["alerts"] == [], doc["alerts"]  # lost datagrams are no attack
     assert doc["converged_at"] is not None, doc["lambda2_truth"]
     assert doc["final_lambda2"] > 5.0
     assert doc["lambda2_believed"][-1] == pytest.approx(
