@@ -15,6 +15,7 @@ EPILOG = """examples:
   groundstation simulate missions/paper_case_study.toml
   groundstation simulate missions/paper_case_study.toml --attack all --out runs/demo
   groundstation simulate missions/paper_attacks_persistent.toml --attack all
+  groundstation analyze runs/demo   (after make demo: lambda_2 over time, events, report.md)
 """
 
 
@@ -35,6 +36,9 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="print nothing but errors")
     _plan_parser(sub)
     _drill_parser(sub)
+    from groundstation.analyze import add_parser as _analyze_parser
+
+    _analyze_parser(sub)
     return p
 
 
@@ -143,6 +147,10 @@ def main(argv: list[str] | None = None) -> int:
             from groundstation.drill import run as drill_run
 
             return drill_run(DrillConfig.from_args(args))
+        if args.command == "analyze":
+            from groundstation.analyze import main as analyze_main
+
+            return analyze_main(args)
     except ValueError as exc:  # MissionError, SigningKeyError, LinkAddressError, bad values
         print(f"groundstation: error: {exc}", file=sys.stderr)
         return 2

@@ -163,3 +163,28 @@ class Event:
     kind: str
     vehicles: tuple[str, ...]
     detail: str = ""
+
+
+def rebase(data: LogData, t0_unix_s: float, speedup: float) -> LogData:
+    """``data`` on Unix seconds moved to mission seconds: ``(t - t0_unix_s) * speedup`` (a
+    drill's ``t0_wall`` and ``speedup``); data already on mission time is returned as is."""
+    if data.time_base == MISSION:
+        return data
+
+    def m(t: np.ndarray | float) -> np.ndarray | float:
+        return (np.asarray(t, dtype=float) - t0_unix_s) * speedup if isinstance(
+            t, np.ndarray) else (float(t) - t0_unix_s) * speedup
+
+    def veh(v: VehicleLog) -> VehicleLog:
+        return VehicleLog(v.vehicle_id, v.team, m(v.t_s), v.position_enu_m, m(v.table_t_s),
+                          v.tables, tuple((m(t), x) for t, x in v.modes),
+                          tuple((m(t), k, d) for t, k, d in v.notes), v.source)
+
+    return LogData(
+        MISSION, {k: veh(v) for k, v in data.vehicles.items()},
+        {k: veh(v) for k, v in data.truth.items()},
+        tuple(PlanUpdate(p.team, p.k, m(p.t_s), p.status, p.lambda2_before, p.lambda2_after,
+                         p.solve_ms, p.latency_ms) for p in data.plans),
+        tuple(LoggedAlert(a.team, m(a.t_s), a.k, a.kind, a.targets, a.active, a.text)
+              for a in data.alerts),
+        tuple((m(t), a, tg, on) for t, a, tg, on in data.adversary), data.damage, data.home_lla)
