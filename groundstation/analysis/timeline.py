@@ -24,6 +24,8 @@ EVENT_KINDS = (
 )
 _NOTE_KINDS = ("failsafe", "statustext", "armed", "disarmed")
 MAX_GRID_STEPS = 200_000  # 27 h at 2 Hz; more is a time stamp gone wrong, not a mission
+#: Smallest model weight of a link whose silence in both tables is a link_lost event.
+LINK_MIN_WEIGHT = 0.1
 _EPS = 1e-9
 
 
@@ -223,7 +225,7 @@ def _in_force(grid: Grid, data: LogData) -> tuple[np.ndarray, np.ndarray]:
 
 
 def events(grid: Grid, data: LogData, links: LinkModel, quality_noise: float = 0.02,
-           hold_steps: int = 2) -> list[Event]:
+           hold_steps: int = 2, link_min_weight: float = LINK_MIN_WEIGHT) -> list[Event]:
     """What happened, sorted by time (kinds: :data:`EVENT_KINDS`).
 
     From the grid: ``vehicle_lost``/``vehicle_back`` when a vehicle's presence changes after
@@ -252,6 +254,8 @@ def events(grid: Grid, data: LogData, links: LinkModel, quality_noise: float = 0
         Standard deviation of a measured quality.
     hold_steps : int
         Grid steps a link, node or spoof finding must last to be reported.
+    link_min_weight : float
+        Smallest model weight of a link whose silence is an event (a link that weak fades).
 
     Returns
     -------
@@ -280,7 +284,7 @@ def events(grid: Grid, data: LogData, links: LinkModel, quality_noise: float = 0
     heard = np.nan_to_num(q, nan=0.0) > 0
     w = _weights(grid.positions_enu_m, team, links, slack)
     both = pres.T[:, :, None] & pres.T[:, None, :]
-    predicted = (w >= silent_weight(quality_noise)) & both
+    predicted = (w >= max(silent_weight(quality_noise), link_min_weight)) & both
     isolated = judged & ~heard.any(axis=2) & ~heard.any(axis=1) & predicted.any(axis=2)
     spoof = np.zeros((g, n), dtype=bool)
     verdicts = {}
@@ -359,9 +363,13 @@ def _log_events(grid: Grid, data: LogData) -> list[Event]:
         out.append(Event(float(a.t_s), "alert", tuple(a.targets),
                          _one_line(f"{a.team} planner: {a.kind} "
                                    f"{'raised' if a.active else 'cleared'}: {a.text}")))
-    for ts, action, targets, active in data.adversary:
-        out.append(Event(float(ts), "adversary", tuple(targets),
-                         f"{action} {'started' if active else 'stopped'}"))
+    state: dict[tuple[str, tuple[str, ...]], bool] = {}
+    for ts, action, targets, active in data.adversary:  # reports repeat: keep the changes
+        key = (action, tuple(targets))
+        if state.get(key, False) != active:
+            out.append(Event(float(ts), "adversary", tuple(targets),
+                             f"{action} {'started' if active else 'stopped'}"))
+        state[key] = active
     out = [e for e in out if t[0] - _EPS <= e.t_s < t[-1] + max(step, _EPS)]
     for d in data.damage:
         out.append(Event(float(t[0]), "damage", (), _one_line(

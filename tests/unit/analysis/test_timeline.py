@@ -186,9 +186,13 @@ def test_a_link_silent_both_ways_for_3_s_is_lost_and_back_and_one_step_is_nothin
     def silence(t, rx, tx):
         return {rx, tx} == {"A", "B"} and (3.0 <= t < 6.0 or t == 8.0)
 
-    assert law(2.0, *SAME) > 3 * 0.02  # the A-B link is predicted
+    assert law(2.0, *SAME) > 3 * 0.02  # the A-B link is predicted above the noise
     data = static_network(TRIANGLE, silence=silence)
-    evs = events(grid_of(data), data, LINKS, quality_noise=0.02, hold_steps=2)
+    evs = events(grid_of(data), data, LINKS, quality_noise=0.02, hold_steps=2,
+                 link_min_weight=0.0)
+    weak = events(grid_of(data), data, LINKS, quality_noise=0.02, hold_steps=2,
+                  link_min_weight=law(2.0, *SAME) + 0.01)
+    assert weak == []  # a link weaker than link_min_weight may fade: no event
     assert [(e.kind, e.vehicles) for e in evs] == [("link_lost", ("A", "B")),
                                                    ("link_back", ("A", "B"))]
     assert abs(evs[0].t_s - 3.0) <= STEP and abs(evs[1].t_s - 6.0) <= STEP
