@@ -24,6 +24,8 @@ EVENT_KINDS = (
 )
 _NOTE_KINDS = ("failsafe", "statustext", "armed", "disarmed")
 MAX_GRID_STEPS = 200_000  # 27 h at 2 Hz; more is a time stamp gone wrong, not a mission
+#: Metres a fix must leave the last counted point to count as travel (above GNSS jitter).
+PATH_STEP_M = 0.1
 #: Smallest model weight of a link whose silence in both tables is a link_lost event.
 LINK_MIN_WEIGHT = 0.1
 _EPS = 1e-9
@@ -380,7 +382,8 @@ def _log_events(grid: Grid, data: LogData) -> list[Event]:
 def summary(grid: Grid, data: LogData) -> dict[str, dict]:
     """Per vehicle, over the grid's span: ``team``, ``first_t_s`` and ``last_t_s`` of its
     fixes (None without any), ``samples`` (fixes), ``time_lost_s`` (grid time absent after
-    it first appeared), ``distance_m`` (path length of its fixes), ``mean_neighbours`` (how
+    it first appeared), ``distance_m`` (path length of its fixes, counting a move once it
+    leaves ``PATH_STEP_M`` of the last counted point: GNSS jitter is no travel), ``mean_neighbours`` (how
     many it hears, averaged over the grid times its table is in force; None if never) and
     ``has_tables``."""
     t = grid.t_s
@@ -402,11 +405,24 @@ def summary(grid: Grid, data: LogData) -> dict[str, dict]:
             "last_t_s": float(ft[-1]) if ft.size else None,
             "samples": int(ft.size),
             "time_lost_s": float((after & ~p).sum() * step),
-            "distance_m": float(np.linalg.norm(np.diff(fx, axis=0), axis=1).sum()),
+            "distance_m": _path_m(fx),
             "mean_neighbours": float(heard.mean()) if heard.size else None,
             "has_tables": bool(grid.has_tables[i]),
         }
     return out
+
+
+def _path_m(fixes: np.ndarray, step_m: float = PATH_STEP_M) -> float:
+    """Path length of ``fixes`` (m, 3), moving on only once ``step_m`` from the last point."""
+    total, anchor = 0.0, None
+    for p in np.asarray(fixes, dtype=float):
+        if anchor is None:
+            anchor = p
+            continue
+        d = float(np.linalg.norm(p - anchor))
+        if d > step_m:
+            total, anchor = total + d, p
+    return total
 
 
 def truth_vs_belief(grid_truth: Grid, grid: Grid, links: LinkModel) -> dict:

@@ -306,6 +306,10 @@ def test_summary_counts_samples_path_length_time_lost_and_neighbours():
     assert s["A"]["team"] == "uav" and s["B"]["team"] == "ugv"
     assert s["A"]["first_t_s"] == 0.0 and s["A"]["last_t_s"] == 10.0 and s["A"]["samples"] == 4
     assert s["A"]["distance_m"] == pytest.approx(1 + 1 + 3)
+    jitter = np.random.default_rng(0).normal(0.0, 0.02, (600, 3))  # RTK noise at rest
+    c = VehicleLog("C", "ugv", np.arange(600) * 0.1, jitter)
+    still = LogData("mission", {"C": c})
+    assert summary(resample(still, ("C",), np.array([0])), still)["C"]["distance_m"] < 0.5
     assert s["A"]["time_lost_s"] == pytest.approx(9 * 0.5)  # absent 5.5 .. 9.5 s
     # tables in force at 0 .. 4 s: 0.0 and 0.5 hear one, 1.0 .. 4.0 (7 steps) hear two
     assert s["A"]["mean_neighbours"] == pytest.approx((2 * 1 + 7 * 2) / 9)
