@@ -189,13 +189,48 @@ simulate does. It adds at the top:
 """
 
 
+_ANALYSIS_TABLE = _table(("field", "meaning"), [
+    ("`schema_version`, `title`, `sources`, `files`", "bookkeeping: the logs read and the "
+     "files written"),
+    ("`time_base`", "`mission` (mission seconds) or `unix` (the tlogs' Unix seconds)"),
+    ("`rate_hz`, `links_from`", "the grid's rate and where the link law came from"),
+    ("`vehicles`, `teams`", "the vehicles the logs contain (mission order first) and the team "
+     "of each"),
+    ("`t_s[]`", "the grid times"),
+    ("`lambda2_positions[]`, `lambda2_measured[]`, `lambda2_gap[]`", "per grid time: lambda_2 "
+     "of the present vehicles from their positions and the link law, from the measured link "
+     "qualities (null where a present vehicle has no table in force), their difference"),
+    ("`events[]`", "`{t_s, kind, vehicles, detail}` in time order; kinds below"),
+    ("`summary`", "per vehicle: `team`, `first_t_s`, `last_t_s`, `samples`, `time_lost_s`, "
+     "`distance_m`, `mean_neighbours`, `has_tables`"),
+    ("`plans[]`, `alerts[]`", "the planners' updates (`team`, `k`, `t_s`, `status`, "
+     "`lambda2_before`, `lambda2_after`, `solve_ms`, `latency_ms`) and alerts, where logged"),
+    ("`truth`", "null, or for a drill `lambda2_truth[]` (TRUE positions on the same grid) "
+     "and `rms_error_m` per vehicle (truth against its fix)"),
+    ("`damage[]`", "`{source, offset, skipped_bytes, reason}` per stretch that could not be "
+     "read"),
+])
+
+
+def analysis_section() -> str:
+    """analysis.json of ``groundstation analyze`` and its event kinds."""
+    from groundstation.analysis.timeline import EVENT_KINDS
+
+    kinds = ", ".join(f"`{k}`" for k in EVENT_KINDS)
+    return (f"## analysis.json\n\nWritten by `groundstation analyze` "
+            f"(`groundstation/analysis/outputs.py`, schema_version 1; "
+            f"[analyze.md](analyze.md)). Numbers that are not finite are written as null.\n\n"
+            f"{_ANALYSIS_TABLE}\n\nEvent kinds: {kinds}.\n")
+
+
 def files_section() -> str:
-    """Mission files and results.json, with the fields ``check_results`` requires."""
+    """Mission files, results.json and analysis.json, with the fields ``check_results``
+    requires."""
     from groundstation.analysis.results import REQUIRED_TOP, REQUIRED_UPDATE
 
     required = (f"`check_results` requires at the top {', '.join(f'`{k}`' for k in REQUIRED_TOP)} "
                 f"and in every update {', '.join(f'`{k}`' for k in REQUIRED_UPDATE)}.\n")
-    return MISSION + "\n" + RESULTS + "\n" + required
+    return MISSION + "\n" + RESULTS + "\n" + required + "\n" + analysis_section()
 
 
 def _markdown(text: str) -> str:
