@@ -1,0 +1,211 @@
+"""`groundstation analyze` as an operator runs it the morning after: on a drill's run folder
+with a jammed link, a flooded robot and a drag spoof, on damaged logs, and on bad input.
+
+One attacked drill (16 updates at speedup 5, the case study with three attacks once the
+network has formed) is played for the module; its adversary processes report on
+``sim/adversary/*``, which drill.mcap records: the events of the analysis are compared
+with those reports, an independent record of what happened and when.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from proc_helpers import console_script
+
+from groundstation.analysis.timeline import EVENT_KINDS
+
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
+
+ROOT = Path(__file__).resolve().parents[2]
+CASE = ROOT / "missions" / "paper_case_study.toml"
+SPEEDUP = 5.0
+UPDATES = 16
+ATTACKS = """
+[[attacks]]
+kind = "jam"
+start_update = 8
+duration_updates = 2
+target = "worst"
+
+[[attacks]]
+kind = "dos"
+start_update = 11
+duration_updates = 2
+target = "worst"
+
+[[attacks]]
+kind = "gps"
+start_update = 14
+duration_updates = 3
+target = "worst"
+"""
+STEP_S = 0.5  # the default 2 Hz grid
+#: A UAV sends its neighbour table twice per wall second: up to 2.5 mission s at speedup 5.
+UAV_TABLE_S = 0.5 * SPEEDUP
+
+
+def analyze(*argv: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([console_script("groundstation"), "analyze", *argv],
+                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+
+@pytest.fixture(scope="module")
+def attacked(tmp_path_factory):
+    """The drill's run folder and its analysis (both made once)."""
+    base = tmp_path_factory.mktemp("analyze")
+    mission = base / "attacked.toml"
+    mission.write_text(CASE.read_text() + ATTACKS)
+    run = base / "run"
+    proc = subprocess.Popen(
+        [console_script("groundstation"), "drill", str(mission), "--out", str(run),
+         "--updates", str(UPDATES), "--speedup", str(SPEEDUP), "--warmup", "10",
+         "--no-team-optimal", "--spoof-strategy", "drag"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        out, _ = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 0, out
+    done = analyze(str(run), "--out", str(base / "analysis"), "--csv")
+    assert done.returncode == 0, done.stdout + done.stderr
+    results = json.loads((run / "results.json").read_text())
+    doc = json.loads((base / "analysis" / "analysis.json").read_text())
+    return {"run": run, "out": base / "analysis", "results": results, "doc": doc,
+            "stdout": done.stdout}
+
+
+def started(doc: dict, targets: list[str]) -> float:
+    """When the adversary reported the attack on ``targets`` active (from the MCAP)."""
+    return next(e["t_s"] for e in doc["events"] if e["kind"] == "adversary"
+                and sorted(e["vehicles"]) == sorted(targets) and "started" in e["detail"])
+
+
+def first(doc: dict, kind: str, targets: list[str], after: float) -> float | None:
+    return next((e["t_s"] for e in doc["events"] if e["kind"] == kind
+                 and sorted(e["vehicles"]) == sorted(targets) and e["t_s"] >= after), None)
+
+
+def lam_at(doc: dict, key: str, k: int) -> float:
+    """``doc[key]`` at the end of update ``k`` (mission time 2k s, just before)."""
+    t = np.array(doc["t_s"])
+    i = int(np.argmin(np.abs(t - (2.0 * k - 0.1))))
+    return float(doc[key][i])
+
+
+def attack(results: dict, kind: str) -> dict:
+    return next(a for a in results["attacks"] if a["kind"] == kind)
+
+
+def test_the_run_folder_gives_the_documented_document_tables_figures_and_report(attacked):
+    doc, out = attacked["doc"], attacked["out"]
+    assert doc["time_base"] == "mission"
+    assert doc["vehicles"] == attacked["results"]["vehicles"]  # every vehicle, mission order
+    n = len(doc["t_s"])
+    assert n > 2 * UPDATES * 2.0  # 2 Hz over the mission (and the warm-up before it)
+    for key in ("lambda2_positions", "lambda2_measured", "lambda2_gap"):
+        assert len(doc[key]) == n
+    assert {e["kind"] for e in doc["events"]} <= set(EVENT_KINDS)
+    assert all(a["t_s"] <= b["t_s"] for a, b in zip(doc["events"], doc["events"][1:], strict=False))
+    # before any attack the analysis' lambda_2 from positions follows the drill's own
+    # BELIEVED lambda_2 (both from the vehicles' reports and the same law)
+    k = 7
+    assert lam_at(doc, "lambda2_positions", k) == pytest.approx(
+        attacked["results"]["lambda2_believed"][k - 1], rel=0.25)
+    tracks = pq.read_table(out / "tracks.parquet")
+    assert set(tracks.column("vehicle_id").to_pylist()) == set(doc["vehicles"])
+    assert tracks.num_rows == n * 12
+    links = pq.read_table(out / "links.parquet")
+    assert links.num_rows > 0 and set(links.column_names) == {"t_s", "rx", "tx", "quality"}
+    assert (out / "tracks.csv").read_text().startswith('"t_s"')
+    report = (out / "report.md").read_text()
+    for name in doc["files"]["figures"]:
+        assert (out / name).stat().st_size > 5000 and f"]({name})" in report
+    assert "## Events" in report and "## Planners" in report
+    assert len(doc["plans"]) == UPDATES and doc["truth"] is not None
+
+
+def test_the_jammed_link_and_the_flooded_robot_are_events_when_the_adversary_struck(attacked):
+    doc, res = attacked["doc"], attacked["results"]
+    jam = attack(res, "jam")["target"]
+    t_jam = started(doc, jam)
+    lag = STEP_S + (UAV_TABLE_S if any(v.startswith("uav") for v in jam) else STEP_S)
+    lost = first(doc, "link_lost", jam, t_jam - STEP_S)
+    assert lost is not None and lost - t_jam <= lag, (t_jam, doc["events"])
+    back = first(doc, "link_back", jam, lost)
+    assert back is not None and back - lost >= 1.5 * 2.0, (lost, back)  # jammed 2 updates
+    dos = attack(res, "dos")["target"]
+    t_dos = started(doc, [dos])
+    lag = STEP_S + (UAV_TABLE_S if dos.startswith("uav") else STEP_S)
+    iso = first(doc, "node_isolated", [dos], t_dos - STEP_S)
+    assert iso is not None and iso - t_dos <= lag, (t_dos, doc["events"])
+    assert first(doc, "node_back", [dos], iso) is not None
+    # the robot is isolated, not a bundle of lost links
+    assert not any(e["kind"] == "link_lost" and dos in e["vehicles"]
+                   and t_dos <= e["t_s"] <= t_dos + 4.0 for e in doc["events"])
+
+
+def test_the_drag_spoof_shows_as_the_victim_disagreeing_with_its_radios(attacked):
+    doc, res = attacked["doc"], attacked["results"]
+    victim = attack(res, "gps")["target"]
+    t_gps = started(doc, [victim])
+    seen = first(doc, "spoof_suspected", [victim], t_gps)
+    assert seen is not None and seen <= t_gps + 3 * 2.0, (t_gps, doc["events"])
+    flagged = {e["vehicles"][0] for e in doc["events"] if e["kind"] == "spoof_suspected"}
+    assert flagged == {victim}, doc["events"]  # never an honest neighbour
+    rms = doc["truth"]["rms_error_m"]
+    assert rms[victim] > max(v for k, v in rms.items() if k != victim)  # dragged off its fix
+    # the spoof's signature in lambda_2: the fixes say the network is as planned, the radios
+    # (and the truth) that the dragged robot has left it
+    end = UPDATES
+    truth = float(doc["truth"]["lambda2_truth"][int(np.argmin(np.abs(
+        np.array(doc["t_s"]) - (2.0 * end - 0.1))))])
+    assert lam_at(doc, "lambda2_positions", end) > 1.5 * truth
+    assert lam_at(doc, "lambda2_measured", end) == pytest.approx(truth, rel=0.3)
+
+
+def test_damaged_logs_are_read_up_to_the_damage(attacked, tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    src = attacked["run"]
+    (run / "results.json").write_bytes((src / "results.json").read_bytes())
+    (run / "uav").mkdir()
+    tlog = (src / "uav" / "uav1.tlog").read_bytes()
+    (run / "uav" / "uav1.tlog").write_bytes(tlog[: len(tlog) * 2 // 3 + 5])  # cut in a record
+    mcap = bytearray((src / "drill.mcap").read_bytes())
+    mid = len(mcap) // 2
+    mcap[mid:mid + 64] = bytes(64)  # 64 bytes zeroed in the middle
+    (run / "drill.mcap").write_bytes(bytes(mcap))
+    done = analyze(str(run), "--out", str(tmp_path / "a"))
+    assert done.returncode == 0, done.stdout + done.stderr
+    doc = json.loads((tmp_path / "a" / "analysis.json").read_text())
+    damaged = {Path(d["source"]).name for d in doc["damage"]}
+    assert damaged == {"uav1.tlog", "drill.mcap"}, doc["damage"]
+    assert "uav1" in doc["vehicles"] and doc["summary"]["uav1"]["samples"] > 0
+    assert "damaged" in done.stdout and "## Damaged logs" in (tmp_path / "a" / "report.md").read_text()
+
+
+@pytest.mark.parametrize(("argv", "needle"), [
+    (["/nonexistent/run"], "/nonexistent/run: no such file or folder"),
+    (["README.md"], "README.md: not a run folder, .tlog or .mcap file"),
+    (["missions"], "missions: no .tlog or drill.mcap in this folder"),
+    (["x.tlog", "--links", "same_team=3,1,5"], "--links"),
+    (["x.tlog", "--origin", "91,0,0"], "--origin out of range"),
+    (["x.tlog", "--rate", "0"], "--rate must be in (0, 100] Hz"),
+])
+def test_bad_input_is_one_line_and_exit_2(argv, needle, tmp_path):
+    (tmp_path / "x.tlog").write_bytes(b"")
+    argv = [str(tmp_path / a) if a == "x.tlog" else a for a in argv]
+    done = analyze(*argv)
+    assert done.returncode == 2, done.stdout + done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], done.stderr
