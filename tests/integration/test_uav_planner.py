@@ -134,8 +134,10 @@ def fly(tmp_path: Path, start_sim, start_planner, planner_flags: list[str],
         sim = start_sim("uav", CASE_STUDY, "--gcs", f"udpout://127.0.0.1:{base}", "--speedup",
                         str(SPEEDUP), "--t0-wall", repr(t0), *sim_flags)
         planner.wait_for("uav planner: 6 vehicles", lead + 20)
-        assert planner.wait(lead + 30) == 0, planner.output()
-        if "joining the game" not in planner.output():
+        code = planner.wait(lead + 30)
+        late = "joining the game" in planner.output() or "nothing to play" in planner.output()
+        if not late:  # a loaded host can take longer than the lead to compile the SDP
+            assert code == 0, planner.output()
             return Flight(planner, sim, base, out)
         sim.terminate()
     raise AssertionError(f"the planner joined late even {LEADS_S[-1]} s ahead:\n"
