@@ -6,7 +6,8 @@ LOCAL_POSITION_NED, ATTITUDE, GPS_RAW_INT, SYS_STATUS, EXTENDED_SYS_STATE, HOME_
 and the neighbour table as NAMED_VALUE_FLOAT) with the project's own codec (MavlinkCodec,
 unsigned MAVLink 2, as the simulator sends without a key) and ``record_stamp``; then, each
 in a fresh subprocess on one core, times (a) ``read_tlog`` on it and (b) merely iterating
-it with ``mavutil.mavlink_connection(path).recv_match()``, and prints a Markdown table
+it with ``mavutil.mavlink_connection(path).recv_match()`` and (c) the whole analysis but
+its files (read, resample at 2 Hz, both lambda_2 series, events, summary), and prints a Markdown table
 (seconds, messages/s, peak RSS, the ratio).
 Run: .venv/bin/python benchmarks/analyze.py [--minutes 60] [--vehicles 12]
 """
@@ -110,6 +111,17 @@ def _measure(kind: str, path: str) -> None:
     if kind == "read_tlog":
         log = read_tlog(path)
         n = sum(v.t_s.size + len(v.tables) for v in log.vehicles.values())
+    elif kind == "analysis":  # the whole analysis but the files: read, resample, lambda_2, events
+        from groundstation.analysis import timeline
+        from groundstation.model.links import LinkModel, LinkParams
+
+        log = read_tlog(path, vehicle_of=lambda sid: (f"uav{sid}", "uav") if sid < 250 else None)
+        ids = sorted(log.vehicles, key=lambda v: int(v[3:]))
+        links = LinkModel(LinkParams(1.0, 30.0, 5.0), LinkParams(1.0, 30.0, 5.0))
+        grid = timeline.resample(log, ids, np.zeros(len(ids), dtype=int))
+        timeline.lambda2_positions(grid, links)
+        timeline.lambda2_measured(grid)
+        n = len(timeline.events(grid, log, links)) + len(timeline.summary(grid, log))
     else:
         conn = mavutil.mavlink_connection(path, dialect="common")
         n = 0
@@ -147,9 +159,11 @@ def main(argv: list[str] | None = None) -> None:
         print(f"wrote {n} messages, {size_mb:.1f} MB ({args.vehicles} vehicles, "
               f"{args.minutes:g} min, unsigned MAVLink 2) in {time.perf_counter() - t0:.0f} s\n")
         ours, theirs = _run("read_tlog", path), _run("pymavlink", path)
+        whole = _run("analysis", path)
     print("| reader | seconds | messages/s | peak RSS MB |")
     print("|---|---:|---:|---:|")
-    for name, r in (("read_tlog (ours)", ours), ("pymavlink recv_match loop", theirs)):
+    for name, r in (("read_tlog (ours)", ours), ("pymavlink recv_match loop", theirs),
+                    ("read + resample + lambda_2 + events (the analysis)", whole)):
         print(f"| {name} | {r['seconds']:.2f} | {n / r['seconds']:,.0f} | {r['peak_rss_mb']:.0f} |")
     print(f"\nratio pymavlink / read_tlog: {theirs['seconds'] / ours['seconds']:.1f}x "
           f"(pymavlink parsed {theirs['items']} messages of {n})")

@@ -357,7 +357,10 @@ def _log_events(grid: Grid, data: LogData) -> list[Event]:
                 out.append(Event(float(ts), "mode", (v,), f"{prev} -> {mode}" if prev else
                                  f"starts in {mode}"))
             prev = mode
+        failsafes = {(ts, detail) for ts, kind, detail in log.notes if kind == "failsafe"}
         for ts, kind, detail in log.notes:
+            if kind == "statustext" and (ts, detail) in failsafes:
+                continue  # the same text, already told as the failsafe it is
             ev = kind if kind in _NOTE_KINDS else "note"
             text = _one_line(detail) if ev != "note" else _one_line(f"{kind}: {detail}")
             out.append(Event(float(ts), ev, (v,), text))

@@ -260,7 +260,8 @@ def test_tables_older_than_the_fixes_of_a_moving_robot_raise_no_spoof():
 def test_vehicles_lost_and_back_modes_notes_alerts_adversary_and_damage_are_carried():
     times = np.arange(0.0, 10.01, 0.5)
     a = vlog("A", times, (0, 0, 0), modes=((0.0, "hold"), (2.0, "offboard"), (2.5, "offboard")),
-             notes=((3.0, "failsafe", "C2 lost: hold"), (4.0, "armed", "armed"),
+             notes=((3.0, "failsafe", "C2 lost: hold"), (3.0, "statustext", "C2 lost: hold"),
+                    (4.0, "armed", "armed"),
                     (4.5, "statustext", "Takeoff\ndetected"), (5.0, "signing_rejected", "x3")))
     b = vlog("B", [t for t in times if not 4.0 < t < 8.0], (1, 0, 0))
     data = LogData(
@@ -274,6 +275,7 @@ def test_vehicles_lost_and_back_modes_notes_alerts_adversary_and_damage_are_carr
     assert ("mode", 2.0, ("A",), "hold -> offboard") in got
     assert [e.detail for e in evs if e.kind == "mode"] == ["starts in hold", "hold -> offboard"]
     assert ("failsafe", 3.0, ("A",), "C2 lost: hold") in got
+    assert ("statustext", 3.0, ("A",), "C2 lost: hold") not in got  # told once, as a failsafe
     assert ("armed", 4.0, ("A",), "armed") in got
     assert ("statustext", 4.5, ("A",), "Takeoff detected") in got
     assert ("note", 5.0, ("A",), "signing_rejected: x3") in got
