@@ -107,6 +107,7 @@ tolerance = 1e-3           # relative lambda_2 gain below which a team "cannot i
 retries = 4                # optional: halvings of a rejected step before keeping positions
 edm_condition = true       # optional: the paper's EDM condition on Z
 lmi_subspace = 0           # optional: 0 = the paper's LMI; k = only on the k lowest eigenvectors
+method = "auto"            # optional: "sdp" | "first_order" | "auto" (SDP up to 24 robots in all)
 [[teams]]
 name = "uav"
 transport = "mavlink"      # "mavlink" (UAV simulator, MAVLink 2 C2) or "zenoh" (UGV simulator)

@@ -13,7 +13,7 @@ import numpy as np
 
 from groundstation.model.links import LinkModel, LinkParams
 from groundstation.model.schedule import WORST, AttackSpec, TeamSchedule, shared_slot
-from groundstation.model.spec import GameSpec, Limits
+from groundstation.model.spec import PLANNER_METHODS, SDP_MAX_ROBOTS, GameSpec, Limits
 from groundstation.model.vocab import AttackKind
 
 ATTACK_KINDS = tuple(AttackKind)
@@ -45,6 +45,7 @@ class GameConfig:
     retries: int = 4
     edm_condition: bool = True
     lmi_subspace: int = 0
+    method: str = "auto"
 
 
 @dataclass(frozen=True)
@@ -138,7 +139,8 @@ class Mission:
             schedules=tuple(t.schedule for t in teams),
             updates=self.game.updates, tolerance=self.game.tolerance, retries=self.game.retries,
             edm_condition=self.game.edm_condition, lmi_subspace=self.game.lmi_subspace,
-            attacks=self.attacks, gnss_noise_m=tuple(t.gnss_noise_m for t in teams))
+            attacks=self.attacks, gnss_noise_m=tuple(t.gnss_noise_m for t in teams),
+            method=self.game.method)
 
 
 class _Reader:
@@ -302,7 +304,7 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
     links = LinkModel(r.link(lk["same_team"], "links.same_team"),
                       r.link(lk["cross_team"], "links.cross_team"))
     g = r.table(doc["game"], "game", {"updates", "max_step_m", "slot_s", "tolerance", "retries",
-                 "edm_condition", "lmi_subspace"},
+                 "edm_condition", "lmi_subspace", "method"},
                 {"updates", "max_step_m", "slot_s", "tolerance"})
     game = GameConfig(
         updates=r.integer(g, "updates", "game", minimum=1),
@@ -312,7 +314,11 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
         retries=r.integer(g, "retries", "game", default=4, minimum=0),
         edm_condition=g.get("edm_condition", True),
         lmi_subspace=r.integer(g, "lmi_subspace", "game", default=0, minimum=0),
+        method=g.get("method", "auto"),
     )
+    if game.method not in PLANNER_METHODS:
+        raise r.fail("game.method", f"expected one of {', '.join(PLANNER_METHODS)}, "
+                                    f"got {game.method!r}")
     if not isinstance(game.edm_condition, bool):
         raise r.fail("game.edm_condition", f"expected true or false, got {game.edm_condition!r}")
     if not isinstance(doc["teams"], list) or not doc["teams"]:
@@ -322,6 +328,10 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
     if len(set(names)) != len(names):
         raise r.fail("teams", f"team names must be unique, got {names}")
     _check_schedule(r, teams)
+    robots = sum(len(t.positions_enu_m) for t in teams)
+    if game.method == "sdp" and robots > SDP_MAX_ROBOTS:
+        raise r.fail("game.method", f'"sdp" with {robots} robots would exhaust memory (at most '
+                                    f'{SDP_MAX_ROBOTS}); use "first_order" or "auto"')
     vehicles = tuple(v for t in teams for v in t.vehicle_ids)
     raw_attacks = doc.get("attacks", [])
     if not isinstance(raw_attacks, list):

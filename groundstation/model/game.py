@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from groundstation.model import attacks as atk
+from groundstation.model.first_order import FirstOrderPlanner
 from groundstation.model.graph import apply_faults
 from groundstation.model.metrics import converged_at
 from groundstation.model.planning import Planner, team_optimal
@@ -76,8 +77,11 @@ class GameResult:
         return np.array([u.lambda2 for u in self.updates])
 
 
-def planner_for(spec: GameSpec) -> Planner:
-    """A :class:`Planner` with the game's link laws, limits and SDP options."""
+def planner_for(spec: GameSpec) -> Planner | FirstOrderPlanner:
+    """The game's planner: the SDP :class:`Planner` (with the game's SDP options) or the
+    :class:`FirstOrderPlanner`, as ``spec.planner_method`` says, with its laws and limits."""
+    if spec.planner_method == "first_order":
+        return FirstOrderPlanner(spec.team_array, spec.links, spec.limits, spec.retries)
     return Planner(spec.team_array, spec.links, spec.limits, spec.retries, spec.edm_condition,
                    subspace=spec.lmi_subspace)
 

@@ -11,6 +11,13 @@ from groundstation.model.graph import lambda2
 from groundstation.model.links import LinkModel, weight_matrix
 from groundstation.model.schedule import AttackSpec, TeamSchedule, playing_team, round_slots
 
+#: Best-response methods: the paper's SDP, the sparse first-order ascent, or by size.
+PLANNER_METHODS = ("sdp", "first_order", "auto")
+#: "auto" plays the SDP up to this many robots in all, the first-order method above.
+AUTO_SDP_MAX_ROBOTS = 24
+#: The SDP is refused above this many robots (its memory grows like n^4).
+SDP_MAX_ROBOTS = 60
+
 
 @dataclass(frozen=True)
 class Limits:
@@ -32,7 +39,8 @@ class GameSpec:
 
     Per vehicle (``vehicle_ids`` order): ``team_index`` (index into the per-team
     tuples) and ``start_positions_enu_m``. Per team: ``team_names``, ``schedules``,
-    ``gnss_noise_m`` (per axis) and the entries of ``limits``.
+    ``gnss_noise_m`` (per axis) and the entries of ``limits``. ``method`` picks the best
+    response (one of :data:`PLANNER_METHODS`, see :attr:`planner_method`).
     """
 
     vehicle_ids: tuple[str, ...]
@@ -49,6 +57,7 @@ class GameSpec:
     lmi_subspace: int = 0
     attacks: tuple[AttackSpec, ...] = ()
     gnss_noise_m: tuple[float, ...] = ()
+    method: str = "auto"
 
     def __post_init__(self) -> None:
         n, teams = len(self.vehicle_ids), len(self.team_names)
@@ -59,9 +68,19 @@ class GameSpec:
             raise ValueError("game spec: every team needs a schedule and every vehicle a team")
         if self.gnss_noise_m and len(self.gnss_noise_m) != teams:
             raise ValueError("game spec: gnss_noise_m needs one value per team")
+        if self.method not in PLANNER_METHODS:
+            raise ValueError(f"game spec: method must be one of {', '.join(PLANNER_METHODS)}, "
+                             f"got {self.method!r}")
         if self.updates < 1 or self.tolerance < 0:
             raise ValueError(f"game spec: need updates >= 1 and tolerance >= 0, got "
                              f"{self.updates}, {self.tolerance}")
+
+    @property
+    def planner_method(self) -> str:
+        """"sdp" or "first_order": ``method`` with "auto" resolved by the number of robots."""
+        if self.method != "auto":
+            return self.method
+        return "sdp" if len(self.vehicle_ids) <= AUTO_SDP_MAX_ROBOTS else "first_order"
 
     @property
     def team_array(self) -> np.ndarray:
