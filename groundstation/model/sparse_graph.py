@@ -18,8 +18,9 @@ from scipy.spatial import cKDTree
 
 from groundstation.model.links import LinkModel, weight, weight_derivative
 
-#: Up to this many nodes the eigenpairs come from dense ``eigh`` (faster than ARPACK there).
-DENSE_MAX_NODES = 200
+#: Up to this many nodes the eigenpairs come from dense ``eigh`` (faster than ARPACK there;
+#: measured on 2 shared cores, ARPACK was already faster and steadier at 200 nodes).
+DENSE_MAX_NODES = 120
 
 
 @dataclass(frozen=True)
