@@ -215,7 +215,7 @@ _ANALYSIS_TABLE = _table(("field", "meaning"), [
 
 def analysis_section() -> str:
     """analysis.json of ``groundstation analyze`` and its event kinds."""
-    from groundstation.analysis.timeline import EVENT_KINDS
+    from groundstation.analysis.events import EVENT_KINDS
 
     kinds = ", ".join(f"`{k}`" for k in EVENT_KINDS)
     return (f"## analysis.json\n\nWritten by `groundstation analyze` "

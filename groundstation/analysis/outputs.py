@@ -12,6 +12,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
+from groundstation.analysis import events as story
 from groundstation.analysis import log_plots, timeline
 from groundstation.analysis.logdata import Grid, LogData
 from groundstation.analysis.report import markdown
@@ -67,7 +68,7 @@ def analyse_and_write(cfg: AnalyzeConfig, src: Sources, mission: Mission | None,
     noise = cfg.quality_noise
     if noise is None:
         noise = mission.radio.quality_noise if mission is not None else 0.02
-    events = timeline.events(grid, data, links, quality_noise=noise)
+    events = story.events(grid, data, links, quality_noise=noise)
     summary = timeline.summary(grid, data)
     truth = None
     lam_truth = None

@@ -8,10 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from groundstation.analysis.events import EVENT_KINDS, events
 from groundstation.analysis.logdata import Damage, LogData, LoggedAlert, VehicleLog
 from groundstation.analysis.timeline import (
-    EVENT_KINDS,
-    events,
     lambda2_measured,
     lambda2_positions,
     resample,
