@@ -23,14 +23,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from groundstation.model.detection import (
-    MIN_SLOPED_LINKS,
-    detect_flooding,
-    detect_jamming,
-    detect_spoofing,
-    expected_links,
-    silent_weight,
-)
+from groundstation.model.detection import MIN_SLOPED_LINKS, detect_spoofing
+from groundstation.model.silence import detect_flooding, detect_jamming, expected_links, silent_weight
 from groundstation.model.spec import GameSpec
 from groundstation.protocol.vocab import AlertKind, Vec3
 from groundstation.view import Observed, View, assemble

@@ -9,8 +9,9 @@ import numpy as np
 
 from groundstation.analysis.logdata import Event, Grid, LogData
 from groundstation.analysis.timeline import _fixes, _held, _tables, _weights
-from groundstation.model.detection import detect_spoofing, silent_weight
+from groundstation.model.detection import detect_spoofing
 from groundstation.model.links import LinkModel
+from groundstation.model.silence import silent_weight
 
 #: Every ``Event.kind`` :func:`events` emits (``note``: a vehicle note of another kind,
 #: e.g. ``signing_rejected``, with that kind in its detail).
