@@ -70,6 +70,31 @@ def _messages(mid: int, k: int, t_s: float, pos: np.ndarray, vel: np.ndarray,
     return []
 
 
+#: The benchmark's link law (rho1, rho2, alpha): the circle's 12 UAVs hear most of the others.
+LAW = (1.0, 30.0, 5.0)
+
+
+def _circle(t_s: float, k: int, vehicles: int) -> np.ndarray:
+    phase = 2 * np.pi * k / vehicles + 0.05 * t_s
+    return np.array([20 * np.cos(phase), 20 * np.sin(phase), 3.0 + 0.1 * k])
+
+
+def _tables(t_s: float, vehicles: int, ids: list[str], tick: int) -> list[dict[str, float]]:
+    """What each UAV's radio measures: the link law at the TRUE distances, plus noise (so
+    the analysis sees an honest network, as a real fleet's logs would show)."""
+    r1, r2, a = LAW
+    rng = np.random.default_rng(tick)
+    x = np.array([_circle(t_s, k, vehicles) for k in range(vehicles)])
+    out = []
+    for k in range(vehicles):
+        d = np.linalg.norm(x - x[k], axis=1)
+        w = np.where(d < r1, 1.0, np.where(d <= r2, np.exp(-a * (d - r1) / (r2 - r1)), 0.0))
+        q = np.clip(w + rng.normal(0.0, 0.02, vehicles), 0.0, 1.0)
+        out.append({v: round(float(q[j]), 4) for j, v in enumerate(ids)
+                    if j != k and w[j] > 0 and q[j] > 0})
+    return out
+
+
 def write_tlog(path: Path, minutes: float, vehicles: int) -> int:
     """Write the benchmark tlog; returns the number of messages in it."""
     ids = [f"uav{k + 1}" for k in range(vehicles)]
@@ -82,15 +107,15 @@ def write_tlog(path: Path, minutes: float, vehicles: int) -> int:
         for tick in range(ticks):
             t_s = tick * TICK_S
             chunk = []
+            tables = _tables(t_s, vehicles, ids, tick)
             for k, codec in enumerate(codecs):
                 phase = 2 * np.pi * k / vehicles + 0.05 * t_s
-                pos = np.array([20 * np.cos(phase), 20 * np.sin(phase), 3.0 + 0.1 * k])
+                pos = _circle(t_s, k, vehicles)
                 vel = np.array([-np.sin(phase), np.cos(phase), 0.0])
                 lla = (int((ORIGIN[0] + pos[1] / m_per_deg_lat) * 1e7),
                        int((ORIGIN[1] + pos[0] / m_per_deg_lon) * 1e7),
                        int((ORIGIN[2] + pos[2]) * 1000))
-                table = {v: 0.5 + 0.04 * ((j + tick // 20) % 10) for j, v in enumerate(ids)
-                         if j != k}
+                table = tables[k]
                 for mid, every in period.items():
                     if (tick + k) % every:
                         continue
@@ -112,16 +137,16 @@ def _measure(kind: str, path: str) -> None:
         log = read_tlog(path)
         n = sum(v.t_s.size + len(v.tables) for v in log.vehicles.values())
     elif kind == "analysis":  # the whole analysis but the files: read, resample, lambda_2, events
-        from groundstation.analysis import timeline
+        from groundstation.analysis import events, timeline
         from groundstation.model.links import LinkModel, LinkParams
 
         log = read_tlog(path, vehicle_of=lambda sid: (f"uav{sid}", "uav") if sid < 250 else None)
         ids = sorted(log.vehicles, key=lambda v: int(v[3:]))
-        links = LinkModel(LinkParams(1.0, 30.0, 5.0), LinkParams(1.0, 30.0, 5.0))
+        links = LinkModel(LinkParams(*LAW), LinkParams(*LAW))
         grid = timeline.resample(log, ids, np.zeros(len(ids), dtype=int))
         timeline.lambda2_positions(grid, links)
         timeline.lambda2_measured(grid)
-        n = len(timeline.events(grid, log, links)) + len(timeline.summary(grid, log))
+        n = len(events.events(grid, log, links)) + len(timeline.summary(grid, log))
     else:
         conn = mavutil.mavlink_connection(path, dialect="common")
         n = 0
