@@ -175,8 +175,11 @@ def load(cfg: AnalyzeConfig, src: Sources, mission: Mission | None,
         parts.append(read_mcap(path, picture_vehicles=not src.tlogs))
     try:
         return merge(parts)
-    except ValueError as exc:
-        raise AnalyzeError(str(exc)) from None
+    except ValueError:
+        raise AnalyzeError(
+            f"{src.results_path or src.tlogs[0]}: the tlogs are on Unix time and drill.mcap on "
+            "mission time, and no t0_wall joins them (results.json of a drill older than "
+            "this version, or none): analyse the tlogs and the MCAP separately") from None
 
 
 def main(args: argparse.Namespace) -> int:

@@ -101,8 +101,7 @@ def merge(parts: list[LogData]) -> LogData:
         return LogData(MISSION)
     bases = {p.time_base for p in parts}
     if len(bases) != 1:
-        raise ValueError(f"logs on different time bases ({', '.join(sorted(bases))}): "
-                         "give the mission (or none of the drill's files)")
+        raise ValueError(f"logs on different time bases ({', '.join(sorted(bases))})")
     vehicles: dict[str, VehicleLog] = {}
     truth: dict[str, VehicleLog] = {}
     for p in parts:
