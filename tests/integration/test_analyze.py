@@ -209,3 +209,18 @@ def test_bad_input_is_one_line_and_exit_2(argv, needle, tmp_path):
     assert done.returncode == 2, done.stdout + done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], done.stderr
+
+
+def test_a_run_folder_without_t0_wall_is_refused_with_what_to_do(attacked, tmp_path):
+    run = tmp_path / "old"
+    (run / "uav").mkdir(parents=True)
+    doc = dict(attacked["results"])
+    del doc["t0_wall"]  # a drill older than the t0_wall field
+    (run / "results.json").write_text(json.dumps(doc))
+    (run / "uav" / "uav1.tlog").write_bytes((attacked["run"] / "uav" / "uav1.tlog").read_bytes())
+    (run / "drill.mcap").write_bytes((attacked["run"] / "drill.mcap").read_bytes())
+    done = analyze(str(run), "--out", str(tmp_path / "a"))
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert "no t0_wall joins them" in done.stderr and "separately" in done.stderr
+    alone = analyze(str(run / "drill.mcap"), "--out", str(tmp_path / "b"))  # as it says
+    assert alone.returncode == 0, alone.stdout + alone.stderr
