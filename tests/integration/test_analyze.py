@@ -222,5 +222,5 @@ def test_a_run_folder_without_t0_wall_is_refused_with_what_to_do(attacked, tmp_p
     done = analyze(str(run), "--out", str(tmp_path / "a"))
     assert done.returncode == 2, done.stdout + done.stderr
     assert "no t0_wall joins them" in done.stderr and "separately" in done.stderr
-    alone = analyze(str(run / "drill.mcap"), "--out", str(tmp_path / "b"))  # as it says
+    alone = analyze(str(run / "drill.mcap"), "--mission", str(CASE), "--out", str(tmp_path / "b"))
     assert alone.returncode == 0, alone.stdout + alone.stderr
