@@ -164,12 +164,11 @@ def test_the_drag_spoof_shows_as_the_victim_disagreeing_with_its_radios(attacked
     assert flagged == {victim}, doc["events"]  # never an honest neighbour
     rms = doc["truth"]["rms_error_m"]
     assert rms[victim] > max(v for k, v in rms.items() if k != victim)  # dragged off its fix
-    # the spoof's signature in lambda_2: the fixes say the network is as planned, the radios
-    # (and the truth) that the dragged robot has left it
+    # the radios tell the truth while the fix lies: the measured lambda_2 follows the TRUE
+    # one (where the drag took the body, which may be better or worse connected than planned)
     end = UPDATES
     truth = float(doc["truth"]["lambda2_truth"][int(np.argmin(np.abs(
         np.array(doc["t_s"]) - (2.0 * end - 0.1))))])
-    assert lam_at(doc, "lambda2_positions", end) > 1.5 * truth
     assert lam_at(doc, "lambda2_measured", end) == pytest.approx(truth, rel=0.3)
 
 
