@@ -208,7 +208,10 @@ class PlannerProcess:
             obs, lost, _, tracks = self.observe()
             if self.wall() - last_scan >= scan_wall:  # alerts now are for the next plan
                 last_scan = self.wall()
-                self.detect(int(np.floor(self.clock.now_s() / slot)) + 2, obs)
+                try:
+                    self.detect(int(np.floor(self.clock.now_s() / slot)) + 2, obs)
+                except Exception as exc:  # noqa: BLE001 - the setpoint stream must go on
+                    self._problem(f"attack detection failed: {type(exc).__name__}: {exc}")
             for v in self.own:  # hold where it is until the first plan: offboard needs setpoints
                 tr = tracks.get(v)
                 with self.lock:
@@ -226,9 +229,13 @@ class PlannerProcess:
 
     def _report_problems(self) -> None:
         for p in self.link.problems():
-            if p not in self.reported:
-                self.reported.add(p)
-                self.say(f"{self.cfg.team} planner: PROBLEM: {p}")
+            self._problem(p)
+
+    def _problem(self, p: str) -> None:
+        """Say a problem once (the same text again is not repeated)."""
+        if p not in self.reported:
+            self.reported.add(p)
+            self.say(f"{self.cfg.team} planner: PROBLEM: {p}")
 
     # -- detection ------------------------------------------------------------------
     def detect(self, k: int, obs: dict[str, Observed]) -> list[Finding]:

@@ -5,6 +5,7 @@ an alert is raised once and cleared once however many updates see it."""
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
@@ -341,3 +342,23 @@ def test_old_neighbour_tables_are_no_attack(field, fixes_go_on):
     f.proc.play_update(3)
     wait_until(lambda: ("uav", 3) in f.feed.plans, 20, "plan record 3")
     assert f.alerts() == [] and not any("ALERT" in s for s in f.said)
+
+
+def test_a_failing_detector_is_reported_once_and_the_setpoints_go_on(field):
+    def boom(*_):
+        raise RuntimeError("detector bug")
+
+    f = field(detector=boom)
+    f.settle({})
+    streamer = threading.Thread(target=f.proc._streamer, daemon=True)
+    streamer.start()
+    try:
+        wait_until(lambda: any("attack detection failed: RuntimeError: detector bug" in s
+                               for s in f.said), 20, "the problem")
+        sent = len(f.link.setpoints)
+        wait_until(lambda: len(f.link.setpoints) > sent + 6, 20, "setpoints after the failure")
+    finally:
+        f.proc.stop.set()
+        streamer.join(timeout=10)
+    assert not streamer.is_alive()
+    assert sum("attack detection failed" in s for s in f.said) == 1
