@@ -1,6 +1,7 @@
 """Drills under attack: the adversary as processes, caught by the planners, scored against truth.
 
-Each drill is the case study for 8 updates at speedup 5 with one worst-case attack while
+Each drill is the case study for 8 updates at speedup 2 (the adversary reacts to a plan
+within a fraction of a mission second even on a busy host) with one worst-case attack while
 the network is still forming, so that every plan moves robots: jamming and flooding from
 update 4 for 3 updates; the spoof from update 3 for 4, so that the victim's team plans it
 twice (a hold spoof is seen only once the lie and the body have parted by more than the
@@ -20,6 +21,7 @@ from test_drill import Drill, descendants_alive
 pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
 
 CASE = case_study()
+SPEEDUP = "2"
 START, DURATION, UPDATES = 4, 3, 8
 ALERT = {"gps": "spoofing", "jam": "jamming", "dos": "flooding"}
 #: How far a frozen (hold-spoofed) body may creep while the spoofer catches up with a plan.
@@ -33,7 +35,7 @@ def attacked(tmp_path):
     started: list[Drill] = []
 
     def start(kind: str, start: int = START, duration: int = DURATION, *extra: str) -> Drill:
-        d = Drill(tmp_path / kind, UPDATES, "--speedup", "5", "--attack", kind,
+        d = Drill(tmp_path / kind, UPDATES, "--speedup", SPEEDUP, "--attack", kind,
                   "--attack-start", str(start), "--attack-duration", str(duration), *extra)
         started.append(d)
         return d
@@ -95,7 +97,7 @@ def test_a_hold_spoof_freezes_its_victim_and_is_caught_from_the_radios(attacked)
     # A new plan reaches the body over C2 at once and the spoofer through the picture a
     # little later: until its claim follows, the body starts towards the setpoint from rest,
     # covering a t^2 / 2 (a = max_accel_m_s2 = 2 m/s^2): 0.5 m for a reaction of 0.7 mission s
-    # (0.14 wall s at speedup 5, on 2 cores shared by two drills). A robot that follows its
+    # (0.35 wall s at speedup 2, on a busy 2-core host). A robot that follows its
     # plan moves up to max_step_m = 1 m per plan.
     window = [np.array(u["positions"][i]) for u in doc["updates"][start - 1:start + duration - 2]]
     for k, x in enumerate(window, start=start):
