@@ -4,17 +4,20 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from groundstation.model import attacks as atk
-from groundstation.model.first_order import FirstOrderPlanner
 from groundstation.model.graph import apply_faults
 from groundstation.model.metrics import converged_at
 from groundstation.model.planning import Planner, team_optimal
 from groundstation.model.schedule import WORST, AttackSpec
 from groundstation.model.spec import GameSpec
 from groundstation.model.vocab import AttackKind, UpdateStatus
+
+if TYPE_CHECKING:
+    from groundstation.model.first_order import FirstOrderPlanner
 
 
 @dataclass(frozen=True)
@@ -80,7 +83,9 @@ class GameResult:
 def planner_for(spec: GameSpec) -> Planner | FirstOrderPlanner:
     """The game's planner: the SDP :class:`Planner` (with the game's SDP options) or the
     :class:`FirstOrderPlanner`, as ``spec.planner_method`` says, with its laws and limits."""
-    if spec.planner_method == "first_order":
+    if spec.planner_method == "first_order":  # its scipy.sparse imports only when used
+        from groundstation.model.first_order import FirstOrderPlanner
+
         return FirstOrderPlanner(spec.team_array, spec.links, spec.limits, spec.retries)
     return Planner(spec.team_array, spec.links, spec.limits, spec.retries, spec.edm_condition,
                    subspace=spec.lmi_subspace)

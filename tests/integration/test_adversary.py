@@ -162,7 +162,7 @@ def test_hold_spoof_freezes_the_body_while_the_operator_sees_it_arrive_then_sigt
     track = [(t.t_s, pos(t)) for t in f["truth"].history if t.vehicle_id == victim]
     drift = max(np.linalg.norm(p - START[victim]) for _, p in track)
     assert drift < 0.3, track[::10]  # the body stayed put: the paper's frozen robot
-    report = f["reports"].latest["spoofer"]
+    report = f["reports"].wait(lambda r: "spoofer" in r, "the spoofer's report")["spoofer"]
     assert report.action == "spoof" and report.targets == (victim,) and report.strategy == "hold"
     assert np.allclose(report.claimed_enu_m[victim], planned)
     assert report.since_t_s is not None and report.since_t_s < report.t_s
@@ -187,7 +187,7 @@ def test_drag_spoof_drags_the_body_and_a_killed_spoofer_lapses(field):
     lie = pos(state) - pos(truth)
     assert np.linalg.norm(lie) > 0.8  # the fix is off the truth ...
     assert np.dot(lie, pos(truth) - START[victim]) < 0  # ... and the body went the other way
-    report = f["reports"].latest["spoofer"]
+    report = f["reports"].wait(lambda r: "spoofer" in r, "the spoofer's report")["spoofer"]
     assert report.active and report.strategy == "drag" and report.targets == (victim,)
 
     spoofer.proc.send_signal(signal.SIGKILL)  # no goodbye: the capture must lapse by itself
@@ -215,12 +215,13 @@ def test_link_jamming_of_the_worst_link_for_one_update(field):
     f["states"].wait(lambda s: not heard(s, "ugv3", "ugv4") and "ugv4" not in s["ugv3"].neighbours,
                      "the bridge unheard at both ends", timeout_s=30.0)
     assert heard(f["states"].latest, "ugv1", "ugv2")  # other links untouched
-    report = f["reports"].latest["jammer"]
+    report = f["reports"].wait(lambda r: "jammer" in r and r["jammer"].active,
+                               "the jammer's report")["jammer"]
     assert report.action == "jam_link" and report.targets == ("ugv3", "ugv4") and report.active
     assert report.since_t_s >= (k - 1) * SLOT_S and report.until_t_s == k * SLOT_S  # update k
     assert jammer.proc.wait(30) == 0  # the window ended: the jammer leaves by itself
     f["states"].wait(lambda s: heard(s, "ugv3", "ugv4"), "the bridge heard again")
-    final = f["reports"].latest["jammer"]
+    final = f["reports"].wait(lambda r: not r["jammer"].active, "the jammer's last report")["jammer"]
     assert not final.active and final.until_t_s >= k * SLOT_S
 
 
@@ -232,14 +233,15 @@ def test_node_flooding_silences_the_victim_both_ways_until_sigint_on_the_adopted
                      and all("ugv3" not in s[v].neighbours for v in IDS),
                      "ugv3 hearing no one and heard by no one")
     assert heard(f["states"].latest, "ugv4", "ugv5")
-    report = f["reports"].latest["jammer"]
+    report = f["reports"].wait(lambda r: "jammer" in r and r["jammer"].active,
+                               "the jammer's report")["jammer"]
     assert report.action == "flood_node" and report.targets == ("ugv3",)
     assert report.until_t_s is None
     jammer.proc.send_signal(signal.SIGINT)
     assert jammer.proc.wait(10) == 0
     f["states"].wait(lambda s: heard(s, "ugv3", "ugv1") and heard(s, "ugv3", "ugv4"),
                      "ugv3 back on the air")
-    assert not f["reports"].latest["jammer"].active
+    f["reports"].wait(lambda r: not r["jammer"].active, "the jammer's last report")
 
 
 def test_heard_qualities_carry_the_mission_noise(field):

@@ -288,7 +288,7 @@ def test_ugv_simulator_killed_mid_drill(drill):
 
 
 def test_planner_killed_and_restarted(drill):
-    d = drill(20, "--speedup", "4", name="restarted")
+    d = drill(24, "--speedup", "4", name="restarted")  # room to rejoin and converge
     d.wait_for_update(5)
     kill_group(d.children()["ugv-planner"]["pid"])
     code, out = d.wait()
