@@ -197,11 +197,12 @@ def frozen_at(f: Finding, fix_enu_m: Vec3) -> Vec3:
     return fix_enu_m
 
 
-def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[Finding]) -> View:
+def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[Finding],
+           fade_weight: float = 0.0) -> View:
     """The :class:`View` to plan on once ``findings`` are accounted for, as the paper plays
     each attack: a spoofed vehicle is frozen (placed at its radio estimate when that is
     better than ``ESTIMATE_SPREAD_M``), a flooded one removed, a jammed link cut (on top of
-    :func:`assemble`'s cut of unheard links)."""
+    :func:`assemble`'s cut of unheard links; ``fade_weight`` as there)."""
     ids = spec.vehicle_ids
     obs = dict(observed)
     frozen, jammed = [], []
@@ -214,7 +215,7 @@ def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[
             obs[f.targets[0]] = replace(obs[f.targets[0]], alive=False)
         elif f.kind is AlertKind.JAMMING:
             jammed.append(tuple(sorted((ids.index(f.targets[0]), ids.index(f.targets[1])))))
-    view = assemble(spec, obs)
+    view = assemble(spec, obs, fade_weight)
     gone = set(view.removed)
     cut = sorted(set(view.cut_links) | {p for p in jammed if not gone & set(p)})
     return replace(view, cut_links=tuple(cut), frozen=tuple(sorted(set(frozen) - gone)))

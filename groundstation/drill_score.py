@@ -14,6 +14,7 @@ from groundstation.drill_attacks import AdversaryLog, resolutions
 from groundstation.mission import Mission
 from groundstation.model.game import GameResult, UpdateRecord
 from groundstation.model.metrics import converged_at
+from groundstation.model.silence import silent_weight
 from groundstation.model.spec import GameSpec
 from groundstation.model.vocab import UpdateStatus
 from groundstation.protocol import picture
@@ -86,7 +87,7 @@ class Scoreboard:
         tracks, _ = self.picture.snapshot()
         obs = {v: Observed(tr.position_enu_m, tr.neighbours, tr.healthy and now - seen <= self.stale_s)
                for v, (tr, seen) in tracks.items()}
-        view = assemble(self.spec, obs)
+        view = assemble(self.spec, obs, silent_weight(self.mission.radio.quality_noise))
         return self.spec.lambda2(view.positions_m, view.cut_links, view.removed)
 
     def vehicle_rows(self) -> list[tuple[str, str, str, int, bool]]:

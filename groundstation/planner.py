@@ -19,6 +19,7 @@ import numpy as np
 from groundstation.defence import Watch, defend, detect_attacks, frozen_at
 from groundstation.mission import Mission, load_mission
 from groundstation.model.game import planner_for
+from groundstation.model.silence import silent_weight
 from groundstation.protocol import keys, picture
 from groundstation.protocol.clock import MissionClock, check_speedup
 from groundstation.protocol.payload import encode
@@ -278,7 +279,7 @@ class PlannerProcess:
         """Solve and upload this team's move of update ``k``; returns the plan record."""
         t_snap = self.wall()
         obs, lost, stale, _ = self.observe()
-        view = defend(self.spec, obs, self.detect(k, obs))
+        view = defend(self.spec, obs, self.detect(k, obs), silent_weight(self.quality_noise))
         movers = [i for i, v in enumerate(self.mission.vehicle_ids) if v in self.own]
         before = self.spec.lambda2(view.positions_m, view.cut_links, view.removed)
         r = self.planner.best_response(view.positions_m, movers, frozen=view.frozen,

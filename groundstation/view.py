@@ -48,14 +48,17 @@ class View:
     frozen: tuple[int, ...] = ()
 
 
-def assemble(spec: GameSpec, observed: Mapping[str, Observed]) -> View:
+def assemble(spec: GameSpec, observed: Mapping[str, Observed], fade_weight: float = 0.0) -> View:
     """Build the :class:`View` from what is known of each vehicle.
 
     A link (i, j) counts when either end reports hearing the other (a radio link
     is one channel; a one-sided report is a lost beacon, not a cut), with the model
     weight computed from the reported positions; links the model has but no one
     hears are cut (weight 0), as are all links of dead or unknown vehicles, which
-    are removed from the network (the paper's node removal).
+    are removed from the network (the paper's node removal). A link whose model weight is
+    below ``fade_weight`` is kept at its model weight even when no one hears it: noisy
+    radios miss a link that weak by chance (see ``groundstation.model.silence.silent_weight``),
+    and it is there all the same.
     """
     ids = spec.vehicle_ids
     x = spec.start_m
@@ -77,7 +80,7 @@ def assemble(spec: GameSpec, observed: Mapping[str, Observed]) -> View:
         if i in gone:
             continue
         for j in range(i + 1, n):
-            if j in gone or w[i, j] <= 0.0:
+            if j in gone or w[i, j] <= 0.0 or w[i, j] < fade_weight:
                 continue
             heard = ids[j] in observed[ids[i]].neighbours or ids[i] in observed[ids[j]].neighbours
             if not heard:

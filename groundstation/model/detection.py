@@ -12,6 +12,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import least_squares  # at import: never a stall mid-game
 
 from groundstation.model.links import LinkModel, LinkParams, distance_matrix, pair_params
 from groundstation.model.silence import _pairs
@@ -126,8 +127,6 @@ def multilaterate(
     def residuals(x: np.ndarray) -> np.ndarray:
         res = sw * (np.linalg.norm(x[None, :] - a, axis=1) - r)
         return np.concatenate([res, pull * (x - x0)]) if pull else res
-
-    from scipy.optimize import least_squares  # only when a spoof is found: 0.6 s of import
 
     start = x0.copy()
     if np.any(np.linalg.norm(a - x0[None, :], axis=1) < 1e-9):  # no gradient on an anchor

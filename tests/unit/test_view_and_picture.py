@@ -106,3 +106,17 @@ def test_alert_round_trip_and_the_feed_keeps_the_latest_alerts_in_order():
         "ugv", 9.0, 9, "flooding", ("ugv2",), True, {}, "own team: ignored")))
     feed.on_sample("picture/uav/alert", b'{"v": 1, "kind": "alert", "team": "uav"}')
     assert feed.alert_log() == alerts[2:] and feed.dropped == 1
+
+
+def test_an_unheard_link_weaker_than_the_noise_resolves_is_kept_at_its_model_weight(mission):
+    obs = everyone_hears_everyone(mission)
+    ids = mission.vehicle_ids
+    w = weight_matrix(mission.start_m, mission.team_array, mission.links)
+    i, j = ids.index("uav1"), ids.index("uav2")
+    assert 0.0 < w[i, j] < 0.1  # the case study starts on weak links
+    for a, b in (("uav1", "uav2"), ("uav2", "uav1")):
+        obs[a] = Observed(obs[a].position_enu_m,
+                          {k: q for k, q in obs[a].neighbours.items() if k != b}, True)
+    assert (i, j) in assemble(mission, obs).cut_links  # unheard both ways: cut
+    assert (i, j) not in assemble(mission, obs, fade_weight=w[i, j] + 1e-6).cut_links
+    assert (i, j) in assemble(mission, obs, fade_weight=w[i, j] - 1e-6).cut_links
