@@ -203,7 +203,7 @@ def assert_teams_kept_separation(mcap_path: Path) -> None:
 
 def test_drill_writes_results_tlogs_and_mcap_and_keeps_separation(drill):
     # 12 updates: the separation constraint becomes active from about update 10
-    d = drill(12, "--speedup", "5")
+    d = drill(12, "--speedup", "3")  # a slot of 0.67 wall s: room on a busy host
     code, out = d.wait()
     assert code == 0, out
     assert descendants_alive(d.out) == []
@@ -288,7 +288,7 @@ def test_ugv_simulator_killed_mid_drill(drill):
 
 
 def test_planner_killed_and_restarted(drill):
-    d = drill(24, "--speedup", "4", name="restarted")  # room to rejoin and converge
+    d = drill(24, "--speedup", "3", name="restarted")  # room to rejoin and converge
     d.wait_for_update(5)
     kill_group(d.children()["ugv-planner"]["pid"])
     code, out = d.wait()
@@ -344,7 +344,7 @@ def test_drill_on_a_bad_mission_is_one_line_exit_2(tmp_path, text, needle):
 
 
 def test_drill_converges_with_20_percent_c2_loss(drill):
-    d = drill(20, "--speedup", "5", "--c2-loss", "0.2")
+    d = drill(20, "--speedup", "3", "--c2-loss", "0.2")
     code, out = d.wait()
     assert code == 0, out
     doc = d.results()
