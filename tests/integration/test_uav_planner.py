@@ -29,7 +29,7 @@ BIN = Path(sys.executable).parent
 CASE_STUDY = Path(__file__).resolve().parents[2] / "missions" / "paper_case_study.toml"
 MISSION = load_mission(CASE_STUDY)
 UAVS = MISSION.team("uav").vehicle_ids
-SPEEDUP = 3.0  # the last plan must be flown before the planner leaves, also on a busy host
+SPEEDUP = 5.0
 UPDATES = 3  # the UAV team plays updates 1 and 3 (period 2, offset 0)
 #: Wall seconds from launch to mission time 0 (planner start-up ~3 s, SDP warm-up, engage);
 #: when a loaded machine makes the planner join late, the flight is flown again, later.
