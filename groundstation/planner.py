@@ -36,6 +36,10 @@ if TYPE_CHECKING:
     from groundstation.mission import TeamConfig
 
 STREAM_HZ = 5.0  # setpoints and picture, per mission second
+#: Re-engage (arm, OFFBOARD) a vehicle found outside OFFBOARD this often, in mission seconds
+#: (at most every 0.5 wall s): an offboard-loss failsafe after a stall of the stream must be
+#: undone within the update, or the vehicle holds short of its setpoint.
+ENGAGE_S = 0.5
 #: A vehicle slower than this (m/s) is at rest: its GNSS fixes are averaged over the last
 #: FILTER_S mission seconds (white noise shrinks with the square root of the samples;
 #: chasing 2 cm RTK noise moves the whole game to another equilibrium).
@@ -203,6 +207,7 @@ class PlannerProcess:
     def _streamer(self) -> None:
         period_wall = 1.0 / (STREAM_HZ * self.clock.speedup)
         last_engage = last_scan = 0.0
+        engage_wall = min(0.5, ENGAGE_S / self.clock.speedup)
         scan_wall = max(1.0 / (SCAN_HZ * self.clock.speedup), 1.0 / SCAN_MAX_WALL_HZ)
         slot = self.mission.game.slot_s
         while not self.stop.is_set():
@@ -219,7 +224,7 @@ class PlannerProcess:
                     if tr is not None and v not in self.spoofed:
                         self.targets.setdefault(v, tuple(tr.position_enu_m))
             self._stream_once(self.clock.now_s(), tracks, lost)
-            if self.wall() - last_engage > 0.5:
+            if self.wall() - last_engage > engage_wall:
                 last_engage = self.wall()
                 for v, tr in tracks.items():
                     if (v in self.targets and v not in lost

@@ -50,6 +50,18 @@ target = "worst"
 STEP_S = 0.5  # the default 2 Hz grid
 #: A UAV sends its neighbour table twice per wall second: up to 2.5 mission s at speedup 5.
 UAV_TABLE_S = 0.5 * SPEEDUP
+#: A UGV's table rides on its state, 10 Hz mission.
+UGV_TABLE_S = 0.1
+#: A neighbour stays in a table until its last beacon (5 Hz) is 1 mission s old, so a silenced
+#: radio empties the tables that far after the attack begins, plus one beacon period.
+FADE_S = 1.0 + 0.2
+
+
+def lag_s(vehicles) -> float:
+    """Latest stamp after an attack's start at which its event is still on time: the fade of
+    the tables, the slowest table among ``vehicles`` and one grid step."""
+    table = UAV_TABLE_S if any(v.startswith("uav") for v in vehicles) else UGV_TABLE_S
+    return FADE_S + table + STEP_S
 
 
 def analyze(*argv: str, timeout: float = 120) -> subprocess.CompletedProcess:
@@ -138,16 +150,15 @@ def test_the_jammed_link_and_the_flooded_robot_are_events_when_the_adversary_str
     doc, res = attacked["doc"], attacked["results"]
     jam = attack(res, "jam")["target"]
     t_jam = started(doc, jam)
-    lag = STEP_S + (UAV_TABLE_S if any(v.startswith("uav") for v in jam) else STEP_S)
     lost = first(doc, "link_lost", jam, t_jam - STEP_S)
-    assert lost is not None and lost - t_jam <= lag, (t_jam, doc["events"])
+    assert lost is not None and lost - t_jam <= lag_s(jam), (t_jam, doc["events"])
     back = first(doc, "link_back", jam, lost)
     assert back is not None and back - lost >= 1.5 * 2.0, (lost, back)  # jammed 2 updates
     dos = attack(res, "dos")["target"]
     t_dos = started(doc, [dos])
-    lag = STEP_S + (UAV_TABLE_S if dos.startswith("uav") else STEP_S)
     iso = first(doc, "node_isolated", [dos], t_dos - STEP_S)
-    assert iso is not None and iso - t_dos <= lag, (t_dos, doc["events"])
+    # isolated once the tables of all its neighbours have faded, the UAVs' among them
+    assert iso is not None and iso - t_dos <= lag_s([dos, "uav"]), (t_dos, doc["events"])
     assert first(doc, "node_back", [dos], iso) is not None
     # the robot is isolated, not a bundle of lost links
     assert not any(e["kind"] == "link_lost" and dos in e["vehicles"]

@@ -200,16 +200,18 @@ def test_one_liar_is_flagged_and_none_of_its_neighbours(seed, rank, shift_m, the
     s = math.sqrt(1 - z * z)
     shift = shift_m * np.array([s * math.cos(theta), s * math.sin(theta), z])
     # detectable, derived without the detector: >= 3 links well on the slope, and the lie
-    # moves >= 2 heard links by 10 sigma of their distance noise (GNSS of both fixes and
-    # one direction's quality noise over the law's slope |dw/dd| = alpha w / span)
+    # changes the quality the law predicts for >= 2 heard links by 10 sigma of what a
+    # measured quality carries (its noise, and the fix noise of both ends over the law's
+    # slope). In quality space a lie toward a near-full link is no evidence: both
+    # distances give quality 1 (the law saturates inside rho1).
     told = x.copy()
     told[liar] += shift
-    moved = np.array([abs(math.dist(told[liar], x[j]) - math.dist(x[liar], x[j])) for j in range(12)])
     p = [SAME if TEAMS[liar] == TEAMS[j] else CROSS for j in range(12)]
-    slope = np.array([pj.alpha * max(w[liar, j], 1e-9) / (pj.rho2_m - pj.rho1_m) for j, pj in enumerate(p)])
-    sigma_d = np.sqrt(2 * GNSS_M**2 + (NOISE / slope) ** 2)
+    changed = np.array([abs(law(math.dist(told[liar], x[j]), p[j]) - w[liar, j]) for j in range(12)])
+    slope = np.array([pj.alpha * w[liar, j] / (pj.rho2_m - pj.rho1_m) for j, pj in enumerate(p)])
+    sigma_q = np.sqrt(NOISE**2 + 2 * (slope * GNSS_M) ** 2)
     assume(sloped[liar] >= 3)
-    assume(((w[liar] > 0) & (w[liar] < 1) & (moved >= 10 * sigma_d)).sum() >= 2)
+    assume(((w[liar] > 0) & (w[liar] < 1) & (changed >= 10 * sigma_q)).sum() >= 2)
     fixes, q = observe(x, w, rng, liar, shift)
     flagged = [v.index for v in detect_spoofing(fixes, q, TEAMS, LINKS, NOISE, fix_noise_m=GNSS_M)]
     assert flagged == [liar]
