@@ -138,8 +138,8 @@ def main(argv: list[str] | None = None) -> int:
 
             return run(SimulateConfig.from_args(args))
         if args.command == "plan":
+            from groundstation.plan_main import run as plan_run
             from groundstation.planner import PlanConfig
-            from groundstation.planner import run as plan_run
 
             return plan_run(PlanConfig.from_args(args))
         if args.command == "drill":

@@ -5,35 +5,32 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from groundstation.defence import Watch, defend, detect_attacks, frozen_at
-from groundstation.mission import Mission, load_mission
+from groundstation.mission import Mission
 from groundstation.model.game import planner_for
 from groundstation.model.silence import silent_weight
 from groundstation.protocol import keys, picture
 from groundstation.protocol.clock import MissionClock, check_speedup
 from groundstation.protocol.payload import encode
 from groundstation.protocol.vocab import AlertKind, Mode
-from groundstation.recording import TlogTap
-from groundstation.transport.c2 import C2Spec, GeoOrigin, Tap, link_kinds, open_team_link, resolve_kind
+from groundstation.transport.c2 import link_kinds
 from groundstation.transport.team_link import TeamLink, Track
 from groundstation.transport.zenoh_link import MODES as ZENOH_MODES
-from groundstation.transport.zenoh_link import open_session, subscribe
+from groundstation.transport.zenoh_link import subscribe
 from groundstation.view import Observed, PictureFeed
 
 if TYPE_CHECKING:
     from groundstation.defence import Detector, Finding
-    from groundstation.mission import TeamConfig
 
 STREAM_HZ = 5.0  # setpoints and picture, per mission second
 #: Re-engage (arm, OFFBOARD) a vehicle found outside OFFBOARD this often, in mission seconds
@@ -367,54 +364,3 @@ class PlannerProcess:
         self.stop.set()
         for s in self._subs:
             s.undeclare()
-
-
-def c2_spec(mission: Mission, team: TeamConfig, cfg: PlanConfig, clock: MissionClock,
-            tap: Tap | None = None) -> C2Spec:
-    """The C2 spec of ``team`` for this planner (the signing key read from ``cfg.signing_key``)."""
-    from groundstation.protocol.mavlink_codec import load_signing_key
-
-    key = load_signing_key(cfg.signing_key) if cfg.signing_key else None
-    o = mission.origin
-    return C2Spec(team=team.name, transport=team.transport, vehicle_ids=team.vehicle_ids,
-                  mission_vehicle_ids=mission.vehicle_ids,
-                  origin=GeoOrigin(o.lat_deg, o.lon_deg, o.alt_m), address=cfg.mavlink_gcs,
-                  signing_key=key if team.transport == "mavlink" else None,
-                  mission_now_s=clock.now_s, speedup=clock.speedup, tap=tap)
-
-
-def run(cfg: PlanConfig) -> int:
-    """Run one planner until its last update; 0 on success, 130 when interrupted."""
-    mission = load_mission(cfg.mission_path)
-    team = mission.team(cfg.team)
-    kind = resolve_kind(cfg.c2, team.name, team.transport)  # bad input before opening anything
-    clock = MissionClock(cfg.speedup, cfg.t0_wall)
-    spec = c2_spec(mission, team, cfg, clock)  # reads the key: a bad key file is bad input
-    if cfg.out_dir:
-        cfg.out_dir.mkdir(parents=True, exist_ok=True)
-    tlogs = TlogTap(cfg.out_dir, team.vehicle_ids) if cfg.out_dir and kind.taps_raw else None
-    session = link = proc = None
-    old = {}
-    try:
-        session = open_session(list(cfg.zenoh_listen) or None, list(cfg.zenoh_connect) or None,
-                               cfg.zenoh_mode)
-        spec = replace(spec, tap=tlogs)
-        link = open_team_link(kind.name, spec, session=session)
-        proc = PlannerProcess(mission, cfg, link, session, clock, say=lambda s: print(s, flush=True))
-        stop = proc.stop
-        old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
-        link.start()
-        print(f"{cfg.team} planner: {len(proc.own)} vehicles, speedup {cfg.speedup}, "
-              f"t0 {clock.t0_wall:.3f}", flush=True)
-        return proc.run(cfg.updates or mission.game.updates)
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-        if proc is not None:
-            proc.close()
-        if link is not None:
-            link.close()
-        if session is not None:
-            session.close()
-        if tlogs is not None:
-            tlogs.close()
