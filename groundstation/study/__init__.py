@@ -1,0 +1,1 @@
+"""`groundstation study`: many generated missions played with and without worst-case attacks."""
