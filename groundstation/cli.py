@@ -16,6 +16,7 @@ EPILOG = """examples:
   groundstation simulate missions/paper_case_study.toml --attack all --out runs/demo
   groundstation simulate missions/paper_attacks_persistent.toml --attack all
   groundstation analyze runs/demo   (after make demo: lambda_2 over time, events, report.md)
+  groundstation study --size 6+6 --missions 200 --seed 1 --out runs/study   (docs/study.md)
 """
 
 
@@ -39,6 +40,9 @@ def _parser() -> argparse.ArgumentParser:
     from groundstation.analyze import add_parser as _analyze_parser
 
     _analyze_parser(sub)
+    from groundstation.study.run import add_parser as _study_parser
+
+    _study_parser(sub)
     return p
 
 
@@ -151,6 +155,10 @@ def main(argv: list[str] | None = None) -> int:
             from groundstation.analyze import main as analyze_main
 
             return analyze_main(args)
+        if args.command == "study":
+            from groundstation.study.run import main as study_main
+
+            return study_main(args)
     except ValueError as exc:  # MissionError, SigningKeyError, LinkAddressError, bad values
         print(f"groundstation: error: {exc}", file=sys.stderr)
         return 2

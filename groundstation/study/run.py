@@ -1,0 +1,292 @@
+"""`groundstation study`: generate missions, play them on a process pool or Ray, keep every
+finished mission as it arrives, and write the findings.
+
+An output folder holds ``study_config.json`` (what was asked), ``missions.jsonl`` (one line
+per finished mission: its TOML and its rows, appended as each finishes, so an interrupted
+study loses nothing finished and ``--resume DIR`` plays only the rest), and, once the
+missions are in (or at an interruption, for those finished), ``study.json`` (the findings),
+``study.parquet`` (one row per mission and run), ``missions/*.toml`` and the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+from groundstation.model.links import LinkModel, LinkParams
+from groundstation.study.generate import GenerateError, MissionShape, generate, parse_size
+from groundstation.study.tasks import StudyTask, play_mission
+
+CONFIG = "study_config.json"
+ROWS = "missions.jsonl"
+KIND_CHOICES = ("gps", "jam", "dos")
+
+
+class StudyError(ValueError):
+    """Bad study input (one line: the flag or file and the reason)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class StudyConfig:
+    """What a study plays: ``missions`` of ``shape`` from ``seed``, attack ``kinds``."""
+
+    shape: MissionShape = field(default_factory=MissionShape)
+    missions: int = 200
+    seed: int = 0
+    kinds: tuple[str, ...] = KIND_CHOICES
+    team_optimal: bool = True
+
+    def __post_init__(self) -> None:
+        if self.missions < 1:
+            raise StudyError(f"--missions must be >= 1, got {self.missions}")
+        bad = [k for k in self.kinds if k not in KIND_CHOICES]
+        if bad:
+            raise StudyError(f"--attacks: unknown {', '.join(bad)} (choose from gps,jam,dos "
+                             "or none)")
+
+    def tasks(self, skip: set[int] = frozenset()) -> list[StudyTask]:
+        return [StudyTask(self.shape, self.seed, i, self.kinds, self.team_optimal)
+                for i in range(self.missions) if i not in skip]
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["shape"]["links"] = {k: asdict(v) for k, v in
+                               (("same_team", self.shape.links.same_team),
+                                ("cross_team", self.shape.links.cross_team))}
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict, source: str) -> StudyConfig:
+        try:
+            s = dict(d["shape"])
+            s["links"] = LinkModel(LinkParams(**s["links"]["same_team"]),
+                                   LinkParams(**s["links"]["cross_team"]))
+            s["altitude_m"] = tuple(s["altitude_m"])
+            return cls(shape=MissionShape(**s), missions=int(d["missions"]), seed=int(d["seed"]),
+                       kinds=tuple(d["kinds"]), team_optimal=bool(d["team_optimal"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise StudyError(f"{source}: not a study configuration ({exc})") from None
+
+
+def parse_kinds(text: str) -> tuple[str, ...]:
+    if text.strip() == "none":
+        return ()
+    return tuple(k.strip() for k in text.split(",") if k.strip())
+
+
+def config_from_args(args: argparse.Namespace) -> StudyConfig:
+    """The study asked for by the flags (for ``--resume``: the folder's own)."""
+    from groundstation.analyze import AnalyzeError, parse_links
+
+    if args.resume is not None:
+        path = Path(args.resume) / CONFIG
+        try:
+            doc = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise StudyError(f"--resume {args.resume}: no {CONFIG} (not a study folder)") from None
+        except (OSError, json.JSONDecodeError) as exc:
+            raise StudyError(f"{path}: cannot read: {exc}") from None
+        return StudyConfig.from_json(doc, str(path))
+    uavs, ugvs = parse_size(args.size)
+    try:
+        links = parse_links(args.links) if args.links else MissionShape().links
+    except AnalyzeError as exc:
+        raise StudyError(str(exc)) from None
+    shape = MissionShape(uavs=uavs, ugvs=ugvs, layout=args.layout, links=links,
+                         updates=args.updates, method=args.method)
+    return StudyConfig(shape=shape, missions=args.missions, seed=args.seed,
+                       kinds=parse_kinds(args.attacks), team_optimal=not args.no_team_optimal)
+
+
+def read_finished(path: Path) -> tuple[list[dict], int]:
+    """Finished missions of ``missions.jsonl`` and how many damaged lines were skipped (a
+    study killed mid-write leaves its last line cut)."""
+    done, damaged = {}, 0
+    if not path.exists():
+        return [], 0
+    for line in path.read_text().splitlines():
+        try:
+            m = json.loads(line)
+            done[int(m["index"])] = m
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+            damaged += 1
+    return [done[i] for i in sorted(done)], damaged
+
+
+def write_outputs(out: Path, cfg: StudyConfig, finished: list[dict], complete: bool,
+                  wall_s: float, backend: str) -> dict:
+    """study.json, study.parquet, missions/*.toml and the figures of the finished missions."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from groundstation.analysis import study_plots
+    from groundstation.study.stats import summarise
+
+    rows = [r for m in finished for r in m["rows"]]
+    (out / "missions").mkdir(exist_ok=True)
+    for m in finished:
+        (out / "missions" / f"{m['name']}.toml").write_text(m["toml"])
+    summary = summarise(rows, cfg.kinds)
+    doc = {"config": cfg.to_json(), "complete": complete, "missions_finished": len(finished),
+           "backend": backend, "wall_s": wall_s, **summary,
+           "files": {"table": "study.parquet", "figures": []}}
+    if rows:
+        pq.write_table(pa.Table.from_pylist(rows), out / "study.parquet")
+        figs = [study_plots.losses_figure(rows, out / "losses.png"),
+                study_plots.lambda2_figure(rows, out / "lambda2.png")]
+        if summary["ranking"]:
+            figs.append(study_plots.ranking_figure(summary, out / "ranking.png"))
+        doc["files"]["figures"] = [p.name for p in figs]
+    (out / "study.json").write_text(json.dumps(doc, indent=2, default=float) + "\n")
+    return doc
+
+
+def _headline(console: Console, doc: dict) -> None:
+    eq = doc["equilibrium"]
+    poa = doc["price_of_anarchy"]
+    conv = eq["converged"]
+    line = f"  {doc['missions']} missions: equilibrium reached in {conv['hits']}"
+    if eq["updates_to_equilibrium"]["mean"] is not None:
+        u = eq["updates_to_equilibrium"]
+        line += f", after {u['mean']:.1f} updates [{u['low']:.1f}, {u['high']:.1f}]"
+    if poa["mean"] is not None:
+        line += f"; equilibrium / team optimum {poa['mean']:.3f} [{poa['low']:.3f}, {poa['high']:.3f}]"
+    console.print(line)
+    for mode, r in doc["ranking"].items():
+        shares = ", ".join(f"{k} {v['share']:.0%} [{v['low']:.0%}, {v['high']:.0%}]"
+                           for k, v in r["max_loss"].items())
+        console.print(f"  {mode}: hurts most (deepest loss): {shares}")
+    for c in doc["claims"]:
+        console.print(f"  paper: {c['claim']}: {c['verdict']} ({c['why']})")
+
+
+def run(cfg: StudyConfig, out: Path, *, workers: int | None = None, ray: str | None = None,
+        quiet: bool = False) -> int:
+    """Play the study into ``out``; 0 when every mission is in, 130 when interrupted."""
+    from groundstation.study.backends import run_tasks
+
+    console = Console(highlight=False, quiet=quiet, soft_wrap=True)
+    try:
+        generate(cfg.shape, cfg.seed, 0)  # a shape that cannot be drawn is bad input, now
+    except GenerateError as exc:
+        raise StudyError(str(exc)) from None
+    out.mkdir(parents=True, exist_ok=True)
+    cfg_path = out / CONFIG
+    if cfg_path.exists():
+        old = StudyConfig.from_json(json.loads(cfg_path.read_text()), str(cfg_path))
+        if old != cfg:
+            raise StudyError(f"{out}: holds another study (use --resume {out}, or a new --out)")
+    else:
+        cfg_path.write_text(json.dumps(cfg.to_json(), indent=2) + "\n")
+    finished, damaged = read_finished(out / ROWS)
+    if damaged:
+        console.print(f"  {damaged} damaged line(s) of {ROWS} skipped: those missions play again")
+    tasks = cfg.tasks({m["index"] for m in finished})
+    before = len(finished)
+    backend = f"ray {ray}" if ray else f"{workers or os.cpu_count()} local processes"
+    console.print(f"study of {cfg.missions} missions ({cfg.shape.uavs}+{cfg.shape.ugvs}, "
+                  f"{cfg.shape.layout}, seed {cfg.seed}, attacks: "
+                  f"{','.join(cfg.kinds) or 'none'}): {len(finished)} finished, "
+                  f"{len(tasks)} to play on {backend}")
+    t0 = time.perf_counter()
+    interrupted = False
+    progress = Progress(TextColumn("missions"), BarColumn(), MofNCompleteColumn(),
+                        TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+                        console=console, disable=quiet)
+    try:
+        with progress, open(out / ROWS, "a") as sink:
+            bar = progress.add_task("missions", total=cfg.missions, completed=len(finished))
+            for _, result in run_tasks(play_mission, tasks, workers=workers, ray_address=ray):
+                sink.write(json.dumps(result) + "\n")
+                sink.flush()
+                finished.append(result)
+                progress.advance(bar)
+    except KeyboardInterrupt:
+        interrupted = True
+    finished.sort(key=lambda m: m["index"])
+    wall = time.perf_counter() - t0
+    complete = len(finished) == cfg.missions
+    doc = write_outputs(out, cfg, finished, complete, wall, backend)
+    if finished:
+        _headline(console, doc)
+    played = len(finished) - before
+    if played > 0:
+        console.print(f"  {played} missions in {wall:.0f} s: {played / wall:.3f} missions/s")
+    if interrupted:
+        console.print(f"interrupted: {len(finished)} of {cfg.missions} missions kept in {out}/; "
+                      f"continue with: groundstation study --resume {out}")
+        return 130
+    console.print(f"study in {out}/ (study.json, study.parquet, figures)")
+    return 0
+
+
+
+def add_parser(sub) -> None:
+    """The ``study`` subcommand's flags."""
+    s = sub.add_parser(
+        "study", help="play many generated missions with and without worst-case attacks",
+        description="Generate --missions random connected missions (strips and clusters, the "
+        "paper's link laws unless --links), play each without attack and under each worst-case "
+        "attack, transient (update 6, 2 updates) and persistent (update 10 to the end), on the "
+        "code path of `simulate`, and report with 95%% intervals: which attack hurts most, "
+        "drop and recovery, updates to equilibrium, equilibrium over team optimum, cross-team "
+        "links of the untouched team, and the paper's claims against them. Writes study.json, "
+        "study.parquet and figures to --out. Ctrl-C keeps the finished missions; --resume DIR "
+        "continues. See docs/study.md.")
+    s.add_argument("--size", default="6+6", metavar="UAVS+UGVS", help="robots per team (6+6)")
+    s.add_argument("--missions", type=int, default=200, help="missions to generate (200)")
+    s.add_argument("--seed", type=int, default=0, help="seed of the generator (0)")
+    s.add_argument("--attacks", default="gps,jam,dos", metavar="KINDS",
+                   help="comma-separated gps,jam,dos, or none (default: all three)")
+    s.add_argument("--layout", default="mixed", choices=("strip", "cluster", "mixed"),
+                   help="starting layouts (mixed: strip or cluster per mission)")
+    s.add_argument("--updates", type=int, default=20, help="updates per game (20)")
+    s.add_argument("--method", default="auto", choices=("sdp", "first_order", "auto"),
+                   help="best response (auto: the SDP up to 24 robots)")
+    s.add_argument("--links", nargs="+", default=None, metavar="LAW",
+                   help="link laws: same_team=RHO1,RHO2,ALPHA [cross_team=RHO1,RHO2,ALPHA] "
+                        "(default: the paper's)")
+    s.add_argument("--no-team-optimal", action="store_true",
+                   help="skip the centralized benchmark (no price of anarchy; faster)")
+    s.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: all cores)")
+    s.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="run the missions on a Ray cluster (auto, HOST:PORT); needs the "
+                        "cluster extra: pip install '.[cluster]'")
+    s.add_argument("--out", type=Path, default=None, help="output folder (default: runs/study-SEED-...)")
+    s.add_argument("--resume", type=Path, default=None, metavar="DIR",
+                   help="continue the study in DIR (its own configuration; plays what is missing)")
+    s.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+
+def main(args: argparse.Namespace) -> int:
+    """``groundstation study``; the exit code (0 done, 1 a mission failed, 2 bad input, 130
+    interrupted)."""
+    from groundstation.study.backends import BackendError, StudyTaskError
+
+    if args.workers is not None and args.workers < 1:
+        raise StudyError(f"--workers must be >= 1, got {args.workers}")
+    cfg = config_from_args(args)
+    out = args.resume if args.resume is not None else args.out
+    if out is None:
+        out = Path("runs") / f"study-{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+    try:
+        return run(cfg, Path(out), workers=args.workers, ray=args.ray, quiet=args.quiet)
+    except (BackendError, StudyTaskError) as exc:
+        print(f"groundstation study: error: {exc}", file=sys.stderr)
+        return 1
