@@ -120,7 +120,7 @@ def summarise(rows: Sequence[dict], kinds: Sequence[str] = KINDS) -> dict:
                 "cross_link_gain": mean_ci(gain),
                 "more_cross_links": share_ci(sum(g > 0 for g in gain), len(rs)),
             }
-        if len(kinds) >= 2:
+        if len(kinds) >= 2 and _by(rows, mode=mode):
             out["ranking"][mode] = {"max_loss": ranking(rows, mode, "max_loss", kinds),
                                     "drop_at_onset": ranking(rows, mode, "drop_at_onset", kinds)}
     out["claims"] = claims(out, kinds)
