@@ -178,7 +178,7 @@ def _headline(console: Console, doc: dict) -> None:
 def run(cfg: StudyConfig, out: Path, *, workers: int | None = None, ray: str | None = None,
         quiet: bool = False) -> int:
     """Play the study into ``out``; 0 when every mission is in, 130 when interrupted."""
-    from groundstation.study.backends import run_tasks
+    from groundstation.study.backends import StudyTaskError, run_tasks
 
     console = Console(highlight=False, quiet=quiet, soft_wrap=True)
     try:
@@ -205,6 +205,7 @@ def run(cfg: StudyConfig, out: Path, *, workers: int | None = None, ray: str | N
                   f"{len(tasks)} to play on {backend}")
     t0 = time.perf_counter()
     interrupted = False
+    failure: StudyTaskError | None = None
     progress = Progress(TextColumn("missions"), BarColumn(), MofNCompleteColumn(),
                         TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
                         console=console, disable=quiet)
@@ -218,6 +219,8 @@ def run(cfg: StudyConfig, out: Path, *, workers: int | None = None, ray: str | N
                 progress.advance(bar)
     except KeyboardInterrupt:
         interrupted = True
+    except StudyTaskError as exc:  # the finished missions are kept and written all the same
+        failure = exc
     finished.sort(key=lambda m: m["index"])
     wall = time.perf_counter() - t0
     complete = len(finished) == cfg.missions
@@ -227,6 +230,8 @@ def run(cfg: StudyConfig, out: Path, *, workers: int | None = None, ray: str | N
     played = len(finished) - before
     if played > 0:
         console.print(f"  {played} missions in {wall:.0f} s: {played / wall:.3f} missions/s")
+    if failure is not None:
+        raise failure
     if interrupted:
         console.print(f"interrupted: {len(finished)} of {cfg.missions} missions kept in {out}/; "
                       f"continue with: groundstation study --resume {out}")
