@@ -35,6 +35,27 @@ from groundstation.supervise import Child, free_tcp_port, free_udp_ports, stop_a
 from groundstation.transport.zenoh_link import open_session, subscribe
 
 C2_CLIENTS = ("pymavlink", "mavsdk")
+#: The children's environment: one BLAS thread each. Five processes share the host's cores
+#: and most of them hold the GIL in other threads; a multi-threaded OpenBLAS spins on cores
+#: nobody gives it (an eigh of 200 robots took 3 to 6 times as long on a busy 2-core host).
+CHILD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+
+
+#: Wall seconds of warm-up per robot at least: a planner of a 100 + 100 swarm needs ~10 s on
+#: a busy host to import, open a socket per UAV and warm its planner before mission time 0.
+WARMUP_S_PER_ROBOT = 0.08
+
+
+def warmup_for(robots: int, warmup_s: float) -> float:
+    """Wall seconds from launch to mission time 0: ``warmup_s`` (``--warmup``), or more for a
+    swarm (:data:`WARMUP_S_PER_ROBOT`; 6 + 6 robots keep the 6 s default)."""
+    return max(warmup_s, WARMUP_S_PER_ROBOT * robots)
+
+
+def child_env() -> dict[str, str]:
+    """The environment of a drill's children: this process's, with :data:`CHILD_ENV` where
+    the operator did not set those variables."""
+    return CHILD_ENV | dict(os.environ)
 
 
 class DrillConfigError(ValueError):
@@ -192,7 +213,8 @@ class Drill:
                 subscribe(session, keys.ALL_PICTURE, board.picture.on_sample),
                 subscribe(session, keys.sim_channel(keys.ADVERSARY), board.adversary.on_sample)]
         recorder = McapRecorder(self.out / "drill.mcap", session)
-        t0 = time.time() + cfg.warmup_s
+        warmup_s = warmup_for(len(m.vehicle_ids), cfg.warmup_s)
+        t0 = time.time() + warmup_s
         self.t0_wall = t0  # Unix time of mission time 0: the key from log stamps to the mission
         clock = MissionClock(cfg.speedup, t0)
         children = build_children(m, cfg, self.out, hub, t0, updates)
@@ -205,9 +227,9 @@ class Drill:
         wall0 = time.monotonic()
         try:
             for c in children:
-                c.start()
+                c.start(child_env())
             self.console.print(f"drill {m.name}: {len(children)} processes, speedup {cfg.speedup}, "
-                               f"{updates} updates, output {self.out}/")
+                               f"{updates} updates, warm-up {warmup_s:.1f} s, output {self.out}/")
             self._write_processes(children)
             live = Live(console=self.console, refresh_per_second=4, transient=True) \
                 if (cfg.live if cfg.live is not None else self.console.is_terminal) else None
@@ -292,7 +314,7 @@ class Drill:
                 c.restarts += 1
                 self.event(f"{c.name} exited with code {code}; restarting it "
                            f"({c.restarts}/{c.max_restarts})", now)
-                c.start()
+                c.start(child_env())
                 self._write_processes(children)
             else:
                 c.done = True

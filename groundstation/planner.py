@@ -45,6 +45,9 @@ FILTER_S = 1.5
 #: Scans for attacks between the slots, per mission second, and at most per wall second.
 SCAN_HZ = 4.0
 SCAN_MAX_WALL_HZ = 20.0
+#: At most this share of wall time goes to those scans: one of a 100 + 100 swarm costs
+#: ~0.25 s, and four a second would starve the setpoint stream and the slot's own plan.
+SCAN_MAX_SHARE = 0.25
 
 
 class PlanConfigError(ValueError):
@@ -206,15 +209,17 @@ class PlannerProcess:
         last_engage = last_scan = 0.0
         engage_wall = min(0.5, ENGAGE_S / self.clock.speedup)
         scan_wall = max(1.0 / (SCAN_HZ * self.clock.speedup), 1.0 / SCAN_MAX_WALL_HZ)
+        scan_gap = scan_wall
         slot = self.mission.game.slot_s
         while not self.stop.is_set():
             obs, lost, _, tracks = self.observe()
-            if self.wall() - last_scan >= scan_wall:  # alerts now are for the next plan
+            if self.wall() - last_scan >= scan_gap:  # alerts now are for the next plan
                 last_scan = self.wall()
                 try:
                     self.detect(int(np.floor(self.clock.now_s() / slot)) + 2, obs)
                 except Exception as exc:  # noqa: BLE001 - the setpoint stream must go on
                     self._problem(f"attack detection failed: {type(exc).__name__}: {exc}")
+                scan_gap = max(scan_wall, (self.wall() - last_scan) / SCAN_MAX_SHARE)
             for v in self.own:  # hold where it is until the first plan: offboard needs setpoints
                 tr = tracks.get(v)
                 with self.lock:

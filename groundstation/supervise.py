@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import random
 import signal
 import socket
 import subprocess
@@ -18,26 +19,48 @@ def free_tcp_port() -> int:
         return s.getsockname()[1]
 
 
+def ephemeral_ports() -> tuple[int, int]:
+    """The kernel's ephemeral port range (where ``bind(port 0)`` lands), 32768-60999 if unknown."""
+    try:
+        lo, hi = (int(x) for x in
+                  Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split())
+        return lo, hi
+    except (OSError, ValueError):
+        return 32768, 60999
+
+
+def _all_free(base: int, count: int) -> bool:
+    held = []
+    try:
+        for p in range(base, base + count):
+            u = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            held.append(u)
+            u.bind(("127.0.0.1", p))
+        return True
+    except OSError:
+        return False
+    finally:
+        for u in held:
+            u.close()
+
+
 def free_udp_ports(count: int, tries: int = 200) -> int:
-    """First of ``count`` consecutive UDP ports on 127.0.0.1 that are all free."""
+    """First of ``count`` consecutive UDP ports on 127.0.0.1 that are all free, below the
+    ephemeral range when there is room: a planner binds them seconds after this check, and
+    meanwhile every socket that binds port 0 (a simulator's 100 ``udpout`` sockets, Zenoh)
+    takes ephemeral ports, which could fall in the block."""
+    lo, _ = ephemeral_ports()
+    rng = random.Random()
+    for _ in range(tries if lo - count > 10000 else 0):
+        base = rng.randrange(10000, lo - count)
+        if _all_free(base, count):
+            return base
     for _ in range(tries):
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", 0))
             base = s.getsockname()[1]
-        if base + count > 65535:
-            continue
-        held = []
-        try:
-            for p in range(base, base + count):
-                u = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                held.append(u)
-                u.bind(("127.0.0.1", p))
+        if base + count <= 65535 and _all_free(base, count):
             return base
-        except OSError:
-            continue
-        finally:
-            for u in held:
-                u.close()
     raise OSError(f"no {count} consecutive free UDP ports on 127.0.0.1")
 
 

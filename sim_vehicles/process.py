@@ -330,6 +330,8 @@ class SimProcess:
             if now < next_tick:
                 self.wait_c2(next_tick - now)
                 continue
+            if now - next_tick > period:  # behind (many vehicles, a busy host): a loop that
+                self.wait_c2(0.0)  # only ticks would never read C2 and miss every command
             next_tick = max(next_tick + period, now - period)
             t = self.clock.now_s()
             self.step(t_prev, t)
