@@ -13,7 +13,13 @@ import numpy as np
 
 from groundstation.model.links import LinkModel, LinkParams
 from groundstation.model.schedule import WORST, AttackSpec, TeamSchedule, shared_slot
-from groundstation.model.spec import PLANNER_METHODS, SDP_MAX_ROBOTS, GameSpec, Limits
+from groundstation.model.spec import (
+    EDM_MODES,
+    PLANNER_METHODS,
+    SDP_MAX_ROBOTS,
+    GameSpec,
+    Limits,
+)
 from groundstation.model.vocab import AttackKind
 
 ATTACK_KINDS = tuple(AttackKind)
@@ -43,7 +49,7 @@ class GameConfig:
     slot_s: float
     tolerance: float
     retries: int = 4
-    edm_condition: bool = True
+    edm_condition: bool | str = True
     lmi_subspace: int = 0
     method: str = "auto"
 
@@ -319,8 +325,9 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
     if game.method not in PLANNER_METHODS:
         raise r.fail("game.method", f"expected one of {', '.join(PLANNER_METHODS)}, "
                                     f"got {game.method!r}")
-    if not isinstance(game.edm_condition, bool):
-        raise r.fail("game.edm_condition", f"expected true or false, got {game.edm_condition!r}")
+    if not isinstance(game.edm_condition, bool) and game.edm_condition not in EDM_MODES:
+        raise r.fail("game.edm_condition", f"expected true, false, \"full\", \"reduced\" or "
+                                           f"\"off\", got {game.edm_condition!r}")
     if not isinstance(doc["teams"], list) or not doc["teams"]:
         raise r.fail("teams", "expected at least one [[teams]] table")
     teams = tuple(_team(r, t, i) for i, t in enumerate(doc["teams"]))

@@ -51,8 +51,9 @@ class Planner:
         Separation, altitude bands and step bound.
     retries : int
         How many times a rejected step is halved and re-solved before keeping positions.
-    edm : bool
-        Impose the paper's EDM condition in the SDP.
+    edm : bool or str
+        The SDP's EDM condition: "full" (True), "reduced" or "off" (False), see
+        :class:`~groundstation.model.sdp.BestResponseSdp`.
     subspace : int
         0: the paper's full LMI; k > 0: the LMI on the k lowest eigenvectors only
         (see :class:`~groundstation.model.sdp.BestResponseSdp`).
@@ -61,7 +62,7 @@ class Planner:
     """
 
     def __init__(self, team_index: np.ndarray, links: LinkModel, limits: Limits,
-                 retries: int = 4, edm: bool = True,
+                 retries: int = 4, edm: bool | str = True,
                  clock: Callable[[], float] = time.perf_counter, subspace: int = 0) -> None:
         self.subspace = subspace
         self.clock = clock

@@ -11,7 +11,8 @@ distance matrix ``Z`` (n, n). With x(k+1) = x(k) + S D:
   an interior and sparse rows;
 * squared distances linearised (eq. `discretedistance`): ``Zlin_ij = Z_ij(k) +
   2 (x_i - x_j)(k)^T (dx_i - dx_j)``; own-team ``Z_ij >= d``; the EDM condition
-  ``-C Z C >= 0``, ``Z_ii = 0``, imposed as ``Z = kappa(G)`` for a Gram matrix G >= 0.
+  ``-C Z C >= 0``, ``Z_ii = 0``, imposed as ``Z = kappa(G)`` for a Gram matrix G >= 0
+  (``edm="full"``), or only on small neighbourhoods (``edm="reduced"``, below).
 
 The paper states ``Z = Zlin`` for every pair. Together with the EDM condition that
 equality only admits displacements that are a linear map of the whole current
@@ -20,6 +21,18 @@ first-order change must stay PSD), which freezes any team whose partner team is
 fixed. We therefore impose ``Z <= Zlin``: since ``||.||^2`` is convex, ``Zlin`` is a
 lower bound of the true squared distance, so ``Z_ij >= d`` still guarantees the
 true separation, and ``Z`` remains a Euclidean distance matrix.
+
+The reduced EDM condition (a relaxation, docs/scale.md): for every mover i, the
+robots ``N_i`` = i and its ``REDUCED_NEIGHBOURS`` nearest active robots (chosen at
+every solve, so the problem is compiled once per topology) get their own squared
+distances ``Z^i`` that must be an EDM, with ``Z^i_ab <= Zlin_ab`` (current distance
+for two fixed robots) and ``Z^i_ab >= d`` for separated pairs; Schoenberg's form with
+i at the origin makes that one k x k cone per mover instead of one n x n cone. Every
+Z of the full condition restricts to feasible ``Z^i``, so the reduced feasible set
+contains the full one; it loses the constraints on pairs that share no
+neighbourhood and the consistency of ``Z^i`` between overlapping neighbourhoods.
+The separation guarantee is unchanged: ``Zlin >= d`` on every separated pair holds
+in all three modes.
 """
 
 from __future__ import annotations
@@ -31,7 +44,12 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
+from groundstation.model.spec import EDM_MODES, edm_mode
+
 SOLVER = cp.CLARABEL
+__all__ = ["EDM_MODES", "REDUCED_NEIGHBOURS", "SOLVER", "BestResponseSdp", "Topology"]
+#: Neighbours of each mover in the reduced EDM condition (its cones are k x k).
+REDUCED_NEIGHBOURS = 6
 
 
 @dataclass(frozen=True)
@@ -56,10 +74,12 @@ class BestResponseSdp:
     ----------
     topology : Topology
         Sizes and index sets; a new topology needs a new instance.
-    edm : bool
-        Impose the paper's EDM condition on Z (the default). Without it Z is
-        only bounded by the linearised distances; the separation guarantee is
-        the same and the solve is about three times faster.
+    edm : bool or str
+        "full" (or True, the default): the paper's EDM condition on Z. "reduced":
+        the EDM condition on each mover's neighbourhood only (a relaxation, see the
+        module notes; about as fast as "off" at 25+25). "off" (or False): Z is only
+        bounded by the linearised distances. The separation guarantee is the same
+        in all three.
     subspace : int
         0 (default, the paper): the LMI on the whole complement of 1. k > 0: only on
         the span of the k lowest non-trivial eigenvectors of L(k), a k x k LMI
@@ -73,8 +93,9 @@ class BestResponseSdp:
     """
 
     def __init__(self, topology: Topology, regularisation: float = 1e-5,
-                 edm: bool = True, subspace: int = 0) -> None:
+                 edm: bool | str = True, subspace: int = 0) -> None:
         self.topology = topology
+        self.edm = edm_mode(edm)
         # 0 < k < n - 1: the LMI on the k lowest non-trivial eigenvectors of L(k) only
         self.k = subspace if 0 < subspace < topology.n - 1 else 0
         n, moving = topology.n, np.array(topology.moving, dtype=int)
@@ -141,7 +162,9 @@ class BestResponseSdp:
         sep_i = np.array([s[0] for s in topology.separated], dtype=int)
         sep_j = np.array([s[1] for s in topology.separated], dtype=int)
         sep_d = np.array(topology.separation_m2, dtype=float)
-        if edm:
+        if self.edm == "reduced":
+            cons += self._reduced_edm(m, sep_i, sep_j, sep_d)
+        if self.edm == "full":
             # Z as the EDM of a Gram matrix G >= 0 (Schoenberg: the same set as -CZC >= 0,
             # Z_ii = 0), which keeps the constraint rows sparse.
             self.G = cp.Variable((n, n), PSD=True, name="G")
@@ -154,13 +177,78 @@ class BestResponseSdp:
                 cons.append(z_of(self.rest_i, self.rest_j) <= self.z_rest)
             if len(sep_i):
                 cons.append(z_of(sep_i, sep_j) >= sep_d)
-        elif len(sep_i):
+        elif len(sep_i):  # Zlin >= d on separated pairs ("reduced": also in its cones)
             where = {(int(i), int(j)): r for r, (i, j) in
                      enumerate(zip(self.pair_i, self.pair_j, strict=True))}
             rows_sep = np.array([where[(int(i), int(j))] for i, j in zip(sep_i, sep_j, strict=True)])
             cons.append(zlin[rows_sep] >= sep_d)
         objective = cp.Maximize(self.alpha - regularisation * cp.sum_squares(self.D))
         self.problem = cp.Problem(objective, cons)
+
+    def _reduced_edm(self, m: int, sep_i: np.ndarray, sep_j: np.ndarray,
+                     sep_d: np.ndarray) -> list:
+        """The per-mover EDM cones; their members are Parameters set by :meth:`solve`."""
+        n = self.topology.n
+        k = min(REDUCED_NEIGHBOURS, n - 1)
+        s = k + 1  # slot 0 is the mover, slots 1..k its nearest robots
+        ia, ib = np.triu_indices(s, 1)
+        npc = len(ia)
+        self.slot_a, self.slot_b, self.k_edm = ia, ib, k
+        self.sep_m2 = {(int(i), int(j)): float(d) for i, j, d in
+                       zip(sep_i, sep_j, sep_d, strict=True)}
+        pair = {(int(a), int(b)): r for r, (a, b) in enumerate(zip(ia, ib, strict=True))}
+        # Schoenberg with slot 0 at the origin: M_ab = (Z_0a + Z_0b - Z_ab) / 2
+        rows, cols, vals = [], [], []
+        for a in range(1, s):
+            for b in range(1, s):
+                r = (a - 1) + (b - 1) * k
+                terms = ((pair[(0, a)], 1.0),) if a == b else (
+                    (pair[(0, a)], 0.5), (pair[(0, b)], 0.5), (pair[(min(a, b), max(a, b))], -0.5))
+                for c, v in terms:
+                    rows.append(r)
+                    cols.append(c)
+                    vals.append(v)
+        gram = sp.csr_matrix((vals, (rows, cols)), shape=(k * k, npc))
+        # slot differences of every neighbourhood (block diagonal, constant)
+        diff = sp.lil_matrix((npc, s))
+        diff[np.arange(npc), ia] = 1.0
+        diff[np.arange(npc), ib] = -1.0
+        blocks = sp.block_diag([diff.tocsr()] * m, format="csr")
+        self.sel = cp.Parameter((m * s, m), name="neighbourhood_members")
+        self.c_diff = cp.Parameter((m * npc, 3), name="neighbourhood_x_diff")
+        self.c_z = cp.Parameter(m * npc, name="neighbourhood_Z")
+        self.c_low = cp.Parameter(m * npc, nonneg=True, name="neighbourhood_separation")
+        y = cp.Variable((m * s, 3), name="neighbourhood_D")
+        zc = cp.Variable(m * npc, name="neighbourhood_Z_edm")
+        cons = [y == self.sel @ self.D,
+                zc <= self.c_z + 2.0 * cp.sum(cp.multiply(self.c_diff, blocks @ y), axis=1),
+                zc >= self.c_low]
+        for c in range(m):
+            block = cp.reshape(gram @ zc[c * npc:(c + 1) * npc], (k, k), order="F")
+            cons.append(block >> 0)
+        return cons
+
+    def _set_neighbourhoods(self, x: np.ndarray) -> None:
+        """Members of every mover's neighbourhood at positions x: it and its k nearest."""
+        moving = np.array(self.topology.moving, dtype=int)
+        m, n, k = len(moving), self.topology.n, self.k_edm
+        local = -np.ones(n, dtype=int)
+        local[moving] = np.arange(m)
+        dist = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+        sel = np.zeros((m, k + 1, m))
+        members = np.zeros((m, k + 1), dtype=int)
+        for c, i in enumerate(moving):
+            order = np.argsort(dist[i], kind="stable")
+            members[c] = np.concatenate([[i], order[order != i][:k]])
+            for slot, g in enumerate(members[c]):
+                if local[g] >= 0:
+                    sel[c, slot, local[g]] = 1.0
+        ga, gb = members[:, self.slot_a].ravel(), members[:, self.slot_b].ravel()
+        self.sel.value = sel.reshape(m * (k + 1), m)
+        self.c_diff.value = x[ga] - x[gb]
+        self.c_z.value = np.sum((x[ga] - x[gb]) ** 2, axis=1)
+        self.c_low.value = np.array([self.sep_m2.get((min(a, b), max(a, b)), 0.0)
+                                     for a, b in zip(ga, gb, strict=True)])
 
     def is_dpp(self) -> bool:
         """True if re-solving with new Parameter values skips recompilation."""
@@ -213,6 +301,8 @@ class BestResponseSdp:
         self.z_pairs.value = dist**2
         if len(self.rest_i):
             self.z_rest.value = np.sum((x[self.rest_i] - x[self.rest_j]) ** 2, axis=1)
+        if self.edm == "reduced":
+            self._set_neighbourhoods(x)
         self.step.value = np.asarray(step_m, dtype=float)
         self.z_low.value = np.minimum(np.asarray(dz_low_m, dtype=float), 0.0)
         self.z_high.value = np.maximum(np.asarray(dz_high_m, dtype=float), 0.0)

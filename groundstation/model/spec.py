@@ -17,6 +17,25 @@ PLANNER_METHODS = ("sdp", "first_order", "auto")
 AUTO_SDP_MAX_ROBOTS = 24
 #: The SDP is refused above this many robots (its memory grows like n^4).
 SDP_MAX_ROBOTS = 60
+#: The SDP's EDM condition: the paper's (one n x n cone), per neighbourhood (a
+#: relaxation, docs/scale.md), or none. ``True`` is "full", ``False`` "off".
+EDM_MODES = ("full", "reduced", "off")
+
+
+def edm_mode(edm: bool | str) -> str:
+    """One of :data:`EDM_MODES` from a mode or a bool (True is "full", False "off").
+
+    Raises
+    ------
+    ValueError
+        For anything else.
+    """
+    if edm is True or edm is False:
+        return "full" if edm else "off"
+    if edm not in EDM_MODES:
+        raise ValueError(f"edm condition must be true, false or one of {', '.join(EDM_MODES)}, "
+                         f"got {edm!r}")
+    return str(edm)
 
 
 @dataclass(frozen=True)
@@ -40,7 +59,8 @@ class GameSpec:
     Per vehicle (``vehicle_ids`` order): ``team_index`` (index into the per-team
     tuples) and ``start_positions_enu_m``. Per team: ``team_names``, ``schedules``,
     ``gnss_noise_m`` (per axis) and the entries of ``limits``. ``method`` picks the best
-    response (one of :data:`PLANNER_METHODS`, see :attr:`planner_method`).
+    response (one of :data:`PLANNER_METHODS`, see :attr:`planner_method`);
+    ``edm_condition`` the SDP's EDM condition (:func:`edm_mode`).
     """
 
     vehicle_ids: tuple[str, ...]
@@ -53,7 +73,7 @@ class GameSpec:
     updates: int
     tolerance: float
     retries: int = 4
-    edm_condition: bool = True
+    edm_condition: bool | str = True
     lmi_subspace: int = 0
     attacks: tuple[AttackSpec, ...] = ()
     gnss_noise_m: tuple[float, ...] = ()
@@ -68,6 +88,7 @@ class GameSpec:
             raise ValueError("game spec: every team needs a schedule and every vehicle a team")
         if self.gnss_noise_m and len(self.gnss_noise_m) != teams:
             raise ValueError("game spec: gnss_noise_m needs one value per team")
+        edm_mode(self.edm_condition)
         if self.method not in PLANNER_METHODS:
             raise ValueError(f"game spec: method must be one of {', '.join(PLANNER_METHODS)}, "
                              f"got {self.method!r}")
