@@ -40,7 +40,7 @@ def _parser() -> argparse.ArgumentParser:
     from groundstation.analyze import add_parser as _analyze_parser
 
     _analyze_parser(sub)
-    from groundstation.study.run import add_parser as _study_parser
+    from groundstation.study.cli import add_parser as _study_parser
 
     _study_parser(sub)
     return p
@@ -156,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
 
             return analyze_main(args)
         if args.command == "study":
-            from groundstation.study.run import main as study_main
+            from groundstation.study.cli import main as study_main
 
             return study_main(args)
     except ValueError as exc:  # MissionError, SigningKeyError, LinkAddressError, bad values

@@ -13,24 +13,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-
-from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
+from typing import TYPE_CHECKING
 
 from groundstation.model.links import LinkModel, LinkParams
 from groundstation.study.generate import GenerateError, MissionShape, generate, parse_size
-from groundstation.study.tasks import StudyTask, play_mission
+
+if TYPE_CHECKING:
+    from groundstation.study.tasks import StudyTask
 
 CONFIG = "study_config.json"
 ROWS = "missions.jsonl"
@@ -60,6 +52,8 @@ class StudyConfig:
                              "or none)")
 
     def tasks(self, skip: set[int] = frozenset()) -> list[StudyTask]:
+        from groundstation.study.tasks import StudyTask
+
         return [StudyTask(self.shape, self.seed, i, self.kinds, self.team_optimal)
                 for i in range(self.missions) if i not in skip]
 
@@ -156,7 +150,7 @@ def write_outputs(out: Path, cfg: StudyConfig, finished: list[dict], complete: b
     return doc
 
 
-def _headline(console: Console, doc: dict) -> None:
+def _headline(console, doc: dict) -> None:
     eq = doc["equilibrium"]
     poa = doc["price_of_anarchy"]
     conv = eq["converged"]
@@ -178,7 +172,18 @@ def _headline(console: Console, doc: dict) -> None:
 def run(cfg: StudyConfig, out: Path, *, workers: int | None = None, ray: str | None = None,
         quiet: bool = False) -> int:
     """Play the study into ``out``; 0 when every mission is in, 130 when interrupted."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
     from groundstation.study.backends import StudyTaskError, run_tasks
+    from groundstation.study.tasks import play_mission
 
     console = Console(highlight=False, quiet=quiet, soft_wrap=True)
     try:
@@ -240,58 +245,3 @@ def run(cfg: StudyConfig, out: Path, *, workers: int | None = None, ray: str | N
     return 0
 
 
-
-def add_parser(sub) -> None:
-    """The ``study`` subcommand's flags."""
-    s = sub.add_parser(
-        "study", help="play many generated missions with and without worst-case attacks",
-        description="Generate --missions random connected missions (strips and clusters, the "
-        "paper's link laws unless --links), play each without attack and under each worst-case "
-        "attack, transient (update 6, 2 updates) and persistent (update 10 to the end), on the "
-        "code path of `simulate`, and report with 95%% intervals: which attack hurts most, "
-        "drop and recovery, updates to equilibrium, equilibrium over team optimum, cross-team "
-        "links of the untouched team, and the paper's claims against them. Writes study.json, "
-        "study.parquet and figures to --out. Ctrl-C keeps the finished missions; --resume DIR "
-        "continues. See docs/study.md.")
-    s.add_argument("--size", default="6+6", metavar="UAVS+UGVS", help="robots per team (6+6)")
-    s.add_argument("--missions", type=int, default=200, help="missions to generate (200)")
-    s.add_argument("--seed", type=int, default=0, help="seed of the generator (0)")
-    s.add_argument("--attacks", default="gps,jam,dos", metavar="KINDS",
-                   help="comma-separated gps,jam,dos, or none (default: all three)")
-    s.add_argument("--layout", default="mixed", choices=("strip", "cluster", "mixed"),
-                   help="starting layouts (mixed: strip or cluster per mission)")
-    s.add_argument("--updates", type=int, default=20, help="updates per game (20)")
-    s.add_argument("--method", default="auto", choices=("sdp", "first_order", "auto"),
-                   help="best response (auto: the SDP up to 24 robots)")
-    s.add_argument("--links", nargs="+", default=None, metavar="LAW",
-                   help="link laws: same_team=RHO1,RHO2,ALPHA [cross_team=RHO1,RHO2,ALPHA] "
-                        "(default: the paper's)")
-    s.add_argument("--no-team-optimal", action="store_true",
-                   help="skip the centralized benchmark (no price of anarchy; faster)")
-    s.add_argument("--workers", type=int, default=None,
-                   help="local worker processes (default: all cores)")
-    s.add_argument("--ray", default=None, metavar="ADDRESS",
-                   help="run the missions on a Ray cluster (auto, HOST:PORT); needs the "
-                        "cluster extra: pip install '.[cluster]'")
-    s.add_argument("--out", type=Path, default=None, help="output folder (default: runs/study-SEED-...)")
-    s.add_argument("--resume", type=Path, default=None, metavar="DIR",
-                   help="continue the study in DIR (its own configuration; plays what is missing)")
-    s.add_argument("--quiet", action="store_true", help="print nothing but errors")
-
-
-def main(args: argparse.Namespace) -> int:
-    """``groundstation study``; the exit code (0 done, 1 a mission failed, 2 bad input, 130
-    interrupted)."""
-    from groundstation.study.backends import BackendError, StudyTaskError
-
-    if args.workers is not None and args.workers < 1:
-        raise StudyError(f"--workers must be >= 1, got {args.workers}")
-    cfg = config_from_args(args)
-    out = args.resume if args.resume is not None else args.out
-    if out is None:
-        out = Path("runs") / f"study-{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
-    try:
-        return run(cfg, Path(out), workers=args.workers, ray=args.ray, quiet=args.quiet)
-    except (BackendError, StudyTaskError) as exc:
-        print(f"groundstation study: error: {exc}", file=sys.stderr)
-        return 1
