@@ -22,6 +22,7 @@ from rich.table import Table
 
 from groundstation.analysis import plots
 from groundstation.analysis.results import write_results
+from groundstation.blas import one_blas_thread
 from groundstation.drill_attacks import adversary_children, predict, resolutions, score_attacks
 from groundstation.drill_score import Scoreboard, drill_document, missing_plans
 from groundstation.mission import Mission, load_mission
@@ -205,6 +206,7 @@ class Drill:
     def run(self) -> int:
         m, cfg = self.mission, self.cfg
         updates = cfg.updates or m.game.updates
+        one_blas_thread()
         port = free_tcp_port()
         hub = f"tcp/127.0.0.1:{port}"
         session = open_session([hub], None)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import queue
@@ -134,14 +135,36 @@ UNKNOWN_JSON_SCHEMA = "groundstation.UnknownJson"
 RAW_ENCODING = "application/octet-stream"
 
 
+#: How :func:`~groundstation.protocol.payload.encode` starts every payload: ``{"v":1,"kind":"``.
+_ENCODED_HEAD = b'{"v":1,"kind":"'
+
+
+@functools.cache
+def _schema_of(cls: type) -> dict[str, Any]:
+    return json_schema(cls)
+
+
 def classify(key: str, payload: bytes) -> tuple[str, dict[str, Any] | None]:
     """Schema name and JSON Schema under which a sample on ``key`` is recorded (pure).
 
     Payloads of the protocol registry (``swarm/**``, ``sim/**``, ``picture/**``) that
     decode get their kind's strict schema ``groundstation.<Class>``; other JSON objects
     :data:`UNKNOWN_JSON_SCHEMA`; anything else ``("", None)``: recorded verbatim on a
-    raw channel.
+    raw channel. A payload as our encoder writes it (kind first) is decoded once, by
+    its kind read from the raw head; any other goes through a JSON parse first.
     """
+    known = all_payloads()
+    if payload[:len(_ENCODED_HEAD)] == _ENCODED_HEAD and keys.space_of(key):
+        end = payload.find(b'"', len(_ENCODED_HEAD))
+        kind = payload[len(_ENCODED_HEAD):end].decode("ascii", "replace") if end > 0 else ""
+        if kind in known:
+            try:
+                decode(kind, payload)
+            except PayloadError:
+                pass  # not a valid payload of its kind: classified below, as any other
+            else:
+                cls = known[kind].cls
+                return f"groundstation.{cls.__name__}", _schema_of(cls)
     try:
         doc = json.loads(payload)
     except (ValueError, RecursionError):
@@ -149,7 +172,6 @@ def classify(key: str, payload: bytes) -> tuple[str, dict[str, Any] | None]:
     if not isinstance(doc, dict):
         return "", None
     kind = doc.get("kind")
-    known = all_payloads()
     if keys.space_of(key) and isinstance(kind, str) and kind in known:
         try:
             decode(kind, payload)
@@ -157,7 +179,7 @@ def classify(key: str, payload: bytes) -> tuple[str, dict[str, Any] | None]:
             pass
         else:
             cls = known[kind].cls
-            return f"groundstation.{cls.__name__}", json_schema(cls)
+            return f"groundstation.{cls.__name__}", _schema_of(cls)
     return UNKNOWN_JSON_SCHEMA, dict(_PERMISSIVE, title="UnknownJson")
 
 
