@@ -48,6 +48,10 @@ SCAN_MAX_WALL_HZ = 20.0
 #: At most this share of wall time goes to those scans: one of a 100 + 100 swarm costs
 #: ~0.25 s, and four a second would starve the setpoint stream and the slot's own plan.
 SCAN_MAX_SHARE = 0.25
+#: A slot's plan scans its own snapshot only while a scan is this cheap (wall s; 6 + 6: a few
+#: ms). A dearer one (100 + 100: 0.25 to 1 s on a busy host) would be most of the plan's
+#: latency: the plan defends against what the streamer's latest scan found instead.
+INLINE_SCAN_MAX_S = 0.05
 
 
 class PlanConfigError(ValueError):
@@ -139,6 +143,7 @@ class PlannerProcess:
         self.reported: set[str] = set()
         self.records: list[dict] = []
         self.history: dict[str, deque] = {v: deque() for v in self.own}
+        self.scan_wall_s: float | None = None  # how long the latest scan took
         self._subs = [subscribe(session, keys.ALL_PICTURE, self.picture.on_sample,
                                 remote_only=True)]
         self._pub_plan = session.declare_publisher(keys.plan_key(cfg.team))
@@ -251,7 +256,9 @@ class PlannerProcess:
         now are for update ``k``); alert what is newly confirmed on this team's vehicles (or
         links), clear what is gone, and freeze spoofed own vehicles. Returns the findings
         in force, for :func:`~groundstation.defence.defend`."""
+        started = self.wall()
         raised, cleared = self.watch.scan(obs, self.wall() * self.clock.speedup, k)
+        self.scan_wall_s = self.wall() - started
         findings = self.watch.active
         own = set(self.own)
         mine = [f for f in findings if set(f.targets) & own]
@@ -286,7 +293,8 @@ class PlannerProcess:
         """Solve and upload this team's move of update ``k``; returns the plan record."""
         t_snap = self.wall()
         obs, lost, stale, _ = self.observe()
-        view = defend(self.spec, obs, self.detect(k, obs), silent_weight(self.quality_noise))
+        findings = self.detect(k, obs) if self.scan_inline() else list(self.watch.active)
+        view = defend(self.spec, obs, findings, silent_weight(self.quality_noise))
         movers = [i for i, v in enumerate(self.mission.vehicle_ids) if v in self.own]
         before = self.spec.lambda2(view.positions_m, view.cut_links, view.removed)
         r = self.planner.best_response(view.positions_m, movers, frozen=view.frozen,
@@ -323,6 +331,11 @@ class PlannerProcess:
                 f.write(json.dumps(doc) + "\n")
         return doc
 
+    def scan_inline(self) -> bool:
+        """Whether a slot scans its own snapshot (:data:`INLINE_SCAN_MAX_S`): yes until a
+        scan was timed, and while scans are that cheap; else the streamer's scans serve."""
+        return self.scan_wall_s is None or self.scan_wall_s <= INLINE_SCAN_MAX_S
+
     def _wait_until(self, mission_t_s: float) -> bool:
         """Wait for mission time ``mission_t_s``; True if asked to stop meanwhile."""
         delay = self.clock.wall_at(mission_t_s) - time.time()
@@ -355,7 +368,7 @@ class PlannerProcess:
                     break
                 if self.team.plays_in(k - 1):
                     self.play_update(k)
-                else:  # another team's move: watch for attacks all the same
+                elif self.scan_inline():  # another team's move: watch for attacks all the same
                     self.detect(k, self.observe()[0])
             self._wait_until(updates * slot)
             interrupted = self.stop.is_set()
