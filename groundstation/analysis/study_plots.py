@@ -34,8 +34,8 @@ def ranking_figure(summary: dict, path: Path) -> Path:
         for off, key, hatch in ((-0.2, "max_loss", ""), (0.2, "drop_at_onset", "//")):
             s = [r[key][k] for k in kinds]
             share = np.array([v["share"] or 0.0 for v in s])
-            err = np.array([[share[i] - (v["low"] or 0.0), (v["high"] or 0.0) - share[i]]
-                            for i, v in enumerate(s)]).T
+            err = np.clip(np.array([[share[i] - (v["low"] or 0.0), (v["high"] or 0.0) - share[i]]
+                                    for i, v in enumerate(s)]).T, 0.0, None)
             ax.bar(x + off, share, 0.38, yerr=err, capsize=4, hatch=hatch,
                    color=[_colour(k) for k in kinds], edgecolor="black",
                    label="deepest loss" if key == "max_loss" else "deepest immediate drop")

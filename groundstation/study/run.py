@@ -140,7 +140,9 @@ def write_outputs(out: Path, cfg: StudyConfig, finished: list[dict], complete: b
            "backend": backend, "wall_s": wall_s, **summary,
            "files": {"table": "study.parquet", "figures": []}}
     if rows:
-        pq.write_table(pa.Table.from_pylist(rows), out / "study.parquet")
+        columns = list(dict.fromkeys(k for r in rows for k in r))  # runs differ in columns
+        pq.write_table(pa.Table.from_pylist([{k: r.get(k) for k in columns} for r in rows]),
+                       out / "study.parquet")
         figs = [study_plots.losses_figure(rows, out / "losses.png"),
                 study_plots.lambda2_figure(rows, out / "lambda2.png")]
         if summary["ranking"]:

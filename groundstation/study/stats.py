@@ -39,8 +39,8 @@ def share_ci(hits: int, n: int) -> dict:
     z2 = Z95 * Z95
     centre = (p + z2 / (2 * n)) / (1 + z2 / n)
     half = Z95 * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
-    return {"n": n, "hits": hits, "share": p, "low": max(0.0, centre - half),
-            "high": min(1.0, centre + half)}
+    return {"n": n, "hits": hits, "share": p, "low": min(p, max(0.0, centre - half)),
+            "high": max(p, min(1.0, centre + half))}  # p = 0 or 1: a bound, not rounding
 
 
 def _by(rows: Sequence[dict], **match) -> list[dict]:

@@ -66,3 +66,30 @@ def test_an_address_where_nothing_listens_is_one_line() -> None:
 def test_a_malformed_port_is_one_line() -> None:
     with pytest.raises(BackendError, match=r"^bad Ray address '127.0.0.1:x': the port is"):
         list(run_tasks(toy_tasks.square_plus, TASKS, ray_address="127.0.0.1:x"))
+
+
+def test_a_study_on_the_cluster_gives_the_pool_s_table(ray_address: str, tmp_path: Path) -> None:
+    """`groundstation study --ray ADDRESS` against the same study on the local pool."""
+    import json
+    import subprocess
+
+    import pyarrow.parquet as pq
+    from proc_helpers import console_script
+
+    argv = [console_script("groundstation"), "study", "--size", "3+3", "--missions", "3",
+            "--seed", "2", "--updates", "10", "--attacks", "jam,dos", "--no-team-optimal"]
+    tables = {}
+    for name, extra in (("pool", ["--workers", "2"]), ("ray", ["--ray", ray_address])):
+        res = subprocess.run([*argv, *extra, "--out", str(tmp_path / name)], capture_output=True,
+                             text=True, timeout=240)
+        assert res.returncode == 0, res.stdout + res.stderr
+        doc = json.loads((tmp_path / name / "study.json").read_text())
+        assert doc["complete"] is True and doc["backend"].startswith(
+            "ray" if name == "ray" else "2 local"), doc["backend"]
+        rows = pq.read_table(tmp_path / name / "study.parquet").to_pylist()
+        tables[name] = sorted(rows, key=lambda r: (r["mission"], r["attack"], r["mode"]))
+    assert len(tables["pool"]) == 3 * 5
+    for a, b in zip(tables["pool"], tables["ray"], strict=True):
+        assert (a["name"], a["attack"], a["mode"], a.get("target")) == (
+            b["name"], b["attack"], b["mode"], b.get("target"))
+        assert b["lambda2"] == pytest.approx(a["lambda2"], rel=1e-3)  # the solver's accuracy

@@ -67,3 +67,11 @@ def test_summary_and_the_papers_claims():
     assert verdicts["DoS hurts most (transient, immediate drop)"] == "does not hold"
     assert verdicts["the untouched team makes more cross-team links (dos/transient)"] == "holds"
     assert "persistent" not in doc["ranking"]
+
+
+def test_wilson_bounds_hold_the_share_at_the_ends():
+    for n in (1, 3, 7, 40, 1000):
+        for hits in (0, n):
+            s = share_ci(hits, n)
+            assert s["low"] <= s["share"] <= s["high"]
+            assert (s["high"] == 1.0) if hits == n else (s["low"] == 0.0)
