@@ -128,11 +128,12 @@ class PhysicsBus:
     def poll(self, t_s: float) -> int:
         """Apply every queued sample at mission time ``t_s``; returns how many were valid."""
         n = 0
+        rx_pos: list[np.ndarray] = []  # the hosted vehicles' positions, read once per poll
         while self._inbox:
             key, payload = self._inbox.popleft()
             kind = (keys.parse_sim_key(key) or ("?", ""))[0]
             try:
-                self._apply(kind, key, payload, t_s)
+                self._apply(kind, key, payload, t_s, rx_pos)
                 n += 1
             except PayloadError:
                 with self._lock:
@@ -141,14 +142,17 @@ class PhysicsBus:
         self.received += n
         return n
 
-    def _apply(self, kind: str, key: str, payload: bytes, t_s: float) -> None:
+    def _apply(self, kind: str, key: str, payload: bytes, t_s: float,
+               rx_pos: list[np.ndarray]) -> None:
         if kind == keys.BEACON:
             b = decode(Beacon, payload)
             if key != keys.beacon_key(b.vehicle_id):
                 raise PayloadError(f"beacon of {b.vehicle_id!r} on key {key!r}")
             if b.vehicle_id in self.vehicles:
                 raise PayloadError(f"remote beacon claims {b.vehicle_id!r}, hosted here")
-            self._hear(b.vehicle_id, b.team, np.array(b.position_enu_m), t_s)
+            if not rx_pos:  # nothing moves during a poll: 500 beacons a second, one read
+                rx_pos.append(self._positions())
+            self._hear(b.vehicle_id, b.team, np.array(b.position_enu_m), t_s, rx_pos[0])
         elif kind == keys.JAM:
             j = decode(Jam, payload)
             for a, b in j.links:

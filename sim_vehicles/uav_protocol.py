@@ -32,6 +32,11 @@ DEFAULT_RATES_HZ: Mapping[int, float] = {
     C.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
     C.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 2.0,  # the neighbour table
 }
+#: Neighbour-table frames (NAMED_VALUE_FLOAT, count included) a UAV sends per MISSION second at
+#: most: a table of n entries (n + 1 frames) waits (n + 1) / budget mission seconds for the next.
+#: The case study's 6 + 6 (at most 12 frames a table, 2 tables a mission second: 24) never
+#: reaches it; a 100 + 100 swarm's 30-entry tables go at 1 Hz instead of 2 (docs/sim_uav.md).
+TABLE_FRAMES_PER_MISSION_S = 32.0
 FORCE_DISARM = 21196
 #: Takeoff targets above this (m over the origin) are refused as nonsense.
 MAX_TAKEOFF_ALT_M = 1000.0
@@ -53,6 +58,7 @@ class EndpointCounters:
     handler_errors: int = 0
     telemetry_errors: int = 0
     failsafes_reported: int = 0
+    tables_deferred: int = 0  # neighbour tables due but over the frame budget
     unsupported_ids: Counter[int] = field(default_factory=Counter)
 
 
@@ -89,6 +95,7 @@ class UavEndpoint:
         self.streams = {mid: _Stream(1.0 / hz if hz > 0 else None)
                         for mid, hz in self.rates_hz.items()}
         self._yaw_rad = 0.0
+        self._table_free_t_s = -math.inf  # mission time the budget allows the next table at
         self._failsafes_seen = self.vehicle.failsafes
         self._rejected_seen = 0
         self._pending: list[Any] = [self._statustext(C.MAV_SEVERITY_INFO,
@@ -303,11 +310,18 @@ class UavEndpoint:
             s.next_wall_s += s.period_s
             if s.next_wall_s < wall_s - s.period_s:
                 s.next_wall_s = wall_s  # fell far behind: skip, do not burst
+            table = mid == C.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT
+            if table and t_s < self._table_free_t_s:
+                self.counters.tables_deferred += 1  # over TABLE_FRAMES_PER_MISSION_S: skip
+                continue
             try:
-                msgs.extend(self._message(mid, t_s, neighbours()
-                                          if mid == C.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT else {}))
+                out = self._message(mid, t_s, neighbours() if table else {})
             except (ValueError, OverflowError):  # e.g. a spoofed fix far outside the world
                 self.counters.telemetry_errors += 1
+                continue
+            if table:
+                self._table_free_t_s = t_s + len(out) / TABLE_FRAMES_PER_MISSION_S
+            msgs.extend(out)
         return self._encode_all(msgs, wall_s)
 
     def _encode_all(self, msgs: list[Any], wall_s: float) -> list[bytes]:

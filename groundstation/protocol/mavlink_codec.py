@@ -14,6 +14,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as C  # noqa: N812 - the dialect's constants, re-exported
 
 from groundstation.protocol.geodesy import enu_to_geodetic, geodetic_to_enu
+from groundstation.protocol.tlog import split_frames
 
 __all__ = ["C", "MavlinkCodec", "Received", "CodecCounters", "SigningKeyError",
            "parse_signing_key", "load_signing_key", "signing_timestamp", "enu_to_ned", "ned_to_enu",
@@ -89,6 +90,7 @@ class CodecCounters:
     unknown: int = 0
     rejected_unsigned: int = 0
     rejected_bad_signature: int = 0
+    skipped: int = 0  # frames of ids nobody here reads (``wanted``): neither decoded nor checked
 
     @property
     def rejected(self) -> int:
@@ -109,11 +111,16 @@ class MavlinkCodec:
         Signing link id (0-255) of our outgoing stream.
     timestamp : int
         Initial signing timestamp (see :func:`signing_timestamp`); it only grows.
+    wanted : iterable of int, optional
+        Message ids the caller reads. Frames of other ids are counted in
+        ``counters.skipped`` by their header alone: no decode, no signature check (a
+        ground station's receive path at 10,000 frames a second). None: every frame.
     """
 
     def __init__(self, system_id: int, component_id: int, *, key: bytes | None = None,
                  link_id: int = 0, timestamp: int = 0,
-                 unsigned_allowed: Iterable[int] = UNSIGNED_ALLOWED) -> None:
+                 unsigned_allowed: Iterable[int] = UNSIGNED_ALLOWED,
+                 wanted: Iterable[int] | None = None) -> None:
         if key is not None and len(key) != 32:
             raise SigningKeyError(f"signing key must be 32 bytes, got {len(key)}")
         self.key = key
@@ -128,6 +135,7 @@ class MavlinkCodec:
         self._rx = C.MAVLink(None)
         self._rx.robust_parsing = True
         self._streams: dict[tuple[int, int, int], int] = {}
+        self.wanted = None if wanted is None else frozenset(wanted)
 
     @property
     def system_id(self) -> int:
@@ -153,8 +161,11 @@ class MavlinkCodec:
     def parse(self, datagram: bytes) -> list[Received]:
         """Decode every frame in one datagram; bad frames are counted and dropped, never raised."""
         out: list[Received] = []
+        data = bytes(datagram)
+        if self.wanted is not None:
+            data = self._keep_wanted(data)
         try:
-            msgs = self._rx.parse_buffer(bytes(datagram)) or []
+            msgs = self._rx.parse_buffer(data) or []
         except Exception:  # noqa: BLE001 - a parser must survive any input
             msgs = []
             self.counters.malformed += 1
@@ -169,6 +180,23 @@ class MavlinkCodec:
             if r is not None:
                 out.append(r)
         return out
+
+    def _keep_wanted(self, data: bytes) -> bytes:
+        """The frames of ``data`` with a wanted id (MAVLink 2 header bytes 7-9, little
+        endian); a datagram that does not split into whole frames is kept as it is, so
+        that the parser counts its damage."""
+        frames, junk = split_frames(data)
+        if junk:
+            return data
+        kept = []
+        for f in frames:
+            if f[0] == 0xFD and (f[7] | f[8] << 8 | f[9] << 16) not in self.wanted:
+                self.counters.skipped += 1
+            elif f[0] == 0xFE and f[5] not in self.wanted:
+                self.counters.skipped += 1
+            else:
+                kept.append(f)
+        return b"".join(kept)
 
     def _accept(self, m: Any) -> Received | None:
         if isinstance(m, C.MAVLink_bad_data):

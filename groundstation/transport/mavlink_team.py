@@ -12,7 +12,7 @@ from groundstation.protocol.mavlink_codec import C
 from groundstation.protocol.vocab import Mode, Vec3
 from groundstation.transport.c2 import C2Spec, register_link
 from groundstation.transport.mavlink_link import UdpLink, listen_addresses
-from groundstation.transport.mavlink_telemetry import TelemetryAssembler
+from groundstation.transport.mavlink_telemetry import READ_IDS, TelemetryAssembler
 from groundstation.transport.team_link import Track
 
 GCS_SYSTEM_ID = 255
@@ -39,8 +39,10 @@ class _Vehicle:
                  unix_s: float) -> None:
         self.vehicle_id, self.system_id = vehicle_id, system_id
         self.link = UdpLink(address)
+        # frames the planner never reads (GLOBAL_POSITION_INT, ATTITUDE, ...: a fifth of a
+        # 100-UAV team's 10,000 a second) are skipped by their header, still recorded raw
         self.codec = mc.MavlinkCodec(GCS_SYSTEM_ID, GCS_COMPONENT_ID, key=key, link_id=system_id,
-                                     timestamp=mc.signing_timestamp(unix_s))
+                                     timestamp=mc.signing_timestamp(unix_s), wanted=READ_IDS)
         self.send_lock = threading.Lock()  # two threads send: stamps must leave in order
         self.received_s: float | None = None
         self.engage_sent_s: float | None = None

@@ -16,6 +16,12 @@ from groundstation.protocol.vocab import Mode, Vec3
 MODES = {"OFFBOARD": Mode.OFFBOARD, "TAKEOFF": Mode.TAKEOFF, "LAND": Mode.LAND,
          "HOLD": Mode.HOLD, "POSCTL": Mode.HOLD, "ALTCTL": Mode.HOLD, "READY": Mode.HOLD}
 
+#: The message ids :meth:`TelemetryAssembler.feed` reads; a link may skip the others unread.
+READ_IDS = frozenset({C.MAVLINK_MSG_ID_HEARTBEAT, C.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                      C.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, C.MAVLINK_MSG_ID_GPS_RAW_INT,
+                      C.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, C.MAVLINK_MSG_ID_COMMAND_ACK,
+                      C.MAVLINK_MSG_ID_STATUSTEXT})
+
 
 def track_mode(px4_mode: str | None, armed: bool, landed_state: int) -> Mode:
     """Track.mode of a UAV: "landed" when disarmed and EXTENDED_SYS_STATE says on the
@@ -104,8 +110,11 @@ class TelemetryAssembler:
             s = replace(s, fix_type=m.fix_type, satellites=m.satellites_visible)
         elif name == "NAMED_VALUE_FLOAT":
             table = self._neighbours.feed(r.system_id, m)
-            if table is not None:
-                s = replace(s, neighbours=table)
+            if table is None:  # most frames of a big team: one entry of a table, no new state
+                if s.signed != r.signed:
+                    self._state[vid] = replace(s, signed=r.signed)
+                return vid
+            s = replace(s, neighbours=table)
         elif name == "COMMAND_ACK":
             self.acks[vid] = (self.acks[vid] + [(m.command, m.result)])[-20:]
         elif name == "STATUSTEXT":
