@@ -219,7 +219,9 @@ def run(cfg: StudyConfig, out: Path, *, workers: int | None = None, ray: str | N
     try:
         with progress, open(out / ROWS, "a") as sink:
             bar = progress.add_task("missions", total=cfg.missions, completed=len(finished))
-            for _, result in run_tasks(play_mission, tasks, workers=workers, ray_address=ray):
+            for _, result in run_tasks(play_mission, tasks, workers=workers, ray_address=ray,
+                                       on_start=lambda s: progress.console.print(
+                                           f"  running on a {s}")):
                 sink.write(json.dumps(result) + "\n")
                 sink.flush()
                 finished.append(result)
