@@ -144,6 +144,7 @@ class PlannerProcess:
         self.records: list[dict] = []
         self.history: dict[str, deque] = {v: deque() for v in self.own}
         self.scan_wall_s: float | None = None  # how long the latest scan took
+        self.planning = threading.Event()  # set while a slot's plan is being made
         self._subs = [subscribe(session, keys.ALL_PICTURE, self.picture.on_sample,
                                 remote_only=True)]
         self._pub_plan = session.declare_publisher(keys.plan_key(cfg.team))
@@ -218,7 +219,7 @@ class PlannerProcess:
         slot = self.mission.game.slot_s
         while not self.stop.is_set():
             obs, lost, _, tracks = self.observe()
-            if self.wall() - last_scan >= scan_gap:  # alerts now are for the next plan
+            if self.wall() - last_scan >= scan_gap and not self._plan_near():  # for the next plan
                 last_scan = self.wall()
                 try:
                     self.detect(int(np.floor(self.clock.now_s() / slot)) + 2, obs)
@@ -331,6 +332,17 @@ class PlannerProcess:
                 f.write(json.dumps(doc) + "\n")
         return doc
 
+    def _plan_near(self) -> bool:
+        """No dear scan (not :meth:`scan_inline`) while a plan is made or due within 1.5 scans:
+        it would hold the GIL for most of the plan."""
+        if self.scan_inline() or self.planning.is_set():
+            return self.planning.is_set() and not self.scan_inline()
+        slot = self.mission.game.slot_s
+        k = int(np.floor(self.clock.now_s() / slot)) + 1
+        if not self.team.plays_in(k):
+            return False
+        return self.clock.wall_at(k * slot) - time.time() < 1.5 * (self.scan_wall_s or 0.0)
+
     def scan_inline(self) -> bool:
         """Whether a slot scans its own snapshot (:data:`INLINE_SCAN_MAX_S`): yes until a
         scan was timed, and while scans are that cheap; else the streamer's scans serve."""
@@ -367,7 +379,11 @@ class PlannerProcess:
                 if self._wait_until((k - 1) * slot):
                     break
                 if self.team.plays_in(k - 1):
-                    self.play_update(k)
+                    self.planning.set()
+                    try:
+                        self.play_update(k)
+                    finally:
+                        self.planning.clear()
                 elif self.scan_inline():  # another team's move: watch for attacks all the same
                     self.detect(k, self.observe()[0])
             self._wait_until(updates * slot)

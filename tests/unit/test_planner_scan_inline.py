@@ -67,3 +67,14 @@ def test_dear_scans_leave_the_slot_to_the_streamers_findings(make):
         assert detector.calls == 1  # no scan inside the plan's latency
         assert set(rec["setpoints"]) == set(link.vehicles)
         assert rec["latency_ms"] < INLINE_SCAN_MAX_S * 10 * 1e3  # the dear scan is not in it
+
+
+def test_no_dear_scan_starts_while_a_plan_is_made(make):
+    cheap, _, _ = make(INLINE_SCAN_MAX_S / 10)
+    dear, link, _ = make(INLINE_SCAN_MAX_S * 10)
+    plays(cheap, cheap.link, 1)
+    plays(dear, link, 1)
+    for proc in (cheap, dear):
+        proc.planning.set()
+    assert not cheap._plan_near()  # a cheap scan may always run
+    assert dear._plan_near()
