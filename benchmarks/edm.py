@@ -8,6 +8,7 @@ from the grids, per mode: lambda_2 at the end, the largest position difference f
 the full condition's game, and the total solver seconds; ``--step`` raises the step
 bound (the EDM condition binds when steps are large against the distances).
 Run: .venv/bin/python benchmarks/edm.py [time|games|both] [--sizes 6 12 25] [--repeats 3]
+[--subspace 10] [--step 1.0]
 """
 
 from __future__ import annotations
@@ -42,15 +43,17 @@ def cones(planner: Planner) -> str:
     return ", ".join(str(s) for s in sizes)
 
 
-def time_modes(sizes: list[int], repeats: int) -> None:
-    """Print the per-size, per-mode timing table."""
+def time_modes(sizes: list[int], repeats: int, subspace: int = 0) -> None:
+    """Print the per-size, per-mode timing table (``subspace``: the LMI's, 0 = full)."""
+    print(f"LMI subspace {subspace or 'none (full LMI)'}")
     print("| robots | EDM condition | PSD cones | median wall ms | median solver ms | "
           "lambda2 before | lambda2 after |")
     print("|---|---|---|---|---|---|---|")
     for n in sizes:
         x, teams = layout(n)
         movers = np.flatnonzero(teams == 0)
-        planners = {mode: Planner(teams, LINKS, LIMITS, edm=mode) for mode in MODES}
+        planners = {mode: Planner(teams, LINKS, LIMITS, edm=mode, subspace=subspace)
+                    for mode in MODES}
         first = {mode: p.best_response(x, movers) for mode, p in planners.items()}
         walls: dict[str, list[float]] = {mode: [] for mode in MODES}
         solvers: dict[str, list[float]] = {mode: [] for mode in MODES}
@@ -104,9 +107,10 @@ def main() -> None:
     ap.add_argument("--updates", type=int, default=20, help="game updates (case study, grids)")
     ap.add_argument("--big-updates", type=int, default=6, help="game updates at 25+25")
     ap.add_argument("--step", type=float, default=1.0, help="step bound in the games, m")
+    ap.add_argument("--subspace", type=int, default=0, help="time with this LMI subspace")
     args = ap.parse_args()
     if args.part in ("time", "both"):
-        time_modes(args.sizes, args.repeats)
+        time_modes(args.sizes, args.repeats, args.subspace)
     if args.part in ("games", "both"):
         games([n for n in args.sizes if n > 6], args.updates, args.step, args.big_updates)
 

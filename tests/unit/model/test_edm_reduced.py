@@ -7,6 +7,7 @@ distances is the triangle inequality on their square roots.
 
 import itertools
 import math
+import warnings
 
 import cvxpy as cp
 import numpy as np
@@ -29,7 +30,9 @@ def feasible(sdp: BestResponseSdp, x: np.ndarray, d0: np.ndarray) -> bool:
     zero = np.zeros((n, n))
     sdp.solve(x, zero, zero, np.full(m, 10.0), np.full(m, -10.0), np.full(m, 10.0))
     pinned = cp.Problem(cp.Minimize(0), sdp.problem.constraints + [sdp.D == d0])
-    pinned.solve(solver=cp.CLARABEL)
+    with warnings.catch_warnings():  # an inaccurate answer shows in the status
+        warnings.simplefilter("ignore", UserWarning)
+        pinned.solve(solver=cp.CLARABEL)
     assert pinned.status in (cp.OPTIMAL, cp.INFEASIBLE, cp.OPTIMAL_INACCURATE,
                              cp.INFEASIBLE_INACCURATE), pinned.status
     return pinned.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
@@ -193,3 +196,13 @@ def test_mission_key_refuses_anything_else_in_one_line(value):
         parse_mission(CASE.replace("EDM", f"edm_condition = {value}"))
     msg = str(err.value)
     assert "game.edm_condition" in msg and "reduced" in msg and "\n" not in msg
+
+
+def test_game_spec_and_sdp_refuse_an_unknown_mode():
+    from dataclasses import replace
+
+    spec = parse_mission(CASE.replace("EDM", "")).game_spec()
+    with pytest.raises(ValueError, match="edm condition"):
+        replace(spec, edm_condition="partial")
+    with pytest.raises(ValueError, match="edm condition"):
+        BestResponseSdp(Topology(3, (0, 1), ((0, 1),), (D_M2,)), edm="partial")
