@@ -31,14 +31,14 @@ def ranking_figure(summary: dict, path: Path) -> Path:
         r = summary["ranking"][mode]
         kinds = list(r["max_loss"])
         x = np.arange(len(kinds))
-        for off, key, hatch in ((-0.2, "max_loss", ""), (0.2, "drop_at_onset", "//")):
+        for off, key, hatch in ((-0.2, "max_loss", ""), (0.2, "loss_at_onset", "//")):
             s = [r[key][k] for k in kinds]
             share = np.array([v["share"] or 0.0 for v in s])
             err = np.clip(np.array([[share[i] - (v["low"] or 0.0), (v["high"] or 0.0) - share[i]]
                                     for i, v in enumerate(s)]).T, 0.0, None)
             ax.bar(x + off, share, 0.38, yerr=err, capsize=4, hatch=hatch,
                    color=[_colour(k) for k in kinds], edgecolor="black",
-                   label="deepest loss" if key == "max_loss" else "deepest immediate drop")
+                   label="deepest loss" if key == "max_loss" else "deepest loss at the onset")
         ax.set_xticks(x, kinds)
         ax.set_ylim(0, 1)
         n = r["max_loss"][kinds[0]]["n"] if kinds else 0

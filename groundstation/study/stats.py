@@ -49,7 +49,7 @@ def _by(rows: Sequence[dict], **match) -> list[dict]:
 
 def ranking(rows: Sequence[dict], mode: str, key: str, kinds: Sequence[str]) -> dict:
     """How often each attack hurts most in ``mode``, by ``key`` (``max_loss``: the deepest
-    loss against the attack-free game; ``drop_at_onset``: the immediate drop), over the
+    loss against the attack-free game; ``loss_at_onset``: the loss in the first attacked update), over the
     missions where every kind was played. Ties go to each tied kind."""
     per: dict[int, dict[str, float]] = {}
     for r in _by(rows, mode=mode):
@@ -108,21 +108,22 @@ def summarise(rows: Sequence[dict], kinds: Sequence[str] = KINDS) -> dict:
             rs = _by(rows, attack=k, mode=mode)
             if not rs:
                 continue
-            gain = [r["cross_links_attacked"] - r["cross_links_baseline"] for r in rs]
+            gain = [r["cross_weight_attacked"] - r["cross_weight_baseline"] for r in rs]
             out["attacks"][f"{k}/{mode}"] = {
                 "runs": len(rs),
                 "drop_at_onset": mean_ci(r["drop_at_onset"] for r in rs),
+                "loss_at_onset": mean_ci(r["loss_at_onset"] for r in rs),
                 "max_loss": mean_ci(r["max_loss"] for r in rs),
                 "final_loss": mean_ci(r["final_loss"] for r in rs),
                 "recovered": share_ci(sum(r["updates_to_recover"] is not None for r in rs),
                                       len(rs)),
                 "updates_to_recover": mean_ci(r["updates_to_recover"] for r in rs),
-                "cross_link_gain": mean_ci(gain),
-                "more_cross_links": share_ci(sum(g > 0 for g in gain), len(rs)),
+                "cross_weight_gain": mean_ci(gain),
+                "more_cross_weight": share_ci(sum(g > 1e-9 for g in gain), len(rs)),
             }
         if len(kinds) >= 2 and _by(rows, mode=mode):
             out["ranking"][mode] = {"max_loss": ranking(rows, mode, "max_loss", kinds),
-                                    "drop_at_onset": ranking(rows, mode, "drop_at_onset", kinds)}
+                                    "loss_at_onset": ranking(rows, mode, "loss_at_onset", kinds)}
     out["claims"] = claims(out, kinds)
     return out
 
@@ -134,18 +135,18 @@ def claims(found: dict, kinds: Sequence[str]) -> list[dict]:
         if "dos" in kinds:
             out.append({"claim": f"DoS hurts most ({mode}, deepest loss)",
                         **_verdict("dos", r["max_loss"])})
-            out.append({"claim": f"DoS hurts most ({mode}, immediate drop)",
-                        **_verdict("dos", r["drop_at_onset"])})
+            out.append({"claim": f"DoS hurts most ({mode}, loss at the onset)",
+                        **_verdict("dos", r["loss_at_onset"])})
         if "gps" in kinds:
             out.append({"claim": f"GPS spoofing hurts least ({mode}, deepest loss)",
                         **_verdict("gps", r["max_loss"], most=False)})
     for name, a in found["attacks"].items():
-        g = a["cross_link_gain"]
+        g = a["cross_weight_gain"]
         if g["n"] < 2:
             continue
         v = ("holds" if g["low"] > 0 else "does not hold" if g["high"] < 0 else
              "inconclusive")
-        out.append({"claim": f"the untouched team makes more cross-team links ({name})",
-                    "verdict": v, "why": f"mean gain {g['mean']:+.2f} links "
-                    f"[{g['low']:+.2f}, {g['high']:+.2f}]"})
+        out.append({"claim": f"the untouched team strengthens the cross-team links ({name})",
+                    "verdict": v, "why": f"mean gain {g['mean']:+.3f} of cross-team weight "
+                    f"[{g['low']:+.3f}, {g['high']:+.3f}]"})
     return out

@@ -50,14 +50,16 @@ def _planner(spec):
     return _PLANNERS[key]
 
 
-def _cross_links(spec, positions_m: np.ndarray, skip: set[int]) -> int:
-    """Cross-team pairs within reach (weight > 0), not counting robots in ``skip``."""
+def _cross_weight(spec, positions_m: np.ndarray, skip: set[int]) -> float:
+    """Total weight of the cross-team links, not counting robots in ``skip`` (at an
+    equilibrium every cross pair is within reach, so a count says nothing; the weight
+    says how strongly the two layers hold together)."""
     w = spec.weights(positions_m)
     t = spec.team_array
-    cross = (t[:, None] != t[None, :]) & (w > 0)
+    cross = np.where(t[:, None] != t[None, :], w, 0.0)
     for i in skip:
-        cross[i, :] = cross[:, i] = False
-    return int(np.triu(cross, 1).sum())
+        cross[i, :] = cross[:, i] = 0.0
+    return float(np.triu(cross, 1).sum())
 
 
 def _targets(doc_attack: dict, ids: list[str]) -> set[int]:
@@ -113,12 +115,13 @@ def play_mission(task: StudyTask) -> dict:
                 "pre_attack": res["pre_attack"], "drop_at_onset": res["drop_at_onset"],
                 "worst_lambda2": res["worst"], "updates_to_recover": res["updates_to_recover"],
                 "recovered_fraction": res["recovered_fraction"],
+                "loss_at_onset": float(loss[start - 1]),
                 "max_loss": float(loss[worst]), "max_loss_update": worst + 1,
                 "final_loss": float(loss[-1]),
-                "cross_links_attacked": _cross_links(spec0, result.updates[end - 1].positions_m,
-                                                     skip),
-                "cross_links_baseline": _cross_links(spec0, base.updates[end - 1].positions_m,
-                                                     skip),
+                "cross_weight_attacked": _cross_weight(
+                    spec0, result.updates[end - 1].positions_m, skip),
+                "cross_weight_baseline": _cross_weight(
+                    spec0, base.updates[end - 1].positions_m, skip),
             })
             rows.append(row)
     return {"index": task.index, "name": mission.name, "layout": layout, "toml": text,

@@ -37,8 +37,9 @@ def rows_for(losses: dict[int, dict[str, float]], mode: str = "transient") -> li
                     "equilibrium_over_optimum": 0.99})
         for k, v in per.items():
             out.append({"mission": m, "attack": k, "mode": mode, "max_loss": v,
-                        "drop_at_onset": -v, "final_loss": 0.0, "updates_to_recover": 2,
-                        "cross_links_attacked": 5 + (k == "dos"), "cross_links_baseline": 5})
+                        "drop_at_onset": -v, "loss_at_onset": -v, "final_loss": 0.0,
+                        "updates_to_recover": 2, "cross_weight_attacked": 5.0 + (k == "dos"),
+                        "cross_weight_baseline": 5.0})
     return out
 
 
@@ -59,13 +60,13 @@ def test_summary_and_the_papers_claims():
     assert doc["price_of_anarchy"]["mean"] == pytest.approx(0.99)
     t = doc["attacks"]["dos/transient"]
     assert t["runs"] == 30 and t["max_loss"]["mean"] == pytest.approx(0.9)
-    assert t["more_cross_links"]["hits"] == 30 and t["cross_link_gain"]["mean"] == 1.0
+    assert t["more_cross_weight"]["hits"] == 30 and t["cross_weight_gain"]["mean"] == 1.0
     verdicts = {c["claim"]: c["verdict"] for c in doc["claims"]}
     assert verdicts["DoS hurts most (transient, deepest loss)"] == "holds"
     assert verdicts["GPS spoofing hurts least (transient, deepest loss)"] == "inconclusive"  # 0 of 30 each
-    # the immediate drop is -loss here: DoS drops least, gps most
-    assert verdicts["DoS hurts most (transient, immediate drop)"] == "does not hold"
-    assert verdicts["the untouched team makes more cross-team links (dos/transient)"] == "holds"
+    # the loss at the onset is -loss here: DoS loses least there, gps most
+    assert verdicts["DoS hurts most (transient, loss at the onset)"] == "does not hold"
+    assert verdicts["the untouched team strengthens the cross-team links (dos/transient)"] == "holds"
     assert "persistent" not in doc["ranking"]
 
 
