@@ -105,7 +105,7 @@ max_step_m = 1.0           # per update, per robot
 slot_s = 2.0               # mission-clock seconds per update slot
 tolerance = 1e-3           # relative lambda_2 gain below which a team "cannot improve"
 retries = 4                # optional: halvings of a rejected step before keeping positions
-edm_condition = true       # optional: the paper's EDM condition on Z
+edm_condition = true       # optional: the paper's EDM condition on Z (or "reduced", false)
 lmi_subspace = 0           # optional: 0 = the paper's LMI; k = only on the k lowest eigenvectors
 method = "auto"            # optional: "sdp" | "first_order" | "auto" (SDP up to 24 robots in all)
 [[teams]]
