@@ -33,9 +33,8 @@ if TYPE_CHECKING:
     from groundstation.defence import Detector, Finding
 
 STREAM_HZ = 5.0  # setpoints and picture, per mission second
-#: Re-engage (arm, OFFBOARD) a vehicle found outside OFFBOARD this often, in mission seconds
-#: (at most every 0.5 wall s): an offboard-loss failsafe after a stall of the stream must be
-#: undone within the update, or the vehicle holds short of its setpoint.
+#: Re-engage (arm, OFFBOARD) a vehicle outside OFFBOARD this often, mission s (at most 0.5 wall
+#: s): a failsafe after a stream stall is undone within the update, not short of the setpoint.
 ENGAGE_S = 0.5
 #: A vehicle slower than this (m/s) is at rest: its GNSS fixes are averaged over the last
 #: FILTER_S mission seconds (white noise shrinks with the square root of the samples;
@@ -45,12 +44,12 @@ FILTER_S = 1.5
 #: Scans for attacks between the slots, per mission second, and at most per wall second.
 SCAN_HZ = 4.0
 SCAN_MAX_WALL_HZ = 20.0
-#: At most this share of wall time goes to those scans: one of a 100 + 100 swarm costs
-#: ~0.25 s, and four a second would starve the setpoint stream and the slot's own plan.
+#: At most this share of wall time goes to those scans (by their CPU cost): a 100 + 100 scan
+#: costs ~0.25 s, four a second would starve the setpoint stream and the slot's plan.
 SCAN_MAX_SHARE = 0.25
-#: A slot's plan scans its own snapshot only while a scan is this cheap (wall s; 6 + 6: a few
-#: ms). A dearer one (100 + 100: 0.25 to 1 s on a busy host) would be most of the plan's
-#: latency: the plan defends against what the streamer's latest scan found instead.
+#: A slot's plan scans its own snapshot only while a scan is this cheap (CPU s; 6 + 6: a few
+#: ms); a dearer one (100 + 100: 0.25-1 s) would be most of the plan's latency: the plan
+#: defends against what the streamer's latest scan found instead.
 INLINE_SCAN_MAX_S = 0.05
 
 
@@ -118,15 +117,16 @@ class PlannerProcess:
     """The planner's loop; I/O comes in through ``link`` and ``session`` (both injected).
 
     ``detector`` finds spoofing, jamming and flooding in the observed network (default
-    :func:`groundstation.defence.detect_attacks`, the model's detectors); it scans the
-    telemetry between the slots too, so that what lasts is raised before the next plan.
+    :func:`groundstation.defence.detect_attacks`), also between the slots, so that what
+    lasts is raised before the next plan. ``cpu`` times the scans (their thread's CPU s).
     """
 
     def __init__(self, mission: Mission, cfg: PlanConfig, link: TeamLink, session,
                  clock: MissionClock, wall: Callable[[], float] = time.monotonic,
-                 say: Callable[[str], None] = print, detector: Detector | None = None) -> None:
+                 say: Callable[[str], None] = print, detector: Detector | None = None,
+                 cpu: Callable[[], float] = time.thread_time) -> None:
         self.mission, self.cfg, self.link, self.session = mission, cfg, link, session
-        self.clock, self.wall, self.say = clock, wall, say
+        self.clock, self.wall, self.say, self.cpu = clock, wall, say, cpu
         self.detector = detector or detect_attacks
         radio = getattr(mission, "radio", None)
         self.quality_noise = float(getattr(radio, "quality_noise", 0.02))
@@ -143,7 +143,7 @@ class PlannerProcess:
         self.reported: set[str] = set()
         self.records: list[dict] = []
         self.history: dict[str, deque] = {v: deque() for v in self.own}
-        self.scan_wall_s: float | None = None  # how long the latest scan took
+        self.scan_wall_s: float | None = None  # CPU s of the latest scan (not inflated by load)
         self.planning = threading.Event()  # set while a slot's plan is being made
         self._subs = [subscribe(session, keys.ALL_PICTURE, self.picture.on_sample,
                                 remote_only=True)]
@@ -225,7 +225,7 @@ class PlannerProcess:
                     self.detect(int(np.floor(self.clock.now_s() / slot)) + 2, obs)
                 except Exception as exc:  # noqa: BLE001 - the setpoint stream must go on
                     self._problem(f"attack detection failed: {type(exc).__name__}: {exc}")
-                scan_gap = max(scan_wall, (self.wall() - last_scan) / SCAN_MAX_SHARE)
+                scan_gap = max(scan_wall, (self.scan_wall_s or 0.0) / SCAN_MAX_SHARE)
             for v in self.own:  # hold where it is until the first plan: offboard needs setpoints
                 tr = tracks.get(v)
                 with self.lock:
@@ -257,9 +257,9 @@ class PlannerProcess:
         now are for update ``k``); alert what is newly confirmed on this team's vehicles (or
         links), clear what is gone, and freeze spoofed own vehicles. Returns the findings
         in force, for :func:`~groundstation.defence.defend`."""
-        started = self.wall()
+        started = self.cpu()
         raised, cleared = self.watch.scan(obs, self.wall() * self.clock.speedup, k)
-        self.scan_wall_s = self.wall() - started
+        self.scan_wall_s = self.cpu() - started
         findings = self.watch.active
         own = set(self.own)
         mine = [f for f in findings if set(f.targets) & own]

@@ -32,7 +32,7 @@ def make(sessions, tmp_path):  # noqa: F811
         detector = CostlyDetector(wall, cost_s)
         cfg = PlanConfig(mission_path=tmp_path / "m.toml", team="uav", out_dir=tmp_path)
         proc = PlannerProcess(MISSION, cfg, link, sessions[0], MissionClock(1.0, unix.now, wall=unix),
-                              wall=wall, say=lambda _: None, detector=detector)
+                              wall=wall, say=lambda _: None, detector=detector, cpu=wall)
         made.append(proc)
         for v in link.vehicles:
             link.hear(v, START[v], wall.now)
