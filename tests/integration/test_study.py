@@ -18,7 +18,8 @@ from proc_helpers import console_script, kill_group
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
 
-TINY = ["--size", "3+3", "--missions", "4", "--seed", "5", "--updates", "12", "--workers", "2"]
+#: One worker: the suite's other worker runs the drills, which need a core of their own.
+TINY = ["--size", "3+3", "--missions", "4", "--seed", "5", "--updates", "12", "--workers", "1"]
 Z95 = 1.959964
 
 
@@ -116,7 +117,7 @@ def test_simulate_replays_a_study_mission_to_the_same_numbers(tiny, tmp_path):
 def test_ctrl_c_keeps_the_finished_missions_and_resume_completes_them(tmp_path):
     out = tmp_path / "cut"
     argv = [console_script("groundstation"), "study", "--size", "3+3", "--missions", "12",
-            "--seed", "9", "--updates", "12", "--workers", "2", "--attacks", "dos",
+            "--seed", "9", "--updates", "12", "--workers", "1", "--attacks", "dos",
             "--no-team-optimal", "--out", str(out)]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
@@ -140,7 +141,7 @@ def test_ctrl_c_keeps_the_finished_missions_and_resume_completes_them(tmp_path):
     kept = [json.loads(line)["index"] for line in (out / "missions.jsonl").read_text().splitlines()]
     part = json.loads((out / "study.json").read_text())
     assert part["complete"] is False and 2 <= part["missions"] == len(kept) < 12
-    again = study("--resume", str(out), "--workers", "2")
+    again = study("--resume", str(out), "--workers", "1")
     assert again.returncode == 0, again.stdout + again.stderr
     assert f"{len(kept)} finished" in again.stdout
     final = [json.loads(line)["index"] for line in (out / "missions.jsonl").read_text().splitlines()]

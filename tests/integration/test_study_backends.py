@@ -19,7 +19,9 @@ import toy_tasks  # noqa: E402
 
 from groundstation.study.backends import BackendError, StudyTaskError, run_tasks  # noqa: E402
 
-pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("ray")]
+#: With the drills: a Ray head is a handful of busy processes, and a drill beside it on 2 cores
+#: misses its slots.
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
 TASKS = [(a, 10 * a + 1) for a in range(7)]
 
 
