@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# the drill of the paper's case study: simulators and planners as processes (~30 s)
+# the drill of the paper's case study: simulators and planners as processes (~35 s)
 demo: $(STAMP)
 	$(BIN)/groundstation drill missions/paper_case_study.toml --speedup 5 --out runs/demo
 

@@ -126,8 +126,10 @@ def _drill_parser(sub) -> None:
                         "growing offset: the victim is dragged away); docs/adversary.md")
     s.add_argument("--no-restart", action="store_true", help="do not restart a crashed planner")
     s.add_argument("--no-team-optimal", action="store_true", help="skip the centralized benchmark")
-    s.add_argument("--warmup", type=float, default=6.0,
-                   help="wall seconds from launch to mission time 0 (default 6)")
+    s.add_argument("--warmup", type=float, default=10.0,
+                   help="wall seconds from launch to mission time 0 (default 10: each planner "
+                        "imports and compiles its SDP first, ~2 s on an idle host, several on "
+                        "a busy one)")
     _attack_flags(s, "each attack is played by an adversary process (sim-vehicles spoofer or "
                      "jammer) on the physics bus; 'all': one drill per kind into sub-folders, "
                      "with comparison.json and Fig. 3")

@@ -49,7 +49,7 @@ WARMUP_S_PER_ROBOT = 0.08
 
 def warmup_for(robots: int, warmup_s: float) -> float:
     """Wall seconds from launch to mission time 0: ``warmup_s`` (``--warmup``), or more for a
-    swarm (:data:`WARMUP_S_PER_ROBOT`; 6 + 6 robots keep the 6 s default)."""
+    swarm (:data:`WARMUP_S_PER_ROBOT`; 6 + 6 robots keep the 10 s default)."""
     return max(warmup_s, WARMUP_S_PER_ROBOT * robots)
 
 
@@ -71,7 +71,7 @@ class DrillConfig:
     out_dir: Path | None = None
     speedup: float = 5.0
     updates: int | None = None
-    warmup_s: float = 6.0  # wall seconds from launch to mission time 0
+    warmup_s: float = 10.0  # wall seconds from launch to mission time 0
     c2: str = "pymavlink"  # or "mavsdk" (unsigned: MAVSDK cannot sign)
     signing: bool = True
     c2_loss: float = 0.0
