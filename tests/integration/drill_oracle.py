@@ -43,6 +43,19 @@ class CaseFacts:
     def team(self, name: str) -> TeamFacts:
         return next(t for t in self.teams if t.name == name)
 
+    def weights(self, positions_m: np.ndarray) -> np.ndarray:
+        """Link weights of all vehicles by the law written out in :meth:`lambda2`."""
+        x = np.asarray(positions_m, dtype=float)
+        n = len(x)
+        w = np.zeros((n, n))
+        for i in range(n):
+            for j in range(i + 1, n):
+                law = self.links["same_team" if self.team_of[i] == self.team_of[j] else "cross_team"]
+                r1, r2, a = law["rho1_m"], law["rho2_m"], law["alpha"]
+                d = float(np.linalg.norm(x[i] - x[j]))
+                w[i, j] = w[j, i] = 1.0 if d < r1 else np.exp(-a * (d - r1) / (r2 - r1)) if d <= r2 else 0.0
+        return w
+
     def lambda2(self, positions_m: np.ndarray, removed: tuple[str, ...] = (),
                 cut: tuple[tuple[str, str], ...] = (), min_weight: float = 0.0) -> float:
         """Second-smallest Laplacian eigenvalue over the vehicles not ``removed`` (clipped at 0),
