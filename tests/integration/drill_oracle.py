@@ -65,18 +65,12 @@ class CaseFacts:
         up to rho2, 0 beyond; ``same_team`` or ``cross_team`` parameters by the two ends' teams.
         """
         keep = [i for i, v in enumerate(self.vehicle_ids) if v not in removed]
-        x = np.asarray(positions_m, dtype=float)[keep]
-        teams = [self.team_of[i] for i in keep]
+        w = self.weights(positions_m)[np.ix_(keep, keep)]
         ids = [self.vehicle_ids[i] for i in keep]
         gone = {frozenset(c) for c in cut}
         n = len(keep)
-        w = np.zeros((n, n))
         for i in range(n):
             for j in range(i + 1, n):
-                law = self.links["same_team" if teams[i] == teams[j] else "cross_team"]
-                r1, r2, a = law["rho1_m"], law["rho2_m"], law["alpha"]
-                d = float(np.linalg.norm(x[i] - x[j]))
-                w[i, j] = w[j, i] = 1.0 if d < r1 else np.exp(-a * (d - r1) / (r2 - r1)) if d <= r2 else 0.0
                 if frozenset((ids[i], ids[j])) in gone or w[i, j] < min_weight:
                     w[i, j] = w[j, i] = 0.0
         if n < 2:
