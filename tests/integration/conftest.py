@@ -42,8 +42,9 @@ class SimProcess:
     def stderr(self) -> str:
         return self.stderr_path.read_text(errors="replace")
 
-    def terminate(self, timeout_s: float = 10.0) -> int:
-        """SIGTERM the process and wait for its exit code."""
+    def terminate(self, timeout_s: float = 30.0) -> int:
+        """SIGTERM the process and wait for its exit code (generously: a busy 2-core host
+        once took over 10 s to let a simulator close its Zenoh session and exit)."""
         self.proc.send_signal(signal.SIGTERM)
         return self.proc.wait(timeout_s)
 

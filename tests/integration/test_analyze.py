@@ -160,9 +160,10 @@ def test_the_jammed_link_and_the_flooded_robot_are_events_when_the_adversary_str
     # isolated once the tables of all its neighbours have faded, the UAVs' among them
     assert iso is not None and iso - t_dos <= lag_s([dos, "uav"]), (t_dos, doc["events"])
     assert first(doc, "node_back", [dos], iso) is not None
-    # the robot is isolated, not a bundle of lost links
+    # once isolated, the robot is one event, not a bundle of lost links (before, while the
+    # tables fade at their own rates, a silent link of it is a lost link, truly)
     assert not any(e["kind"] == "link_lost" and dos in e["vehicles"]
-                   and t_dos <= e["t_s"] <= t_dos + 4.0 for e in doc["events"])
+                   and iso <= e["t_s"] <= t_dos + 4.0 for e in doc["events"])
 
 
 def test_the_drag_spoof_shows_as_the_victim_disagreeing_with_its_radios(attacked):
