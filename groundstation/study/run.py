@@ -122,6 +122,16 @@ def read_finished(path: Path) -> tuple[list[dict], int]:
     return [done[i] for i in sorted(done)], damaged
 
 
+def open_sink(path: Path):
+    """``missions.jsonl`` opened to append, a line cut by a kill first closed with a newline
+    (so that the next mission's line is not glued to it)."""
+    cut = path.exists() and path.stat().st_size > 0 and not path.read_bytes().endswith(b"\n")
+    sink = open(path, "a")  # noqa: SIM115 - the caller's with-block closes it
+    if cut:
+        sink.write("\n")
+    return sink
+
+
 def write_outputs(out: Path, cfg: StudyConfig, finished: list[dict], complete: bool,
                   wall_s: float, backend: str) -> dict:
     """study.json, study.parquet, missions/*.toml and the figures of the finished missions."""
@@ -217,7 +227,7 @@ def run(cfg: StudyConfig, out: Path, *, workers: int | None = None, ray: str | N
                         TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
                         console=console, disable=quiet)
     try:
-        with progress, open(out / ROWS, "a") as sink:
+        with progress, open_sink(out / ROWS) as sink:
             bar = progress.add_task("missions", total=cfg.missions, completed=len(finished))
             for _, result in run_tasks(play_mission, tasks, workers=workers, ray_address=ray,
                                        on_start=lambda s: progress.console.print(

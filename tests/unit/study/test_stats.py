@@ -76,3 +76,4 @@ def test_wilson_bounds_hold_the_share_at_the_ends():
             s = share_ci(hits, n)
             assert s["low"] <= s["share"] <= s["high"]
             assert (s["high"] == 1.0) if hits == n else (s["low"] == 0.0)
+
