@@ -178,10 +178,16 @@ def test_the_drag_spoof_shows_as_the_victim_disagreeing_with_its_radios(attacked
     assert rms[victim] > max(v for k, v in rms.items() if k != victim)  # dragged off its fix
     # the radios tell the truth while the fix lies: the measured lambda_2 follows the TRUE
     # one (where the drag took the body, which may be better or worse connected than planned)
+    # The tables in force describe some instant of the last table period (a UAV's: up to
+    # UAV_TABLE_S old) while the drag moves the body 0.5 m/s: the measured value is held to
+    # the TRUE one over that window, within the 30% the radio noise allows.
     end = UPDATES
-    truth = float(doc["truth"]["lambda2_truth"][int(np.argmin(np.abs(
-        np.array(doc["t_s"]) - (2.0 * end - 0.1))))])
-    assert lam_at(doc, "lambda2_measured", end) == pytest.approx(truth, rel=0.3)
+    t = np.array(doc["t_s"])
+    t_end = 2.0 * end - 0.1
+    lam = np.array(doc["truth"]["lambda2_truth"], dtype=float)
+    window = lam[(t >= t_end - UAV_TABLE_S - STEP_S) & (t <= t_end + STEP_S)]
+    measured = lam_at(doc, "lambda2_measured", end)
+    assert 0.7 * window.min() <= measured <= 1.3 * window.max(), (measured, window)
 
 
 def test_damaged_logs_are_read_up_to_the_damage(attacked, tmp_path):
