@@ -14,9 +14,10 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# the drill of the paper's case study: simulators and planners as processes (~35 s)
+# the drill of the paper's case study: simulators and planners as processes (~40 s; speedup 3:
+# a 0.67 wall s slot leaves a busy laptop room for its SDP solves)
 demo: $(STAMP)
-	$(BIN)/groundstation drill missions/paper_case_study.toml --speedup 5 --out runs/demo
+	$(BIN)/groundstation drill missions/paper_case_study.toml --speedup 3 --out runs/demo
 
 # the same game in one process, without and under each worst-case attack
 simulate: $(STAMP)
