@@ -39,6 +39,7 @@ from groundstation.analysis.logdata import (
     PlanUpdate,
     VehicleLog,
 )
+from groundstation.analysis.mcap_rows import state_log, track_log
 from groundstation.protocol import keys
 from groundstation.protocol.payload import PayloadError, decode
 from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord
@@ -63,6 +64,11 @@ class _Corrupt(Exception):
     """A record that cannot be parsed (internal; becomes a Damage)."""
 
 
+class _BadIndex(_Corrupt):
+    """A message index that does not match the chunk before it (redundant data: reported,
+    the reading goes on)."""
+
+
 def read_mcap(path: str | os.PathLike[str], *, picture_vehicles: bool = False) -> LogData:
     """Read a drill's MCAP recording (mission time base: every time is a payload's ``t_s``).
 
@@ -85,8 +91,10 @@ def read_mcap(path: str | os.PathLike[str], *, picture_vehicles: bool = False) -
         vehicle's ``dropped`` count grows by n); ``truth`` from ``sim/truth/<id>`` (team
         from the payload, no tables); ``plans``, ``alerts``, ``adversary`` from the
         picture and the adversaries' reports, sorted by time; ``damage``: per topic
-        ``"N malformed payloads on <topic>"`` (offset -1), and for a cut or corrupt file
-        the stretch from the first unreadable record to the end.
+        ``"N malformed payloads on <topic>"`` (offset -1); a message index that does
+        not match its chunk (that record's stretch; the reading goes on, the chunk's
+        messages were read); and for a cut or corrupt file the stretch from the first
+        unreadable record to the end.
 
     Raises
     ------
@@ -112,12 +120,14 @@ def read_mcap(path: str | os.PathLike[str], *, picture_vehicles: bool = False) -
     return sink.log_data(damage)
 
 
-def _scan(f: BinaryIO, size: int, sink: _Sink) -> Damage | None:
-    """Feed every top-level record after the magic to ``sink``; the Damage where it stops."""
+def _scan(f: BinaryIO, size: int, sink: _Sink) -> list[Damage]:
+    """Feed every top-level record after the magic to ``sink``; the Damage found (the last
+    one is where the reading stopped, unless the data end was reached)."""
     offset = len(MAGIC)
+    found: list[Damage] = []
 
-    def damage(at: int, reason: str) -> Damage:
-        return Damage(sink.source, at, size - at, reason)
+    def damage(at: int, reason: str) -> list[Damage]:
+        return [*found, Damage(sink.source, at, size - at, reason)]
 
     while True:
         head = f.read(_RECORD_HEAD.size)
@@ -128,6 +138,8 @@ def _scan(f: BinaryIO, size: int, sink: _Sink) -> Damage | None:
             return damage(offset, f"file cut in a record header at byte {offset}")
         opcode, length = _RECORD_HEAD.unpack(head)
         what = _opcode_name(opcode)
+        if opcode == 0:
+            return damage(offset, f"corrupt record header at byte {offset} (opcode 0)")
         end = offset + _RECORD_HEAD.size + length
         if end > size:
             reason = f"file cut in a {what} record at byte {offset} ({length} bytes long)"
@@ -140,10 +152,15 @@ def _scan(f: BinaryIO, size: int, sink: _Sink) -> Damage | None:
             return damage(offset, f"file cut in a {what} record at byte {offset}")
         try:
             done = sink.record(opcode, body)
+        except _BadIndex as exc:  # the framing holds and the chunk was read: go on
+            found.append(Damage(sink.source, offset, end - offset,
+                                f"corrupt message index at byte {offset} ({exc}); "
+                                "ignored, the chunk's messages were read"))
+            done = False
         except _Corrupt as exc:
             return damage(offset, f"corrupt {what} record at byte {offset}: {exc}")
         if done:
-            return None
+            return found
         offset = end
 
 
@@ -188,6 +205,7 @@ class _Sink:
         self.malformed: Counter[str] = Counter()
         self.orphans: Counter[int] = Counter()  # messages on a channel never declared
         self.messages = 0
+        self.in_chunk: dict[int, tuple[int, int]] = {}  # last chunk: offset -> channel, time
 
     # -- framing ------------------------------------------------------------------------
     def record(self, opcode: int, body: bytes | memoryview) -> bool:
@@ -198,6 +216,8 @@ class _Sink:
             self._channel(body)
         elif opcode == Opcode.CHUNK:
             self._chunk(body)
+        elif opcode == Opcode.MESSAGE_INDEX:
+            self._index(body)
         return opcode in (Opcode.DATA_END, Opcode.FOOTER)
 
     def _records(self, data: bytes, complete: bool) -> None:
@@ -215,6 +235,9 @@ class _Sink:
                 if complete:
                     raise _Corrupt(f"a record of {length} bytes runs past the chunk's end")
                 return
+            if opcode == Opcode.MESSAGE and length >= _MESSAGE_HEAD.size:
+                channel, _, log_time, _ = _MESSAGE_HEAD.unpack_from(view, start)
+                self.in_chunk[pos] = (channel, log_time)
             self.record(opcode, view[start:start + length])
             pos = start + length
 
@@ -234,7 +257,21 @@ class _Sink:
             raise _Corrupt(f"{len(data)} bytes of data, {chunk.uncompressed_size} announced")
         if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
             raise _Corrupt("CRC mismatch")
+        self.in_chunk = {}
         self._records(data, complete=True)
+
+    def _index(self, body: bytes | memoryview) -> None:
+        """Check a message index against the chunk just read (each entry: the log time and
+        chunk offset of one of its messages on the index's channel)."""
+        if len(body) < 6:
+            raise _BadIndex(f"{len(body)} bytes")
+        channel, n = struct.unpack_from("<HI", body, 0)
+        if n % 16 or 6 + n != len(body):
+            raise _BadIndex(f"{n} bytes of entries in a record of {len(body)}")
+        for log_time, at in struct.iter_unpack("<QQ", body[6:]):
+            if self.in_chunk.get(at) != (channel, log_time):
+                raise _BadIndex(f"no message of channel {channel} at {log_time} ns, "
+                                f"chunk offset {at}")
 
     def salvage_chunk(self, rest: bytes) -> int:
         """Read the complete records of a cut chunk record (``rest``: its bytes after the
@@ -309,13 +346,13 @@ class _Sink:
             _same(topic, r.source, ident)
             self.adversary.append((r.t_s, str(r.action), r.targets, r.active))
 
-    def log_data(self, damage: Damage | None) -> LogData:
+    def log_data(self, damage: list[Damage]) -> LogData:
         """Everything collected, as LogData."""
-        vehicles = {v: _state_log(v, team, rows, self.source)
+        vehicles = {v: state_log(v, team, rows, self.source)
                     for v, (team, rows) in self.states.items()}
         for v, (team, rows) in self.tracks.items():
             if v not in vehicles:
-                log = _track_log(v, team, rows, self.source)
+                log = track_log(v, team, rows, self.source)
                 if log is not None:
                     vehicles[v] = log
         truth = {}
@@ -328,8 +365,7 @@ class _Sink:
                  for topic, n in sorted(self.malformed.items())]
         found += [Damage(self.source, -1, 0, f"{n} messages on undeclared channel {c}")
                   for c, n in sorted(self.orphans.items())]
-        if damage is not None:
-            found.append(damage)
+        found += damage
         return LogData(
             MISSION, vehicles, truth,
             tuple(sorted(self.plans, key=lambda u: (u.t_s, u.team))),
@@ -341,51 +377,3 @@ class _Sink:
 def _same(topic: str, got: object, expected: object) -> None:
     if got != expected:
         raise PayloadError(f"{topic}: payload names {got!r:.60}, the key {expected!r:.60}")
-
-
-def _changes(rows: list[Any], mode_at: int, armed_at: int) -> tuple[list, list]:
-    """Mode changes ``(t_s, mode)`` and armed/disarmed notes of time-sorted rows."""
-    modes: list[tuple[float, str]] = []
-    notes: list[tuple[float, str, str]] = []
-    mode = armed = None
-    for r in rows:
-        if r[mode_at] != mode:
-            mode = r[mode_at]
-            modes.append((r[0], mode))
-        if r[armed_at] != armed and (armed is not None or r[armed_at]):
-            notes.append((r[0], "armed" if r[armed_at] else "disarmed", ""))
-        armed = r[armed_at]
-    return modes, notes
-
-
-def _state_log(v: str, team: str, rows: list[Any], source: str) -> VehicleLog:
-    rows.sort(key=lambda r: r[0])
-    t = np.array([r[0] for r in rows], dtype=float)
-    modes, notes = _changes(rows, 3, 4)
-    dropped = 0
-    for r in rows:
-        if r[5] > dropped:
-            notes.append((r[0], "dropped_payloads", str(r[5] - dropped)))
-        dropped = max(dropped, r[5])
-    notes.sort(key=lambda n: n[0])
-    return VehicleLog(v, team, t, np.array([r[1] for r in rows], dtype=float).reshape(-1, 3),
-                      t.copy(), tuple(r[2] for r in rows), tuple(modes), tuple(notes), source)
-
-
-def _track_log(v: str, team: str, rows: list[Any], source: str) -> VehicleLog | None:
-    """A vehicle from its picture tracks: the healthy ones are its fixes; None if none is."""
-    rows.sort(key=lambda r: r[0])
-    fixes = [r for r in rows if r[5]]
-    if not fixes:
-        return None
-    modes, notes = _changes(fixes, 3, 4)
-    healthy = True
-    for r in rows:
-        if r[5] != healthy:
-            notes.append((r[0], "track_back", "") if r[5] else
-                         (r[0], "track_lost", f"planner last heard it {r[6]:.1f} s before"))
-        healthy = r[5]
-    notes.sort(key=lambda n: n[0])
-    t = np.array([r[0] for r in fixes], dtype=float)
-    return VehicleLog(v, team, t, np.array([r[1] for r in fixes], dtype=float).reshape(-1, 3),
-                      t.copy(), tuple(r[2] for r in fixes), tuple(modes), tuple(notes), source)

@@ -269,6 +269,29 @@ def test_a_corrupt_chunk_stops_the_reading_there(tmp_path):
     assert "corrupt chunk" in d.reason
 
 
+def test_zeroed_bytes_anywhere_in_the_data_are_reported(tmp_path):
+    """64 zero bytes at any place of the data section (chunks, their message indexes, the
+    record headers) is reported as damage; a zeroed message index loses no message."""
+    blob = _write_states(tmp_path / "full.mcap", 300, chunk_size=4096)
+    frames = _frames(blob)
+    data_end = next(pos for pos, opcode, _ in frames if opcode == 0x0F)
+    indexes = [(pos, end) for pos, opcode, end in frames if opcode == 0x07]
+    assert indexes  # the writer indexes its chunks
+    path = tmp_path / "bad.mcap"
+    for at in range(len(MAGIC) + 1, data_end - 64, 53):
+        bad = bytearray(blob)
+        bad[at:at + 64] = bytes(64)
+        path.write_bytes(bytes(bad))
+        data = read_mcap(path)
+        assert data.damage, at
+        inside = [(p, e) for p, e in indexes if p + 9 <= at and at + 64 <= e]
+        if inside:  # only a message index hit: every message still read
+            (d,) = data.damage
+            assert (d.offset, d.skipped_bytes) == (inside[0][0], inside[0][1] - inside[0][0])
+            assert "message index" in d.reason
+            np.testing.assert_array_equal(data.vehicles["ugv1"].t_s, np.arange(300) / 10)
+
+
 def test_an_unfinished_recording_is_read_whole_and_reported(tmp_path):
     blob = _write_states(tmp_path / "open.mcap", 50, chunk_size=4096, finish=False)
     data = read_mcap(tmp_path / "open.mcap")
