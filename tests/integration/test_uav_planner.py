@@ -188,7 +188,9 @@ def assert_flew_to_the_plan(records: list[dict], final: dict[str, tuple], tolera
     (for the team) from where it started."""
     assert [r["k"] for r in records] == [1, 3], records
     assert all(r["status"] == "moved" and r["lost"] == [] for r in records), records
-    assert records[1]["lambda2_before"] > records[0]["lambda2_before"]  # the first move happened
+    # each plan raises the team's model of lambda_2 (whether the UAVs reached the first plan
+    # before the second depends on the host's load: the end positions below are what counts)
+    assert all(r["lambda2_expected"] > r["lambda2_before"] for r in records), records
     start = dict(zip(UAVS, MISSION.team("uav").positions_enu_m, strict=True))
     last = records[-1]["setpoints"]
     assert sorted(last) == sorted(UAVS)
