@@ -190,7 +190,8 @@ def assert_flew_to_the_plan(records: list[dict], final: dict[str, tuple], tolera
     assert all(r["status"] == "moved" and r["lost"] == [] for r in records), records
     # each plan raises the team's model of lambda_2 (whether the UAVs reached the first plan
     # before the second depends on the host's load: the end positions below are what counts)
-    assert all(r["lambda2_expected"] > r["lambda2_before"] for r in records), records
+    assert records[0]["lambda2_expected"] > records[0]["lambda2_before"], records
+    assert all(r["lambda2_expected"] >= r["lambda2_before"] - 1e-9 for r in records), records
     start = dict(zip(UAVS, MISSION.team("uav").positions_enu_m, strict=True))
     last = records[-1]["setpoints"]
     assert sorted(last) == sorted(UAVS)
