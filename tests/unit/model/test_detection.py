@@ -203,7 +203,8 @@ def test_one_liar_is_flagged_and_none_of_its_neighbours(seed, rank, shift_m, the
     # changes the quality the law predicts for >= 2 heard links by 10 sigma of what a
     # measured quality carries (its noise, and the fix noise of both ends over the law's
     # slope). In quality space a lie toward a near-full link is no evidence: both
-    # distances give quality 1 (the law saturates inside rho1).
+    # distances give quality 1 (the law saturates inside rho1). Only links of quality
+    # above 0.1 (5 noise sigma) count as heard: a weaker one is often measured as 0.
     told = x.copy()
     told[liar] += shift
     p = [SAME if TEAMS[liar] == TEAMS[j] else CROSS for j in range(12)]
@@ -211,7 +212,7 @@ def test_one_liar_is_flagged_and_none_of_its_neighbours(seed, rank, shift_m, the
     slope = np.array([pj.alpha * w[liar, j] / (pj.rho2_m - pj.rho1_m) for j, pj in enumerate(p)])
     sigma_q = np.sqrt(NOISE**2 + 2 * (slope * GNSS_M) ** 2)
     assume(sloped[liar] >= 3)
-    assume(((w[liar] > 0) & (w[liar] < 1) & (changed >= 10 * sigma_q)).sum() >= 2)
+    assume(((w[liar] > 0.1) & (w[liar] < 1) & (changed >= 10 * sigma_q)).sum() >= 2)
     fixes, q = observe(x, w, rng, liar, shift)
     flagged = [v.index for v in detect_spoofing(fixes, q, TEAMS, LINKS, NOISE, fix_noise_m=GNSS_M)]
     assert flagged == [liar]
