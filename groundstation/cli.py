@@ -99,8 +99,23 @@ def _plan_parser(sub) -> None:
                         "as the simulator's --gcs sends (default udpin://127.0.0.1:14540)")
     s.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
                    help="MAVLink 2 signing key of the team (64 hex characters)")
+    _live_flags(s, "this operator's picture")
     s.add_argument("--stale-s", type=float, default=3.0,
                    help="wall seconds without telemetry before a vehicle counts as lost (default 3)")
+
+
+def _live_flags(s: argparse.ArgumentParser, what: str) -> None:
+    """--mavlink-out and --foxglove: the same meaning for plan and drill."""
+    s.add_argument("--mavlink-out", action="append", default=[], metavar="URL",
+                   help="relay the UAV team's MAVLink telemetry (every vehicle, its own system "
+                        "id) to another ground station, as MAVProxy's --out: udpout://HOST:PORT "
+                        "(QGroundControl and MAVProxy listen on 14550); repeatable. Commands "
+                        "coming back are relayed only when signed with the team key "
+                        "(docs/live_view.md)")
+    s.add_argument("--foxglove", nargs="?", const="127.0.0.1:8765", default=None,
+                   metavar="HOST:PORT",
+                   help=f"serve a live Foxglove view of {what} (WebSocket, default "
+                        "127.0.0.1:8765; port 0: any free port, printed at start)")
 
 
 def _drill_parser(sub) -> None:
@@ -124,6 +139,7 @@ def _drill_parser(sub) -> None:
                    help="what a GPS spoofer claims: hold (the victim's planned point: it stays "
                         "put, the paper's frozen robot; default) or drag (the truth plus a "
                         "growing offset: the victim is dragged away); docs/adversary.md")
+    _live_flags(s, "the drill (TRUE and BELIEVED)")
     s.add_argument("--no-restart", action="store_true", help="do not restart a crashed planner")
     s.add_argument("--no-team-optimal", action="store_true", help="skip the centralized benchmark")
     s.add_argument("--warmup", type=float, default=10.0,

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
 import json
-import math
 import os
 import secrets
 import shutil
@@ -12,7 +10,6 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -24,18 +21,18 @@ from groundstation.analysis import plots
 from groundstation.analysis.results import write_results
 from groundstation.blas import one_blas_thread
 from groundstation.drill_attacks import adversary_children, predict, resolutions, score_attacks
+from groundstation.drill_config import DrillConfig, DrillConfigError  # noqa: F401 (API)
 from groundstation.drill_score import Scoreboard, drill_document, missing_plans
 from groundstation.mission import Mission, load_mission
 from groundstation.model.game import planner_for, team_optimum
 from groundstation.model.vocab import UpdateStatus
 from groundstation.protocol import keys
-from groundstation.protocol.clock import MissionClock, check_speedup
+from groundstation.protocol.clock import MissionClock
 from groundstation.recording import McapRecorder
-from groundstation.simulate import ATTACK_CHOICES, compare_to_baseline, default_out, scenarios
+from groundstation.simulate import compare_to_baseline, default_out, scenarios
 from groundstation.supervise import Child, free_tcp_port, free_udp_ports, stop_all
 from groundstation.transport.zenoh_link import open_session, subscribe
 
-C2_CLIENTS = ("pymavlink", "mavsdk")
 #: The children's environment: one BLAS thread each. Five processes share the host's cores
 #: and most of them hold the GIL in other threads; a multi-threaded OpenBLAS spins on cores
 #: nobody gives it (an eigh of 200 robots took 3 to 6 times as long on a busy 2-core host).
@@ -57,69 +54,6 @@ def child_env() -> dict[str, str]:
     """The environment of a drill's children: this process's, with :data:`CHILD_ENV` where
     the operator did not set those variables."""
     return CHILD_ENV | dict(os.environ)
-
-
-class DrillConfigError(ValueError):
-    """A drill option is invalid; the message names the flag and the reason."""
-
-
-@dataclass(frozen=True, kw_only=True)
-class DrillConfig:
-    """What a drill runs, validated once (:class:`DrillConfigError` names the flag)."""
-
-    mission_path: Path
-    out_dir: Path | None = None
-    speedup: float = 5.0
-    updates: int | None = None
-    warmup_s: float = 10.0  # wall seconds from launch to mission time 0
-    c2: str = "pymavlink"  # or "mavsdk" (unsigned: MAVSDK cannot sign)
-    signing: bool = True
-    c2_loss: float = 0.0
-    restart_planners: bool = True
-    team_optimal: bool = True
-    live: bool | None = None  # None: when stdout is a terminal
-    attack: str = "mission"  # as simulate's --attack: mission | none | gps | jam | dos | all
-    attack_start: int = 6
-    attack_duration: int = 2  # 0: until the end
-    seed: int = 0  # of the simulators' noise (GNSS, radio, C2 loss): one stream per simulator
-    spoof_strategy: str = "hold"  # or "drag": what a GPS spoofer's counterfeit claims
-
-    def __post_init__(self) -> None:
-        if self.attack not in ATTACK_CHOICES:
-            raise DrillConfigError(f"--attack must be one of {', '.join(ATTACK_CHOICES)}, "
-                                   f"got {self.attack!r}")
-        if self.attack_start < 1 or self.attack_duration < 0:
-            raise DrillConfigError("--attack-start must be >= 1 and --attack-duration >= 0 "
-                                   f"(0: to the end), got {self.attack_start}, {self.attack_duration}")
-        try:
-            object.__setattr__(self, "speedup", check_speedup(self.speedup))
-        except ValueError as exc:
-            raise DrillConfigError(str(exc)) from None
-        if self.updates is not None and self.updates < 1:
-            raise DrillConfigError(f"--updates must be >= 1, got {self.updates}")
-        if not (math.isfinite(self.warmup_s) and self.warmup_s >= 0):
-            raise DrillConfigError(f"--warmup must be a finite number >= 0, got {self.warmup_s}")
-        if self.spoof_strategy not in ("hold", "drag"):
-            raise DrillConfigError(f"--spoof-strategy must be hold or drag, got "
-                                   f"{self.spoof_strategy!r}")
-        if self.seed < 0:
-            raise DrillConfigError(f"--seed must be >= 0, got {self.seed}")
-        if self.c2 not in C2_CLIENTS:
-            raise DrillConfigError(f"--c2 must be one of {', '.join(C2_CLIENTS)}, got {self.c2!r}")
-        if not 0.0 <= self.c2_loss < 1.0:
-            raise DrillConfigError(f"--c2-loss must be in [0, 1), got {self.c2_loss}")
-
-    @classmethod
-    def from_args(cls, args: argparse.Namespace) -> DrillConfig:
-        """The config of ``groundstation drill``'s parsed flags."""
-        return cls(mission_path=args.mission, out_dir=args.out,
-                   speedup=5.0 if args.speedup is None else args.speedup, updates=args.updates,
-                   warmup_s=args.warmup, c2=args.c2,
-                   signing=not args.no_signing and args.c2 == "pymavlink",  # MAVSDK cannot sign
-                   c2_loss=args.c2_loss, restart_planners=not args.no_restart,
-                   team_optimal=not args.no_team_optimal, attack=args.attack,
-                   attack_start=args.attack_start, attack_duration=args.attack_duration,
-                   seed=args.seed, spoof_strategy=args.spoof_strategy)
 
 
 def _exe(name: str) -> str:
@@ -156,6 +90,8 @@ def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, t0: 
         plan = [_exe("groundstation"), "plan", str(mission.source), "--team", team.name,
                 "--c2", cfg.c2, "--mavlink-gcs", f"udpin://127.0.0.1:{base}", *key_args,
                 "--out", str(out / team.name), "--updates", str(updates), *common]
+        for url in cfg.mavlink_out:
+            plan += ["--mavlink-out", url]
         children.append(Child(f"{team.name}-planner", plan, logs / f"{team.name}-planner.log",
                               restartable=cfg.restart_planners, finishes=True))
     for team in mission.teams:

@@ -7,7 +7,8 @@ import signal
 from dataclasses import replace
 
 from groundstation.mission import Mission, TeamConfig, load_mission
-from groundstation.planner import PlanConfig, PlannerProcess
+from groundstation.plan_config import PlanConfig, PlanConfigError
+from groundstation.planner import PlannerProcess
 from groundstation.protocol.clock import MissionClock
 from groundstation.recording import TlogTap
 from groundstation.transport.c2 import C2Spec, GeoOrigin, Tap, open_team_link, resolve_kind
@@ -25,7 +26,8 @@ def c2_spec(mission: Mission, team: TeamConfig, cfg: PlanConfig, clock: MissionC
                   mission_vehicle_ids=mission.vehicle_ids,
                   origin=GeoOrigin(o.lat_deg, o.lon_deg, o.alt_m), address=cfg.mavlink_gcs,
                   signing_key=key if team.transport == "mavlink" else None,
-                  mission_now_s=clock.now_s, speedup=clock.speedup, tap=tap)
+                  mission_now_s=clock.now_s, speedup=clock.speedup, tap=tap,
+                  forward=cfg.mavlink_out)
 
 
 def run(cfg: PlanConfig) -> int:
@@ -33,6 +35,9 @@ def run(cfg: PlanConfig) -> int:
     mission = load_mission(cfg.mission_path)
     team = mission.team(cfg.team)
     kind = resolve_kind(cfg.c2, team.name, team.transport)  # bad input before opening anything
+    if cfg.mavlink_out and kind.name != "pymavlink":
+        raise PlanConfigError(f"--mavlink-out needs a MAVLink team on --c2 pymavlink (team "
+                              f"{team.name} runs {kind.name})")
     clock = MissionClock(cfg.speedup, cfg.t0_wall)
     spec = c2_spec(mission, team, cfg, clock)  # reads the key: a bad key file is bad input
     if cfg.out_dir:

@@ -2,15 +2,11 @@
 
 from __future__ import annotations
 
-import argparse
 import json
-import math
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -19,13 +15,12 @@ from groundstation.defence import Watch, defend, detect_attacks, frozen_at
 from groundstation.mission import Mission
 from groundstation.model.game import planner_for
 from groundstation.model.silence import silent_weight
+from groundstation.plan_config import PlanConfig, PlanConfigError  # noqa: F401 (API)
 from groundstation.protocol import keys, picture
-from groundstation.protocol.clock import MissionClock, check_speedup
+from groundstation.protocol.clock import MissionClock
 from groundstation.protocol.payload import encode
 from groundstation.protocol.vocab import AlertKind, Mode
-from groundstation.transport.c2 import link_kinds
 from groundstation.transport.team_link import TeamLink, Track
-from groundstation.transport.zenoh_link import MODES as ZENOH_MODES
 from groundstation.transport.zenoh_link import subscribe
 from groundstation.view import Observed, PictureFeed
 
@@ -51,66 +46,6 @@ SCAN_MAX_SHARE = 0.25
 #: ms); a dearer one (100 + 100: 0.25-1 s) would be most of the plan's latency: the plan
 #: defends against what the streamer's latest scan found instead.
 INLINE_SCAN_MAX_S = 0.05
-
-
-class PlanConfigError(ValueError):
-    """A planner setting is invalid; the message names the flag and the reason."""
-
-
-@dataclass(frozen=True, kw_only=True)
-class PlanConfig:
-    """One planner's settings (flags override the mission file), validated once.
-
-    ``c2`` is ``auto`` (by the team's transport) or a kind of
-    :func:`~groundstation.transport.c2.link_kinds`; ``stale_s`` wall seconds without
-    telemetry (or picture) before a vehicle (or the other team's picture) counts as lost.
-    """
-
-    mission_path: Path
-    team: str
-    out_dir: Path | None = None
-    speedup: float = 1.0
-    t0_wall: float | None = None
-    updates: int | None = None
-    zenoh_connect: tuple[str, ...] = ()
-    zenoh_listen: tuple[str, ...] = ()
-    zenoh_mode: str = "peer"
-    c2: str = "auto"
-    mavlink_gcs: str = "udpin://127.0.0.1:14540"
-    signing_key: Path | None = None
-    stale_s: float = 3.0
-
-    def __post_init__(self) -> None:
-        try:
-            object.__setattr__(self, "speedup", check_speedup(self.speedup))
-        except ValueError as exc:
-            raise PlanConfigError(str(exc)) from None
-        if self.t0_wall is not None and not math.isfinite(self.t0_wall):
-            raise PlanConfigError(f"--t0-wall must be finite, got {self.t0_wall}")
-        if self.updates is not None and self.updates < 1:
-            raise PlanConfigError(f"--updates must be >= 1, got {self.updates}")
-        if not self.stale_s > 0:
-            raise PlanConfigError(f"--stale-s must be > 0, got {self.stale_s}")
-        if self.c2 != "auto" and self.c2 not in link_kinds():
-            raise PlanConfigError(f"--c2 must be auto or one of {', '.join(link_kinds())}, "
-                                  f"got {self.c2!r}")
-        if self.zenoh_mode not in ZENOH_MODES:
-            raise PlanConfigError(f"--zenoh-mode must be one of {', '.join(ZENOH_MODES)}, "
-                                  f"got {self.zenoh_mode!r}")
-        if not self.team:
-            raise PlanConfigError("--team must not be empty")
-        object.__setattr__(self, "zenoh_connect", tuple(self.zenoh_connect))
-        object.__setattr__(self, "zenoh_listen", tuple(self.zenoh_listen))
-
-    @classmethod
-    def from_args(cls, args: argparse.Namespace) -> PlanConfig:
-        """The settings of ``groundstation plan``'s parsed flags."""
-        return cls(mission_path=args.mission, team=args.team, out_dir=args.out,
-                   speedup=1.0 if args.speedup is None else args.speedup, t0_wall=args.t0_wall,
-                   updates=args.updates, zenoh_connect=tuple(args.zenoh_connect),
-                   zenoh_listen=tuple(args.zenoh_listen), zenoh_mode=args.zenoh_mode,
-                   c2=args.c2, mavlink_gcs=args.mavlink_gcs, signing_key=args.signing_key,
-                   stale_s=args.stale_s)
 
 
 class PlannerProcess:

@@ -47,6 +47,8 @@ class C2Spec:
     seconds stamped on Zenoh setpoints and commands (None: seconds since start),
     ``speedup`` mission seconds per wall second (stream rates). ``tap``, when set,
     receives every raw datagram the link receives ("rx") or sends ("tx"), for recorders.
+    ``forward`` are ``udpout://HOST:PORT`` ground stations a MAVLink link relays every
+    vehicle's telemetry to (commands back only when signed with ``signing_key``).
     """
 
     team: str
@@ -61,6 +63,7 @@ class C2Spec:
     mission_now_s: Callable[[], float] | None = None
     speedup: float = 1.0
     tap: Tap | None = None
+    forward: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.team:
