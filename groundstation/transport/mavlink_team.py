@@ -11,6 +11,7 @@ from groundstation.protocol import mavlink_codec as mc
 from groundstation.protocol.mavlink_codec import C
 from groundstation.protocol.vocab import Mode, Vec3
 from groundstation.transport.c2 import C2Spec, register_link
+from groundstation.transport.mavlink_forward import ForwardPort, MavlinkForward
 from groundstation.transport.mavlink_link import UdpLink, listen_addresses
 from groundstation.transport.mavlink_telemetry import READ_IDS, TelemetryAssembler
 from groundstation.transport.team_link import Track
@@ -60,6 +61,9 @@ class MavlinkTeamLink:
     and frames that do not verify are refused and reported. Receive, ack, engage and
     heartbeat times are on ``spec.clock`` alone. Every raw datagram, both ways, goes to
     ``spec.tap`` (the planner writes it to ``<vehicle>.tlog`` as MAVProxy does).
+    Every UAV datagram is also relayed to each ``spec.forward`` ground station, and frames
+    from those signed with the team key back to their UAV (:mod:`.mavlink_forward`); the
+    forwards' counters are printed by :meth:`close`.
     """
 
     def __init__(self, spec: C2Spec) -> None:
@@ -72,14 +76,20 @@ class MavlinkTeamLink:
         self.speedup = spec.speedup
         self._telemetry = TelemetryAssembler(self.vehicles, spec.mission_vehicle_ids)
         self._v: dict[str, _Vehicle] = {}
+        self._forward: MavlinkForward | None = None
         try:
             for v, addr in zip(self.vehicles, addresses, strict=True):
                 self._v[v] = _Vehicle(v, self._telemetry.system_id(v), str(addr), self.key,
                                       spec.unix())
-        except OSError:
+            if spec.forward:
+                self._forward = MavlinkForward(spec.forward, [v.system_id for v in self._v.values()],
+                                               self.key, self._deliver, spec.unix())
+        except (OSError, ValueError):
             for opened in self._v.values():
                 opened.link.close()
             raise
+        self._by_system = {v.system_id: v for v in self._v.values()}
+        self._closed = False
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -97,21 +107,34 @@ class MavlinkTeamLink:
             self._thread.join(timeout=2.0)
         for v in self._v.values():
             v.link.close()
+        if self._forward is not None and not self._closed:
+            self._forward.close()
+            for line in self._forward.summary(self.team):
+                print(line, flush=True)
+        self._closed = True
 
     # -- receiving --------------------------------------------------------------------
     def _run(self) -> None:
         sel = selectors.DefaultSelector()
         for v in self._v.values():
             sel.register(v.link, selectors.EVENT_READ, v)
+        forward = self._forward
+        for port in forward.ports if forward is not None else ():
+            sel.register(port, selectors.EVENT_READ, port)
         last_hb = 0.0
         try:
             while not self._stop.is_set():
                 for key, _ in sel.select(timeout=0.1):
                     v = key.data
+                    if isinstance(v, ForwardPort):
+                        forward.receive(v)
+                        continue
                     for datagram in v.link.receive():
                         self._log(v, "rx", datagram)
                         for r in v.codec.parse(datagram):
                             self._on_message(v, r)
+                        if forward is not None:  # after our own parse: telemetry comes first
+                            forward.relay_out(datagram)
                 if self.clock() - last_hb >= 1.0:  # a GCS heartbeat, as MAVSDK and QGC send
                     last_hb = self.clock()
                     for v in self._v.values():
@@ -163,6 +186,14 @@ class MavlinkTeamLink:
     def _log(self, v: _Vehicle, direction: str, datagram: bytes) -> None:
         if self.spec.tap is not None and not self.spec.record(v.vehicle_id, direction, datagram):
             self._tap_failures += 1
+
+    def _deliver(self, system_id: int, frame: bytes) -> bool:
+        """Relay a ground station's verified frame, bytes unchanged, to UAV ``system_id``."""
+        v = self._by_system.get(system_id)
+        if v is None or not v.link.send(frame):
+            return False
+        self._log(v, "tx", frame)
+        return True
 
     def _send(self, v: _Vehicle, msg: Any) -> None:
         """Encode and send as one step: the receive thread (heartbeats, rates) and the caller
