@@ -178,7 +178,8 @@ class UavSim(SimProcess):
                 f"rejected_unsigned={c.rejected_unsigned} rejected_bad_signature="
                 f"{c.rejected_bad_signature} malformed={c.malformed} unknown={c.unknown} "
                 f"commands={e.commands} unsupported={e.unsupported} setpoints={e.setpoints} "
-                f"bad_setpoints={e.bad_setpoints} failsafes={ep.vehicle.failsafes} "
+                f"bad_setpoints={e.bad_setpoints} ftp_requests={e.ftp_requests} "
+                f"failsafes={ep.vehicle.failsafes} "
                 f"datagrams_in={c2.seen_in} lost_in={c2.lost_in} frames_out={c2.seen_out} "
                 f"lost_out={c2.lost_out} send_errors={link.send_errors} unsupported_ids="
                 f"{dict(sorted(e.unsupported_ids.items()))}")

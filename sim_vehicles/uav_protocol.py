@@ -15,6 +15,7 @@ from typing import Any
 from groundstation.protocol import mavlink_codec as mc
 from groundstation.protocol import mavlink_neighbours as nb
 from groundstation.protocol.mavlink_codec import C
+from sim_vehicles import uav_ftp
 from sim_vehicles import uav_params as up
 from sim_vehicles import uav_telemetry as ut
 from sim_vehicles.kinematics import POSITION_GAIN_1_S
@@ -59,6 +60,7 @@ class EndpointCounters:
     telemetry_errors: int = 0
     failsafes_reported: int = 0
     tables_deferred: int = 0  # neighbour tables due but over the frame budget
+    ftp_requests: int = 0  # MAVLink FTP commands answered (NAK UnknownCommand: no files)
     unsupported_ids: Counter[int] = field(default_factory=Counter)
 
 
@@ -98,8 +100,9 @@ class UavEndpoint:
         self._table_free_t_s = -math.inf  # mission time the budget allows the next table at
         self._failsafes_seen = self.vehicle.failsafes
         self._rejected_seen = 0
-        self._pending: list[Any] = [self._statustext(C.MAV_SEVERITY_INFO,
-                                                     f"{self.vehicle.vehicle_id} ready")]
+        self._text_id = 0  # id of the last chunked STATUSTEXT
+        self._pending: list[Any] = self._statustext(C.MAV_SEVERITY_INFO,
+                                                    f"{self.vehicle.vehicle_id} ready")
         self.params = up.ParamTable(
             {"MPC_XY_VEL_MAX": self.vehicle.limits.max_speed_m_s,
              "MPC_ACC_HOR_MAX": self.vehicle.limits.max_accel_m_s2,
@@ -155,6 +158,8 @@ class UavEndpoint:
             # no mission, fence or rally points: an empty list ends the transfer (QGC, MAVProxy)
             out.append(C.MAVLink_mission_count_message(r.system_id, r.component_id, 0,
                                                        m.mission_type))
+        elif name == "FILE_TRANSFER_PROTOCOL" and self._for_me(m):
+            self._ftp(m, r, out)
         elif name == "PING" and m.target_system == 0:  # a ping request: echo it back
             out.append(C.MAVLink_ping_message(m.time_usec, m.seq, r.system_id, r.component_id))
         elif name == "TIMESYNC" and m.tc1 == 0:
@@ -177,6 +182,14 @@ class UavEndpoint:
                 out.append(self._param_error(pid, -1, exc.code, r))
                 if exc.code != 1:
                     out.append(self._param_value(pid))  # PX4 answers a refused set with the value
+
+    def _ftp(self, m: Any, r: mc.Received, out: list[Any]) -> None:
+        header = uav_ftp.parse_header(bytes(m.payload))
+        if header is None or not uav_ftp.is_request(header):
+            return  # a reply (ACK/NAK) is not ours to answer
+        self.counters.ftp_requests += 1
+        out.append(C.MAVLink_file_transfer_protocol_message(
+            0, r.system_id, r.component_id, list(uav_ftp.reply_payload(header))))
 
     def _command(self, cmd: int, p: tuple[float, ...], t_s: float) -> tuple[int, list[Any]]:
         v = self.vehicle
@@ -338,12 +351,12 @@ class UavEndpoint:
         if v.failsafes != self._failsafes_seen:
             self._failsafes_seen = v.failsafes
             self.counters.failsafes_reported += 1
-            self._pending.append(self._statustext(
+            self._pending.extend(self._statustext(
                 C.MAV_SEVERITY_WARNING, "Failsafe: offboard setpoints lost, holding position"))
         rejected = self.codec.counters.rejected
         if rejected != self._rejected_seen:
             self._rejected_seen = rejected
-            self._pending.append(self._statustext(
+            self._pending.extend(self._statustext(
                 C.MAV_SEVERITY_WARNING, f"signing: {rejected} unsigned or badly signed frames "
                                         "rejected"))
 
@@ -351,9 +364,11 @@ class UavEndpoint:
         return ut.message(mid, self.vehicle, self.system_id, t_s, self.origin, self._yaw_rad,
                           neighbours, self.vehicle_ids)
 
-    @staticmethod
-    def _statustext(severity: int, text: str) -> Any:
-        return C.MAVLink_statustext_message(severity, text.encode()[:50])
+    def _statustext(self, severity: int, text: str) -> list[Any]:
+        """STATUSTEXT of ``text``, chunked (a fresh nonzero id) when it exceeds 50 bytes."""
+        if len(text.encode()) > ut.STATUSTEXT_LEN:
+            self._text_id = self._text_id % 0xFFFF + 1
+        return ut.statustexts(severity, text, self._text_id)
 
 
 

@@ -13,16 +13,27 @@ from groundstation.protocol import mavlink_neighbours as nb
 from groundstation.protocol.mavlink_codec import C
 from sim_vehicles.vehicle import Mode, SimVehicle
 
-#: SYS_STATUS sensors present, enabled and healthy (PREARM_CHECK healthy: armable).
-_SENSORS = (C.MAV_SYS_STATUS_SENSOR_3D_GYRO | C.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-            | C.MAV_SYS_STATUS_SENSOR_3D_MAG | C.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-            | C.MAV_SYS_STATUS_SENSOR_GPS | C.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-            | C.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | C.MAV_SYS_STATUS_SENSOR_YAW_POSITION
-            | C.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | C.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-            | C.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | C.MAV_SYS_STATUS_AHRS
-            | C.MAV_SYS_STATUS_PREARM_CHECK)
+#: SYS_STATUS sensors present and enabled: what the simulator models. The IMU, compass and
+#: barometer of a PX4 SITL (MAVSDK's and QGC's health checks read their bits), the GNSS
+#: receiver, the estimator (AHRS), yaw and the position controller (kinematics.py) and the
+#: pre-arm check (always armable). No attitude loop or motors (a point mass), no RC, no fence.
+SENSORS = (C.MAV_SYS_STATUS_SENSOR_3D_GYRO | C.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+           | C.MAV_SYS_STATUS_SENSOR_3D_MAG | C.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+           | C.MAV_SYS_STATUS_SENSOR_GPS | C.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+           | C.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+           | C.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | C.MAV_SYS_STATUS_AHRS
+           | C.MAV_SYS_STATUS_PREARM_CHECK)
+#: Health bits set although not present: the geofence is "not breached", as ArduPilot reports
+#: it. MAVProxy's fence module starts from healthy and says "fence breach" at the first
+#: SYS_STATUS whose health lacks MAV_SYS_STATUS_GEOFENCE, present or not.
+HEALTHY_ABSENT = C.MAV_SYS_STATUS_GEOFENCE
+#: Longest STATUSTEXT.text; a longer text goes out in MAVLink 2 chunks.
+STATUSTEXT_LEN = 50
 #: AUTOPILOT_VERSION.capabilities: what MAVSDK and QGC check before they use a feature.
+#: No MAVLINK_FTP (FILE_TRANSFER_PROTOCOL is NAKed, uav_ftp.py) and no MISSION_* (the mission
+#: lists are empty: MISSION_COUNT 0); COMMAND_INT is handled like COMMAND_LONG.
 CAPABILITIES = (C.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | C.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | C.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                 | C.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
                 | C.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
 #: PX4 mode reported in HEARTBEAT for each vehicle mode (LANDED shows as HOLD, on the ground).
@@ -33,6 +44,47 @@ _MODE_NAME = {Mode.HOLD: "HOLD", Mode.OFFBOARD: "OFFBOARD", Mode.TAKEOFF: "TAKEO
 def landed(v: SimVehicle) -> bool:
     """On the ground: LANDED, or disarmed at (near) ground level."""
     return v.mode == Mode.LANDED or (not v.armed and v.nav_position_enu_m[2] <= 0.05)
+
+
+def sensors_health(v: SimVehicle) -> int:
+    """SYS_STATUS health: every sensor of :data:`SENSORS` (GPS only with a 3-D fix or better),
+    plus :data:`HEALTHY_ABSENT`."""
+    health = SENSORS | HEALTHY_ABSENT
+    if v.fix.fix_type < 3:
+        health &= ~C.MAV_SYS_STATUS_SENSOR_GPS
+    return health
+
+
+def statustexts(severity: int, text: str, text_id: int) -> list[Any]:
+    """STATUSTEXT message(s) of ``text``: one with ``id`` 0 when it fits in
+    :data:`STATUSTEXT_LEN` bytes, else MAVLink 2 chunks.
+
+    Parameters
+    ----------
+    severity : int
+        MAV_SEVERITY.
+    text : str
+        The text (UTF-8; at most 255 chunks are sent, the rest is cut).
+    text_id : int
+        ``id`` of the chunks, 1..65535, different from the sender's previous chunked text.
+
+    Returns
+    -------
+    list
+        Chunks ``chunk_seq`` 0, 1, ... of 50 bytes each but the last, which is shorter
+        (an empty chunk follows a text of a multiple of 50 bytes), so that the NUL that pads
+        it marks the end, as MAVProxy and QGC reassemble them.
+    """
+    raw = text.encode()
+    if len(raw) <= STATUSTEXT_LEN:
+        return [C.MAVLink_statustext_message(severity, raw, 0, 0)]
+    if not 0 < text_id <= 0xFFFF:
+        raise ValueError(f"STATUSTEXT id {text_id} outside 1..65535")
+    raw = raw[:255 * STATUSTEXT_LEN - 1]
+    chunks = [raw[i:i + STATUSTEXT_LEN] for i in range(0, len(raw), STATUSTEXT_LEN)]
+    if len(chunks[-1]) == STATUSTEXT_LEN:
+        chunks.append(b"")
+    return [C.MAVLink_statustext_message(severity, c, text_id, k) for k, c in enumerate(chunks)]
 
 
 def message(mid: int, v: SimVehicle, system_id: int, t_s: float, origin: Any, yaw_rad: float,
@@ -72,8 +124,8 @@ def message(mid: int, v: SimVehicle, system_id: int, t_s: float, origin: Any, ya
             cog if speed > 0.05 else 65535, v.fix.satellites, g.alt,
             int(v.receiver.noise_m * 1000), int(v.receiver.noise_m * 1500), 50, 0, 0)]
     if mid == C.MAVLINK_MSG_ID_SYS_STATUS:
-        return [C.MAVLink_sys_status_message(_SENSORS, _SENSORS, _SENSORS, 0, 65535, -1, -1,
-                                             0, 0, 0, 0, 0, 0)]
+        return [C.MAVLink_sys_status_message(SENSORS, SENSORS, sensors_health(v), 0, 65535, -1,
+                                             -1, 0, 0, 0, 0, 0, 0)]
     if mid == C.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
         state = {Mode.TAKEOFF: C.MAV_LANDED_STATE_TAKEOFF,
                  Mode.LAND: C.MAV_LANDED_STATE_LANDING}.get(
