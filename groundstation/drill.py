@@ -23,6 +23,7 @@ from groundstation.blas import one_blas_thread
 from groundstation.drill_attacks import adversary_children, predict, resolutions, score_attacks
 from groundstation.drill_config import DrillConfig, DrillConfigError  # noqa: F401 (API)
 from groundstation.drill_score import Scoreboard, drill_document, missing_plans
+from groundstation.foxglove.hook import SceneFeed
 from groundstation.mission import Mission, load_mission
 from groundstation.model.game import planner_for, team_optimum
 from groundstation.model.vocab import UpdateStatus
@@ -151,6 +152,16 @@ class Drill:
                 subscribe(session, keys.ALL_PICTURE, board.picture.on_sample),
                 subscribe(session, keys.sim_channel(keys.ADVERSARY), board.adversary.on_sample)]
         recorder = McapRecorder(self.out / "drill.mcap", session)
+        try:  # the Foxglove scene: recorded in drill.mcap, served live with --foxglove
+            scene = SceneFeed(m, session, recorder, cfg.foxglove, f"groundstation drill {m.name}",
+                              (keys.ALL_PICTURE, f"{keys.SIM}/**"), say=self.console.print)
+        except OSError:
+            recorder.close()
+            session.close()
+            raise
+        event = self.event  # process events also go to the scene's /log
+        self.event = lambda text, t_s: (event(text, t_s), scene.log(  # type: ignore[method-assign]
+            f"[t {t_s:7.1f} s] {text}", "error" if "exited with code" in text else "warning"))
         warmup_s = warmup_for(len(m.vehicle_ids), cfg.warmup_s)
         t0 = time.time() + warmup_s
         self.t0_wall = t0  # Unix time of mission time 0: the key from log stamps to the mission
@@ -168,6 +179,7 @@ class Drill:
                 c.start(child_env())
             self.console.print(f"drill {m.name}: {len(children)} processes, speedup {cfg.speedup}, "
                                f"{updates} updates, warm-up {warmup_s:.1f} s, output {self.out}/")
+            scene.log(f"drill {m.name}: started " + ", ".join(c.name for c in children))
             self._write_processes(children)
             live = Live(console=self.console, refresh_per_second=4, transient=True) \
                 if (cfg.live if cfg.live is not None else self.console.is_terminal) else None
@@ -186,6 +198,8 @@ class Drill:
                     alerts_shown = self._show_alerts(board, alerts_shown, now)
                     if now >= k_next * slot - 0.02 * slot:  # just before the next slot starts
                         samples.append(board.sample(k_next))
+                        scene.log(f"update {k_next}: TRUE lambda2 {samples[-1]['lambda2_truth']:.4f}"
+                                  f" BELIEVED {samples[-1]['lambda2_believed']:.4f}")
                         if not live:
                             s = samples[-1]
                             self.console.print(f"update {k_next:>3}: TRUE lambda2 "
@@ -208,6 +222,8 @@ class Drill:
             stop_all(children)
             for s, h in old.items():
                 signal.signal(s, h)
+            scene.log(f"drill {m.name}: processes stopped")
+            scene.close()
             recorder.close()
             for s in subs:
                 s.undeclare()

@@ -43,11 +43,18 @@ def run(cfg: PlanConfig) -> int:
     if cfg.out_dir:
         cfg.out_dir.mkdir(parents=True, exist_ok=True)
     tlogs = TlogTap(cfg.out_dir, team.vehicle_ids) if cfg.out_dir and kind.taps_raw else None
-    session = link = proc = None
+    session = link = proc = scene = None
     old = {}
     try:
         session = open_session(list(cfg.zenoh_listen) or None, list(cfg.zenoh_connect) or None,
                                cfg.zenoh_mode)
+        if cfg.foxglove:  # that operator's picture (picture/**: every team's tracks, no truth)
+            from groundstation.foxglove.hook import SceneFeed
+            from groundstation.protocol.keys import ALL_PICTURE
+
+            scene = SceneFeed(mission, session, None, cfg.foxglove,
+                              f"groundstation plan {mission.name} ({team.name})", (ALL_PICTURE,),
+                              say=lambda s: print(s, flush=True))
         spec = replace(spec, tap=tlogs)
         link = open_team_link(kind.name, spec, session=session)
         proc = PlannerProcess(mission, cfg, link, session, clock, say=lambda s: print(s, flush=True))
@@ -60,6 +67,8 @@ def run(cfg: PlanConfig) -> int:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        if scene is not None:
+            scene.close()
         if proc is not None:
             proc.close()
         if link is not None:

@@ -262,6 +262,35 @@ class McapRecorder:
             self._queue.put((key, bytes(payload), log_ns,
                              log_ns if publish_time_ns is None else int(publish_time_ns)))
 
+    def record_encoded(self, topic: str, schema: tuple[str, str, bytes], message_encoding: str,
+                       data: bytes, log_time_ns: int | None = None) -> None:
+        """Queue one message already encoded under its own schema (from any thread; never
+        raises): ``schema`` is ``(name, encoding, data)``, e.g. ``("foxglove.SceneUpdate",
+        "protobuf", <FileDescriptorSet>)``; the channel is ``topic`` with ``message_encoding``.
+        Counted in :attr:`counts` under the schema name. Used for the Foxglove scene."""
+        log_ns = self._clock_ns() if log_time_ns is None else int(log_time_ns)
+        with self._lock:
+            if self._closed:
+                self.dropped["after close"] += 1
+                return
+            if self._queued >= QUEUE_MAX:
+                self.dropped["queue full"] += 1
+                return
+            self._queued += 1
+            self._queue.put((topic, bytes(data), log_ns, log_ns,
+                             (schema[0], schema[1], bytes(schema[2]), message_encoding)))
+
+    def _encoded_channel(self, topic: str, schema: tuple[str, str, bytes, str]) -> tuple[int, str]:
+        name, encoding, data, message_encoding = schema
+        ident_s = f"{encoding}:{name}"
+        if ident_s not in self._schemas:
+            self._schemas[ident_s] = self._writer.register_schema(name, encoding, data)
+        ident = (topic, ident_s)
+        if ident not in self._channels:
+            self._channels[ident] = self._writer.register_channel(topic, message_encoding,
+                                                                  self._schemas[ident_s])
+        return self._channels[ident], name
+
     def _channel(self, key: str, payload: bytes) -> tuple[int, str]:
         name, schema = classify(key, payload)
         if schema is None:
@@ -283,9 +312,10 @@ class McapRecorder:
             item = self._queue.get()
             if item is None:
                 return
-            key, payload, log_ns, pub_ns = item
+            key, payload, log_ns, pub_ns, *encoded = item
             try:
-                channel, name = self._channel(key, payload)
+                channel, name = (self._encoded_channel(key, encoded[0]) if encoded
+                                 else self._channel(key, payload))
                 self._writer.add_message(channel, log_ns, payload, pub_ns,
                                          self._sequence[channel] & 0xFFFFFFFF)
                 self._sequence[channel] += 1

@@ -1,0 +1,300 @@
+"""The live scene of a drill or a planner's picture, fed Zenoh samples (no I/O).
+
+A :class:`SceneModel` keeps the latest track (BELIEVED position, neighbour table) and truth
+(TRUE position, drills only) of every robot, the alerts in force and what the adversary
+reports doing, and builds a :class:`Frame` from them: robots, links weighted by the link
+law on the believed positions, marks (spoofed, flooded, jammed) and lambda_2 believed and
+true. :meth:`SceneModel.messages` renders a frame as Foxglove messages
+(:mod:`groundstation.foxglove.render`). Thread-safe: Zenoh callbacks call :meth:`feed`
+while a ticker calls :meth:`messages`.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from groundstation.mission import Mission
+from groundstation.model.silence import silent_weight
+from groundstation.protocol import keys
+from groundstation.protocol.payload import PayloadError, decode
+from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord
+from groundstation.protocol.sim import AdversaryReport, Truth
+from groundstation.protocol.vocab import AdversaryAction, AlertKind, Vec3
+from groundstation.view import Observed, assemble
+
+#: Links whose weight is at most this are not drawn.
+MIN_DRAWN_WEIGHT = 0.05
+#: Log levels :meth:`SceneModel.log` accepts (Foxglove's ``LogLevel`` names, lower case).
+LEVELS = ("debug", "info", "warning", "error", "fatal")
+#: Pending log lines kept between two frames (the oldest are dropped first, counted).
+MAX_PENDING_LOGS = 1000
+SPOOFED, FLOODED = "SPOOFED", "FLOODED"
+
+_MARK_OF_ACTION = {AdversaryAction.SPOOF: SPOOFED, AdversaryAction.FLOOD_NODE: FLOODED}
+_MARK_OF_ALERT = {AlertKind.SPOOFING: SPOOFED, AlertKind.FLOODING: FLOODED}
+
+
+@dataclass(frozen=True)
+class RobotView:
+    """One robot in a frame: BELIEVED position (its team's track; None: no track yet), TRUE
+    position (``sim/truth``; None outside a drill), ``marks`` (SPOOFED, FLOODED) in force."""
+
+    vehicle_id: str
+    team: str
+    team_index: int
+    believed_enu_m: Vec3 | None
+    true_enu_m: Vec3 | None
+    healthy: bool
+    marks: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class LinkView:
+    """A link drawn in a frame: its ends, link-law weight on the believed positions, and
+    whether it is jammed (an adversary report or a jamming alert in force)."""
+
+    a: str
+    b: str
+    weight: float
+    jammed: bool
+    cross_team: bool
+
+
+@dataclass(frozen=True)
+class LogLine:
+    """One line for ``/log``: Unix ns (None: the frame's time), level (:data:`LEVELS`), text."""
+
+    unix_ns: int | None
+    level: str
+    text: str
+
+
+@dataclass(frozen=True)
+class Frame:
+    """What the scene shows at one instant.
+
+    ``t_s`` the latest mission time heard (0 before any sample), ``lambda2_believed`` from
+    the tracks (None without any), ``lambda2_true`` from the truth (None without any).
+    """
+
+    t_s: float
+    robots: tuple[RobotView, ...]
+    links: tuple[LinkView, ...]
+    lambda2_believed: float | None
+    lambda2_true: float | None
+    logs: tuple[LogLine, ...]
+
+
+def _pair(a: str, b: str) -> tuple[str, str]:
+    return (a, b) if a <= b else (b, a)
+
+
+class SceneModel:
+    """The scene of a mission, fed Zenoh samples.
+
+    Parameters
+    ----------
+    mission : Mission
+        The mission: vehicles, teams, link law, geodetic origin.
+
+    Attributes
+    ----------
+    malformed : collections.Counter
+        Samples that did not decode, by key space (``picture``, ``sim``); never raised.
+    """
+
+    def __init__(self, mission: Mission) -> None:
+        self.mission = mission
+        self.spec = mission.game_spec()
+        self.ids = self.spec.vehicle_ids
+        self.index = {v: i for i, v in enumerate(self.ids)}
+        self.team_of = dict(zip(self.ids, self.spec.team_of, strict=True))
+        self.team_number = {t.name: i for i, t in enumerate(mission.teams)}
+        self._fade = silent_weight(mission.radio.quality_noise)
+        self.lock = threading.Lock()
+        self.tracks: dict[str, PictureTrack] = {}
+        self.truth: dict[str, Truth] = {}
+        self.alerts: dict[tuple[str, str, tuple[str, ...]], Alert] = {}
+        self.adversary: dict[str, AdversaryReport] = {}
+        self.plans: dict[str, PlanRecord] = {}
+        self.malformed: Counter[str] = Counter()
+        self.logs_dropped = 0
+        self._logs: list[LogLine] = []
+        self._t_s = 0.0
+
+    # -- input ---------------------------------------------------------------------------
+    def feed(self, key: str, payload: bytes) -> None:
+        """Take one Zenoh sample (any key; the ones the scene does not show are ignored).
+
+        Malformed payloads and vehicles outside the mission are counted in
+        :attr:`malformed`, never raised.
+        """
+        parts = key.split("/")
+        kind: Any = None
+        if parts[0] == keys.PICTURE and len(parts) == 4 and parts[2] == keys.TRACK:
+            kind = PictureTrack
+        elif parts[0] == keys.PICTURE and len(parts) == 3 and parts[2] == keys.PLAN:
+            kind = PlanRecord
+        elif parts[0] == keys.PICTURE and len(parts) == 3 and parts[2] == keys.ALERT:
+            kind = Alert
+        elif parts[0] == keys.SIM and len(parts) == 3 and parts[1] == keys.TRUTH:
+            kind = Truth
+        elif parts[0] == keys.SIM and len(parts) >= 3 and parts[1] == keys.ADVERSARY:
+            kind = AdversaryReport
+        if kind is None:
+            return
+        try:
+            msg = decode(kind, payload)
+        except PayloadError:
+            with self.lock:
+                self.malformed[parts[0]] += 1
+            return
+        with self.lock:
+            self._take(msg, parts[0])
+
+    def _take(self, msg: Any, space: str) -> None:
+        if isinstance(msg, PictureTrack | Truth) and msg.vehicle_id not in self.index:
+            self.malformed[space] += 1
+            return
+        self._t_s = max(self._t_s, float(msg.t_s))
+        if isinstance(msg, PictureTrack):
+            self.tracks[msg.vehicle_id] = msg
+        elif isinstance(msg, Truth):
+            self.truth[msg.vehicle_id] = msg
+        elif isinstance(msg, PlanRecord):
+            self.plans[msg.team] = msg
+            self._log("info", f"{msg.team} update {msg.k}: {msg.status}, lambda2 "
+                      f"{msg.lambda2_before:.4f} -> {msg.lambda2_expected:.4f} "
+                      f"({msg.solve_ms:.0f} ms)")
+        elif isinstance(msg, Alert):
+            ident = (msg.team, str(msg.alert_kind), tuple(msg.targets))
+            before = self.alerts.get(ident)
+            self.alerts[ident] = msg
+            if before is None or before.active != msg.active:
+                self._log("warning" if msg.active else "info",
+                          f"ALERT {msg.team} {'raised' if msg.active else 'cleared'} "
+                          f"{msg.alert_kind} on {'-'.join(msg.targets)}: {msg.text}")
+        elif isinstance(msg, AdversaryReport):
+            before = self.adversary.get(msg.source)
+            self.adversary[msg.source] = msg
+            if before is None or before.active != msg.active or before.targets != msg.targets:
+                self._log("warning" if msg.active else "info",
+                          f"adversary {msg.source}: {msg.action} on {'-'.join(msg.targets)} "
+                          f"{'active' if msg.active else 'stopped'} ({msg.strategy})")
+
+    def _log(self, level: str, text: str, unix_ns: int | None = None) -> None:
+        if len(self._logs) >= MAX_PENDING_LOGS:
+            del self._logs[0]
+            self.logs_dropped += 1
+        self._logs.append(LogLine(unix_ns, level, text))
+
+    def log(self, text: str, level: str = "info", unix_ns: int | None = None) -> None:
+        """Queue a line for ``/log`` (a drill's process events); ValueError for a bad level."""
+        if level not in LEVELS:
+            raise ValueError(f"log level {level!r} is not one of {', '.join(LEVELS)}")
+        with self.lock:
+            self._log(level, str(text), unix_ns)
+
+    # -- output --------------------------------------------------------------------------
+    def _marks(self) -> tuple[dict[str, set[str]], set[tuple[str, str]]]:
+        """Marks per robot and jammed pairs in force (adversary reports and alerts)."""
+        marks: dict[str, set[str]] = {}
+        jammed: set[tuple[str, str]] = set()
+        for r in self.adversary.values():
+            if not r.active:
+                continue
+            if r.action == AdversaryAction.JAM_LINK and len(r.targets) == 2:
+                jammed.add(_pair(*r.targets))
+            elif r.action in _MARK_OF_ACTION:
+                for v in r.targets:
+                    marks.setdefault(v, set()).add(_MARK_OF_ACTION[r.action])
+        for a in self.alerts.values():
+            if not a.active:
+                continue
+            if a.alert_kind == AlertKind.JAMMING and len(a.targets) == 2:
+                jammed.add(_pair(*a.targets))
+            elif a.alert_kind in _MARK_OF_ALERT:
+                for v in a.targets:
+                    marks.setdefault(v, set()).add(_MARK_OF_ALERT[a.alert_kind])
+        return marks, jammed
+
+    def _lambda2_believed(self) -> float | None:
+        if not self.tracks:
+            return None
+        obs = {v: Observed(t.position_enu_m, t.neighbours, t.healthy)
+               for v, t in self.tracks.items()}
+        view = assemble(self.spec, obs, self._fade)
+        return self.spec.lambda2(view.positions_m, view.cut_links, view.removed)
+
+    def _lambda2_true(self) -> float | None:
+        """TRUE lambda_2: truth positions, links the adversary jams cut, flooded robots and
+        robots without truth removed (what the adversary reports, not what planners think)."""
+        if not self.truth:
+            return None
+        x = self.spec.start_m
+        removed = set()
+        for i, v in enumerate(self.ids):
+            if v in self.truth:
+                x[i] = self.truth[v].position_enu_m
+            else:
+                removed.add(i)
+        cut = []
+        for r in self.adversary.values():
+            if not r.active:
+                continue
+            idx = [self.index[v] for v in r.targets if v in self.index]
+            if r.action == AdversaryAction.JAM_LINK and len(idx) == 2:
+                cut.append((idx[0], idx[1]))
+            elif r.action == AdversaryAction.FLOOD_NODE:
+                removed.update(idx)
+        return self.spec.lambda2(x, cut, sorted(removed))
+
+    def frame(self) -> Frame:
+        """The scene now; takes the pending log lines (each line is in one frame only)."""
+        with self.lock:
+            marks, jammed = self._marks()
+            robots = []
+            for v in self.ids:
+                tr, tt = self.tracks.get(v), self.truth.get(v)
+                robots.append(RobotView(
+                    v, self.team_of[v], self.team_number[self.team_of[v]],
+                    tuple(tr.position_enu_m) if tr else None,
+                    tuple(tt.position_enu_m) if tt else None,
+                    tr.healthy if tr else False, tuple(sorted(marks.get(v, ())))))
+            links = self._links(jammed)
+            frame = Frame(self._t_s, tuple(robots), links, self._lambda2_believed(),
+                          self._lambda2_true(), tuple(self._logs))
+            self._logs.clear()
+        return frame
+
+    def _links(self, jammed: set[tuple[str, str]]) -> tuple[LinkView, ...]:
+        known = [v for v in self.ids if v in self.tracks]
+        if len(known) < 2:
+            return ()
+        idx = np.array([self.index[v] for v in known])
+        x = np.array([self.tracks[v].position_enu_m for v in known], dtype=float)
+        full = self.spec.start_m
+        full[idx] = x
+        w = self.spec.weights(full)[np.ix_(idx, idx)]
+        out = []
+        for a in range(len(known)):
+            for b in range(a + 1, len(known)):
+                pair = _pair(known[a], known[b])
+                if w[a, b] > MIN_DRAWN_WEIGHT or (pair in jammed and w[a, b] > 0.0):
+                    out.append(LinkView(known[a], known[b], float(w[a, b]), pair in jammed,
+                                        self.team_of[known[a]] != self.team_of[known[b]]))
+        return tuple(out)
+
+    def messages(self, unix_ns: int) -> list[tuple[str, Any]]:
+        """The frame now as ``(topic, message)`` pairs stamped ``unix_ns`` (ns since the Unix
+        epoch): ``/scene``, ``/tf``, ``/location/<vehicle>``, ``/lambda2`` (a dict), ``/log``.
+        See :func:`groundstation.foxglove.render.render`."""
+        from groundstation.foxglove.render import render
+
+        o = self.mission.origin
+        return render(self.frame(), unix_ns, (o.lat_deg, o.lon_deg, o.alt_m))

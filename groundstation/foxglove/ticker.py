@@ -1,0 +1,108 @@
+"""A thread that renders a :class:`~groundstation.foxglove.scene.SceneModel` at a fixed wall
+rate and hands each message to sinks (the live server, the drill's MCAP recorder)."""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from groundstation.foxglove.render import Wire, wire
+from groundstation.foxglove.scene import SceneModel
+
+#: Frames per wall second, live and recorded.
+RATE_HZ = 5.0
+#: A sink takes ``(topic, message, wire, unix_ns)``: the rendered message and its wire form.
+Sink = Callable[[str, Any, Wire, int], None]
+
+
+def recording_sink(recorder: Any) -> Sink:
+    """A sink writing each message to a :class:`~groundstation.recording.McapRecorder` under
+    its own schema (protobuf for the Foxglove types, JSON Schema for ``/lambda2``)."""
+
+    def sink(topic: str, message: Any, w: Wire, unix_ns: int) -> None:
+        recorder.record_encoded(topic, (w.schema_name, w.schema_encoding, w.schema_data),
+                                w.message_encoding, w.data, unix_ns)
+
+    return sink
+
+
+class SceneTicker:
+    """Render ``model`` every ``1 / rate_hz`` wall seconds and feed every sink.
+
+    A sink that raises is reported once on stderr and the others go on. :meth:`close` stops
+    the thread (idempotent); ``frames`` counts the frames rendered, ``busy_s`` the wall time
+    spent rendering and in the sinks.
+
+    Parameters
+    ----------
+    model : SceneModel
+        The scene.
+    sinks : sequence of Sink
+        Where each message goes.
+    rate_hz : float
+        Frames per wall second (> 0).
+    clock_ns : callable
+        Unix ns for the stamps (default ``time.time_ns``).
+    """
+
+    def __init__(self, model: SceneModel, sinks: Sequence[Sink], rate_hz: float = RATE_HZ, *,
+                 clock_ns: Callable[[], int] = time.time_ns) -> None:
+        if not rate_hz > 0:
+            raise ValueError(f"scene rate must be > 0 Hz, got {rate_hz}")
+        self.model, self.sinks, self.period_s = model, list(sinks), 1.0 / rate_hz
+        self._clock_ns = clock_ns
+        self.frames = 0
+        self.busy_s = 0.0
+        self._failed: set[int] = set()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="foxglove-scene", daemon=True)
+        self._thread.start()
+
+    def tick(self) -> None:
+        """Render one frame now and feed the sinks."""
+        t = time.perf_counter()
+        unix_ns = self._clock_ns()
+        for topic, msg in self.model.messages(unix_ns):
+            w = wire(msg)
+            for i, sink in enumerate(self.sinks):
+                try:
+                    sink(topic, msg, w, unix_ns)
+                except Exception as exc:  # one broken sink must not stop the others
+                    if i not in self._failed:
+                        self._failed.add(i)
+                        print(f"foxglove: scene sink {i} failed: {type(exc).__name__}: {exc}",
+                              file=sys.stderr, flush=True)
+        self.frames += 1
+        self.busy_s += time.perf_counter() - t
+
+    def _run(self) -> None:
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                self.tick()
+            except Exception as exc:  # a bug in rendering: say it, keep the drill going
+                print(f"foxglove: scene frame failed: {type(exc).__name__}: {exc}",
+                      file=sys.stderr, flush=True)
+            next_t += self.period_s
+            delay = next_t - time.monotonic()
+            if delay < 0:  # late (a busy host): skip the missed frames, do not burst
+                next_t, delay = time.monotonic(), 0.0
+            self._stop.wait(delay)
+
+    def close(self, final: bool = True) -> None:
+        """Stop the thread (idempotent); ``final``: render one last frame first, so the last
+        log lines and positions reach the sinks."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join()
+        if final:
+            try:
+                self.tick()
+            except Exception as exc:
+                print(f"foxglove: last scene frame failed: {type(exc).__name__}: {exc}",
+                      file=sys.stderr, flush=True)
