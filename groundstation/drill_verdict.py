@@ -1,0 +1,125 @@
+"""A drill's verdict: ``ok``, ``degraded`` or ``failed``, with every reason (pure).
+
+A drill that did not do what it was started for never says it worked: a team that never
+planned, a process that died for good, an interrupted or cut-short run are ``failed``;
+updates without a plan, a planner not ready at mission time 0, a restarted planner, stale
+pictures, vehicles a planner lost and problems a planner reported are ``degraded``. Both
+exit 1; only ``ok`` exits 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+
+OK, DEGRADED, FAILED = "ok", "degraded", "failed"
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """``verdict`` (ok, degraded, failed) and one line per reason, worst first."""
+
+    verdict: str
+    reasons: tuple[str, ...]
+
+    @property
+    def exit_code(self) -> int:
+        """0 for ok, 1 otherwise (130 for an interrupted drill is the caller's)."""
+        return 0 if self.verdict == OK else 1
+
+    def line(self, name: str) -> str:
+        """The drill's last line: ``drill NAME: verdict V (reason; reason)``."""
+        why = f" ({'; '.join(self.reasons)})" if self.reasons else ""
+        return f"drill {name}: verdict {self.verdict}{why}"
+
+
+def _ranges(ks: Iterable[int]) -> str:
+    """``1-3, 7`` of sorted integers."""
+    out: list[str] = []
+    run: list[int] = []
+    for k in sorted(set(ks)):
+        if run and k != run[-1] + 1:
+            out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
+            run = []
+        run.append(k)
+    if run:
+        out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
+    return ", ".join(out)
+
+
+def drill_verdict(
+    *,
+    updates: int,
+    played: Sequence[int],
+    slots: Mapping[str, Sequence[int]],
+    planned: Mapping[str, Sequence[int]],
+    exits: Sequence[str] = (),
+    late: Sequence[str] = (),
+    restarts: Mapping[str, int] | None = None,
+    stale: Mapping[str, Sequence[int]] | None = None,
+    lost: Mapping[str, Sequence[str]] | None = None,
+    problems: Mapping[str, Sequence[str]] | None = None,
+    interrupted: bool = False,
+) -> Verdict:
+    """Judge a drill from what it recorded.
+
+    Parameters
+    ----------
+    updates : int
+        Updates the drill was started to play.
+    played : sequence of int
+        Updates it sampled (1..).
+    slots : mapping of str to sequence of int
+        Per team, the played updates that were its slots.
+    planned : mapping of str to sequence of int
+        Per team, the updates for which its planner published a plan record.
+    exits : sequence of str
+        Processes that exited for good (one line each, as the supervisor wrote them).
+    late : sequence of str
+        Teams whose planner was not publishing at mission time 0.
+    restarts : mapping of str to int, optional
+        Restarts per process (those that came back).
+    stale : mapping of str to sequence of int, optional
+        Per team, updates whose plan says another team's picture was stale.
+    lost : mapping of str to sequence of str, optional
+        Per team, own vehicles its plans treated as lost.
+    problems : mapping of str to sequence of str, optional
+        Per process, the problems it reported (its ``PROBLEM:`` lines).
+    interrupted : bool
+        The drill was stopped by a signal.
+
+    Returns
+    -------
+    Verdict
+        ``failed`` reasons first, then ``degraded`` ones.
+    """
+    failed: list[str] = []
+    degraded: list[str] = []
+    if interrupted:
+        failed.append("interrupted")
+    if len(played) < updates:
+        failed.append(f"{len(played)} of {updates} updates played")
+    for team, ks in slots.items():
+        mine = set(planned.get(team, ()))
+        missing = [k for k in ks if k not in mine]
+        if ks and len(missing) == len(ks):
+            failed.append(f"the {team} planner never planned (updates {_ranges(missing)})")
+        elif missing:
+            degraded.append(f"{team}: updates {_ranges(missing)} got no plan")
+    failed.extend(exits)
+    degraded.extend(f"{t} planner not ready at mission time 0 (joined late)" for t in late)
+    for name, n in sorted((restarts or {}).items()):
+        if n:
+            degraded.append(f"{name} restarted {n} time{'s' if n > 1 else ''}")
+    for team, ks in sorted((stale or {}).items()):
+        if ks:
+            degraded.append(f"{team}: stale picture of another team in updates {_ranges(ks)}")
+    for team, vs in sorted((lost or {}).items()):
+        if vs:
+            degraded.append(f"{team}: vehicles lost: {', '.join(sorted(set(vs)))}")
+    for name, lines in sorted((problems or {}).items()):
+        if lines:
+            more = f" (+{len(lines) - 1} more)" if len(lines) > 1 else ""
+            degraded.append(f"{name} reported: {lines[0]}{more}")
+    verdict = FAILED if failed else DEGRADED if degraded else OK
+    return Verdict(verdict, tuple(failed + degraded))
