@@ -220,6 +220,9 @@ def test_the_team_link_relays_both_ways_taps_and_reports(capsys):
         seen = []
         while command not in seen:  # the planner's own heartbeats come here too
             seen.append(uav2.recv(65535))
+        deadline = time.monotonic() + 2.0  # the tap is written just after the send
+        while ("uav2", "tx", command) not in tapped and time.monotonic() < deadline:
+            time.sleep(0.01)
         assert ("uav2", "rx", telemetry) in tapped and ("uav2", "tx", command) in tapped
         gcs.sendto(disarm(packer(None), 2), reply_to)
         gcs.sendto(disarm(packer(None), 1), reply_to)
