@@ -16,6 +16,7 @@ import numpy as np
 from groundstation.analysis.logdata import LogData, merge, rebase
 from groundstation.mission import Mission, load_mission
 from groundstation.model.links import LinkModel, LinkParams
+from groundstation.protocol.flags import check
 
 #: What a run folder holds that analyze reads.
 RUN_FILES = ("results.json", "drill.mcap", "uav/*.tlog", "*/*.tlog", "*.tlog")
@@ -42,10 +43,11 @@ class AnalyzeConfig:
     def __post_init__(self) -> None:
         if not self.paths:
             raise AnalyzeError("give at least one PATH (a run folder, .tlog or .mcap file)")
-        if not (math.isfinite(self.rate_hz) and 0 < self.rate_hz <= 100):
-            raise AnalyzeError(f"--rate must be in (0, 100] Hz, got {self.rate_hz}")
-        if self.quality_noise is not None and not (0 <= self.quality_noise < 1):
-            raise AnalyzeError(f"--quality-noise must be in [0, 1), got {self.quality_noise}")
+        try:
+            check("--rate", self.rate_hz)
+            check("--quality-noise", self.quality_noise, optional=True)
+        except ValueError as exc:
+            raise AnalyzeError(str(exc)) from None
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> AnalyzeConfig:

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 from groundstation.plan_config import check_mavlink_out, parse_host_port
 from groundstation.protocol.clock import check_speedup
+from groundstation.protocol.flags import check
 from groundstation.simulate import ATTACK_CHOICES
 
 C2_CLIENTS = ("pymavlink", "mavsdk")
@@ -45,26 +45,21 @@ class DrillConfig:
         if self.attack not in ATTACK_CHOICES:
             raise DrillConfigError(f"--attack must be one of {', '.join(ATTACK_CHOICES)}, "
                                    f"got {self.attack!r}")
-        if self.attack_start < 1 or self.attack_duration < 0:
-            raise DrillConfigError("--attack-start must be >= 1 and --attack-duration >= 0 "
-                                   f"(0: to the end), got {self.attack_start}, {self.attack_duration}")
         try:
+            for flag, value, optional in (
+                    ("--attack-start", self.attack_start, False),
+                    ("--attack-duration", self.attack_duration, False),
+                    ("--updates", self.updates, True), ("--warmup", self.warmup_s, False),
+                    ("--seed", self.seed, False), ("--c2-loss", self.c2_loss, False)):
+                check(flag, value, optional=optional)
             object.__setattr__(self, "speedup", check_speedup(self.speedup))
         except ValueError as exc:
             raise DrillConfigError(str(exc)) from None
-        if self.updates is not None and self.updates < 1:
-            raise DrillConfigError(f"--updates must be >= 1, got {self.updates}")
-        if not (math.isfinite(self.warmup_s) and self.warmup_s >= 0):
-            raise DrillConfigError(f"--warmup must be a finite number >= 0, got {self.warmup_s}")
         if self.spoof_strategy not in ("hold", "drag"):
             raise DrillConfigError(f"--spoof-strategy must be hold or drag, got "
                                    f"{self.spoof_strategy!r}")
-        if self.seed < 0:
-            raise DrillConfigError(f"--seed must be >= 0, got {self.seed}")
         if self.c2 not in C2_CLIENTS:
             raise DrillConfigError(f"--c2 must be one of {', '.join(C2_CLIENTS)}, got {self.c2!r}")
-        if not 0.0 <= self.c2_loss < 1.0:
-            raise DrillConfigError(f"--c2-loss must be in [0, 1), got {self.c2_loss}")
         if self.mavlink_out and self.c2 != "pymavlink":
             raise DrillConfigError("--mavlink-out needs --c2 pymavlink (the relay is ours; MAVSDK "
                                    "owns its sockets)")

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 from groundstation.protocol.clock import check_speedup
+from groundstation.protocol.flags import check
 from groundstation.transport.c2 import link_kinds
 from groundstation.transport.mavlink_link import LinkAddressError, parse_address
 from groundstation.transport.zenoh_link import MODES as ZENOH_MODES
@@ -83,12 +83,12 @@ class PlanConfig:
             object.__setattr__(self, "speedup", check_speedup(self.speedup))
         except ValueError as exc:
             raise PlanConfigError(str(exc)) from None
-        if self.t0_wall is not None and not math.isfinite(self.t0_wall):
-            raise PlanConfigError(f"--t0-wall must be finite, got {self.t0_wall}")
-        if self.updates is not None and self.updates < 1:
-            raise PlanConfigError(f"--updates must be >= 1, got {self.updates}")
-        if not self.stale_s > 0:
-            raise PlanConfigError(f"--stale-s must be > 0, got {self.stale_s}")
+        try:
+            check("--t0-wall", self.t0_wall, optional=True)
+            check("--updates", self.updates, optional=True)
+            check("--stale-s", self.stale_s)
+        except ValueError as exc:
+            raise PlanConfigError(str(exc)) from None
         if self.c2 != "auto" and self.c2 not in link_kinds():
             raise PlanConfigError(f"--c2 must be auto or one of {', '.join(link_kinds())}, "
                                   f"got {self.c2!r}")

@@ -17,6 +17,7 @@ from groundstation.mission import Mission, MissionError, load_mission
 from groundstation.model.game import UpdateRecord, planner_for, play
 from groundstation.model.schedule import WORST, AttackSpec
 from groundstation.model.vocab import AttackKind
+from groundstation.protocol.flags import check
 
 ATTACK_CHOICES = ("mission", "none", *AttackKind, "all")
 
@@ -42,13 +43,12 @@ class SimulateConfig:
         if self.attack not in ATTACK_CHOICES:
             raise SimulateConfigError(f"--attack must be one of {', '.join(ATTACK_CHOICES)}, "
                                       f"got {self.attack!r}")
-        if self.updates is not None and self.updates < 1:
-            raise SimulateConfigError(f"--updates must be >= 1, got {self.updates}")
-        if self.attack_start < 1:
-            raise SimulateConfigError(f"--attack-start must be >= 1, got {self.attack_start}")
-        if self.attack_duration < 0:
-            raise SimulateConfigError(f"--attack-duration must be >= 0 (0: to the end), got "
-                                      f"{self.attack_duration}")
+        try:
+            check("--updates", self.updates, optional=True)
+            check("--attack-start", self.attack_start)
+            check("--attack-duration", self.attack_duration)
+        except ValueError as exc:
+            raise SimulateConfigError(str(exc)) from None
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> SimulateConfig:

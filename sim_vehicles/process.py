@@ -16,6 +16,7 @@ import numpy as np
 
 from groundstation.mission import Mission, load_mission
 from groundstation.protocol.clock import MissionClock, check_speedup
+from groundstation.protocol.flags import check
 from groundstation.transport.zenoh_link import (
     MODES,
     ZenohLinkError,
@@ -105,14 +106,13 @@ class C2Loss:
         return self.passed_out + self.lost_out
 
 
-def check_finite(name: str, value: float | None, *, positive: bool = True,
-                 optional: bool = False) -> None:
-    """SimConfigError naming ``name`` unless ``value`` is finite (and > 0 if ``positive``)."""
-    if value is None and optional:
-        return
-    if value is None or not math.isfinite(value) or (positive and value <= 0):
-        raise SimConfigError(f"{name} must be a finite number{' > 0' if positive else ''}, "
-                             f"got {value}")
+def check_finite(name: str, value: float | None, *, optional: bool = False) -> None:
+    """SimConfigError naming ``name`` unless ``value`` keeps the flag's rule
+    (:mod:`groundstation.protocol.flags`)."""
+    try:
+        check(name, value, optional=optional)
+    except ValueError as exc:
+        raise SimConfigError(str(exc)) from None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -147,16 +147,13 @@ class SimConfig:
             check_speedup(self.speedup)
         except ValueError as exc:
             raise SimConfigError(str(exc)) from None
-        if self.t0_wall is not None and not math.isfinite(self.t0_wall):
-            raise SimConfigError(f"--t0-wall must be a finite Unix time, got {self.t0_wall}")
         if self.zenoh_mode not in MODES:
             raise SimConfigError(f"--zenoh-mode must be one of {MODES}, got {self.zenoh_mode!r}")
-        if not 0 <= self.seed:
-            raise SimConfigError(f"--seed must be >= 0, got {self.seed}")
-        if not 0.0 <= self.c2_loss <= 1.0:
-            raise SimConfigError(f"--c2-loss must be in [0, 1], got {self.c2_loss}")
-        check_finite("--setpoint-timeout", self.setpoint_timeout_s)
-        check_finite("--duration", self.duration_s, optional=True)
+        for flag, value in (("--t0-wall", self.t0_wall), ("--seed", self.seed),
+                            ("--c2-loss", self.c2_loss),
+                            ("--setpoint-timeout", self.setpoint_timeout_s),
+                            ("--duration", self.duration_s)):
+            check_finite(flag, value, optional=flag in ("--t0-wall", "--duration"))
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> Self:

@@ -5,8 +5,9 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-#: The fastest mission clock any process accepts (mission seconds per wall second).
-MAX_SPEEDUP = 1000.0
+from groundstation.protocol.flags import MAX_SPEEDUP, check
+
+__all__ = ["MAX_SPEEDUP", "MissionClock", "check_speedup"]
 
 
 def check_speedup(speedup: float) -> float:
@@ -14,10 +15,7 @@ def check_speedup(speedup: float) -> float:
 
     The one rule for every process of a drill (simulators, planners, drill, adversaries).
     """
-    value = float(speedup)
-    if not 0.0 < value <= MAX_SPEEDUP:
-        raise ValueError(f"--speedup must be in (0, {MAX_SPEEDUP:g}], got {speedup}")
-    return value
+    return float(check("--speedup", speedup))
 
 
 class MissionClock:

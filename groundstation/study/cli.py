@@ -50,11 +50,14 @@ def add_parser(sub) -> None:
 def main(args: argparse.Namespace) -> int:
     """``groundstation study``; the exit code (0 done, 1 a mission failed, 2 bad input, 130
     interrupted)."""
+    from groundstation.protocol.flags import check
     from groundstation.study.backends import BackendError, StudyTaskError
     from groundstation.study.run import StudyError, config_from_args, run
 
-    if args.workers is not None and args.workers < 1:
-        raise StudyError(f"--workers must be >= 1, got {args.workers}")
+    try:
+        check("--workers", args.workers, optional=True)
+    except ValueError as exc:
+        raise StudyError(str(exc)) from None
     cfg = config_from_args(args)
     out = args.resume if args.resume is not None else args.out
     if out is None:

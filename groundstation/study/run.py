@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from groundstation.model.links import LinkModel, LinkParams
+from groundstation.protocol.flags import check
 from groundstation.study.generate import GenerateError, MissionShape, generate, parse_size
 
 if TYPE_CHECKING:
@@ -44,8 +45,11 @@ class StudyConfig:
     team_optimal: bool = True
 
     def __post_init__(self) -> None:
-        if self.missions < 1:
-            raise StudyError(f"--missions must be >= 1, got {self.missions}")
+        try:
+            check("--missions", self.missions)
+            check("--seed", self.seed)
+        except ValueError as exc:
+            raise StudyError(str(exc)) from None
         bad = [k for k in self.kinds if k not in KIND_CHOICES]
         if bad:
             raise StudyError(f"--attacks: unknown {', '.join(bad)} (choose from gps,jam,dos "

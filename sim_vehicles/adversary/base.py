@@ -19,7 +19,7 @@ from groundstation.protocol.sim import AdversaryReport, Truth
 from groundstation.protocol.vocab import AdversaryAction, Vec3
 from groundstation.transport.zenoh_link import subscribe
 from sim_vehicles.adversary.target import TargetError, true_positions
-from sim_vehicles.process import SimConfig, SimConfigError, SimProcess, add_common_flags
+from sim_vehicles.process import SimConfig, SimConfigError, SimProcess, add_common_flags, check_finite
 from sim_vehicles.vehicle import SimVehicle
 
 #: Mission seconds between two attack signals, and how long each stays in force: a killed
@@ -52,10 +52,8 @@ class AdversaryConfig(SimConfig):
         super().__post_init__()
         if not self.name or "/" in self.name or "*" in self.name:
             raise SimConfigError(f"--name must be a non-empty key segment, got {self.name!r}")
-        if self.start_update < 1:
-            raise SimConfigError(f"--start-update must be >= 1, got {self.start_update}")
-        if self.duration_updates is not None and self.duration_updates < 1:
-            raise SimConfigError(f"--duration-updates must be >= 1, got {self.duration_updates}")
+        check_finite("--start-update", self.start_update)
+        check_finite("--duration-updates", self.duration_updates, optional=True)
 
     @property
     def start_t_s(self) -> float:

@@ -260,7 +260,7 @@ def test_heard_qualities_carry_the_mission_noise(field):
     (["spoofer", "MISSION", "--strategy", "zigzag"], "--strategy"),
     (["jammer", "MISSION", "--mode", "link", "--target", "ugv1"], "--target must be worst or ID-ID"),
     (["jammer", "MISSION", "--mode", "node", "--target", "ugv1", "--c2-too"], "--c2-too"),
-    (["jammer", "MISSION", "--start-update", "0"], "--start-update must be >= 1"),
+    (["jammer", "MISSION", "--start-update", "0"], "--start-update must be an integer >= 1"),
 ])
 def test_bad_flags_are_one_line_and_exit_2(tmp_path, argv, needle):
     mission = tmp_path / "m.toml"

@@ -220,7 +220,7 @@ def test_damaged_logs_are_read_up_to_the_damage(attacked, tmp_path):
     (["missions"], "missions: no .tlog or drill.mcap in this folder"),
     (["x.tlog", "--links", "same_team=3,1,5"], "--links"),
     (["x.tlog", "--origin", "91,0,0"], "--origin out of range"),
-    (["x.tlog", "--rate", "0"], "--rate must be in (0, 100] Hz"),
+    (["x.tlog", "--rate", "0"], "--rate must be a finite number in (0, 100] (Hz)"),
 ])
 def test_bad_input_is_one_line_and_exit_2(argv, needle, tmp_path):
     (tmp_path / "x.tlog").write_bytes(b"")

@@ -90,9 +90,9 @@ def test_bad_mission_is_one_line_and_exit_2(tmp_path):
 
 
 @pytest.mark.parametrize(("flags", "message"), [
-    (["--updates", "0"], "--updates must be >= 1"),
-    (["--attack-start", "0"], "--attack-start must be >= 1"),
-    (["--attack-duration", "-1"], "--attack-duration must be >= 0"),
+    (["--updates", "0"], "--updates must be an integer >= 1"),
+    (["--attack-start", "0"], "--attack-start must be an integer >= 1"),
+    (["--attack-duration", "-1"], "--attack-duration must be an integer >= 0"),
 ])
 def test_bad_flag_is_one_line_and_exit_2(tmp_path, capsys, flags, message):
     assert main(["simulate", str(ROOT / "missions" / "paper_case_study.toml"), *flags,

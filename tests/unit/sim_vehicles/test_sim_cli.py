@@ -62,7 +62,7 @@ def test_team_selection_and_vehicles_on_the_ground():
 def test_non_finite_t0_wall_refused(capsys):
     assert ugv.main([str(CASE_STUDY), "--t0-wall", "nan"]) == 2
     err = capsys.readouterr().err
-    assert "--t0-wall must be a finite Unix time" in err and err.count("\n") == 1
+    assert "--t0-wall must be a finite number > 0 (Unix seconds)" in err and err.count("\n") == 1
 
 
 @pytest.mark.integration  # starts the installed console script as a process

@@ -23,7 +23,7 @@ def spec(**changes) -> C2Spec:
 
 @pytest.mark.parametrize("changes, needle", [
     ({"signing_key": b"short"}, "--signing-key must be 32 bytes"),
-    ({"speedup": 0.0}, "--speedup must be in (0, 1000]"),
+    ({"speedup": 0.0}, "--speedup must be a finite number in (0, 1000]"),
     ({"vehicle_ids": ("uav9",)}, "['uav9'] of team uav are not in the mission"),
     ({"vehicle_ids": ()}, "team uav has no vehicles"),
     ({"transport": "can"}, "transport must be one of"),
