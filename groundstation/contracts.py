@@ -168,8 +168,14 @@ lambda_2 that GNSS noise alone causes at the final configuration),
 in a drill), `converged_at_strict` (with the mission's `tolerance`), `speedup`,
 `t0_wall` (Unix time of mission time 0: mission t = (Unix t - t0_wall) x speedup), `c2`,
 `signing`, `c2_loss`, `seed` (of the simulators' noise), `spoof_strategy` (hold or
-drag), `processes` (restarts and exits), `failures`, `events`, `interrupted` and
-`dropped_payloads`.
+drag), `processes` (restarts and exits), `failures`, `events`, `interrupted`,
+`dropped_payloads`, and `verdict` (`ok`, `degraded` or `failed`) with `verdict_reasons`
+(one line each, failures first). `failed`: interrupted, fewer updates played than asked,
+a team whose planner never planned (then `converged_at` is null: no game was played), a
+process that exited for good. `degraded`: updates without a plan, a planner not ready at
+mission time 0, a restarted planner, plans on a stale picture, vehicles a planner lost,
+problems a planner reported (its `PROBLEM:` lines). The drill's last line states the
+verdict; it exits 0 only for `ok` (1 otherwise, 130 when interrupted).
 
 A drill under attack (`--attack`, or the mission's `[[attacks]]`) fills `attack` and
 `attacks` per update from what the adversary processes report on `sim/adversary/*`

@@ -23,6 +23,7 @@ from groundstation.blas import one_blas_thread
 from groundstation.drill_attacks import adversary_children, predict, resolutions, score_attacks
 from groundstation.drill_config import DrillConfig, DrillConfigError  # noqa: F401 (API)
 from groundstation.drill_score import Scoreboard, drill_document, missing_plans
+from groundstation.drill_verdict import Verdict, drill_verdict
 from groundstation.foxglove.hook import SceneFeed
 from groundstation.mission import Mission, load_mission
 from groundstation.model.game import planner_for, team_optimum
@@ -134,6 +135,7 @@ class Drill:
         self.console = Console(highlight=False, soft_wrap=True)
         self.stop = threading.Event()
         self.events: list[str] = []
+        self.late: list[str] = []  # teams whose planner was not publishing at mission time 0
 
     def event(self, text: str, t_s: float) -> None:
         line = f"[t {t_s:7.1f} s] {text}"
@@ -244,6 +246,7 @@ class Drill:
         teams = set(board.picture.snapshot()[1])
         for t in self.mission.teams:
             if t.name not in teams:
+                self.late.append(t.name)
                 self.event(f"WARNING: {t.name} planner not ready at mission time 0: it will join "
                            "late (machine busy? raise --warmup)", now)
 
@@ -293,14 +296,19 @@ class Drill:
                  "dropped_payloads": board.dropped + board.picture.dropped + board.adversary.dropped}
         with board.picture.lock:
             plans = dict(board.picture.plans)
+        exits = list(failures)
         missing = missing_plans(spec, [s["k"] for s in samples], plans)
         if missing:
             failures.append(f"updates {', '.join(map(str, missing))} got no plan "
                             f"({UpdateStatus.NO_PLAN}): {len(missing)} of {len(samples)} not played")
+        verdict = self._verdict(spec, samples, plans, exits, children, updates)
         optimum = None
         if samples and self.cfg.team_optimal and not failures and not m.attacks:
             optimum = team_optimum(planner_for(spec), spec, np.array(samples[-1]["positions"]))
         doc = drill_document(m, samples, lam0, spec.start_m, plans, extra, optimum)
+        doc["verdict"], doc["verdict_reasons"] = verdict.verdict, list(verdict.reasons)
+        if any("never planned" in r for r in verdict.reasons):
+            doc["converged_at"] = doc["converged_at_strict"] = None  # no game was played
         _, played = resolutions(spec.attacks, [s["attacks"] for s in samples])
         predicted, reference = predict(spec, doc, played) if played else ({}, None)
         doc.update(score_attacks(doc, played, board.picture.alert_log(), predicted, reference))
@@ -317,9 +325,39 @@ class Drill:
             self.console.print(f"FAILURE: {f}")
         self.console.print(f"results, plots, tlogs (in {m.teams[0].name}/), drill.mcap and logs in "
                            f"{self.out}/")
+        self.console.print(verdict.line(m.name))
         if self.stop.is_set():
             return 130
-        return 1 if failures or len(samples) < updates else 0
+        return verdict.exit_code
+
+    def _verdict(self, spec, samples: list[dict], plans: dict, exits: list[str],
+                 children: list[Child], updates: int) -> Verdict:
+        """The drill's verdict (:func:`~groundstation.drill_verdict.drill_verdict`) from its
+        samples, the plan records, the processes and the planners' PROBLEM lines."""
+        played = [s["k"] for s in samples]
+        slots: dict[str, list[int]] = {t.name: [] for t in self.mission.teams}
+        for k in played:
+            i = spec.playing_team(k)
+            if i is not None:
+                slots[spec.team_names[i]].append(k)
+        planned: dict[str, list[int]] = {}
+        stale: dict[str, list[int]] = {}
+        lost: dict[str, list[str]] = {}
+        for (team, k), r in sorted(plans.items()):
+            planned.setdefault(team, []).append(k)
+            if r.stale:
+                stale.setdefault(team, []).append(k)
+            lost.setdefault(team, []).extend(r.lost)
+        problems = {}
+        for c in children:
+            if c.name.endswith("planner") and c.log.exists():
+                lines = c.log.read_text(errors="replace").splitlines()
+                problems[c.name] = [ln.split("PROBLEM: ", 1)[1] for ln in lines
+                                    if "PROBLEM: " in ln]
+        return drill_verdict(
+            updates=updates, played=played, slots=slots, planned=planned, exits=exits,
+            late=self.late, restarts={c.name: c.restarts for c in children}, stale=stale,
+            lost=lost, problems=problems, interrupted=self.stop.is_set())
 
 
 def run(cfg: DrillConfig) -> int:

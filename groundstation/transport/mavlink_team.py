@@ -94,6 +94,7 @@ class MavlinkTeamLink:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._tap_failures = 0
+        self._refused_since: dict[tuple[str, int], float] = {}  # (vehicle, command) -> first seen
         self._boot = self.clock()
 
     # -- lifecycle ------------------------------------------------------------------
@@ -239,8 +240,17 @@ class MavlinkTeamLink:
                         and now - v.engage_sent_s > ACK_TIMEOUT_S and v.received_s is not None):
                     out.append(f"{v.vehicle_id}: no COMMAND_ACK to arm/offboard: commands are "
                                "being refused (signing required by the vehicle?)")
-                for cmd, res in self._denied(v.vehicle_id).items():
-                    out.append(f"{v.vehicle_id}: command {cmd} refused with MAV_RESULT {res}")
+                denied = self._denied(v.vehicle_id)
+                for key in [k for k in self._refused_since if k[0] == v.vehicle_id
+                            and k[1] not in denied]:
+                    del self._refused_since[key]  # accepted since: a retry went through
+                for cmd, res in denied.items():
+                    # a refusal the planner's next engage undoes (OFFBOARD denied after a
+                    # stall of the setpoint stream) is no problem; one that lasts is
+                    since = self._refused_since.setdefault((v.vehicle_id, cmd), now)
+                    if now - since > ACK_TIMEOUT_S:
+                        out.append(f"{v.vehicle_id}: command {cmd} refused with MAV_RESULT "
+                                   f"{res} for over {ACK_TIMEOUT_S:g} s")
             if self._tap_failures:
                 out.append(f"{self.team}: the recorder refused datagrams (a .tlog not written?)")
         return out

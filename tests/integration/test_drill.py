@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from drill_oracle import case_study
+from mcap_schemas import validate_mcap
 from proc_helpers import console_script, processes_with
 
 #: Drills run one at a time (one xdist worker): each is five processes on a 2-core machine.
@@ -169,8 +170,14 @@ def recorded_truth(mcap_path: Path) -> dict[tuple[str, float], dict[str, np.ndar
     with open(mcap_path, "rb") as f:
         reader = make_reader(f)
         for channel in reader.get_summary().channels.values():
-            assert channel.schema_id != 0 and channel.message_encoding == "json", channel.topic
+            assert channel.schema_id != 0, channel.topic
+            # the Zenoh traffic is JSON; the Foxglove scene (/scene, /tf, ...) protobuf, with
+            # the well-known schemas (validated by mcap_schemas.validate_mcap below)
+            assert channel.message_encoding == ("protobuf" if channel.topic.startswith("/")
+                                                and channel.topic != "/lambda2" else "json")
         for schema, channel, message in reader.iter_messages():
+            if channel.topic.startswith("/"):
+                continue
             assert schema is not None and schema.encoding == "jsonschema", channel.topic
             if schema.id not in validators:
                 doc = json.loads(schema.data)
@@ -235,6 +242,8 @@ def test_drill_writes_results_tlogs_and_mcap_and_keeps_separation(drill):
     assert any(t.startswith("picture/uav/") for t in topics)
     assert any(t.startswith("sim/truth/") for t in topics)
     assert_teams_kept_separation(d.out / "drill.mcap")
+    scene = validate_mcap(d.out / "drill.mcap")  # every channel, protobuf ones included
+    assert scene["/scene"] > 0 and scene["/lambda2"] > 0 and scene["/location/ugv6"] > 0
     for name in ("uav-sim", "ugv-sim", "uav-planner", "ugv-planner"):
         assert (d.out / "logs" / f"{name}.log").exists()
     assert (d.out / "fig2b_lambda2.png").exists() and (d.out / "truth_vs_belief.png").exists()
@@ -259,6 +268,9 @@ def test_ugv_simulator_killed_mid_drill(drill):
     assert "FAILURE: ugv-sim exited" in out
     assert descendants_alive(d.out) == []
     doc = d.results()
+    assert doc["verdict"] == "failed" and any(
+        r.startswith("ugv-sim exited with code -9") for r in doc["verdict_reasons"]), doc
+    assert out.rstrip().splitlines()[-1].startswith("drill paper-case-study: verdict failed (")
     assert [u["k"] for u in doc["updates"]] == list(range(1, 11))  # the drill played on
     assert any("ugv-sim exited" in f for f in doc["failures"])
     # the UGV planner treats its robots as lost: it says so and sends them nothing
@@ -303,8 +315,10 @@ def test_planner_killed_and_restarted(drill):
     assert all(k < int(joined.group(1)) and k % 2 == 0 for k in missing_updates(doc)), doc["updates"]
     if missing_updates(doc):
         assert_missing_updates_reported(code, out, doc)
-    else:
-        assert code == 0, out
+    # a planner that had to be restarted is a degraded drill, whatever the game reached
+    assert code == 1, out
+    assert doc["verdict"] in ("degraded", "failed") and \
+        "ugv-planner restarted 1 time" in doc["verdict_reasons"], doc["verdict_reasons"]
     # the game still ends where simulate's does (the golden file's attack-free run), within
     # the documented spread between drills plus GNSS noise
     golden = json.loads((ROOT / "tests" / "golden" / "case_study_attack_all.json").read_text())
@@ -323,6 +337,12 @@ def test_drill_whose_planners_start_after_the_game_exits_1(drill):
     assert [u["k"] for u in doc["updates"]] == [1, 2, 3]
     assert missing_updates(doc) == [1, 2, 3]
     assert_missing_updates_reported(code, out, doc)
+    # neither team played: the drill failed, and it claims no equilibrium
+    assert doc["verdict"] == "failed", doc["verdict_reasons"]
+    assert {"the uav planner never planned (updates 1, 3)",
+            "the ugv planner never planned (updates 2)"} <= set(doc["verdict_reasons"])
+    assert doc["converged_at"] is None and "equilibrium at update 0" not in out
+    assert "verdict failed" in out.rstrip().splitlines()[-1]
 
 
 @pytest.mark.parametrize("text, needle", [
