@@ -23,6 +23,13 @@ TINY = ["--size", "3+3", "--missions", "4", "--seed", "5", "--updates", "12", "-
 Z95 = 1.959964
 
 
+def default_sigint() -> None:
+    """In the child: SIGINT at its default. A suite started in the background of a
+    non-interactive shell inherits SIGINT ignored, and Python then keeps ignoring it, so
+    the Ctrl-C under test would never arrive (the study is a terminal's foreground job)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def study(*argv: str, timeout: float = 240) -> subprocess.CompletedProcess:
     return subprocess.run([console_script("groundstation"), "study", *argv], capture_output=True,
                           text=True, timeout=timeout)
@@ -120,6 +127,7 @@ def test_ctrl_c_keeps_the_finished_missions_and_resume_completes_them(tmp_path):
             "--seed", "9", "--updates", "12", "--workers", "1", "--attacks", "dos",
             "--no-team-optimal", "--out", str(out)]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=default_sigint,  # a terminal's Ctrl-C is not ignored
                             start_new_session=True)
     try:
         sink = out / "missions.jsonl"

@@ -27,6 +27,13 @@ from groundstation.study.backends import StudyTaskError, run_tasks  # noqa: E402
 TASKS = [(a, 10 * a + 1) for a in range(7)]
 
 
+def default_sigint() -> None:
+    """In the child: SIGINT at its default. A suite started in the background of a
+    non-interactive shell inherits SIGINT ignored, and Python then keeps ignoring it, so
+    the Ctrl-C under test would never arrive (the study is a terminal's foreground job)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_every_result_matches_a_direct_computation_in_any_order() -> None:
     started = []
     got = list(run_tasks(toy_tasks.square_plus, TASKS, workers=2, on_start=started.append))
@@ -109,6 +116,7 @@ def test_ctrl_c_stops_the_study_and_leaves_no_worker(tmp_path: Path) -> None:
     script = tmp_path / "study_like.py"
     script.write_text(STUDY_SCRIPT.format(here=str(HERE)))
     proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE,
+                            preexec_fn=default_sigint,  # a terminal's Ctrl-C is not ignored
                             stderr=subprocess.PIPE, start_new_session=True, text=True)
     workers: list[int] = []
     try:
