@@ -12,7 +12,9 @@ while a ticker calls :meth:`messages`.
 from __future__ import annotations
 
 import threading
+import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -108,8 +110,10 @@ class SceneModel:
         Samples that did not decode, by key space (``picture``, ``sim``); never raised.
     """
 
-    def __init__(self, mission: Mission) -> None:
+    def __init__(self, mission: Mission, *, stale_s: float = 3.0,
+                 wall: Callable[[], float] = time.monotonic) -> None:
         self.mission = mission
+        self.stale_s, self.wall = stale_s, wall  # an adversary silent this long has stopped
         self.spec = mission.game_spec()
         self.ids = self.spec.vehicle_ids
         self.index = {v: i for i, v in enumerate(self.ids)}
@@ -121,6 +125,7 @@ class SceneModel:
         self.truth: dict[str, Truth] = {}
         self.alerts: dict[tuple[str, str, tuple[str, ...]], Alert] = {}
         self.adversary: dict[str, AdversaryReport] = {}
+        self.adversary_seen: dict[str, float] = {}  # source -> wall time of its last report
         self.plans: dict[str, PlanRecord] = {}
         self.malformed: Counter[str] = Counter()
         self.logs_dropped = 0
@@ -182,6 +187,7 @@ class SceneModel:
         elif isinstance(msg, AdversaryReport):
             before = self.adversary.get(msg.source)
             self.adversary[msg.source] = msg
+            self.adversary_seen[msg.source] = self.wall()
             if before is None or before.active != msg.active or before.targets != msg.targets:
                 self._log("warning" if msg.active else "info",
                           f"adversary {msg.source}: {msg.action} on {'-'.join(msg.targets)} "
@@ -205,9 +211,7 @@ class SceneModel:
         """Marks per robot and jammed pairs in force (adversary reports and alerts)."""
         marks: dict[str, set[str]] = {}
         jammed: set[tuple[str, str]] = set()
-        for r in self.adversary.values():
-            if not r.active:
-                continue
+        for r in self._acting():
             if r.action == AdversaryAction.JAM_LINK and len(r.targets) == 2:
                 jammed.add(_pair(*r.targets))
             elif r.action in _MARK_OF_ACTION:
@@ -223,6 +227,13 @@ class SceneModel:
                     marks.setdefault(v, set()).add(_MARK_OF_ALERT[a.alert_kind])
         return marks, jammed
 
+    def _acting(self) -> list[AdversaryReport]:
+        """The adversaries' reports in force: active and refreshed within ``stale_s`` (a
+        killed adversary stops reporting, and its noise or counterfeit lapses with it)."""
+        now = self.wall()
+        return [r for src, r in self.adversary.items()
+                if r.active and now - self.adversary_seen.get(src, now) <= self.stale_s]
+
     def _lambda2_believed(self) -> float | None:
         if not self.tracks:
             return None
@@ -236,7 +247,7 @@ class SceneModel:
         robots without truth removed (what the adversary reports, not what planners think)."""
         if not self.truth:
             return None
-        x = self.spec.start_m
+        x = np.array(self.spec.start_m, dtype=float)  # a copy: the spec's stays as it is
         removed = set()
         for i, v in enumerate(self.ids):
             if v in self.truth:
@@ -244,9 +255,7 @@ class SceneModel:
             else:
                 removed.add(i)
         cut = []
-        for r in self.adversary.values():
-            if not r.active:
-                continue
+        for r in self._acting():
             idx = [self.index[v] for v in r.targets if v in self.index]
             if r.action == AdversaryAction.JAM_LINK and len(idx) == 2:
                 cut.append((idx[0], idx[1]))

@@ -186,6 +186,26 @@ def test_spoofed_and_flooded_marked_while_in_force():
     assert texts["robot/uav3"] == "uav3"
 
 
+def test_a_silent_adversary_stops_marking_after_stale_s():
+    now = [100.0]
+    s = SceneModel(MISSION, stale_s=3.0, wall=lambda: now[0])
+    flood = encode(AdversaryReport("flooder", AdversaryAction.FLOOD_NODE, ("ugv2",), True, 5.0,
+                                   4.0, None, "node", {}))
+    s.feed("sim/adversary/flooder", flood)
+    s.feed("picture/ugv/track/ugv2", track(IDS.index("ugv2")))
+
+    def text():
+        return {e.id: e.texts[0].text for e in scene_of(s.messages(T_NS)).entities
+                if e.texts}["robot/ugv2"]
+
+    now[0] += 2.9  # reports every 0.5 mission s: still in force
+    assert text() == "ugv2 FLOODED"
+    now[0] += 0.2  # killed: no report for over 3 s, its noise lapsed with it
+    assert text() == "ugv2"
+    s.feed("sim/adversary/flooder", flood)  # heard again
+    assert text() == "ugv2 FLOODED"
+
+
 def test_logs_alerts_and_process_events_once_and_malformed_counted():
     s = fed()
     s.feed("picture/uav/track/uav1", b"{not json")
