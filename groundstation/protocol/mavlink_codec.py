@@ -162,6 +162,9 @@ class MavlinkCodec:
         """Decode every frame in one datagram; bad frames are counted and dropped, never raised."""
         out: list[Received] = []
         data = bytes(datagram)
+        if not data:  # an empty datagram is no frame: dropped like any other damage, counted
+            self.counters.malformed += 1
+            return out
         if self.wanted is not None:
             data = self._keep_wanted(data)
         try:

@@ -116,8 +116,18 @@ class UdpLink:
             return False
 
     def receive(self, limit: int = 1000) -> list[bytes]:
-        """Datagrams waiting now, at most ``limit`` (non-blocking); udpin remembers the sender."""
-        out: list[bytes] = []
+        """Datagrams waiting now, at most ``limit`` (non-blocking); udpin remembers the sender
+        of the last one as the peer (anyone who can reach the port can take the replies: a
+        link that can tell its vehicle's frames uses :meth:`receive_from` and :meth:`reply_to`)."""
+        got = self.receive_from(limit)
+        if got and self.address.mode == "udpin":
+            self.peer = got[-1][1]
+        return [data for data, _ in got]
+
+    def receive_from(self, limit: int = 1000) -> list[tuple[bytes, tuple[str, int]]]:
+        """Datagrams waiting now with their senders, at most ``limit`` (non-blocking); the
+        peer is left as it is."""
+        out: list[tuple[bytes, tuple[str, int]]] = []
         while len(out) < limit:
             try:
                 data, addr = self._sock.recvfrom(MAX_DATAGRAM)
@@ -125,10 +135,12 @@ class UdpLink:
                 return out
             except OSError:  # e.g. ICMP port unreachable surfaced by the kernel
                 return out
-            if self.address.mode == "udpin":
-                self.peer = addr
-            out.append(data)
+            out.append((data, addr))
         return out
+
+    def reply_to(self, addr: tuple[str, int]) -> None:
+        """Send to ``addr`` from now on (udpin: the sender a caller has verified)."""
+        self.peer = addr
 
     def close(self) -> None:
         self._sock.close()

@@ -50,6 +50,8 @@ class _Vehicle:
         self.acked_s: float | None = None
         self.rate_requests = 0
         self.rate_sent_s = 0.0
+        self.empty = 0  # empty datagrams (nothing to parse or record)
+        self.peer_moves = 0  # times the vehicle's verified frames came from a new address
 
 
 class MavlinkTeamLink:
@@ -112,7 +114,24 @@ class MavlinkTeamLink:
             self._forward.close()
             for line in self._forward.summary(self.team):
                 print(line, flush=True)
+        if not self._closed:
+            for line in self.rx_summary():
+                print(line, flush=True)
         self._closed = True
+
+    def rx_summary(self) -> list[str]:
+        """One line per UAV whose socket received anything it dropped (malformed, unknown,
+        refused or empty datagrams): what it accepted and what it dropped, by reason."""
+        lines = []
+        for v in self._v.values():
+            c = v.codec.counters
+            if c.malformed or c.unknown or c.rejected or v.empty:
+                lines.append(
+                    f"{self.team} planner: {v.vehicle_id} rx accepted={c.accepted} "
+                    f"malformed={c.malformed} unknown={c.unknown} rejected_unsigned="
+                    f"{c.rejected_unsigned} rejected_bad_signature={c.rejected_bad_signature} "
+                    f"empty={v.empty} peer_moves={v.peer_moves}")
+        return lines
 
     # -- receiving --------------------------------------------------------------------
     def _run(self) -> None:
@@ -130,10 +149,23 @@ class MavlinkTeamLink:
                     if isinstance(v, ForwardPort):
                         forward.receive(v)
                         continue
-                    for datagram in v.link.receive():
+                    for datagram, sender in v.link.receive_from():
+                        if not datagram:
+                            v.empty += 1
+                            continue
                         self._log(v, "rx", datagram)
+                        own = False
                         for r in v.codec.parse(datagram):
+                            # the vehicle's system id, and signed when the team signs
+                            own = own or (r.system_id == v.system_id
+                                          and (self.key is None or r.signed))
                             self._on_message(v, r)
+                        if own and v.link.peer != sender:
+                            # reply where the vehicle's own (verified) frames come from, not
+                            # to whoever sent the last datagram: a flood of junk at this port
+                            # would take every setpoint and command away from the vehicle
+                            v.link.reply_to(sender)
+                            v.peer_moves += 1
                         if forward is not None:  # after our own parse: telemetry comes first
                             forward.relay_out(datagram)
                 if self.clock() - last_hb >= 1.0:  # a GCS heartbeat, as MAVSDK and QGC send

@@ -1,0 +1,174 @@
+"""Faults under load (issue 12, part 3): a flood of malformed datagrams and Zenoh garbage
+during a drill, a Zenoh partition between the UGV and the UAV side, host clocks apart.
+
+Every process is started in its own process group and stopped by the test (the drill
+fixture of test_drill.py, the ``started`` fixture of test_by_hand.py, :class:`Flooder`).
+"""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from fault_helpers import (
+    Flooder,
+    kernel_drops,
+    planner_rx_counters,
+    uav_sim_counters,
+    udp_sockets_of,
+    ugv_planner_drops,
+    ugv_sim_counters,
+)
+from test_drill import DRILL_SPREAD, descendants_alive, drill  # noqa: F401 (drill: a fixture)
+
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
+
+FLOOD_HZ = 10_000.0  # malformed datagrams per second at each of UAV 1's two sockets
+ZENOH_FLOOD_HZ = 500.0  # garbage payloads per second on swarm/ugv/** (2,000: see the report)
+SHORT = ("--speedup", "5", "--attack", "none")  # with test_drill's --no-team-optimal
+UPDATES = 8
+
+
+def _argv_value(argv: list[str], flag: str) -> str:
+    return argv[argv.index(flag) + 1]
+
+
+def _wait_sockets(pid: int, n: int, timeout_s: float = 30.0) -> list[tuple[int, int]]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        socks = udp_sockets_of(pid)
+        if len(socks) >= n:
+            return socks
+        time.sleep(0.1)
+    raise AssertionError(f"process {pid} never opened {n} UDP sockets: {udp_sockets_of(pid)}")
+
+
+def test_flood_of_garbage_is_counted_and_the_drill_converges(drill):  # noqa: F811
+    undisturbed = drill(UPDATES, *SHORT, name="undisturbed")
+    code, out = undisturbed.wait()
+    assert code == 0, out
+    reference = undisturbed.results()["final_lambda2"]
+
+    d = drill(UPDATES, *SHORT, name="flooded")
+    children = d.children()
+    d.wait_for_update(1)  # both planners are up: the flood hits the game, not their start-up
+    sim_argv = children["uav-sim"]["argv"]
+    base = int(_argv_value(sim_argv, "--gcs").rsplit(":", 1)[1])  # UAV 1 -> planner port
+    hub = _argv_value(sim_argv, "--zenoh-connect")
+    # the simulator's sockets, one per UAV in mission order: UAV 1's is the oldest
+    sim_port = _wait_sockets(children["uav-sim"]["pid"], 6)[0][0]
+    flood = Flooder(d.out.parent / "flood.json", [f"127.0.0.1:{base}", f"127.0.0.1:{sim_port}"],
+                    2 * FLOOD_HZ, zenoh=hub, zenoh_rate=ZENOH_FLOOD_HZ)
+    drops = {base: 0, sim_port: 0}
+    try:
+        while d.proc.poll() is None:  # the kernel's drops at both sockets, while they exist
+            for port in drops:
+                drops[port] = max(drops[port], kernel_drops(port) or 0)
+            assert flood.alive(), flood.log.read_text()
+            time.sleep(0.2)
+        code, out = d.wait()
+    finally:
+        stats = flood.stop()
+    assert descendants_alive(d.out) == []
+    doc = d.results()
+    logs = {n: (d.out / "logs" / f"{n}.log").read_text()
+            for n in ("uav-sim", "uav-planner", "ugv-sim", "ugv-planner")}
+
+    # nothing crashed or was restarted, every update was played, no picture went stale
+    assert doc["failures"] == [], doc["failures"]
+    assert all(p["exits"] == [] and p["restarts"] == 0 for p in doc["processes"]), doc["processes"]
+    assert [u["k"] for u in doc["updates"]] == list(range(1, UPDATES + 1))
+    assert all(u["status"] in ("moved", "shrunk") for u in doc["updates"]), doc["updates"]
+    assert all(u["stale"] == [] and u["lost"] == [] for u in doc["updates"]), doc["updates"]
+    # the verdict names at most the garbage the planners reported (their PROBLEM lines)
+    assert doc["verdict"] in ("ok", "degraded"), doc["verdict_reasons"]
+    assert code == (0 if doc["verdict"] == "ok" else 1), out
+    for reason in doc["verdict_reasons"]:
+        assert "reported:" in reason and ("malformed" in reason or "ignored" in reason), reason
+
+    # converged as far as the undisturbed drill: the spread between drills plus GNSS noise
+    tol = DRILL_SPREAD + 3 * doc["noise_floor"]
+    assert doc["final_lambda2"] == pytest.approx(reference, rel=tol), (
+        reference, doc["lambda2_truth"])
+
+    # the flood arrived and was counted where it arrived
+    sent = stats["udp_sent"]
+    at_planner, at_sim = sent[f"127.0.0.1:{base}"], sent[f"127.0.0.1:{sim_port}"]
+    assert at_planner > 0 and at_sim > 0, stats
+    rx = planner_rx_counters(logs["uav-planner"])
+    assert set(rx) == {"uav1"}, logs["uav-planner"][-3000:]
+    dropped_at_planner = rx["uav1"]["malformed"] + rx["uav1"]["unknown"]
+    assert dropped_at_planner > 0 and rx["uav1"]["accepted"] > 0, rx
+    sim = uav_sim_counters(logs["uav-sim"])
+    assert sorted(sim) == [f"uav{k}" for k in range(1, 7)], logs["uav-sim"][-3000:]
+    assert sim["uav1"]["malformed"] + sim["uav1"]["unknown"] > 0, sim["uav1"]
+    for k in range(2, 7):  # the other UAVs saw nothing of it
+        assert sim[f"uav{k}"]["malformed"] == sim[f"uav{k}"]["unknown"] == 0, sim
+    ugv = ugv_sim_counters(logs["ugv-sim"])
+    assert ugv["dropped_setpoint"] > 0 and ugv["dropped_cmd"] > 0 and ugv["ignored"] > 0, ugv
+    planner_dropped, planner_ignored = ugv_planner_drops(logs["ugv-planner"])
+    assert planner_dropped > 0 and planner_ignored > 0, logs["ugv-planner"][-3000:]
+    print(f"\nflood: {stats['udp_rate_hz']:.0f} datagrams/s for {stats['wall_s']:.1f} s "
+          f"(planner port {at_planner}, sim socket {at_sim}), zenoh "
+          f"{stats['zenoh_rate_hz']:.0f}/s ({stats['zenoh_sent']}); counted: planner uav1 "
+          f"{rx['uav1']}, sim uav1 {sim['uav1']}, kernel drops {drops}; ugv-sim {ugv}; "
+          f"ugv-planner dropped {planner_dropped} ignored {planner_ignored}; final lambda2 "
+          f"{doc['final_lambda2']:.4f} vs undisturbed {reference:.4f} (tol {tol:.3f}); "
+          f"verdict {doc['verdict']}: {doc['verdict_reasons']}")
+
+
+def test_junk_at_a_uav_port_does_not_take_its_replies_away():
+    """Before: the planner replied to the sender of the last datagram, so a flood at UAV 1's
+    port took every setpoint and command (a drill ended at lambda_2 0.17 instead of 1.27)."""
+    import socket
+
+    from pymavlink.dialects.v20 import common as mav
+
+    from groundstation.supervise import free_udp_ports
+    from groundstation.transport.c2 import C2Spec, GeoOrigin
+    from groundstation.transport.mavlink_team import MavlinkTeamLink
+
+    key = bytes(range(32))
+    base = free_udp_ports(1)
+    spec = C2Spec(team="uav", transport="mavlink", vehicle_ids=("uav1",),
+                  mission_vehicle_ids=("uav1",), origin=GeoOrigin(47.4, 8.5, 488.0),
+                  address=f"udpin://127.0.0.1:{base}", signing_key=key)
+    vehicle, junk = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    for s in (vehicle, junk):
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(2.0)
+    signer = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    signer.signing.secret_key, signer.signing.sign_outgoing = key, True
+    signer.signing.timestamp = int((time.time() - 1420070400) * 100_000)
+    link = MavlinkTeamLink(spec)
+    link.start()
+    try:
+        hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0, 4, 3)
+        vehicle.sendto(bytes(hb.pack(signer)), ("127.0.0.1", base))
+        deadline = time.monotonic() + 5
+        while "uav1" not in link.tracks() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        for _ in range(50):  # junk, empty datagrams, then an unsigned heartbeat of system 1
+            junk.sendto(b"\xfd\x09garbage", ("127.0.0.1", base))
+            junk.sendto(b"", ("127.0.0.1", base))
+            time.sleep(0.002)  # not faster than the link reads: the kernel would drop some
+        junk.sendto(bytes(hb.pack(mav.MAVLink(None, srcSystem=1, srcComponent=1))),
+                    ("127.0.0.1", base))
+        time.sleep(0.3)
+        link.send_setpoint("uav1", (1.0, 2.0, 3.0))
+        got = []
+        deadline = time.monotonic() + 3
+        while not any(m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" for m in got):
+            assert time.monotonic() < deadline, got
+            got += mav.MAVLink(None).parse_buffer(vehicle.recv(65535)) or []
+        junk.settimeout(0.2)
+        with pytest.raises(TimeoutError):
+            junk.recv(65535)  # nothing of ours went to the flooder
+        summary = link.rx_summary()
+    finally:
+        link.close()
+        vehicle.close()
+        junk.close()
+    assert len(summary) == 1, summary  # every datagram counted, none taken for the vehicle's
+    assert " accepted=2 malformed=50 " in summary[0] and "empty=50 peer_moves=1" in summary[0], \
+        summary
