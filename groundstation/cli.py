@@ -17,6 +17,7 @@ EPILOG = """examples:
   groundstation simulate missions/paper_attacks_persistent.toml --attack all
   groundstation analyze runs/demo   (after make demo: lambda_2 over time, events, report.md)
   groundstation study --size 6+6 --missions 200 --seed 1 --out runs/study   (docs/study.md)
+  groundstation keys init runs/keys   (then --security runs/keys on every process: docs/security.md)
 """
 
 
@@ -43,6 +44,9 @@ def _parser() -> argparse.ArgumentParser:
     from groundstation.study.cli import add_parser as _study_parser
 
     _study_parser(sub)
+    from groundstation.keys_cli import add_parser as _keys_parser
+
+    _keys_parser(sub)
     return p
 
 
@@ -100,8 +104,21 @@ def _plan_parser(sub) -> None:
     s.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
                    help="MAVLink 2 signing key of the team (64 hex characters)")
     _live_flags(s, "this operator's picture")
+    _security_flag(s)
     s.add_argument("--stale-s", type=float, default=3.0,
                    help="wall seconds without telemetry before a vehicle counts as lost (default 3)")
+
+
+def _security_flag(s: argparse.ArgumentParser, drill: bool = False) -> None:
+    """--security DIR (every process) and, on the drill, --insecure."""
+    s.add_argument("--security", type=Path, default=None, metavar="DIR",
+                   help="Zenoh over mutual TLS with this role's certificate from DIR (groundstation "
+                        "keys init DIR) and access control by role (docs/security.md)"
+                   + ("; default: a new DIR in the run folder" if drill else
+                      "; without it: plain TCP, unauthenticated (a warning is printed)"))
+    if drill:
+        s.add_argument("--insecure", action="store_true",
+                       help="plain TCP Zenoh, unauthenticated and unencrypted (quick experiments)")
 
 
 def _live_flags(s: argparse.ArgumentParser, what: str) -> None:
@@ -140,6 +157,7 @@ def _drill_parser(sub) -> None:
                         "put, the paper's frozen robot; default) or drag (the truth plus a "
                         "growing offset: the victim is dragged away); docs/adversary.md")
     _live_flags(s, "the drill (TRUE and BELIEVED)")
+    _security_flag(s, drill=True)
     s.add_argument("--no-restart", action="store_true", help="do not restart a crashed planner")
     s.add_argument("--no-team-optimal", action="store_true", help="skip the centralized benchmark")
     s.add_argument("--warmup", type=float, default=10.0,
@@ -177,6 +195,10 @@ def main(argv: list[str] | None = None) -> int:
             from groundstation.study.cli import main as study_main
 
             return study_main(args)
+        if args.command == "keys":
+            from groundstation.keys_cli import main as keys_main
+
+            return keys_main(args)
     except ValueError as exc:  # MissionError, SigningKeyError, LinkAddressError, bad values
         print(f"groundstation: error: {exc}", file=sys.stderr)
         return 2

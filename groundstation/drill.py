@@ -3,11 +3,7 @@
 from __future__ import annotations
 
 import json
-import os
-import secrets
-import shutil
 import signal
-import sys
 import threading
 import time
 from pathlib import Path
@@ -21,6 +17,15 @@ from groundstation.analysis import plots
 from groundstation.analysis.results import write_results
 from groundstation.blas import one_blas_thread
 from groundstation.drill_attacks import adversary_children, predict, resolutions, score_attacks
+from groundstation.drill_children import (  # noqa: F401 (API: these lived here)
+    CHILD_ENV,
+    WARMUP_S_PER_ROBOT,
+    build_children,
+    child_env,
+    common_args,
+    warmup_for,
+)
+from groundstation.drill_children import exe as _exe
 from groundstation.drill_config import DrillConfig, DrillConfigError  # noqa: F401 (API)
 from groundstation.drill_score import Scoreboard, drill_document, missing_plans
 from groundstation.drill_verdict import Verdict, drill_verdict
@@ -31,84 +36,10 @@ from groundstation.model.vocab import UpdateStatus
 from groundstation.protocol import keys
 from groundstation.protocol.clock import MissionClock
 from groundstation.recording import McapRecorder
+from groundstation.security.drill import drill_security
 from groundstation.simulate import compare_to_baseline, default_out, scenarios
-from groundstation.supervise import Child, free_tcp_port, free_udp_ports, stop_all
+from groundstation.supervise import Child, free_tcp_port, stop_all
 from groundstation.transport.zenoh_link import open_session, subscribe
-
-#: The children's environment: one BLAS thread each. Five processes share the host's cores
-#: and most of them hold the GIL in other threads; a multi-threaded OpenBLAS spins on cores
-#: nobody gives it (an eigh of 200 robots took 3 to 6 times as long on a busy 2-core host).
-CHILD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-
-
-#: Wall seconds of warm-up per robot at least: a planner of a 100 + 100 swarm needs ~10 s on
-#: a busy host to import, open a socket per UAV and warm its planner before mission time 0.
-WARMUP_S_PER_ROBOT = 0.08
-
-
-def warmup_for(robots: int, warmup_s: float) -> float:
-    """Wall seconds from launch to mission time 0: ``warmup_s`` (``--warmup``), or more for a
-    swarm (:data:`WARMUP_S_PER_ROBOT`; 6 + 6 robots keep the 10 s default)."""
-    return max(warmup_s, WARMUP_S_PER_ROBOT * robots)
-
-
-def child_env() -> dict[str, str]:
-    """The environment of a drill's children: this process's, with :data:`CHILD_ENV` where
-    the operator did not set those variables."""
-    return CHILD_ENV | dict(os.environ)
-
-
-def _exe(name: str) -> str:
-    here = Path(sys.executable).parent / name
-    return str(here) if here.exists() else (shutil.which(name) or name)
-
-
-def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, t0: float,
-                   updates: int) -> list[Child]:
-    """The drill's processes: one simulator per team and one planner per team."""
-    common = ["--speedup", str(cfg.speedup), "--t0-wall", f"{t0:.6f}", "--zenoh-connect", hub]
-    logs = out / "logs"
-    children = []
-    key_args: list[str] = []
-    seeds = {t.name: ["--seed", str(cfg.seed * len(mission.teams) + i)]
-             for i, t in enumerate(mission.teams)}  # seed 0: the uav sim's stream is 0
-    for team in mission.teams:
-        if team.transport != "mavlink":
-            continue
-        base = free_udp_ports(len(team.positions_enu_m))
-        if cfg.signing and cfg.c2 == "pymavlink":
-            key = out / f"{team.name}.key"
-            key.write_text(secrets.token_hex(32) + "\n")
-            os.chmod(key, 0o600)
-            key_args = ["--signing-key", str(key)]
-        else:
-            key_args = []
-        sim = [_exe("sim-vehicles"), "uav", str(mission.source), "--team", team.name,
-               "--gcs", f"udpout://127.0.0.1:{base}", *(key_args or ["--no-signing"]),
-               *seeds[team.name], *common]
-        if cfg.c2_loss:
-            sim += ["--c2-loss", str(cfg.c2_loss)]
-        children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log"))
-        plan = [_exe("groundstation"), "plan", str(mission.source), "--team", team.name,
-                "--c2", cfg.c2, "--mavlink-gcs", f"udpin://127.0.0.1:{base}", *key_args,
-                "--out", str(out / team.name), "--updates", str(updates), *common]
-        for url in cfg.mavlink_out:
-            plan += ["--mavlink-out", url]
-        children.append(Child(f"{team.name}-planner", plan, logs / f"{team.name}-planner.log",
-                              restartable=cfg.restart_planners, finishes=True))
-    for team in mission.teams:
-        if team.transport != "zenoh":
-            continue
-        sim = [_exe("sim-vehicles"), "ugv", str(mission.source), "--team", team.name,
-               *seeds[team.name], *common]
-        if cfg.c2_loss:
-            sim += ["--c2-loss", str(cfg.c2_loss)]
-        children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log"))
-        plan = [_exe("groundstation"), "plan", str(mission.source), "--team", team.name,
-                "--out", str(out / team.name), "--updates", str(updates), *common]
-        children.append(Child(f"{team.name}-planner", plan, logs / f"{team.name}-planner.log",
-                              restartable=cfg.restart_planners, finishes=True))
-    return children
 
 
 def _table(board: Scoreboard, k: int, t_s: float, children: list[Child]) -> Table:
@@ -146,9 +77,10 @@ class Drill:
         m, cfg = self.mission, self.cfg
         updates = cfg.updates or m.game.updates
         one_blas_thread()
-        port = free_tcp_port()
-        hub = f"tcp/127.0.0.1:{port}"
-        session = open_session([hub], None)
+        security = drill_security(cfg.security_dir, cfg.insecure, self.out)
+        self.security_dir = security.dir
+        hub = security.hub(free_tcp_port())
+        session = open_session([hub], None, security=security.session())
         board = Scoreboard(m)
         subs = [subscribe(session, keys.sim_channel(keys.TRUTH), board.on_truth),
                 subscribe(session, keys.ALL_PICTURE, board.picture.on_sample),
@@ -168,10 +100,9 @@ class Drill:
         t0 = time.time() + warmup_s
         self.t0_wall = t0  # Unix time of mission time 0: the key from log stamps to the mission
         clock = MissionClock(cfg.speedup, t0)
-        children = build_children(m, cfg, self.out, hub, t0, updates)
-        common = ["--speedup", str(cfg.speedup), "--t0-wall", f"{t0:.6f}", "--zenoh-connect", hub]
-        children += adversary_children(m, _exe, common, self.out / "logs",
-                                       self.cfg.spoof_strategy)
+        children = build_children(m, cfg, self.out, hub, t0, updates, security)
+        children += adversary_children(m, _exe, common_args(cfg, hub, t0, security),
+                                       self.out / "logs", self.cfg.spoof_strategy)
         old = {s: signal.signal(s, lambda *_: self.stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
         samples: list[dict] = []
         failures: list[str] = []
@@ -288,6 +219,7 @@ class Drill:
                  "c2": self.cfg.c2,
                  "signing": self.cfg.signing and self.cfg.c2 == "pymavlink",
                  "c2_loss": self.cfg.c2_loss, "seed": self.cfg.seed,
+                 "security": str(self.security_dir) if self.security_dir else None,
                  "spoof_strategy": self.cfg.spoof_strategy, "failures": failures,
                  "events": self.events,
                  "processes": [{"name": c.name, "restarts": c.restarts, "exits": c.exits}

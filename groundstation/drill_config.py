@@ -40,6 +40,8 @@ class DrillConfig:
     spoof_strategy: str = "hold"  # or "drag": what a GPS spoofer's counterfeit claims
     mavlink_out: tuple[str, ...] = ()  # passed to the MAVLink team's planner
     foxglove: tuple[str, int] | str | None = None  # the drill's live Foxglove view
+    security_dir: Path | None = None  # --security DIR; None: keys init into <run>/security
+    insecure: bool = False  # --insecure: plain TCP Zenoh (warned)
 
     def __post_init__(self) -> None:
         if self.attack not in ATTACK_CHOICES:
@@ -70,6 +72,16 @@ class DrillConfig:
         except ValueError as exc:
             raise DrillConfigError(str(exc)) from None
 
+        if self.insecure and self.security_dir is not None:
+            raise DrillConfigError("--security and --insecure exclude each other")
+        if self.security_dir is not None:
+            from groundstation.security import SecurityError, check_security_dir
+
+            try:
+                check_security_dir(self.security_dir)
+            except SecurityError as exc:
+                raise DrillConfigError(f"--security: {exc}") from None
+
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> DrillConfig:
         """The config of ``groundstation drill``'s parsed flags."""
@@ -81,4 +93,5 @@ class DrillConfig:
                    team_optimal=not args.no_team_optimal, attack=args.attack,
                    attack_start=args.attack_start, attack_duration=args.attack_duration,
                    seed=args.seed, spoof_strategy=args.spoof_strategy,
-                   mavlink_out=tuple(args.mavlink_out), foxglove=args.foxglove)
+                   mavlink_out=tuple(args.mavlink_out), foxglove=args.foxglove,
+                   security_dir=args.security, insecure=args.insecure)

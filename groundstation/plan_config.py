@@ -77,6 +77,7 @@ class PlanConfig:
     stale_s: float = 3.0
     mavlink_out: tuple[str, ...] = ()  # udpout://HOST:PORT ground stations to relay to
     foxglove: tuple[str, int] | str | None = None  # live Foxglove view: (host, port) or text
+    security_dir: Path | None = None  # groundstation keys init DIR; None: plain TCP (warned)
 
     def __post_init__(self) -> None:
         try:
@@ -103,6 +104,10 @@ class PlanConfig:
                 object.__setattr__(self, "foxglove", parse_host_port(self.foxglove))
             except ValueError as exc:
                 raise PlanConfigError(str(exc)) from None
+        if self.security_dir is not None:
+            from groundstation.security import check_security_dir
+
+            check_security_dir(self.security_dir, ())  # the role's files: once the team is known
         object.__setattr__(self, "zenoh_connect", tuple(self.zenoh_connect))
         object.__setattr__(self, "zenoh_listen", tuple(self.zenoh_listen))
 
@@ -115,4 +120,4 @@ class PlanConfig:
                    zenoh_listen=tuple(args.zenoh_listen), zenoh_mode=args.zenoh_mode,
                    c2=args.c2, mavlink_gcs=args.mavlink_gcs, signing_key=args.signing_key,
                    stale_s=args.stale_s, mavlink_out=tuple(args.mavlink_out),
-                   foxglove=args.foxglove)
+                   foxglove=args.foxglove, security_dir=args.security)

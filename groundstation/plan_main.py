@@ -11,6 +11,7 @@ from groundstation.plan_config import PlanConfig, PlanConfigError
 from groundstation.planner import PlannerProcess
 from groundstation.protocol.clock import MissionClock
 from groundstation.recording import TlogTap
+from groundstation.security import session_security
 from groundstation.transport.c2 import C2Spec, GeoOrigin, Tap, open_team_link, resolve_kind
 from groundstation.transport.zenoh_link import open_session
 
@@ -38,6 +39,8 @@ def run(cfg: PlanConfig) -> int:
     if cfg.mavlink_out and kind.name != "pymavlink":
         raise PlanConfigError(f"--mavlink-out needs a MAVLink team on --c2 pymavlink (team "
                               f"{team.name} runs {kind.name})")
+    role = "uav-planner" if team.transport == "mavlink" else "ugv-planner"
+    security = session_security(role, cfg.security_dir)  # a bad folder: bad input, exit 2
     clock = MissionClock(cfg.speedup, cfg.t0_wall)
     spec = c2_spec(mission, team, cfg, clock)  # reads the key: a bad key file is bad input
     if cfg.out_dir:
@@ -47,7 +50,7 @@ def run(cfg: PlanConfig) -> int:
     old = {}
     try:
         session = open_session(list(cfg.zenoh_listen) or None, list(cfg.zenoh_connect) or None,
-                               cfg.zenoh_mode)
+                               cfg.zenoh_mode, security)
         if cfg.foxglove:  # that operator's picture (picture/**: every team's tracks, no truth)
             from groundstation.foxglove.hook import SceneFeed
             from groundstation.protocol.keys import ALL_PICTURE

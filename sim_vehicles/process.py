@@ -10,6 +10,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar, NoReturn, Self
 
 import numpy as np
@@ -17,6 +18,7 @@ import numpy as np
 from groundstation.mission import Mission, load_mission
 from groundstation.protocol.clock import MissionClock, check_speedup
 from groundstation.protocol.flags import check
+from groundstation.security import SecurityError, check_security_dir, session_security
 from groundstation.transport.zenoh_link import (
     MODES,
     ZenohLinkError,
@@ -125,6 +127,8 @@ class SimConfig:
 
     #: The team transport this kind of process hosts ("mavlink", "zenoh"; "": no vehicles).
     TRANSPORT: ClassVar[str] = "zenoh"
+    #: The security role of each kind (its certificate with ``--security``).
+    ROLES: ClassVar[dict[str, str]] = {"mavlink": "uav-sim", "zenoh": "ugv-sim", "": "adversary"}
 
     mission: Mission
     team: str
@@ -137,6 +141,11 @@ class SimConfig:
     c2_loss: float = 0.0
     setpoint_timeout_s: float = SETPOINT_TIMEOUT_S
     duration_s: float | None = None
+    security_dir: Path | None = None  # groundstation keys init DIR; None: plain TCP (warned)
+
+    @property
+    def role(self) -> str:  # the security role: uav-sim, ugv-sim or adversary
+        return self.ROLES[self.TRANSPORT]
 
     def __post_init__(self) -> None:
         if not isinstance(self.mission, Mission):
@@ -154,11 +163,16 @@ class SimConfig:
                             ("--setpoint-timeout", self.setpoint_timeout_s),
                             ("--duration", self.duration_s)):
             check_finite(flag, value, optional=flag in ("--t0-wall", "--duration"))
+        if self.security_dir is not None:
+            try:
+                check_security_dir(self.security_dir, (self.role,))
+            except SecurityError as exc:
+                raise SimConfigError(f"--security: {exc}") from None
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> Self:
         """The config of parsed flags (see :func:`add_common_flags`); loads the mission."""
-        return cls(**cls.kwargs_from_args(args))
+        return cls(**{"security_dir": args.security} | cls.kwargs_from_args(args))
 
     @classmethod
     def kwargs_from_args(cls, args: argparse.Namespace) -> dict[str, Any]:
@@ -198,6 +212,10 @@ def add_common_flags(p: argparse.ArgumentParser, *, team_help: str = "",
                         "a free port, printed at start-up)")
     p.add_argument("--zenoh-mode", choices=MODES, default="peer",
                    help="peer (default, no router) or client of a zenohd router in --zenoh-connect")
+    p.add_argument("--security", type=Path, default=None, metavar="DIR",
+                   help="Zenoh over mutual TLS with this role's certificate from DIR "
+                        "(groundstation keys init DIR) and access control by role; without it: "
+                        "plain TCP, unauthenticated (a warning is printed)")
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the GNSS noise, the link quality noise and the C2 loss "
                         "(default 0)")
@@ -296,7 +314,7 @@ class SimProcess:
         c = self.config
         try:
             self.session = open_session(c.zenoh_listen or None, c.zenoh_connect or None,
-                                        c.zenoh_mode)
+                                        c.zenoh_mode, session_security(c.role, c.security_dir))
             self.bus = PhysicsBus(self.session, self.vehicles, c.mission.links, self.clock,
                                   quality_noise=c.mission.radio.quality_noise,
                                   rng=self.radio_rng, **self.bus_options())
@@ -377,6 +395,6 @@ def main_for(prog: str, parser: argparse.ArgumentParser,
         return 2
     try:
         return run(config)
-    except (OSError, ZenohLinkError) as exc:  # e.g. a port already taken, a bad endpoint
+    except (OSError, ZenohLinkError, SecurityError) as exc:  # a port taken, a bad endpoint
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2

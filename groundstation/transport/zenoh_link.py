@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import json
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import zenoh
 
 #: Listen endpoint when none is given: loopback, a free port chosen by the OS.
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
+#: The same for a secured session (``security`` given): TLS.
+DEFAULT_TLS_LISTEN = "tls/127.0.0.1:0"
 
 
 class ZenohLinkError(RuntimeError):
@@ -20,7 +23,8 @@ MODES = ("peer", "client")
 
 
 def zenoh_config(listen: Sequence[str] | None = None,
-                 connect: Sequence[str] | None = None, mode: str = "peer") -> zenoh.Config:
+                 connect: Sequence[str] | None = None, mode: str = "peer",
+                 security: Mapping[str, Any] | None = None) -> zenoh.Config:
     """Configuration of a project session.
 
     Parameters
@@ -34,6 +38,10 @@ def zenoh_config(listen: Sequence[str] | None = None,
     mode : str
         "peer" (default: no router needed) or "client" (through a zenohd router
         given in ``connect``; a client does not listen).
+    security : mapping or None
+        Configuration sections ``{path: value}`` that secure the session (TLS, mutual
+        TLS, access control: ``groundstation.security.zenoh_config_for``); the default
+        listen endpoint is then :data:`DEFAULT_TLS_LISTEN`. None: plain TCP.
 
     Returns
     -------
@@ -50,20 +58,27 @@ def zenoh_config(listen: Sequence[str] | None = None,
         cfg.insert_json5("mode", json.dumps(mode))
         cfg.insert_json5("scouting/multicast/enabled", "false")
         if mode == "peer":
-            cfg.insert_json5("listen/endpoints", json.dumps(list(listen or [DEFAULT_LISTEN])))
+            default = DEFAULT_TLS_LISTEN if security is not None else DEFAULT_LISTEN
+            cfg.insert_json5("listen/endpoints", json.dumps(list(listen or [default])))
         cfg.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
         cfg.insert_json5("adminspace/enabled", "true")
         cfg.insert_json5("adminspace/permissions", json.dumps({"read": True, "write": False}))
     except zenoh.ZError as exc:
         raise ZenohLinkError(f"invalid Zenoh endpoint in listen={listen} connect={connect}: "
                              f"{exc}") from None
+    for path, value in (security or {}).items():
+        try:
+            cfg.insert_json5(path, json.dumps(value))
+        except zenoh.ZError as exc:
+            raise ZenohLinkError(f"invalid Zenoh security setting {path}: {exc}") from None
     return cfg
 
 
 def open_session(listen: Sequence[str] | None = None,
-                 connect: Sequence[str] | None = None, mode: str = "peer") -> zenoh.Session:
+                 connect: Sequence[str] | None = None, mode: str = "peer",
+                 security: Mapping[str, Any] | None = None) -> zenoh.Session:
     """Open a session configured by :func:`zenoh_config`; raises :class:`ZenohLinkError`."""
-    cfg = zenoh_config(listen, connect, mode)
+    cfg = zenoh_config(listen, connect, mode, security)
     try:
         return zenoh.open(cfg)
     except zenoh.ZError as exc:
