@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -11,7 +11,7 @@ import numpy as np
 from groundstation.model import attacks as atk
 from groundstation.model.graph import apply_faults
 from groundstation.model.metrics import converged_at
-from groundstation.model.planning import Planner, team_optimal
+from groundstation.model.planning import Planner, Response, team_optimal
 from groundstation.model.schedule import WORST, AttackSpec
 from groundstation.model.spec import GameSpec
 from groundstation.model.vocab import AttackKind, UpdateStatus
@@ -146,6 +146,8 @@ def play(spec: GameSpec, planner: Planner | None = None, updates: int | None = N
         Every update, the resolved attacks and the equilibrium update.
     """
     planner = planner or planner_for(spec)
+    if hasattr(planner, "fresh"):
+        planner.fresh()  # the outcome depends on this game's inputs alone
     n_updates = updates or spec.updates
     x = spec.start_m
     team_index = spec.team_array
@@ -153,6 +155,12 @@ def play(spec: GameSpec, planner: Planner | None = None, updates: int | None = N
     resolved: list[AttackResolution] = []
     pending = sorted(spec.attacks, key=lambda a: a.start_update)
     records = []
+    # a planner whose answer depends on its inputs alone is not asked the same question
+    # twice: at a fixed point every round repeats the last one (the same positions and
+    # faults for each team), and those updates cost the most (a rejected step, re-solved
+    # retries + 1 times before "kept")
+    memo: dict[tuple, Response] | None = {} if getattr(planner, "deterministic", False) \
+        else None
     for k in range(1, n_updates + 1):
         for asked in [a for a in pending if a.start_update == k]:
             _, cut, removed = faults([a for a in resolved if a.active_at(k)])
@@ -166,7 +174,14 @@ def play(spec: GameSpec, planner: Planner | None = None, updates: int | None = N
                                0.0, x.copy(), tuple(active))
         else:
             movers = np.flatnonzero(team_index == team)
-            r = planner.best_response(x, movers, frozen, cut, removed)
+            key = (team, x.tobytes(), tuple(frozen), tuple(cut), tuple(removed))
+            hit = memo.get(key) if memo is not None else None
+            if hit is None:
+                r = planner.best_response(x, movers, frozen, cut, removed)
+                if memo is not None:
+                    memo[key] = r
+            else:  # the same question as before: its answer, at no cost
+                r = replace(hit, positions_m=hit.positions_m.copy(), solve_ms=0.0, solver_ms=0.0)
             x = r.positions_m
             rec = UpdateRecord(k, spec.team_names[team], before, r.lambda2_after, r.sdp_alpha,
                                r.status, r.reason, r.solve_ms, r.solver_ms, x.copy(), tuple(active))

@@ -61,6 +61,10 @@ class Planner:
         Seconds for measuring ``solve_ms`` (injected; a duration, never a decision input).
     """
 
+    #: Its answer depends on its inputs alone (no warm start, no state between calls), so a
+    #: game may reuse the answer to a question asked before (:func:`~.game.play`).
+    deterministic = True
+
     def __init__(self, team_index: np.ndarray, links: LinkModel, limits: Limits,
                  retries: int = 4, edm: bool | str = True,
                  clock: Callable[[], float] = time.perf_counter, subspace: int = 0) -> None:
@@ -77,6 +81,18 @@ class Planner:
     def compiled(self) -> int:
         """Number of distinct SDPs built so far."""
         return len(self._cache)
+
+    def fresh(self) -> None:
+        """Forget what the solver carried from earlier games (the compiled SDPs stay).
+
+        cvxpy updates the Clarabel solver of the last solve with the new data, and its
+        result depends, at the 1e-4 level, on what that solver solved before; a game
+        starts from a fresh solver so that its outcome depends on its inputs alone, not
+        on the games played before it by the same process (a study worker's earlier
+        missions, simulate's earlier runs).
+        """
+        for sdp in self._cache.values():
+            sdp.forget()
 
     def _sdp(self, keep: np.ndarray, movers: np.ndarray) -> BestResponseSdp:
         key = (tuple(keep), tuple(movers))

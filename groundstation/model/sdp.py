@@ -250,6 +250,10 @@ class BestResponseSdp:
         self.c_low.value = np.array([self.sep_m2.get((min(a, b), max(a, b)), 0.0)
                                      for a, b in zip(ga, gb, strict=True)])
 
+    def forget(self) -> None:
+        """Drop the solver cvxpy keeps for warm updates (the next solve builds a new one)."""
+        self.problem._solver_cache.clear()
+
     def is_dpp(self) -> bool:
         """True if re-solving with new Parameter values skips recompilation."""
         return self.problem.is_dcp(dpp=True)
