@@ -28,6 +28,8 @@ from groundstation.protocol.mavlink_codec import SigningKeyError, load_signing_k
 ROLES = ("uav-planner", "ugv-planner", "uav-sim", "ugv-sim", "adversary", "drill")
 #: The MAVLink 2 signing key of the UAV team (64 hex characters), as the drill wrote it.
 TEAM_KEY = "uav.key"
+#: The roles that need the team key (a laptop with only UGV roles may leave it out).
+KEY_ROLES = ("uav-planner", "uav-sim", "drill")
 CA_CERT, CA_KEY = "ca.pem", "ca.key"
 #: Validity of the CA and of every role certificate from ``keys init``.
 VALID_DAYS = 365
@@ -199,8 +201,9 @@ def check_security_dir(path: str | Path, roles: tuple[str, ...] = ROLES) -> Secu
     -------
     SecurityDir
         The folder, checked: owner-only permissions (0700 folder, 0600 files), the team
-        key of 64 hex characters, the CA and each role's certificate (CN = role, signed
-        by the CA, valid for at least a day) with its matching private key.
+        key of 64 hex characters (when a role of :data:`KEY_ROLES` is asked for, or when
+        present), the CA and each role's certificate (CN = role, signed by the CA, valid
+        for at least a day) with its matching private key.
 
     Raises
     ------
@@ -211,7 +214,9 @@ def check_security_dir(path: str | Path, roles: tuple[str, ...] = ROLES) -> Secu
     if not d.is_dir():
         raise SecurityError(f"security folder {d} does not exist (groundstation keys init {d})")
     _check_mode(d, 0o700, "the security folder")
-    wanted = [TEAM_KEY, CA_CERT, *(f for r in roles for f in (cert_file(r), key_file(r)))]
+    team_key = any(r in KEY_ROLES for r in roles) or (d / TEAM_KEY).exists()
+    wanted = [*([TEAM_KEY] if team_key else []), CA_CERT,
+              *(f for r in roles for f in (cert_file(r), key_file(r)))]
     missing = [f for f in wanted if not (d / f).is_file()]
     if missing:
         raise SecurityError(f"security folder {d} is missing {', '.join(missing)} "
@@ -219,7 +224,8 @@ def check_security_dir(path: str | Path, roles: tuple[str, ...] = ROLES) -> Secu
     for f in wanted + ([CA_KEY] if (d / CA_KEY).exists() else []):
         _check_mode(d / f, 0o600, "the file")
     try:
-        load_signing_key(d / TEAM_KEY)
+        if team_key:
+            load_signing_key(d / TEAM_KEY)
     except SigningKeyError as exc:
         raise SecurityError(str(exc)) from None
     now = dt.datetime.now(dt.UTC)

@@ -131,8 +131,9 @@ def test_a_laptop_with_only_its_roles_passes_for_those(made, tmp_path):
             (d / f"{role}.pem").unlink()
             (d / f"{role}.key").unlink()
     (d / "ca.key").unlink()  # the CA's key stays on the laptop that made the folder
+    (d / "uav.key").unlink()  # the MAVLink team key stays with the UAV side
     assert check_security_dir(d, ("ugv-sim",)).cert("ugv-sim") == d / "ugv-sim.pem"
-    with pytest.raises(SecurityError, match="missing"):
+    with pytest.raises(SecurityError, match="missing uav.key, drill.pem, drill.key"):
         check_security_dir(d, ("drill",))
 
 
