@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import math
+import re
 import threading
 import time
 from collections import deque
@@ -46,6 +48,8 @@ SCAN_MAX_SHARE = 0.25
 #: ms); a dearer one (100 + 100: 0.25-1 s) would be most of the plan's latency: the plan
 #: defends against what the streamer's latest scan found instead.
 INLINE_SCAN_MAX_S = 0.05
+#: A problem whose text only counts up is said again at most this often (wall s).
+PROBLEM_REPEAT_S = 10.0
 
 
 class PlannerProcess:
@@ -76,6 +80,7 @@ class PlannerProcess:
         self.picture = PictureFeed(wall, ignore_team=cfg.team)
         self.stop = threading.Event()
         self.reported: set[str] = set()
+        self._problem_said: dict[str, float] = {}  # problem text, digits masked -> wall s
         self.records: list[dict] = []
         self.history: dict[str, deque] = {v: deque() for v in self.own}
         self.scan_wall_s: float | None = None  # CPU s of the latest scan (not inflated by load)
@@ -181,9 +186,14 @@ class PlannerProcess:
             self._problem(p)
 
     def _problem(self, p: str) -> None:
-        """Say a problem once (the same text again is not repeated)."""
-        if p not in self.reported:
-            self.reported.add(p)
+        """Say a problem once; one whose text only counts up (``dropped 12 ...``) again at
+        most every :data:`PROBLEM_REPEAT_S` wall seconds (a flood is not a flood of lines)."""
+        if p in self.reported:
+            return
+        self.reported.add(p)
+        shape, now = re.sub(r"\d+", "#", p), self.wall()
+        if now - self._problem_said.get(shape, -math.inf) >= PROBLEM_REPEAT_S:
+            self._problem_said[shape] = now
             self.say(f"{self.cfg.team} planner: PROBLEM: {p}")
 
     # -- detection ------------------------------------------------------------------
