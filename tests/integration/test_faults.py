@@ -1,5 +1,5 @@
 """Faults under load (issue 12, part 3): a flood of malformed datagrams and Zenoh garbage
-during a drill; junk at a UAV's planner port.
+during a drill; junk at a UAV's planner port; host clocks 200 ms apart.
 
 Every process is started in its own process group and stopped by the test (the drill
 fixture of test_drill.py, the ``started`` fixture of test_by_hand.py, :class:`Flooder`).
@@ -7,6 +7,7 @@ fixture of test_drill.py, the ``started`` fixture of test_by_hand.py, :class:`Fl
 
 from __future__ import annotations
 
+import secrets
 import time
 
 import pytest
@@ -18,7 +19,11 @@ from fault_helpers import (
     ugv_planner_drops,
     ugv_sim_counters,
 )
+from test_by_hand import LEAD_S, by_hand_commands, plans, started  # noqa: F401 (a fixture)
+from test_by_hand import UPDATES as BY_HAND_UPDATES
 from test_drill import descendants_alive, drill  # noqa: F401 (drill: a fixture)
+
+from groundstation.supervise import free_tcp_port, free_udp_ports
 
 pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
 
@@ -27,6 +32,7 @@ ZENOH_FLOOD_HZ = 500.0  # garbage payloads per second on swarm/ugv/** (2,000: se
 #: with test_drill's --no-team-optimal; a longer warm-up than its 10 s: the host is shared
 SHORT = ("--speedup", "5", "--attack", "none", "--warmup", "15")
 UPDATES = 8
+SKEW_S = 0.2  # wall seconds between the two sides' mission time 0
 
 
 def _argv_value(argv: list[str], flag: str) -> str:
@@ -155,3 +161,32 @@ def test_junk_at_a_uav_port_does_not_take_its_replies_away():
     assert len(summary) == 1, summary  # every datagram counted, none taken for the vehicle's
     assert " accepted=2 malformed=50 " in summary[0] and "empty=50 peer_moves=1" in summary[0], \
         summary
+
+
+def test_host_clocks_200_ms_apart_still_play_every_slot(started, tmp_path):  # noqa: F811
+    """The UGV side's processes are told a mission time 0 200 ms later than the UAV side's,
+    as if their hosts' clocks disagreed by 200 ms (1 mission s at speedup 5, half a slot):
+    every update still gets its team's plan."""
+    key = tmp_path / "uav.key"
+    key.write_text(secrets.token_hex(32) + "\n")
+    key.chmod(0o600)
+    out = tmp_path / "runs"
+    port, base = free_tcp_port(), free_udp_ports(6)
+    t0 = time.time() + LEAD_S
+    cmds = {side: by_hand_commands(key, out, port, base, repr(t0 + skew))
+            for side, skew in (("uav", 0.0), ("ugv", SKEW_S))}
+    started.start("uav-sim", cmds["uav"]["uav-sim"])
+    started.wait_line("uav-sim", f"zenoh listening on tcp/127.0.0.1:{port}")
+    for name in ("ugv-sim", "uav-planner", "ugv-planner"):
+        started.start(name, cmds[name.split("-")[0]][name])
+    for name in ("uav-planner", "ugv-planner"):
+        assert started.procs[name].wait(LEAD_S + BY_HAND_UPDATES * 2.0 / 5.0 + 30) == 0, \
+            started.all_logs()
+        assert "joining the game" not in started.log(name), started.all_logs()
+    uav = [p["k"] for p in plans(out / "uav" / "plan_uav.jsonl")]
+    ugv = [p["k"] for p in plans(out / "ugv" / "plan_ugv.jsonl")]
+    assert uav == list(range(1, BY_HAND_UPDATES + 1, 2)), started.all_logs()
+    assert ugv == list(range(2, BY_HAND_UPDATES + 1, 2)), started.all_logs()
+    # each plan was made from a fresh picture of the other team, despite the skew
+    assert all(p["stale"] == [] for p in plans(out / "ugv" / "plan_ugv.jsonl")), ugv
+    assert all(p["stale"] == [] for p in plans(out / "uav" / "plan_uav.jsonl")[1:]), uav
