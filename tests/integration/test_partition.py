@@ -28,6 +28,7 @@ import zenoh
 from tcp_proxy import TcpProxy
 from test_by_hand import Started, alive_with, by_hand_commands, plans
 
+from groundstation.protocol import picture
 from groundstation.protocol.clock import MissionClock
 from groundstation.supervise import free_tcp_port, free_udp_ports
 from groundstation.transport.zenoh_link import open_session
@@ -50,6 +51,7 @@ GAP_S = 5.0  # mission seconds without the link
 #: Router B's connect retry (zenoh-config ``connect/retry``; the default starts at 1 s and
 #: doubles up to 4 s, so a heal would wait up to 4 s for B's next try).
 RETRY = {"period_init_ms": 100, "period_max_ms": 200, "period_increase_factor": 1.5}
+NEIGHBOUR_WINDOW_S = 1.0  # sim_vehicles.bus: a radio's neighbours are the last second's
 #: Wall s allowed around each network event (in-flight samples, the planner's snapshot).
 MARGIN_S = 0.25
 
@@ -81,10 +83,14 @@ class Sides:
         self._lock = threading.Lock()
         #: wall times of samples from the other side: on A of picture/uav/**, on B of ugv's
         self.arrived: dict[str, list[float]] = {"A": [], "B": []}
-        for side, hub, other in (("A", self.hub_a, "uav"), ("B", self.hub_b, "ugv")):
+        #: the side's own tracks: (wall time, whether the vehicle's radio heard the other team)
+        self.heard: dict[str, list[tuple[float, bool]]] = {"A": [], "B": []}
+        for side, hub, own, other in (("A", self.hub_a, "ugv", "uav"),
+                                      ("B", self.hub_b, "uav", "ugv")):
             obs = self._keep(open_session(connect=[hub], mode="client"))
-            self._subs.append(obs.declare_subscriber(f"picture/{other}/**",
-                                                     self._recorder(side)))
+            self._subs += [obs.declare_subscriber(f"picture/{other}/**", self._recorder(side)),
+                           obs.declare_subscriber(f"picture/{own}/track/*",
+                                                  self._radios(side, other))]
 
     def _keep(self, s: zenoh.Session) -> zenoh.Session:
         self._sessions.append(s)
@@ -96,9 +102,21 @@ class Sides:
                 self.arrived[side].append(time.time())
         return on_sample
 
+    def _radios(self, side: str, other: str):
+        def on_sample(sample: zenoh.Sample) -> None:
+            track = picture.decode_picture(sample.payload.to_bytes())
+            hears = any(n.startswith(other) for n in track.neighbours)
+            with self._lock:
+                self.heard[side].append((time.time(), hears))
+        return on_sample
+
     def times(self, side: str) -> list[float]:
         with self._lock:
             return list(self.arrived[side])
+
+    def radios(self, side: str) -> list[tuple[float, bool]]:
+        with self._lock:
+            return list(self.heard[side])
 
     def close(self) -> None:
         for sub in self._subs:
@@ -192,6 +210,15 @@ def test_partition_between_the_sides_mid_game(sides, procs, tmp_path):
         assert [t for t in times if cut_wall + MARGIN_S < t < heal_wall] == [], side
         resumed[side] = first_after(times, heal_wall)
         assert resumed[side] is not None, (side, logs)  # and again after the heal
+    # and sim/** crosses it too: no radio on either side hears the other team while cut
+    # (once the simulators' 1 mission-s neighbour window has passed), as before and after
+    quiet_from = cut_wall + NEIGHBOUR_WINDOW_S / SPEEDUP + 2 * MARGIN_S
+    for side in ("A", "B"):
+        heard = sides.radios(side)
+        assert any(h for t, h in heard if t < cut_wall), (side, logs)
+        assert [t for t, h in heard if h and quiet_from < t < heal_wall] == [], side
+        assert [t for t, h in heard if not h and quiet_from < t < heal_wall] != [], side
+        assert any(h for t, h in heard if t > resumed[side]), (side, logs)
     reconnect_s = sides.proxy.forwarded_at[-1] - heal_wall
     assert len(sides.proxy.forwarded_at) == 2 and reconnect_s >= 0  # one link, one reconnect
 
