@@ -40,7 +40,8 @@ def run(cfg: PlanConfig) -> int:
         raise PlanConfigError(f"--mavlink-out needs a MAVLink team on --c2 pymavlink (team "
                               f"{team.name} runs {kind.name})")
     role = "uav-planner" if team.transport == "mavlink" else "ugv-planner"
-    security = session_security(role, cfg.security_dir)  # a bad folder: bad input, exit 2
+    warnings: list[str] = []  # said after the start line, which callers wait for
+    security = session_security(role, cfg.security_dir, warnings.append)  # bad folder: exit 2
     clock = MissionClock(cfg.speedup, cfg.t0_wall)
     spec = c2_spec(mission, team, cfg, clock)  # reads the key: a bad key file is bad input
     if cfg.out_dir:
@@ -66,6 +67,8 @@ def run(cfg: PlanConfig) -> int:
         link.start()
         print(f"{cfg.team} planner: {len(proc.own)} vehicles, speedup {cfg.speedup}, "
               f"t0 {clock.t0_wall:.3f}", flush=True)
+        for w in warnings:
+            print(w, flush=True)
         return proc.run(cfg.updates or mission.game.updates)
     finally:
         for s, h in old.items():

@@ -143,9 +143,7 @@ class SimConfig:
     duration_s: float | None = None
     security_dir: Path | None = None  # groundstation keys init DIR; None: plain TCP (warned)
 
-    @property
-    def role(self) -> str:  # the security role: uav-sim, ugv-sim or adversary
-        return self.ROLES[self.TRANSPORT]
+    role = property(lambda self: self.ROLES[self.TRANSPORT])  # uav-sim, ugv-sim or adversary
 
     def __post_init__(self) -> None:
         if not isinstance(self.mission, Mission):
@@ -313,14 +311,15 @@ class SimProcess:
         t_s = self.clock.now_s()
         c = self.config
         try:
-            self.session = open_session(c.zenoh_listen or None, c.zenoh_connect or None,
-                                        c.zenoh_mode, session_security(c.role, c.security_dir))
+            said: list[str] = []  # a warning goes after the start-up lines others wait for
+            sec = session_security(c.role, c.security_dir, said.append)
+            self.session = open_session(c.zenoh_listen or None, c.zenoh_connect or None, c.zenoh_mode, sec)
             self.bus = PhysicsBus(self.session, self.vehicles, c.mission.links, self.clock,
                                   quality_noise=c.mission.radio.quality_noise,
                                   rng=self.radio_rng, **self.bus_options())
             self.open_c2()
             print(f"zenoh listening on {' '.join(listen_locators(self.session))}", flush=True)
-            print(self.banner(), flush=True)
+            print("\n".join([self.banner(), *said]), flush=True)
             t_s = self.loop()
         finally:
             self.close_c2()

@@ -7,7 +7,7 @@ Public API: :func:`init_security_dir` / :func:`check_security_dir` (``keys.py``)
 
 from __future__ import annotations
 
-import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -26,14 +26,20 @@ __all__ = ["INSECURE_WARNING", "ROLES", "SecurityDir", "SecurityError", "check_r
            "zenoh_config_for"]
 
 
-def session_security(role: str, security_dir: str | Path | None) -> dict[str, Any] | None:
+def _print(text: str) -> None:
+    print(text, flush=True)
+
+
+def session_security(role: str, security_dir: str | Path | None,
+                     say: Callable[[str], object] = _print) -> dict[str, Any] | None:
     """The ``security=`` argument of ``open_session`` for a process of ``role``.
 
-    ``security_dir`` None (no ``--security``, or ``--insecure``): prints
-    :data:`INSECURE_WARNING` on stdout and returns None (plain TCP, as before issue 12).
-    Raises :class:`SecurityError` for a bad folder.
+    ``security_dir`` None (no ``--security``, or ``--insecure``): ``say``s
+    :data:`INSECURE_WARNING` (default: on stdout; a process whose first line is read by
+    others collects it and prints it after that line) and returns None (plain TCP, as
+    before issue 12). Raises :class:`SecurityError` for a bad folder.
     """
     if security_dir is None:
-        print(INSECURE_WARNING, file=sys.stdout, flush=True)
+        say(INSECURE_WARNING)
         return None
     return zenoh_config_for(role, security_dir)
