@@ -26,11 +26,13 @@ def run(*args: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize("args, needle", [
-    (["plan", CASE, "--team", "uav", "--speedup", "0"], "--speedup must be a finite number in (0, 1000], got 0"),
+    (["plan", CASE, "--team", "uav", "--speedup", "0"],
+     "--speedup must be a finite number in (0, 1000], got 0"),
     (["plan", CASE, "--team", "uav", "--speedup", "1001"], "--speedup must be a finite number in (0, 1000]"),
     (["plan", CASE, "--team", "uav", "--updates", "0"], "--updates must be an integer >= 1"),
     (["plan", CASE, "--team", "uav", "--stale-s", "0"], "--stale-s must be a finite number > 0"),
-    (["plan", CASE, "--team", "uav", "--t0-wall", "nan"], "--t0-wall must be a finite number > 0 (Unix seconds)"),
+    (["plan", CASE, "--team", "uav", "--t0-wall", "nan"],
+     "--t0-wall must be a finite number > 0 (Unix seconds)"),
     (["plan", CASE, "--team", "tank"], "no team named 'tank'"),
     (["plan", CASE, "--team", "uav", "--signing-key", "/nonexistent/uav.key"], "cannot read signing key"),
     (["plan", CASE, "--team", "uav", "--mavlink-gcs", "udpout://127.0.0.1:14540"], "udpin"),
