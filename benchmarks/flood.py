@@ -26,26 +26,11 @@ ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 CASE = ROOT / "missions" / "paper_case_study.toml"
 FLOODER = ROOT / "tests" / "integration" / "flooder.py"
+sys.path.insert(0, str(FLOODER.parent))
+from fault_helpers import udp_sockets_of  # noqa: E402  (the tests' /proc reader)
+
 DRILL = ("--speedup", "5", "--updates", "20", "--attack", "none", "--no-team-optimal",
          "--insecure", "--warmup", "15")
-
-
-def _udp_ports(pid: int) -> list[int]:
-    """Local UDP ports of process ``pid``, oldest socket first (by inode)."""
-    inodes = []
-    for fd in os.listdir(f"/proc/{pid}/fd"):
-        try:
-            link = os.readlink(f"/proc/{pid}/fd/{fd}")
-        except OSError:
-            continue
-        if link.startswith("socket:["):
-            inodes.append(int(link[8:-1]))
-    ports = {}
-    for line in Path("/proc/net/udp").read_text().splitlines()[1:]:
-        f = line.split()
-        if int(f[9]) in inodes:
-            ports[int(f[9])] = int(f[1].split(":")[1], 16)
-    return [ports[i] for i in sorted(ports)]
 
 
 def drill(out: Path, flood: argparse.Namespace | None) -> dict:
@@ -62,7 +47,7 @@ def drill(out: Path, flood: argparse.Namespace | None) -> dict:
                 argv = children["uav-sim"]["argv"]
                 base = int(argv[argv.index("--gcs") + 1].rsplit(":", 1)[1])
                 hub = argv[argv.index("--zenoh-connect") + 1]
-                sim_port = _udp_ports(children["uav-sim"]["pid"])[0]
+                sim_port = udp_sockets_of(children["uav-sim"]["pid"])[0][0]  # UAV 1
                 flooder = subprocess.Popen(
                     [sys.executable, str(FLOODER), "--udp", f"127.0.0.1:{base}", "--udp",
                      f"127.0.0.1:{sim_port}", "--udp-rate", str(flood.udp_rate),
