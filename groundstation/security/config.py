@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -55,3 +57,33 @@ def zenoh_config_for(role: str, security_dir: str | Path) -> dict[str, Any]:
     """
     return {"transport/link/tls": tls_section(role, security_dir),
             "access_control": access_control(ROLES)}
+
+
+def role_config_file(role: str) -> str:
+    """The name of ``role``'s Zenoh configuration file in a security folder."""
+    return f"zenoh-{check_role(role)}.json5"
+
+
+def write_role_configs(security_dir: str | Path) -> list[Path]:
+    """Write, for every role whose certificate the folder holds, a whole Zenoh
+    configuration (``zenoh-<role>.json5``, mode 0600): peer mode, listening on
+    ``tls/127.0.0.1:0``, multicast scouting off, the role's TLS section and the access
+    control, for tools other than ours (``zenoh.Config.from_file``; our processes build the
+    same from ``--security DIR``). Paths in it are this folder's, absolute: write them again
+    where the folder is copied to (``groundstation keys init`` on the copy)."""
+    folder = Path(security_dir)
+    written = []
+    for role in ROLES:
+        if not (folder / f"{role}.pem").exists():
+            continue
+        doc = {"mode": "peer", "listen": {"endpoints": ["tls/127.0.0.1:0"]},
+               "scouting": {"multicast": {"enabled": False}},
+               "transport": {"link": {"tls": tls_section(role, folder)}},
+               "access_control": access_control(ROLES)}
+        path = folder / role_config_file(role)
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w") as f:
+            json.dump(doc, f, indent=1)
+        os.chmod(path, 0o600)
+        written.append(path)
+    return written
