@@ -191,7 +191,7 @@ class PlannerProcess:
         if p in self.reported:
             return
         self.reported.add(p)
-        shape, now = re.sub(r"\d+", "#", p), self.wall()
+        shape, now = re.sub(r"(?<![A-Za-z_])\d+", "#", p), self.wall()  # counts, not ids
         if now - self._problem_said.get(shape, -math.inf) >= PROBLEM_REPEAT_S:
             self._problem_said[shape] = now
             self.say(f"{self.cfg.team} planner: PROBLEM: {p}")

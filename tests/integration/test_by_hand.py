@@ -29,7 +29,9 @@ CASE = ROOT / "missions" / "paper_case_study.toml"
 SPEEDUP = 5.0
 UPDATES = 6
 SLOT_S = 2.0  # game.slot_s of the case study
-LEAD_S = 8.0  # wall seconds from the first start to mission time 0
+#: Wall s from the first start to mission time 0 (with 8 s a planner joined late in a
+#: fresh-clone run while the other worker was busy).
+LEAD_S = 14.0
 #: README, benchmarks: five drills ended within -3.2% .. +0.6% of simulate's 5.699, how
 #: far timing alone (the picture lagging the robots that still move) moves one drill.
 DRILL_SPREAD = 0.032

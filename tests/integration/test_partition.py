@@ -45,7 +45,7 @@ SPEEDUP = 1.0
 STALE_S = 1.0
 UPDATES = 10
 SLOT_S = 2.0  # game.slot_s of the case study
-LEAD_S = 10.0  # wall s from the first start to mission time 0 (planners import and warm up)
+LEAD_S = 14.0  # wall s from the first start to mission time 0 (planners import and warm up)
 CUT_AT_S = 2 * SLOT_S  # mission time of update 3: updates 4 (ugv) and 5 (uav) play blind
 GAP_S = 5.0  # mission seconds without the link
 #: Router B's connect retry (zenoh-config ``connect/retry``; the default starts at 1 s and

@@ -212,9 +212,13 @@ def test_wrong_signing_key_is_reported_and_nothing_moves(tmp_path, start_sim, st
     records = plan_records(f.out)
     assert [r["k"] for r in records] == [1, 3]
     assert all(r["setpoints"] == {} and sorted(r["lost"]) == sorted(UAVS) for r in records)
+    # the planner refused every frame, and sends nothing to an address no verified frame came
+    # from: the vehicles see no command of ours (a flood must not steer where replies go)
+    assert all(f"uav planner: {v} rx accepted=0 " in out and "rejected_bad_signature=0" not in
+               out.split(f"uav planner: {v} rx ")[1].splitlines()[0] for v in UAVS), out
     counters = exit_counters(f.sim)
-    assert sum(c["rejected_bad_signature"] for c in counters.values()) > 0, counters
-    assert all(c["setpoints"] == 0 and c["accepted"] == 0 for c in counters.values()), counters
+    assert all(c["setpoints"] == 0 and c["accepted"] == 0 and c["commands"] == 0
+               for c in counters.values()), counters
 
 
 def test_signed_pymavlink_planner_flies_the_team(tmp_path, start_sim, start_planner):

@@ -34,6 +34,10 @@ TARGET = START + np.array([2.0, 0.5, 0.0])
 #: Wall seconds a refused command stream runs: 15 mission seconds at speedup 5, time for
 #: ugv1 to cross the 2 m to its target several times over had a single setpoint landed.
 EXPOSURE_S = 3.0
+#: How far a holding ugv1's reported fix may lie from its start: the fix carries the
+#: team's GNSS noise (2 cm per horizontal axis), 8 sigma of its 2-D norm (P ~ 1e-14); a
+#: robot that obeyed one setpoint would be on its way across the 2 m.
+HOLD_M = 8 * UGV.gnss_noise_m
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +93,7 @@ def assert_holds(states: States) -> None:
     states.wait(lambda s: s.count > seen + 30, what="fresh states")
     last: VehicleState = states.latest["ugv1"]
     assert not last.armed and last.mode != "offboard", last
-    assert np.linalg.norm(np.array(last.position_enu_m) - START) < 0.05, last.position_enu_m
+    assert np.linalg.norm(np.array(last.position_enu_m) - START) < HOLD_M, last.position_enu_m
 
 
 def started(start_sim, sec):
