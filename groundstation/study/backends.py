@@ -30,6 +30,8 @@ THREAD_ENV = {
 #: (Ray itself retries an unreachable address for minutes).
 RAY_CONNECT_TIMEOUT_S = 5.0
 MISSING_RAY = "--ray needs the cluster extra: pip install '.[cluster]'"
+#: Wall s a driver waits for its force-cancelled tasks before it shuts down.
+CANCEL_WAIT_S = 10.0
 
 
 class StudyTaskError(RuntimeError):
@@ -247,5 +249,10 @@ def _run_ray(fn: Callable[[Any], Any], tasks: Sequence[Any], address: str,
             try:
                 ray.cancel(ref, force=True)
             except Exception:  # noqa: BLE001, S110 (finished meanwhile: nothing to cancel)
+                pass
+        if pending:  # let the cancellations land before the driver shuts down: a reply that
+            try:     # comes after ray.shutdown() makes Ray quick-exit the whole process
+                ray.wait(pending, num_returns=len(pending), timeout=CANCEL_WAIT_S)
+            except Exception:  # noqa: BLE001, S110 (a cancelled task's error is expected)
                 pass
         ray.shutdown()
