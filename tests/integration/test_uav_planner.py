@@ -187,7 +187,10 @@ def assert_flew_to_the_plan(records: list[dict], final: dict[str, tuple], tolera
     """The UAV team played updates 1 and 3 and each UAV ended near its last setpoint, far
     (for the team) from where it started."""
     assert [r["k"] for r in records] == [1, 3], records
-    assert all(r["status"] == "moved" and r["lost"] == [] for r in records), records
+    # "shrunk": a step accepted after halving (where plan 3 starts depends on how far the
+    # UAVs got with plan 1, which a loaded host delays)
+    assert all(r["status"] in ("moved", "shrunk") and r["lost"] == [] for r in records), [
+        (r["k"], r["status"], r["reason"], r["lost"]) for r in records]
     # each plan raises the team's model of lambda_2 (whether the UAVs reached the first plan
     # before the second depends on the host's load: the end positions below are what counts)
     assert records[0]["lambda2_expected"] > records[0]["lambda2_before"], records
