@@ -145,6 +145,7 @@ def ray_cluster(tmp_path: Path, num_cpus: int = 2,
                 head = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT,
                                         stdin=subprocess.DEVNULL, start_new_session=True,
                                         env=head_env)
+            watchdog = _watchdog(head.pid, temp_dir)
             try:
                 deadline = time.monotonic() + START_TIMEOUT_S
                 while not (up := _accepts_driver(address, dict(os.environ))):
@@ -155,6 +156,8 @@ def ray_cluster(tmp_path: Path, num_cpus: int = 2,
                     yield address
                     return
             finally:
+                watchdog.kill()  # before _stop's check: its command line names temp_dir
+                watchdog.wait(10)
                 leftovers += _stop(head, temp_dir)
         raise RuntimeError(f"the Ray head did not start in {ATTEMPTS} tries (exit "
                            f"{head.returncode}): " + log_path.read_text(errors="replace")[-2000:])
@@ -199,6 +202,17 @@ def _running(pids: set[int], marker: str) -> dict[int, str]:
         if state != "Z":
             alive[pid] = cmd
     return alive
+
+
+def _watchdog(head_pid: int, temp_dir: str) -> subprocess.Popen:
+    """A shell that kills the head's group and every process of ``temp_dir`` when this
+    process dies without its teardown (a crashed xdist worker left a whole cluster
+    running in a fresh-clone run)."""
+    script = (f"while kill -0 {os.getpid()} 2>/dev/null; do sleep 1; done; "
+              f"kill -KILL -{head_pid} 2>/dev/null; pkill -KILL -f {temp_dir}")
+    return subprocess.Popen(["sh", "-c", script], start_new_session=True,
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
 
 
 def _stop(head: subprocess.Popen, temp_dir: str) -> list[str]:
