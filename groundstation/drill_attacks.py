@@ -167,7 +167,7 @@ def score_attacks(doc: dict, played: Sequence[AttackResolution], alerts: Sequenc
 
     ``doc`` is the drill's results document (TRUE ``lambda2`` and ``attacks`` per update),
     ``played`` the attacks in force at some update, ``alerts`` the planners' alerts (picture
-    ``Alert`` payloads), ``predicted`` simulate's ``{"drop", "final"}`` for the same attack,
+    ``Alert`` payloads), ``predicted`` simulate's ``{"drop", "final", "lambda2"}`` for the same attack,
     ``reference_final`` the attack-free equilibrium the final lambda_2 is compared with.
     """
     ids, updates = doc["vehicles"], doc["updates"]
@@ -208,7 +208,8 @@ def _drop_and_final(lam: Sequence[float], lam0: float, start: int, last: int) ->
 def predict(spec: GameSpec, doc: dict, played: Sequence[AttackResolution]
             ) -> tuple[dict[AttackResolution, dict], float]:
     """simulate's prediction of each attack the drill played (same kind, same target, same
-    window, on the mission's start) and simulate's attack-free final lambda_2."""
+    window, on the mission's start: ``drop``, ``final`` and ``lambda2``, its lambda_2 at
+    updates 0..n) and simulate's attack-free final lambda_2."""
     n = len(doc["updates"])
     calm = play(spec.with_attacks(()), updates=n, with_team_optimal=False)
     out = {}
@@ -220,5 +221,6 @@ def predict(spec: GameSpec, doc: dict, played: Sequence[AttackResolution]
         duration = None if ks[-1] == doc["updates"][-1]["k"] else ks[-1] - ks[0] + 1
         game = play(spec.with_attacks((AttackSpec(a.kind, ks[0], duration, a.target),)), updates=n,
                     with_team_optimal=False)
-        out[a] = _drop_and_final(list(game.lambda2), game.initial_lambda2, ks[0], ks[-1])
+        out[a] = {**_drop_and_final(list(game.lambda2), game.initial_lambda2, ks[0], ks[-1]),
+                  "lambda2": [float(game.initial_lambda2)] + [float(x) for x in game.lambda2]}
     return out, float(calm.lambda2[-1])

@@ -76,12 +76,18 @@ def lambda2_figure(doc: dict, path: Path) -> Path:
 
 
 def attacks_figure(runs: dict[str, dict], path: Path, title: str) -> Path:
-    """Fig. 3: lambda_2 under each attack against no attack, attack windows shaded."""
+    """Fig. 3: lambda_2 under each attack against no attack, attack windows shaded; a drill's
+    run also dashes simulate's game of the same attack (``attacks[].predicted.lambda2``)."""
     fig, ax = plt.subplots(figsize=(6.5, 4))
     for name, doc in runs.items():
         k, lam = _series(doc)
         label = name if name == "none" else f"{name} ({_target_label(doc)})"
-        ax.plot(k, lam, marker="o", ms=3, color=RUN_COLOURS.get(name, None), label=label)
+        line, = ax.plot(k, lam, marker="o", ms=3, color=RUN_COLOURS.get(name, None), label=label)
+        for a in doc.get("attacks") or []:  # a drill's: simulate's game of the same attack
+            series = (a.get("predicted") or {}).get("lambda2")
+            if series:
+                ax.plot(range(len(series)), series, ls="--", lw=1, color=line.get_color(),
+                        label=f"{name}: simulate's prediction")
         for a in doc.get("attack_analysis", []):
             end = a["start_update"] + (a["duration_updates"] or (len(doc["updates"]) + 1 - a["start_update"]))
             ax.axvspan(a["start_update"] - 0.5, end - 0.5, color="grey", alpha=0.06)

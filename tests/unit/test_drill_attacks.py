@@ -118,3 +118,31 @@ def test_score_names_drop_detection_and_false_alarms_from_the_record():
     assert row["final_fraction"] == 3.0 / 3.2 and row["predicted"] == {"drop": 1.6, "final": 3.1}
     assert score["false_alarms"] == 2
     assert [x["update"] for x in score["alerts"]] == [4, 7, 8, 2, 6]
+
+
+def test_the_prediction_is_simulates_game_of_the_attack_updates_0_to_n():
+    """simulate's game of the drill's DoS (updates 4-6): its lambda_2 at updates 0..n,
+    the attack-free game's until the attack starts (an attack cannot change the past), and
+    its drop and final read off that series."""
+    from groundstation.drill_attacks import predict
+    from groundstation.model.game import play
+
+    calm_mission = parse_mission(TEXT, "calm.toml")
+    spec = calm_mission.game_spec()
+    n, dos = 8, (AttackKind.DOS, IDS.index("ugv2"))
+    in_force = [[], [], [], [dos], [dos], [dos], [], []]
+    per_update, played = resolutions(
+        (AttackSpec(AttackKind.DOS, 4, 3, IDS.index("ugv2")),), in_force)
+    entry = {"kind": "dos", "target": "ugv2"}
+    doc = {"vehicles": list(IDS),
+           "updates": [{"k": k, "attacks": [entry] if r else []}
+                       for k, r in enumerate(per_update, start=1)]}
+    predicted, calm_final = predict(spec, doc, played)
+    (a,) = played
+    series = predicted[a]["lambda2"]
+    calm = play(spec.with_attacks(()), updates=n, with_team_optimal=False)
+    assert len(series) == n + 1 and series[0] == calm.initial_lambda2
+    assert series[1:4] == [float(x) for x in calm.lambda2[:3]]
+    assert series[4] < calm.lambda2[3]  # ugv2 removed at update 4
+    assert predicted[a]["drop"] == series[3] - min(series[4:7])
+    assert predicted[a]["final"] == series[-1] and calm_final == calm.lambda2[-1]
