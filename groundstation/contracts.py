@@ -188,7 +188,8 @@ simulate does. It adds at the top:
   alert of the matching kind and target from the attack's start, or null),
   `lambda2_truth_drop` (TRUE lambda_2 just before the attack minus its minimum during
   it), `final_fraction` (final TRUE lambda_2 over simulate's attack-free one) and
-  `predicted` (`drop`, `final`: simulate's game with the same attack, target and window);
+  `predicted` (`drop`, `final`, `lambda2`: simulate's game with the same attack, target and
+  window, its lambda_2 at updates 0..n, dashed in `fig3_attacks.png`);
 - `alerts[]`: every alert of the planners (`t_s`, `update`, `team`, `kind`, `target`,
   `active`: raised or cleared, `evidence`, `text`);
 - `false_alarms`: raised alerts that match no attack in force (kind and target, within

@@ -280,9 +280,10 @@ class Motion:
                 fresh[i] = not self.noisy or t_s - tau[i] <= self.refresh_s
             rows = np.flatnonzero(seen)
             moved = np.zeros((n, n))  # moved[i, w]: how far w moved since row i's table
-            for i in rows:
-                then = np.array([self._at(self.ids[w], tau[i]) for w in rows])
-                moved[i, rows] = np.linalg.norm(here[rows] - then, axis=1)
+            for w in rows:  # w's reports in force at every row's tau (as _at), at once
+                times, points = self.track[self.ids[w]]
+                at = np.maximum(np.searchsorted(times, tau[rows], side="right") - 1, 0)
+                moved[rows, w] = np.linalg.norm(here[w] - np.asarray(points)[at], axis=1)
         slack = np.diag(moved)[:, None] + moved + margin[:, None] + margin[None, :]
         slack[~seen, :] = 0.0
         slack[:, ~seen] = 0.0

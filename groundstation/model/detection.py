@@ -49,6 +49,16 @@ def law_range(quality: float, params: LinkParams) -> float:
     return float(min(max(d, params.rho1_m), params.rho2_m))
 
 
+def _law_ranges(quality: np.ndarray, rho1: np.ndarray, rho2: np.ndarray,
+                alpha: np.ndarray) -> np.ndarray:
+    """:func:`law_range` elementwise over arrays of qualities and per-link laws."""
+    q = np.asarray(quality, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = rho1 - (rho2 - rho1) * np.log(np.where(q > 0.0, q, 1.0)) / alpha
+    d = np.minimum(np.maximum(d, rho1), rho2)
+    return np.where(q >= 1.0, rho1, np.where(q <= 0.0, rho2, d))
+
+
 def range_interval(
     quality: float, params: LinkParams, noise: float, k: float = K_SIGMA
 ) -> tuple[float, float]:
@@ -269,16 +279,22 @@ def detect_spoofing(
     sloped = np.zeros((n, n), dtype=bool)
     rng = np.zeros((n, n))
     range_w = np.zeros((n, n))
-    for i, j in zip(*np.nonzero(np.triu(count > 0, 1)), strict=True):
-        p = LinkParams(float(rho1[i, j]), float(rho2[i, j]), float(alpha[i, j]))
-        lo, hi = range_interval(mean_q[i, j], p, sigma[i, j], k_sigma)
-        e = max(lo - slack[i, j] - dist[i, j], dist[i, j] - hi - slack[i, j], 0.0)
-        excess[i, j] = excess[j, i] = e
-        if lo > 0.0 and mean_q[i, j] > np.exp(-p.alpha):  # on the law's slope
-            sloped[i, j] = sloped[j, i] = True
-            rng[i, j] = rng[j, i] = law_range(mean_q[i, j], p)
-            sd = sigma[i, j] * (p.rho2_m - p.rho1_m) / (p.alpha * mean_q[i, j])
-            range_w[i, j] = range_w[j, i] = 1.0 / (sd**2 + 2.0 * fix_noise_m**2 + 1e-12)
+    iu, ju = np.nonzero(np.triu(count > 0, 1))  # every heard link at once (as range_interval)
+    q, s, r1, r2, a = (m[iu, ju] for m in (mean_q, sigma, rho1, rho2, alpha))
+    if np.any(a <= 0.0):
+        raise ValueError("a link law with alpha 0 is flat and has no inverse")
+    half = k_sigma * s
+    lo = np.where(q + half >= 1.0, 0.0, _law_ranges(q + half, r1, r2, a))
+    hi = _law_ranges(q - half, r1, r2, a)
+    d, sl = dist[iu, ju], slack[iu, ju]
+    e = np.maximum(np.maximum(lo - sl - d, d - hi - sl), 0.0)
+    excess[iu, ju] = excess[ju, iu] = e
+    on = (lo > 0.0) & (q > np.exp(-a))  # on the law's slope
+    io, jo = iu[on], ju[on]
+    sloped[io, jo] = sloped[jo, io] = True
+    rng[io, jo] = rng[jo, io] = _law_ranges(q[on], r1[on], r2[on], a[on])
+    sd = s[on] * (r2[on] - r1[on]) / (a[on] * q[on])
+    range_w[io, jo] = range_w[jo, io] = 1.0 / (sd**2 + 2.0 * fix_noise_m**2 + 1e-12)
 
     active = np.ones(n, dtype=bool)
     for k in ignore:

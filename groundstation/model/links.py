@@ -93,6 +93,12 @@ def pair_params(team_index: np.ndarray, model: LinkModel) -> tuple[np.ndarray, .
     )
 
 
+def weights_at(distance_m: np.ndarray, team_index: np.ndarray, model: LinkModel) -> np.ndarray:
+    """Weights (n, n) of every pair at the given pair distances (n, n), e.g. distances with a
+    slack added; the diagonal is the law at its distance (0 m: 1)."""
+    return _law(distance_m, *pair_params(team_index, model))[0]
+
+
 def distance_matrix(positions_m: np.ndarray) -> np.ndarray:
     """Euclidean distances (n, n) between the rows of ``positions_m`` (n, 3)."""
     x = np.asarray(positions_m, dtype=float)

@@ -10,7 +10,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from groundstation.model.links import LinkModel, LinkParams, distance_matrix, pair_params, weight
+from groundstation.model.links import LinkModel, distance_matrix, weights_at
 
 DEFAULT_MIN_WEIGHT = 0.1  # model weight from which an unheard link is jamming (5 sigma of 0.02)
 SILENT_SIGMA = 3.0  # a link this many noise sigmas strong is heard by one end or the other
@@ -47,13 +47,7 @@ def expected_links(
     """
     x = np.asarray(positions_m, dtype=float)
     d = distance_matrix(x) + _pairs(slack_m, x.shape[0])
-    rho1, rho2, alpha = pair_params(np.asarray(team_index), links)
-    w = np.zeros_like(d)
-    for r1, r2, a in {(float(a), float(b), float(c)) for a, b, c in
-                      zip(rho1.ravel(), rho2.ravel(), alpha.ravel(), strict=True)}:
-        sel = (rho1 == r1) & (rho2 == r2) & (alpha == a)
-        w[sel] = weight(d[sel], LinkParams(r1, r2, a))
-    up = w >= min_weight
+    up = weights_at(d, np.asarray(team_index), links) >= min_weight
     np.fill_diagonal(up, False)
     return up
 
