@@ -20,6 +20,11 @@ from groundstation.model.silence import _pairs
 K_SIGMA = 4.5  # half-width of a consistency interval in standard deviations (tail 7e-6)
 MIN_SLOPED_LINKS = 3  # a robot with fewer heard sloped links is not judged for spoofing
 MIN_DISAGREEING_LINKS = 2  # an honest neighbour of one liar disagrees on one link only
+#: ... and of this share of its sloped links (rounded down) when it has many: a lie shows on
+#: every link with a component along it (a third to all of them), while an honest robot with
+#: 30-60 neighbours, as at 100 + 100, has a few whose fixes lag its table (measured: 2 of
+#: 27-60 in attack-free drills); at 6 + 6 (at most 11 links) the share asks for 2 at most.
+MIN_DISAGREEING_SHARE = 0.2
 _REGULARISATION = 1e-6  # pull towards x0 of an under-determined multilateration
 
 
@@ -230,7 +235,8 @@ def detect_spoofing(
     robot's residual is the root-sum-square of its links' disagreements. Robots with
     fewer than ``MIN_SLOPED_LINKS`` heard links below full quality are not judged.
     The judged robot with the largest residual above the threshold and at least
-    ``MIN_DISAGREEING_LINKS`` disagreeing links is flagged, its links are dropped,
+    ``max(MIN_DISAGREEING_LINKS, floor(MIN_DISAGREEING_SHARE * sloped links))`` disagreeing
+    links is flagged, its links are dropped,
     and the rest is checked again: one liar makes each honest neighbour disagree on
     one link only, so it does not flag them. Unheard links are no evidence here
     (jamming and flooding silence links; see :func:`detect_jamming`).
@@ -305,7 +311,8 @@ def detect_spoofing(
         n_sloped = (sloped & use).sum(axis=1)
         disagree = (excess > 0) & use
         rss = np.sqrt(np.where(use, excess**2, 0.0).sum(axis=1))
-        ok = active & (n_sloped >= MIN_SLOPED_LINKS) & (disagree.sum(axis=1) >= MIN_DISAGREEING_LINKS)
+        need = np.maximum(MIN_DISAGREEING_LINKS, np.floor(MIN_DISAGREEING_SHARE * n_sloped))
+        ok = active & (n_sloped >= MIN_SLOPED_LINKS) & (disagree.sum(axis=1) >= need)
         ok &= rss > thr
         if not ok.any():
             return verdicts

@@ -218,6 +218,40 @@ def test_one_liar_is_flagged_and_none_of_its_neighbours(seed, rank, shift_m, the
     assert flagged == [liar]
 
 
+def crowd(seed, n=60):
+    """A dense swarm as at 100 + 100: n/2 UAVs over n/2 UGVs on 2 m grids, jittered."""
+    rng = np.random.default_rng(seed)
+    side = int(math.ceil(math.sqrt(n / 2)))
+    grid = np.array([[2.0 * (k % side), 2.0 * (k // side)] for k in range(n // 2)])
+    uav = np.c_[grid + rng.uniform(-0.3, 0.3, grid.shape), rng.uniform(2.5, 3.5, n // 2)]
+    ugv = np.c_[grid + 1.0 + rng.uniform(-0.3, 0.3, grid.shape), np.zeros(n // 2)]
+    x = np.r_[uav, ugv]
+    teams = np.array([0] * (n // 2) + [1] * (n // 2))
+    return x, teams, true_weights(x, teams), rng
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_a_crowded_honest_robot_with_two_lagging_links_is_not_flagged(seed):
+    """A robot with many neighbours, two of whose pairs are measured as if 1 m farther
+    apart (tables behind the fixes, as in a busy 100 + 100 drill): honest, so nobody is
+    flagged; the same robot's fix moved 1 m is flagged (a lie shows on many of its links)."""
+    x, teams, w, rng = crowd(seed)
+    sloped = ((w > 0.02) & (w < 0.85)).sum(axis=1)  # heard (5 sigma), below saturation
+    i = int(np.argmax(sloped))
+    assert sloped[i] >= 15  # crowded: the share asks for more than 2 links
+    fixes = x + rng.normal(0.0, GNSS_M, x.shape)
+    q = neighbour_tables(w, rng)
+    slope_links = [j for j in np.argsort(-w[i]) if 0.15 < w[i, j] < 0.6][:2]
+    for j in slope_links:  # the pair's quality as the law gives it 1 m farther apart
+        p = SAME if teams[i] == teams[j] else CROSS
+        q[i, j] = q[j, i] = law(math.dist(x[i], x[j]) + 1.0, p)
+    assert detect_spoofing(fixes, q, teams, LINKS, NOISE, fix_noise_m=GNSS_M) == []
+    told = fixes.copy()
+    told[i] += np.array([1.0, 0.0, 0.0])
+    flagged = [v.index for v in detect_spoofing(told, q, teams, LINKS, NOISE, fix_noise_m=GNSS_M)]
+    assert flagged == [i]
+
+
 def case_study_network():
     """The case study at update 9 of the golden simulate run (tests/golden), rounded."""
     uav = [[4.38, 1.55, 2.0], [5.19, 1.7, 2.0], [5.39, 2.53, 2.0],
