@@ -136,9 +136,22 @@ def open_sink(path: Path):
     return sink
 
 
+def throughput(finished: list[dict], played: int, wall_s: float, workers: int | None) -> dict:
+    """How fast this run played: ``played`` missions in ``wall_s`` on ``workers`` processes
+    (None: a Ray cluster's, not counted here), and the missions' mean CPU seconds."""
+    cpu = [m["cpu_s"] for m in finished if m.get("cpu_s") is not None]
+    rate = played / wall_s if played and wall_s > 0 else None
+    return {"missions_played": played, "wall_s": wall_s, "workers": workers,
+            "missions_per_s": rate,
+            "missions_per_s_per_core": rate / workers if rate and workers else None,
+            "cpu_s_per_mission": sum(cpu) / len(cpu) if cpu else None,
+            "missions_timed": len(cpu)}
+
+
 def write_outputs(out: Path, cfg: StudyConfig, finished: list[dict], complete: bool,
-                  wall_s: float, backend: str) -> dict:
-    """study.json, study.parquet, missions/*.toml and the figures of the finished missions."""
+                  wall_s: float, backend: str, speed: dict | None = None) -> dict:
+    """study.json, study.parquet, missions/*.toml and the figures of the finished missions;
+    ``speed`` is this run's :func:`throughput`."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -151,7 +164,7 @@ def write_outputs(out: Path, cfg: StudyConfig, finished: list[dict], complete: b
         (out / "missions" / f"{m['name']}.toml").write_text(m["toml"])
     summary = summarise(rows, cfg.kinds)
     doc = {"config": cfg.to_json(), "complete": complete, "missions_finished": len(finished),
-           "backend": backend, "wall_s": wall_s, **summary,
+           "backend": backend, "wall_s": wall_s, "throughput": speed, **summary,
            "files": {"table": "study.parquet", "figures": []}}
     if rows:
         columns = list(dict.fromkeys(k for r in rows for k in r))  # runs differ in columns
@@ -247,12 +260,17 @@ def run(cfg: StudyConfig, out: Path, *, workers: int | None = None, ray: str | N
     finished.sort(key=lambda m: m["index"])
     wall = time.perf_counter() - t0
     complete = len(finished) == cfg.missions
-    doc = write_outputs(out, cfg, finished, complete, wall, backend)
+    played = len(finished) - before
+    speed = throughput(finished, played, wall, None if ray else (workers or os.cpu_count()))
+    doc = write_outputs(out, cfg, finished, complete, wall, backend, speed)
     if finished:
         _headline(console, doc)
-    played = len(finished) - before
     if played > 0:
-        console.print(f"  {played} missions in {wall:.0f} s: {played / wall:.3f} missions/s")
+        per_core = speed["missions_per_s_per_core"]
+        console.print(f"  {played} missions in {wall:.0f} s: {played / wall:.3f} missions/s"
+                      + (f", {per_core:.3f} per core" if per_core else "")
+                      + (f"; {speed['cpu_s_per_mission']:.1f} CPU s per mission"
+                         if speed["cpu_s_per_mission"] else ""))
     if failure is not None:
         raise failure
     if interrupted:

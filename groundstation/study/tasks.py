@@ -7,6 +7,7 @@ and returns plain rows, one per run, that the study's table and statistics are m
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,8 +79,10 @@ def _row(task: StudyTask, layout: str, name: str, kind: str, mode: str, doc: dic
 
 
 def play_mission(task: StudyTask) -> dict:
-    """Play ``task``'s mission: ``{"index", "name", "layout", "toml", "rows"}``, rows being
-    one dict per run (``attack`` "none" first, then each kind and mode)."""
+    """Play ``task``'s mission: ``{"index", "name", "layout", "toml", "rows", "cpu_s"}``, rows
+    being one dict per run (``attack`` "none" first, then each kind and mode), ``cpu_s`` the
+    worker process's CPU seconds for the mission (the SDPs' compilation included, if any)."""
+    cpu0 = time.process_time()
     text, mission = generate(task.shape, task.seed, task.index)
     layout = text.split(": ", 1)[1].split(" layout", 1)[0]
     spec0 = mission.game_spec()
@@ -125,4 +128,4 @@ def play_mission(task: StudyTask) -> dict:
             })
             rows.append(row)
     return {"index": task.index, "name": mission.name, "layout": layout, "toml": text,
-            "rows": rows}
+            "rows": rows, "cpu_s": time.process_time() - cpu0}

@@ -97,6 +97,10 @@ def test_a_tiny_study_tells_what_its_table_says(tiny):
                                                "study_config.json", "missions", "ranking.png",
                                                "losses.png", "lambda2.png"}
     assert "hurts most" in stdout and "paper: DoS hurts most" in stdout
+    speed = doc["throughput"]  # one worker played the 4 missions, each timed by its CPU
+    assert speed["missions_played"] == 4 and speed["workers"] == 1
+    assert speed["missions_timed"] == 4 and 0 < speed["cpu_s_per_mission"] < doc["wall_s"]
+    assert "per core" in stdout
 
 
 def test_simulate_replays_a_study_mission_to_the_same_numbers(tiny, tmp_path):
