@@ -160,7 +160,8 @@ conform. Numbers that are not finite are written as null.
 {_RESULT_TABLE}
 
 A drill adds, per update, `lambda2_truth` (from `sim/truth/*`; `lambda2` is the same
-number), `lambda2_believed` (from the common picture), `lambda2_expected`,
+number), `lambda2_believed` (from the common picture: tracks and neighbour
+tables, a robot under a flooding alert removed), `lambda2_expected`,
 `latency_ms`, `lost` and `stale` (from the plan records), and at the top
 `lambda2_truth[]`, `lambda2_believed[]`, `noise_floor` (relative standard deviation of
 lambda_2 that GNSS noise alone causes at the final configuration),

@@ -20,7 +20,7 @@ from groundstation.model.vocab import UpdateStatus
 from groundstation.protocol import picture
 from groundstation.protocol.payload import PayloadError, decode
 from groundstation.protocol.sim import Truth
-from groundstation.view import Observed, PictureFeed, assemble
+from groundstation.view import Observed, PictureFeed, assemble, flooded_by_alerts
 
 
 @dataclass
@@ -83,9 +83,14 @@ class Scoreboard:
                 "lambda2_believed": self.lambda2_believed(), "attacks": in_force}
 
     def lambda2_believed(self) -> float:
+        """BELIEVED lambda_2: the picture's tracks and neighbour tables as the planners plan
+        on them (a spoofed robot's track is already its radio estimate; a robot a flooding
+        alert is in force for is removed, as TRUE removes a flooded one)."""
         now = self.wall()
         tracks, _ = self.picture.snapshot()
-        obs = {v: Observed(tr.position_enu_m, tr.neighbours, tr.healthy and now - seen <= self.stale_s)
+        flooded = flooded_by_alerts(self.picture.alert_log())
+        obs = {v: Observed(tr.position_enu_m, tr.neighbours,
+                           tr.healthy and now - seen <= self.stale_s and v not in flooded)
                for v, (tr, seen) in tracks.items()}
         view = assemble(self.spec, obs, silent_weight(self.mission.radio.quality_noise))
         return self.spec.lambda2(view.positions_m, view.cut_links, view.removed)

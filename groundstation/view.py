@@ -6,7 +6,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,6 +14,7 @@ import numpy as np
 from groundstation.model.spec import GameSpec
 from groundstation.protocol.payload import PayloadError
 from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord, decode_picture
+from groundstation.protocol.vocab import AlertKind
 
 #: Alerts a :class:`PictureFeed` keeps (the oldest are dropped first).
 MAX_ALERTS = 512
@@ -86,6 +87,16 @@ def assemble(spec: GameSpec, observed: Mapping[str, Observed], fade_weight: floa
             if not heard:
                 cut.append((i, j))
     return View(x, tuple(cut), tuple(removed), tuple(unknown))
+
+
+def flooded_by_alerts(alerts: Iterable[Alert]) -> set[str]:
+    """Vehicles a flooding alert is in force for: the latest alert of each team about each
+    vehicle (``alerts`` oldest first) was raised, not cleared."""
+    latest: dict[tuple[str, tuple[str, ...]], bool] = {}
+    for a in alerts:
+        if a.alert_kind == AlertKind.FLOODING:
+            latest[(a.team, tuple(a.targets))] = a.active
+    return {targets[0] for (_, targets), on in latest.items() if on and targets}
 
 
 class PictureFeed:

@@ -27,7 +27,7 @@ from groundstation.protocol.payload import PayloadError, decode
 from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord
 from groundstation.protocol.sim import AdversaryReport, Truth
 from groundstation.protocol.vocab import AdversaryAction, AlertKind, Vec3
-from groundstation.view import Observed, assemble
+from groundstation.view import Observed, assemble, flooded_by_alerts
 
 #: Links whose weight is at most this are not drawn.
 MIN_DRAWN_WEIGHT = 0.05
@@ -237,7 +237,8 @@ class SceneModel:
     def _lambda2_believed(self) -> float | None:
         if not self.tracks:
             return None
-        obs = {v: Observed(t.position_enu_m, t.neighbours, t.healthy)
+        flooded = flooded_by_alerts(self.alerts.values())  # as the drill's BELIEVED
+        obs = {v: Observed(t.position_enu_m, t.neighbours, t.healthy and v not in flooded)
                for v, t in self.tracks.items()}
         view = assemble(self.spec, obs, self._fade)
         return self.spec.lambda2(view.positions_m, view.cut_links, view.removed)

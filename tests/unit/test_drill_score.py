@@ -98,3 +98,63 @@ def test_drill_document_is_the_results_contract_with_truth_and_belief(mission):
     assert doc["attack_analysis"] == []
     assert doc["final_lambda2"] == 0.04 and doc["wall_s"] == 12.5
     assert doc["equilibrium_fraction_of_team_optimal"] == pytest.approx(0.8)
+
+
+def test_believed_lambda2_removes_a_robot_while_a_flooding_alert_is_in_force():
+    """Three UGVs in a row 1.5 m apart and a fourth that hears no one (flooded): the picture
+    alone is disconnected (0); while ugv's flooding alert on ugv4 is in force the BELIEVED
+    lambda_2 is the row's, written out: weights w (1.5 m) and e (ugv1-ugv3, 3 m, unheard but
+    kept at its model weight, below what a radio surely hears), eigenvector (1, 0, -1) of
+    eigenvalue w + 2e; cleared, 0."""
+    from groundstation.drill_score import Scoreboard
+    from groundstation.mission import parse_mission
+    from groundstation.protocol.payload import encode
+    from groundstation.protocol.picture import Alert, PictureTrack
+    from groundstation.protocol.vocab import AlertKind, Mode
+
+    text = """
+name = "row"
+origin = { lat_deg = 47.0, lon_deg = 8.0, alt_m = 400.0 }
+[links.same_team]
+rho1_m = 1.0
+rho2_m = 3.0
+alpha = 5.0
+[links.cross_team]
+rho1_m = 1.5
+rho2_m = 5.0
+alpha = 4.0
+[game]
+updates = 4
+max_step_m = 1.0
+slot_s = 2.0
+tolerance = 1e-3
+[radio]
+quality_noise = 0.0
+[[teams]]
+name = "ugv"
+transport = "zenoh"
+period = 1
+offset = 0
+min_separation_m = 0.5
+altitude_m = [0.0, 0.0]
+positions = [[0.0, 0.0, 0.0], [1.5, 0.0, 0.0], [3.0, 0.0, 0.0], [3.0, 1.5, 0.0]]
+"""
+    board = Scoreboard(parse_mission(text, "row.toml"), wall=lambda: 10.0)
+    w = math.exp(-5.0 * 0.5 / 2.0)  # the law at 1.5 m
+    e = math.exp(-5.0)  # ... and at 3 m
+    heard = {"ugv1": {"ugv2": w}, "ugv2": {"ugv1": w, "ugv3": w}, "ugv3": {"ugv2": w}, "ugv4": {}}
+    pos = {"ugv1": (0.0, 0.0, 0.0), "ugv2": (1.5, 0.0, 0.0), "ugv3": (3.0, 0.0, 0.0),
+           "ugv4": (3.0, 1.5, 0.0)}
+    for v in pos:
+        board.picture.on_sample(f"picture/ugv/track/{v}", encode(PictureTrack(
+            "ugv", v, 1.0, pos[v], heard[v], Mode.OFFBOARD, True, True, 0.0)))
+    assert board.lambda2_believed() == pytest.approx(0.0, abs=1e-9)
+
+    def alert(active):
+        board.picture.on_sample("picture/ugv/alert", encode(Alert(
+            "ugv", 2.0, 2, AlertKind.FLOODING, ("ugv4",), active, {}, "flooded")))
+
+    alert(True)
+    assert board.lambda2_believed() == pytest.approx(w + 2 * e, rel=1e-9)
+    alert(False)
+    assert board.lambda2_believed() == pytest.approx(0.0, abs=1e-9)
