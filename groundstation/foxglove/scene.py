@@ -291,13 +291,17 @@ class SceneModel:
         full = self.spec.start_m
         full[idx] = x
         w = self.spec.weights(full)[np.ix_(idx, idx)]
+        drawn = np.triu(w > MIN_DRAWN_WEIGHT, 1)  # every pair at once; jammed ones below
+        col = {v: a for a, v in enumerate(known)}
+        for u, v in jammed:
+            if u in col and v in col and w[col[u], col[v]] > 0.0:
+                a, b = sorted((col[u], col[v]))
+                drawn[a, b] = True
         out = []
-        for a in range(len(known)):
-            for b in range(a + 1, len(known)):
-                pair = _pair(known[a], known[b])
-                if w[a, b] > MIN_DRAWN_WEIGHT or (pair in jammed and w[a, b] > 0.0):
-                    out.append(LinkView(known[a], known[b], float(w[a, b]), pair in jammed,
-                                        self.team_of[known[a]] != self.team_of[known[b]]))
+        for a, b in zip(*np.nonzero(drawn), strict=True):
+            pair = _pair(known[a], known[b])
+            out.append(LinkView(known[a], known[b], float(w[a, b]), pair in jammed,
+                                self.team_of[known[a]] != self.team_of[known[b]]))
         return tuple(out)
 
     def messages(self, unix_ns: int) -> list[tuple[str, Any]]:

@@ -12,8 +12,11 @@ from typing import Any
 from groundstation.foxglove.render import Wire, wire
 from groundstation.foxglove.scene import SceneModel
 
-#: Frames per wall second, live and recorded.
+#: Frames per wall second, live and recorded, at most.
 RATE_HZ = 5.0
+#: Share of a core the frames may take (by their thread's CPU time): a frame dearer than
+#: that at RATE_HZ (a 100 + 100 swarm: ~21 ms) slows the rate instead of the drill.
+MAX_CPU_SHARE = 0.1
 #: A sink takes ``(topic, message, wire, unix_ns)``: the rendered message and its wire form.
 Sink = Callable[[str, Any, Wire, int], None]
 
@@ -30,7 +33,8 @@ def recording_sink(recorder: Any) -> Sink:
 
 
 class SceneTicker:
-    """Render ``model`` every ``1 / rate_hz`` wall seconds and feed every sink.
+    """Render ``model`` every ``1 / rate_hz`` wall seconds (or, when a frame costs more than
+    :data:`MAX_CPU_SHARE` of that, every ``frame CPU s / MAX_CPU_SHARE``) and feed every sink.
 
     A sink that raises is reported once on stderr and the others go on. :meth:`close` stops
     the thread (idempotent); ``frames`` counts the frames rendered, ``busy_s`` the wall time
@@ -56,6 +60,7 @@ class SceneTicker:
         self._clock_ns = clock_ns
         self.frames = 0
         self.busy_s = 0.0
+        self.frame_cpu_s = 0.0  # CPU s of the latest frame
         self._failed: set[int] = set()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="foxglove-scene", daemon=True)
@@ -63,7 +68,7 @@ class SceneTicker:
 
     def tick(self) -> None:
         """Render one frame now and feed the sinks."""
-        t = time.perf_counter()
+        t, cpu = time.perf_counter(), time.thread_time()
         unix_ns = self._clock_ns()
         for topic, msg in self.model.messages(unix_ns):
             w = wire(msg)
@@ -77,6 +82,7 @@ class SceneTicker:
                               file=sys.stderr, flush=True)
         self.frames += 1
         self.busy_s += time.perf_counter() - t
+        self.frame_cpu_s = time.thread_time() - cpu
 
     def _run(self) -> None:
         next_t = time.monotonic()
@@ -86,7 +92,7 @@ class SceneTicker:
             except Exception as exc:  # a bug in rendering: say it, keep the drill going
                 print(f"foxglove: scene frame failed: {type(exc).__name__}: {exc}",
                       file=sys.stderr, flush=True)
-            next_t += self.period_s
+            next_t += max(self.period_s, self.frame_cpu_s / MAX_CPU_SHARE)
             delay = next_t - time.monotonic()
             if delay < 0:  # late (a busy host): skip the missed frames, do not burst
                 next_t, delay = time.monotonic(), 0.0
