@@ -24,7 +24,7 @@ simulate: $(STAMP)
 	$(BIN)/groundstation simulate missions/paper_case_study.toml --attack all --out runs/simulate
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup tests  # drills share one worker
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=15 tests  # drills share one worker; the slowest 15 listed
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
