@@ -44,10 +44,11 @@ SCAN_MAX_WALL_HZ = 20.0
 #: At most this share of wall time goes to those scans (by their CPU cost): a 100 + 100 scan
 #: costs ~0.25 s, four a second would starve the setpoint stream and the slot's plan.
 SCAN_MAX_SHARE = 0.25
-#: A slot's plan scans its own snapshot only while a scan is this cheap (CPU s; 6 + 6: a few
-#: ms); a dearer one (100 + 100: 0.25-1 s) would be most of the plan's latency: the plan
-#: defends against what the streamer's latest scan found instead.
-INLINE_SCAN_MAX_S = 0.05
+#: A slot's plan scans its own snapshot only while a scan is this cheap (CPU s; 6 + 6: 1.3 ms,
+#: 25 + 25: 3.5 ms); a dearer one (100 + 100: 25 ms of CPU, 50-350 ms of wall time in a
+#: drill that fills both cores) would be most of the plan's latency: the plan defends against
+#: what the streamer's latest scan (at most 1 / SCAN_HZ mission s old) found instead.
+INLINE_SCAN_MAX_S = 0.01
 #: A problem whose text only counts up is said again at most this often (wall s).
 PROBLEM_REPEAT_S = 10.0
 
@@ -84,6 +85,7 @@ class PlannerProcess:
         self.records: list[dict] = []
         self.history: dict[str, deque] = {v: deque() for v in self.own}
         self.scan_wall_s: float | None = None  # CPU s of the latest scan (not inflated by load)
+        self.scan_took_s = 0.0  # wall s the latest scan took (inflated by load: GIL, CPU)
         self.planning = threading.Event()  # set while a slot's plan is being made
         self._subs = [subscribe(session, keys.ALL_PICTURE, self.picture.on_sample,
                                 remote_only=True)]
@@ -202,9 +204,10 @@ class PlannerProcess:
         now are for update ``k``); alert what is newly confirmed on this team's vehicles (or
         links), clear what is gone, and freeze spoofed own vehicles. Returns the findings
         in force, for :func:`~groundstation.defence.defend`."""
-        started = self.cpu()
+        started, began = self.cpu(), self.wall()
         raised, cleared = self.watch.scan(obs, self.wall() * self.clock.speedup, k)
         self.scan_wall_s = self.cpu() - started
+        self.scan_took_s = self.wall() - began
         findings = self.watch.active
         own = set(self.own)
         mine = [f for f in findings if set(f.targets) & own]
@@ -239,10 +242,12 @@ class PlannerProcess:
         """Solve and upload this team's move of update ``k``; returns the plan record."""
         t_snap = self.wall()
         obs, lost, stale, _ = self.observe()
+        t_obs = self.wall()
         findings = self.detect(k, obs) if self.scan_inline() else list(self.watch.active)
         view = defend(self.spec, obs, findings, silent_weight(self.quality_noise))
         movers = [i for i, v in enumerate(self.mission.vehicle_ids) if v in self.own]
         before = self.spec.lambda2(view.positions_m, view.cut_links, view.removed)
+        t_view = self.wall()
         r = self.planner.best_response(view.positions_m, movers, frozen=view.frozen,
                                        cut_links=view.cut_links, removed=view.removed)
         setpoints = {}
@@ -251,11 +256,14 @@ class PlannerProcess:
             if v in lost or v in self.spoofed:
                 continue
             setpoints[v] = tuple(float(c) for c in r.positions_m[i])
+        t_plan = self.wall()
         with self.lock:
             self.targets.update(setpoints)
         for v, p in setpoints.items():
             self.link.send_setpoint(v, p)
         latency_ms = (self.wall() - t_snap) * 1e3
+        phases = (f"observe {(t_obs - t_snap) * 1e3:.0f}, view {(t_view - t_obs) * 1e3:.0f}, "
+                  f"plan {(t_plan - t_view) * 1e3:.0f}, send {(self.wall() - t_plan) * 1e3:.0f}")
         rec = picture.PlanRecord(self.cfg.team, k, self.clock.now_s(), before, r.lambda2_after,
                                  None if np.isnan(r.sdp_alpha) else r.sdp_alpha, r.status,
                                  r.reason, r.solve_ms, r.solver_ms, latency_ms, setpoints,
@@ -269,7 +277,8 @@ class PlannerProcess:
         if self.spoofed:
             note += f"; frozen (spoofed): {', '.join(sorted(self.spoofed))}"
         self.say(f"k={k:>3} {self.cfg.team} {r.status:>10} lambda2 {before:.4f} -> "
-                 f"{r.lambda2_after:.4f} solve {r.solve_ms:.0f} ms latency {latency_ms:.0f} ms{note}")
+                 f"{r.lambda2_after:.4f} solve {r.solve_ms:.0f} ms latency {latency_ms:.0f} ms "
+                 f"({phases}){note}")
         doc = json.loads(encode(rec))
         self.records.append(doc)
         if self.cfg.out_dir:  # one line per update, so a killed planner keeps what it played
@@ -278,7 +287,8 @@ class PlannerProcess:
         return doc
 
     def _plan_near(self) -> bool:
-        """No dear scan (not :meth:`scan_inline`) while a plan is made or due within 1.5 scans:
+        """No dear scan (not :meth:`scan_inline`) while a plan is made or due within 1.5 scans
+        (by the latest scan's wall time, which a busy host inflates, or its CPU time if more):
         it would hold the GIL for most of the plan."""
         if self.scan_inline() or self.planning.is_set():
             return self.planning.is_set() and not self.scan_inline()
@@ -286,7 +296,8 @@ class PlannerProcess:
         k = int(np.floor(self.clock.now_s() / slot)) + 1
         if not self.team.plays_in(k):
             return False
-        return self.clock.wall_at(k * slot) - time.time() < 1.5 * (self.scan_wall_s or 0.0)
+        took = max(self.scan_wall_s or 0.0, self.scan_took_s)  # on a busy host, its wall time
+        return self.clock.wall_at(k * slot) - time.time() < 1.5 * took
 
     def scan_inline(self) -> bool:
         """Whether a slot scans its own snapshot (:data:`INLINE_SCAN_MAX_S`): yes until a
