@@ -112,33 +112,12 @@ def test_believed_lambda2_removes_a_robot_while_a_flooding_alert_is_in_force():
     from groundstation.protocol.picture import Alert, PictureTrack
     from groundstation.protocol.vocab import AlertKind, Mode
 
-    text = """
-name = "row"
-origin = { lat_deg = 47.0, lon_deg = 8.0, alt_m = 400.0 }
-[links.same_team]
-rho1_m = 1.0
-rho2_m = 3.0
-alpha = 5.0
-[links.cross_team]
-rho1_m = 1.5
-rho2_m = 5.0
-alpha = 4.0
-[game]
-updates = 4
-max_step_m = 1.0
-slot_s = 2.0
-tolerance = 1e-3
-[radio]
-quality_noise = 0.0
-[[teams]]
-name = "ugv"
-transport = "zenoh"
-period = 1
-offset = 0
-min_separation_m = 0.5
-altitude_m = [0.0, 0.0]
-positions = [[0.0, 0.0, 0.0], [1.5, 0.0, 0.0], [3.0, 0.0, 0.0], [3.0, 1.5, 0.0]]
-"""
+    case = (ROOT / "missions" / "paper_case_study.toml").read_text()  # its laws and game
+    head = case[:case.index("[[teams]]")].replace("[game]", "[radio]\nquality_noise = 0.0\n\n[game]")
+    text = head + (
+        '[[teams]]\nname = "ugv"\ntransport = "zenoh"\nperiod = 1\noffset = 0\n'
+        'min_separation_m = 0.5\naltitude_m = [0.0, 0.0]\n'
+        "positions = [[0.0, 0.0, 0.0], [1.5, 0.0, 0.0], [3.0, 0.0, 0.0], [3.0, 1.5, 0.0]]\n")
     board = Scoreboard(parse_mission(text, "row.toml"), wall=lambda: 10.0)
     w = math.exp(-5.0 * 0.5 / 2.0)  # the law at 1.5 m
     e = math.exp(-5.0)  # ... and at 3 m
