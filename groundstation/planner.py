@@ -42,7 +42,8 @@ FILTER_S = 1.5
 SCAN_HZ = 4.0
 SCAN_MAX_WALL_HZ = 20.0
 #: At most this share of wall time goes to those scans (by their CPU cost): a 100 + 100 scan
-#: costs ~0.25 s, four a second would starve the setpoint stream and the slot's plan.
+#: costs ~25 ms of CPU (0.25 s before its numpy rewrite), a 1000 + 1000 one far more; four
+#: a second must not starve the setpoint stream and the slot's plan.
 SCAN_MAX_SHARE = 0.25
 #: A slot's plan scans its own snapshot only while a scan is this cheap (CPU s; 6 + 6: 1.3 ms,
 #: 25 + 25: 3.5 ms); a dearer one (100 + 100: 25 ms of CPU, 50-350 ms of wall time in a
