@@ -96,6 +96,22 @@ def assert_holds(states: States) -> None:
     assert np.linalg.norm(np.array(last.position_enu_m) - START) < HOLD_M, last.position_enu_m
 
 
+def intruders_command_while_the_planner_speaks(intruders, planner, states: States) -> None:
+    """Each of ``intruders`` streams commands to ugv1 while ``planner`` puts its picture for
+    EXPOSURE_S; then ugv1 must have held (:func:`assert_holds`)."""
+    stop = threading.Event()
+    streams = [command_stream(s, stop) for s in intruders]
+    try:
+        for k in range(int(EXPOSURE_S / 0.05)):
+            planner.put("picture/ugv/plan", f"plan {k}".encode())
+            time.sleep(0.05)
+        assert_holds(states)
+    finally:
+        stop.set()
+        for t in streams:
+            t.join()
+
+
 def started(start_sim, sec):
     sim = start_sim("ugv", CASE_STUDY, "--speedup", "5", "--security", str(sec))
     assert all(loc.startswith("tls/") for loc in sim.locators), sim.locators
@@ -116,17 +132,7 @@ def test_a_session_without_credentials_cannot_connect_command_or_read(start_sim,
     heard: list[str] = []
     keep = [s.declare_subscriber("picture/**", lambda x: heard.append(str(x.key_expr)))
             for s in (plain, no_cert)]
-    stop = threading.Event()
-    streams = [command_stream(s, stop) for s in (plain, no_cert)]
-    try:
-        for k in range(int(EXPOSURE_S / 0.05)):
-            planner.put("picture/ugv/plan", f"plan {k}".encode())
-            time.sleep(0.05)
-        assert_holds(states)
-    finally:
-        stop.set()
-        for t in streams:
-            t.join()
+    intruders_command_while_the_planner_speaks((plain, no_cert), planner, states)
     assert heard == []
     assert list(plain.info.peers_zid()) == [] and list(no_cert.info.peers_zid()) == []
     assert len(list(watcher.info.peers_zid())) >= 2  # the sim and the planner: links work
@@ -154,16 +160,7 @@ def test_an_adversary_reaches_sim_only(start_sim, sec, sessions):
     states.wait(lambda s: not s.latest["ugv2"].neighbours
                 and all("ugv2" not in s.latest[v].neighbours for v in UGV.vehicle_ids),
                 what="ugv2 flooded by the adversary")
-    stop = threading.Event()
-    stream = command_stream(adversary, stop)
-    try:
-        for k in range(int(EXPOSURE_S / 0.05)):
-            planner.put("picture/ugv/plan", f"plan {k}".encode())
-            time.sleep(0.05)
-        assert_holds(states)
-    finally:
-        stop.set()
-        stream.join()
+    intruders_command_while_the_planner_speaks((adversary,), planner, states)
     assert seen_by_drill, "the planner's picture reached nobody: the test would prove nothing"
     assert [k for k in stolen if k.startswith("picture/")] == []
     assert not [k for k in stolen if k.startswith("swarm/") and not k.endswith("setpoint")
