@@ -30,7 +30,7 @@ from groundstation.protocol import mavlink_codec as mc
 from groundstation.protocol import mavlink_neighbours as nb
 from groundstation.protocol.mavlink_codec import C, MavlinkCodec
 from groundstation.protocol.tlog import record_stamp
-from sim_vehicles.uav_protocol import DEFAULT_RATES_HZ
+from sim_vehicles.uav.protocol import DEFAULT_RATES_HZ
 
 ROOT = Path(__file__).resolve().parents[1]
 T0_UNIX_S = 1_760_000_000.0
@@ -131,13 +131,13 @@ def _measure(kind: str, path: str) -> None:
     """Run in a subprocess: time one reader, print JSON (seconds, messages, peak RSS)."""
     from pymavlink import mavutil  # imports before the clock starts (MAVLINK20=1 set by _run)
 
-    from groundstation.analysis.tlog_read import read_tlog
+    from groundstation.analyze.tlog_read import read_tlog
     t0 = time.perf_counter()
     if kind == "read_tlog":
         log = read_tlog(path)
         n = sum(v.t_s.size + len(v.tables) for v in log.vehicles.values())
     elif kind == "analysis":  # the whole analysis but the files: read, resample, lambda_2, events
-        from groundstation.analysis import events, timeline
+        from groundstation.analyze import events, timeline
         from groundstation.model.links import LinkModel, LinkParams
 
         log = read_tlog(path, vehicle_of=lambda sid: (f"uav{sid}", "uav") if sid < 250 else None)

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import foxglove.layouts as fl
 
+from groundstation.protocol import keys
+
 OUT = Path(__file__).resolve().parent / "foxglove_layout.json"
 
 
@@ -29,7 +31,7 @@ def layout() -> fl.Layout:
     log = fl.LogPanel(title="Alerts and process events", config=fl.LogConfig(
         topic_to_render="/log", show_name=False))
     raw = fl.RawMessagesPanel(title="UAV plan records", config=fl.RawMessagesConfig(
-        topic_path="picture/uav/plan"))
+        topic_path=keys.plan_key("uav")))
     return fl.Layout(content=fl.SplitContainer(direction="column", items=[
         fl.SplitItem(proportion=3, content=fl.SplitContainer(direction="row", items=[
             fl.SplitItem(proportion=2, content=three_d), fl.SplitItem(content=map_panel)])),

@@ -38,13 +38,13 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="print nothing but errors")
     _plan_parser(sub)
     _drill_parser(sub)
-    from groundstation.analyze import add_parser as _analyze_parser
+    from groundstation.analyze.run import add_parser as _analyze_parser
 
     _analyze_parser(sub)
     from groundstation.study.cli import add_parser as _study_parser
 
     _study_parser(sub)
-    from groundstation.keys_cli import add_parser as _keys_parser
+    from groundstation.security.cli import add_parser as _keys_parser
 
     _keys_parser(sub)
     return p
@@ -178,17 +178,17 @@ def main(argv: list[str] | None = None) -> int:
 
             return run(SimulateConfig.from_args(args))
         if args.command == "plan":
-            from groundstation.plan_main import run as plan_run
-            from groundstation.planner import PlanConfig
+            from groundstation.planner.main import run as plan_run
+            from groundstation.planner.process import PlanConfig
 
             return plan_run(PlanConfig.from_args(args))
         if args.command == "drill":
-            from groundstation.drill import DrillConfig
-            from groundstation.drill import run as drill_run
+            from groundstation.drill.run import DrillConfig
+            from groundstation.drill.run import run as drill_run
 
             return drill_run(DrillConfig.from_args(args))
         if args.command == "analyze":
-            from groundstation.analyze import main as analyze_main
+            from groundstation.analyze.run import main as analyze_main
 
             return analyze_main(args)
         if args.command == "study":
@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
 
             return study_main(args)
         if args.command == "keys":
-            from groundstation.keys_cli import main as keys_main
+            from groundstation.security.cli import main as keys_main
 
             return keys_main(args)
     except ValueError as exc:  # MissionError, SigningKeyError, LinkAddressError, bad values

@@ -12,9 +12,8 @@ from collections import Counter
 from collections.abc import Callable, Sequence
 from typing import Any, BinaryIO
 
-from groundstation.protocol import keys
+from groundstation.protocol import all_payloads, keys
 from groundstation.protocol.payload import PayloadError, decode, json_schema
-from groundstation.protocol.payloads import all_payloads
 from groundstation.protocol.tlog import record_stamp, split_frames
 
 #: Zenoh key expressions an :class:`McapRecorder` records by default.

@@ -11,13 +11,13 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-from groundstation.analysis import plots
-from groundstation.analysis.results import results_dict, write_results
 from groundstation.mission import Mission, MissionError, load_mission
 from groundstation.model.game import UpdateRecord, planner_for, play
 from groundstation.model.schedule import WORST, AttackSpec
 from groundstation.model.vocab import AttackKind
 from groundstation.protocol.flags import check
+from groundstation.results import plots
+from groundstation.results.document import results_dict, write_results
 
 ATTACK_CHOICES = ("mission", "none", *AttackKind, "all")
 

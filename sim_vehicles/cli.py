@@ -19,7 +19,7 @@ subcommands:
 Run `sim-vehicles SUBCOMMAND --help` for its options.
 """
 
-SUBCOMMANDS = {"uav": "sim_vehicles.uav", "ugv": "sim_vehicles.ugv",
+SUBCOMMANDS = {"uav": "sim_vehicles.uav.sim", "ugv": "sim_vehicles.ugv",
                "spoofer": "sim_vehicles.adversary.spoofer",
                "jammer": "sim_vehicles.adversary.jammer"}
 

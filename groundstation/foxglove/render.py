@@ -1,4 +1,4 @@
-"""A scene :class:`~groundstation.foxglove.scene.Frame` as Foxglove messages, and the wire form
+"""A scene :class:`~groundstation.foxglove.frame.Frame` as Foxglove messages, and the wire form
 (schema + bytes) of each, shared by the live server and the MCAP recording (no I/O).
 
 Topics: ``/scene`` (``foxglove.SceneUpdate``, frame ``world``: ENU metres, z up), ``/tf``
@@ -17,7 +17,7 @@ from typing import Any
 
 from foxglove import messages as fm
 
-from groundstation.foxglove.scene import Frame, RobotView
+from groundstation.foxglove.frame import Frame, RobotView
 from groundstation.protocol.geodesy import enu_to_geodetic
 
 WORLD = "world"

@@ -15,19 +15,19 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from groundstation.believed import Observed, assemble, flooded_by_alerts
+from groundstation.foxglove.frame import Frame, LinkView, LogLine, RobotView
 from groundstation.mission import Mission
-from groundstation.model.silence import silent_weight
+from groundstation.model.silence_detection import silent_weight
 from groundstation.protocol import keys
 from groundstation.protocol.payload import PayloadError, decode
 from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord
 from groundstation.protocol.sim import AdversaryReport, Truth
-from groundstation.protocol.vocab import AdversaryAction, AlertKind, Vec3
-from groundstation.view import Observed, assemble, flooded_by_alerts
+from groundstation.protocol.vocab import AdversaryAction, AlertKind
 
 #: Links whose weight is at most this are not drawn.
 MIN_DRAWN_WEIGHT = 0.05
@@ -39,57 +39,6 @@ SPOOFED, FLOODED = "SPOOFED", "FLOODED"
 
 _MARK_OF_ACTION = {AdversaryAction.SPOOF: SPOOFED, AdversaryAction.FLOOD_NODE: FLOODED}
 _MARK_OF_ALERT = {AlertKind.SPOOFING: SPOOFED, AlertKind.FLOODING: FLOODED}
-
-
-@dataclass(frozen=True)
-class RobotView:
-    """One robot in a frame: BELIEVED position (its team's track; None: no track yet), TRUE
-    position (``sim/truth``; None outside a drill), ``marks`` (SPOOFED, FLOODED) in force."""
-
-    vehicle_id: str
-    team: str
-    team_index: int
-    believed_enu_m: Vec3 | None
-    true_enu_m: Vec3 | None
-    healthy: bool
-    marks: tuple[str, ...]
-
-
-@dataclass(frozen=True)
-class LinkView:
-    """A link drawn in a frame: its ends, link-law weight on the believed positions, and
-    whether it is jammed (an adversary report or a jamming alert in force)."""
-
-    a: str
-    b: str
-    weight: float
-    jammed: bool
-    cross_team: bool
-
-
-@dataclass(frozen=True)
-class LogLine:
-    """One line for ``/log``: Unix ns (None: the frame's time), level (:data:`LEVELS`), text."""
-
-    unix_ns: int | None
-    level: str
-    text: str
-
-
-@dataclass(frozen=True)
-class Frame:
-    """What the scene shows at one instant.
-
-    ``t_s`` the latest mission time heard (0 before any sample), ``lambda2_believed`` from
-    the tracks (None without any), ``lambda2_true`` from the truth (None without any).
-    """
-
-    t_s: float
-    robots: tuple[RobotView, ...]
-    links: tuple[LinkView, ...]
-    lambda2_believed: float | None
-    lambda2_true: float | None
-    logs: tuple[LogLine, ...]
 
 
 def _pair(a: str, b: str) -> tuple[str, str]:

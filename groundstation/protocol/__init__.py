@@ -1,1 +1,10 @@
 """The wire contract, pure: key expressions, vocabularies, payloads, MAVLink framing, clock, geodesy."""
+
+
+def all_payloads():
+    """Every registered payload by kind (``protocol.payload.Spec``): the three key spaces'
+    payload modules (swarm, sim, picture) are imported, which registers them."""
+    from groundstation.protocol import picture, sim, swarm  # noqa: F401 (importing registers)
+    from groundstation.protocol.payload import registry
+
+    return registry()

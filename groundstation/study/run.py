@@ -89,7 +89,7 @@ def parse_kinds(text: str) -> tuple[str, ...]:
 
 def config_from_args(args: argparse.Namespace) -> StudyConfig:
     """The study asked for by the flags (for ``--resume``: the folder's own)."""
-    from groundstation.analyze import AnalyzeError, parse_links
+    from groundstation.analyze.sources import AnalyzeError, parse_links
 
     if args.resume is not None:
         path = Path(args.resume) / CONFIG
@@ -155,7 +155,7 @@ def write_outputs(out: Path, cfg: StudyConfig, finished: list[dict], complete: b
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from groundstation.analysis import study_plots
+    from groundstation.study import plots as study_plots
     from groundstation.study.stats import summarise
 
     rows = [r for m in finished for r in m["rows"]]

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.analysis.results import results_dict
 from groundstation.model.game import GameResult, planner_for, play
 from groundstation.model.vocab import AttackKind
+from groundstation.results.document import results_dict
 from groundstation.simulate import scenarios
 from groundstation.study.generate import MissionShape, generate
 

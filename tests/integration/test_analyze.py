@@ -20,7 +20,7 @@ import pyarrow.parquet as pq
 import pytest
 from proc_helpers import console_script
 
-from groundstation.analysis.events import EVENT_KINDS
+from groundstation.analyze.events import EVENT_KINDS
 
 pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
 

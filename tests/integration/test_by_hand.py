@@ -20,7 +20,7 @@ import pytest
 from drill_oracle import case_study
 from proc_helpers import console_script, processes_with
 
-from groundstation.supervise import free_tcp_port, free_udp_ports
+from groundstation.drill.supervise import free_tcp_port, free_udp_ports
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60), pytest.mark.xdist_group("drills")]
 
@@ -136,7 +136,7 @@ def plans(path: Path) -> list[dict]:
 def test_drill_started_by_hand_on_one_machine(started, tmp_path):
     from mcap.reader import make_reader
 
-    from groundstation.drill_score import Scoreboard
+    from groundstation.drill.score import Scoreboard
     from groundstation.mission import load_mission
     from groundstation.protocol import keys, picture
     from groundstation.protocol.clock import MissionClock

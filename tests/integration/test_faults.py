@@ -23,7 +23,7 @@ from test_by_hand import LEAD_S, by_hand_commands, plans, started  # noqa: F401 
 from test_by_hand import UPDATES as BY_HAND_UPDATES
 from test_drill import descendants_alive, drill  # noqa: F401 (drill: a fixture)
 
-from groundstation.supervise import free_tcp_port, free_udp_ports
+from groundstation.drill.supervise import free_tcp_port, free_udp_ports
 
 pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
 
@@ -113,7 +113,7 @@ def test_junk_at_a_uav_port_does_not_take_its_replies_away():
 
     from pymavlink.dialects.v20 import common as mav
 
-    from groundstation.supervise import free_udp_ports
+    from groundstation.drill.supervise import free_udp_ports
     from groundstation.transport.c2 import C2Spec, GeoOrigin
     from groundstation.transport.mavlink_team import MavlinkTeamLink
 

@@ -14,7 +14,7 @@ from pymavlink import mavutil
 from test_uav_planner import BIN, CASE_STUDY, KEY_1, UAVS, Planner, exit_counters, key_file
 from uav_helpers import connect
 
-from groundstation.supervise import free_udp_ports
+from groundstation.drill.supervise import free_udp_ports
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 

@@ -58,8 +58,8 @@ def test_receive_is_bounded():
 def test_team_link_taps_every_datagram_both_ways_and_keeps_to_its_clocks():
     """MavlinkTeamLink hands each raw datagram, in and out, to the spec's tap, stamps
     tracks on the injected monotonic clock and signs with the injected Unix clock."""
+    from groundstation.drill.supervise import free_udp_ports
     from groundstation.protocol import mavlink_codec as mc
-    from groundstation.supervise import free_udp_ports
     from groundstation.transport.c2 import C2Spec, GeoOrigin, open_team_link
 
     key = bytes(range(32))

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from groundstation.drill.supervise import free_udp_ports as free_udp_base
 from groundstation.mission import load_mission
-from groundstation.supervise import free_udp_ports as free_udp_base
 from groundstation.transport.c2 import C2Spec, GeoOrigin
 from groundstation.transport.mavsdk_team import MavsdkTeamLink
 

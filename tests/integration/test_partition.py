@@ -28,9 +28,9 @@ import zenoh
 from tcp_proxy import TcpProxy
 from test_by_hand import Started, alive_with, by_hand_commands, plans
 
+from groundstation.drill.supervise import free_tcp_port, free_udp_ports
 from groundstation.protocol import picture
 from groundstation.protocol.clock import MissionClock
-from groundstation.supervise import free_tcp_port, free_udp_ports
 from groundstation.transport.zenoh_link import open_session
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120),

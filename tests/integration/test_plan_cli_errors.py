@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from proc_helpers import processes_with
 
-from groundstation.supervise import free_udp_ports
+from groundstation.drill.supervise import free_udp_ports
 
 pytestmark = pytest.mark.integration
 

@@ -15,7 +15,7 @@ from groundstation.protocol.payload import decode
 from groundstation.protocol.sim import Truth
 from groundstation.protocol.swarm import VehicleState
 from groundstation.transport.zenoh_link import subscribe
-from sim_vehicles import uav
+from sim_vehicles.uav import sim as uav
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 

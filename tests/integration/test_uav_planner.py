@@ -17,9 +17,9 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
+from groundstation.drill.supervise import free_udp_ports as free_udp_base
 from groundstation.mission import load_mission
 from groundstation.protocol import mavlink_codec as mc
-from groundstation.supervise import free_udp_ports as free_udp_base
 from groundstation.transport.mavlink_link import UdpLink
 from groundstation.transport.mavlink_telemetry import TelemetryAssembler
 

@@ -23,7 +23,7 @@ from uav_helpers import (
 
 from groundstation.protocol import mavlink_codec as mc
 from groundstation.protocol import mavlink_neighbours as nb
-from sim_vehicles import uav
+from sim_vehicles.uav import sim as uav
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 
@@ -65,7 +65,7 @@ def test_signing_rejects_unsigned_and_accepts_signed(uav_sim):
         gcs.mav.param_request_read_send(2, 1, b"SIM_SIG_REJECT", -1)
         rej = wait_for(gcs, "PARAM_VALUE", 3, lambda m: m.param_id == "SIM_SIG_REJECT")
         assert mc.C.MAV_PARAM_TYPE_INT32 == rej.param_type
-        from sim_vehicles.uav_params import from_wire
+        from sim_vehicles.uav.params import from_wire
         assert from_wire(rej.param_value, rej.param_type) == 10
         # the team's signed commands are obeyed
         assert command(gcs, 2, 400, 1) == 0
@@ -122,7 +122,7 @@ def test_fuzzed_frames_are_dropped_and_it_keeps_answering(uav_sim):
                        mavutil.mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, timeout_s=5) == 0
         conn.mav.param_request_read_send(1, 1, b"SIM_RX_BAD", -1)
         bad = wait_for(conn, "PARAM_VALUE", 3, lambda m: m.param_id == "SIM_RX_BAD")
-        from sim_vehicles.uav_params import from_wire
+        from sim_vehicles.uav.params import from_wire
         assert from_wire(bad.param_value, bad.param_type) > 100
         wait_for(conn, "HEARTBEAT", 3)
     finally:

@@ -6,7 +6,7 @@ import time
 import pytest
 import zenoh
 
-from groundstation.supervise import free_tcp_port
+from groundstation.drill.supervise import free_tcp_port
 from groundstation.transport.zenoh_link import ZenohLinkError, open_session
 
 pytestmark = pytest.mark.integration

@@ -12,7 +12,7 @@ import pytest
 from proc_helpers import kill_group
 from pymavlink import mavutil
 
-from groundstation.supervise import free_udp_ports as free_port_base
+from groundstation.drill.supervise import free_udp_ports as free_port_base
 
 MISSION = """\
 name = "three-uavs"

@@ -1,9 +1,10 @@
-"""docs/contracts.md is what groundstation.contracts renders from the code: it cannot drift."""
+"""docs/contracts.md is what docs/make_contracts.py renders from the code: it cannot drift."""
 
 from pathlib import Path
 
-from groundstation.contracts import render
-from groundstation.protocol.payloads import all_payloads
+from make_contracts import render
+
+from groundstation.protocol import all_payloads
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -11,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_committed_page_is_the_rendered_page():
     page = (ROOT / "docs" / "contracts.md").read_text()
     assert page == render(), ("docs/contracts.md is stale: regenerate it with "
-                              "`.venv/bin/python -m groundstation.contracts > docs/contracts.md`")
+                              "`.venv/bin/python docs/make_contracts.py > docs/contracts.md`")
 
 
 def test_every_registered_payload_and_field_is_documented():

@@ -14,9 +14,9 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from groundstation.model.detection import detect_spoofing, law_range, multilaterate, range_interval
 from groundstation.model.links import LinkModel, LinkParams, weight
-from groundstation.model.silence import detect_flooding, detect_jamming, expected_links
+from groundstation.model.silence_detection import detect_flooding, detect_jamming, expected_links
+from groundstation.model.spoof_detection import detect_spoofing, law_range, multilaterate, range_interval
 
 SAME = LinkParams(1.0, 3.0, 5.0)  # missions/paper_case_study.toml
 CROSS = LinkParams(1.5, 5.0, 4.0)

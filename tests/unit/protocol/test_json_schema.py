@@ -9,8 +9,8 @@ import jsonschema
 import pytest
 from payload_examples import EXAMPLES
 
+from groundstation.protocol import all_payloads
 from groundstation.protocol.payload import PayloadError, decode, encode, json_schema
-from groundstation.protocol.payloads import all_payloads
 
 VALIDATOR = jsonschema.Draft202012Validator
 

@@ -7,8 +7,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from payload_examples import EXAMPLES, PLAN, SPOOF, STATE, TRACK
 
+from groundstation.protocol import all_payloads
 from groundstation.protocol.payload import PayloadError, decode, encode
-from groundstation.protocol.payloads import all_payloads
 from groundstation.protocol.picture import decode_picture
 from groundstation.protocol.sim import Jam
 from groundstation.protocol.swarm import Command, Setpoint

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from groundstation.mission import MissionError, load_mission
-from sim_vehicles import uav, ugv
+from sim_vehicles import ugv
 from sim_vehicles.process import C2Loss, SimConfigError, pick_team
+from sim_vehicles.uav import sim as uav
 
 CASE_STUDY = Path(__file__).resolve().parents[3] / "missions" / "paper_case_study.toml"
 MISSION = load_mission(CASE_STUDY)

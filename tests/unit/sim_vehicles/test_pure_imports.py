@@ -5,8 +5,8 @@ import sys
 
 PURE = ["sim_vehicles.kinematics", "sim_vehicles.gnss", "sim_vehicles.radio",
         "sim_vehicles.vehicle", "groundstation.protocol.clock", "groundstation.protocol.keys",
-        "groundstation.protocol.payloads", "groundstation.protocol.geodesy",
-        "groundstation.protocol.tlog"]
+        "groundstation.protocol.picture", "groundstation.protocol.sim", "groundstation.protocol.swarm",
+        "groundstation.protocol.geodesy", "groundstation.protocol.tlog"]
 FORBIDDEN = ["zenoh", "socket", "pymavlink", "matplotlib"]
 
 

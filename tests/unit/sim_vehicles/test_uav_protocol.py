@@ -11,10 +11,10 @@ from groundstation.mission import Origin
 from groundstation.protocol import mavlink_codec as mc
 from groundstation.protocol import mavlink_neighbours as nb
 from groundstation.protocol.mavlink_codec import C
-from sim_vehicles import uav_params as up
 from sim_vehicles.gnss import GnssReceiver
 from sim_vehicles.kinematics import KinematicLimits
-from sim_vehicles.uav_protocol import UavEndpoint
+from sim_vehicles.uav import params as up
+from sim_vehicles.uav.protocol import UavEndpoint
 from sim_vehicles.vehicle import Mode, SimVehicle
 
 ORIGIN = Origin(47.397742, 8.545594, 488.0)

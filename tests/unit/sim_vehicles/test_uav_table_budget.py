@@ -10,7 +10,7 @@ from groundstation.protocol import mavlink_codec as mc
 from groundstation.protocol import mavlink_neighbours as nb
 from sim_vehicles.gnss import GnssReceiver
 from sim_vehicles.kinematics import KinematicLimits
-from sim_vehicles.uav_protocol import TABLE_FRAMES_PER_MISSION_S, UavEndpoint
+from sim_vehicles.uav.protocol import TABLE_FRAMES_PER_MISSION_S, UavEndpoint
 from sim_vehicles.vehicle import SimVehicle
 
 ORIGIN = Origin(47.397742, 8.545594, 488.0)

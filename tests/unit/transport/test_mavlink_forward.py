@@ -10,7 +10,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as C  # noqa: N812
 
-from groundstation.supervise import free_udp_ports
+from groundstation.drill.supervise import free_udp_ports
 from groundstation.transport.c2 import C2Spec, GeoOrigin
 from groundstation.transport.mavlink_forward import MavlinkForward
 from groundstation.transport.mavlink_link import LinkAddressError

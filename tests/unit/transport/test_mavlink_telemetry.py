@@ -11,7 +11,7 @@ from groundstation.protocol.mavlink_codec import C
 from groundstation.transport.mavlink_telemetry import TelemetryAssembler
 from sim_vehicles.gnss import GnssReceiver
 from sim_vehicles.kinematics import KinematicLimits
-from sim_vehicles.uav_protocol import UavEndpoint
+from sim_vehicles.uav.protocol import UavEndpoint
 from sim_vehicles.vehicle import SimVehicle
 
 ORIGIN = Origin(47.397742, 8.545594, 488.0)

@@ -1,1 +1,0 @@
-"""Results and logs -> arrays -> metrics -> plots (the only matplotlib user)."""

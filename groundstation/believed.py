@@ -1,0 +1,148 @@
+"""A planner's view of the network from its own telemetry and the other teams' picture (no I/O):
+what it observes and the view it plans on (what it detects in it: :mod:`groundstation.planner.defence`)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundstation.model.spec import GameSpec
+from groundstation.protocol.payload import PayloadError
+from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord, decode_picture
+from groundstation.protocol.vocab import AlertKind
+
+#: Alerts a :class:`PictureFeed` keeps (the oldest are dropped first).
+MAX_ALERTS = 512
+
+
+@dataclass(frozen=True)
+class Observed:
+    """One vehicle as a planner knows it: where, whom it hears, whether it is alive and how
+    old that is (``age_s``, mission seconds)."""
+
+    position_enu_m: tuple[float, float, float]
+    neighbours: Mapping[str, float]
+    alive: bool
+    age_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class View:
+    """The network as the planner believes it: inputs of a best response.
+
+    ``positions_m`` (n, 3) in the spec's vehicle order (unknown vehicles at their
+    start), ``cut_links`` pairs the model links but no vehicle reports hearing,
+    ``removed`` vehicles dead or never seen, ``frozen`` vehicles planned as unable to
+    move (spoofed). Its lambda_2 (what the planner believes) is
+    ``spec.lambda2(view.positions_m, view.cut_links, view.removed)``.
+    """
+
+    positions_m: np.ndarray
+    cut_links: tuple[tuple[int, int], ...]
+    removed: tuple[int, ...]
+    unknown: tuple[str, ...]
+    frozen: tuple[int, ...] = ()
+
+
+def assemble(spec: GameSpec, observed: Mapping[str, Observed], fade_weight: float = 0.0) -> View:
+    """Build the :class:`View` from what is known of each vehicle.
+
+    A link (i, j) counts when either end reports hearing the other (a radio link
+    is one channel; a one-sided report is a lost beacon, not a cut), with the model
+    weight computed from the reported positions; links the model has but no one
+    hears are cut (weight 0), as are all links of dead or unknown vehicles, which
+    are removed from the network (the paper's node removal). A link whose model weight is
+    below ``fade_weight`` is kept at its model weight even when no one hears it: noisy
+    radios miss a link that weak by chance (see ``groundstation.model.silence_detection.silent_weight``),
+    and it is there all the same.
+    """
+    ids = spec.vehicle_ids
+    x = spec.start_m
+    removed, unknown = [], []
+    for i, v in enumerate(ids):
+        o = observed.get(v)
+        if o is None:
+            unknown.append(v)
+            removed.append(i)
+            continue
+        x[i] = o.position_enu_m
+        if not o.alive:
+            removed.append(i)
+    w = spec.weights(x)
+    gone = set(removed)
+    cut = []
+    n = len(ids)
+    for i in range(n):
+        if i in gone:
+            continue
+        for j in range(i + 1, n):
+            if j in gone or w[i, j] <= 0.0 or w[i, j] < fade_weight:
+                continue
+            heard = ids[j] in observed[ids[i]].neighbours or ids[i] in observed[ids[j]].neighbours
+            if not heard:
+                cut.append((i, j))
+    return View(x, tuple(cut), tuple(removed), tuple(unknown))
+
+
+def flooded_by_alerts(alerts: Iterable[Alert]) -> set[str]:
+    """Vehicles a flooding alert is in force for: the latest alert of each team about each
+    vehicle (``alerts`` oldest first) was raised, not cleared."""
+    latest: dict[tuple[str, tuple[str, ...]], bool] = {}
+    for a in alerts:
+        if a.alert_kind == AlertKind.FLOODING:
+            latest[(a.team, tuple(a.targets))] = a.active
+    return {targets[0] for (_, targets), on in latest.items() if on and targets}
+
+
+class PictureFeed:
+    """The common picture as heard on ``picture/**``: each vehicle's latest track with the
+    (injected) wall time it arrived, each plan record by (team, k); malformed samples are
+    dropped and counted. Thread-safe: Zenoh callbacks feed :meth:`on_sample`.
+
+    ``ignore_team``: a planner ignores its own team's picture (it has the telemetry).
+    Alerts are kept in arrival order, the latest ``max_alerts``.
+    """
+
+    def __init__(self, wall: Callable[[], float] = time.monotonic,
+                 ignore_team: str | None = None, max_alerts: int = MAX_ALERTS) -> None:
+        self.wall, self.ignore_team = wall, ignore_team
+        self.lock = threading.Lock()
+        self.tracks: dict[str, tuple[PictureTrack, float]] = {}
+        self.plans: dict[tuple[str, int], PlanRecord] = {}
+        self.alerts: deque[Alert] = deque(maxlen=max_alerts)
+        self.team_seen: dict[str, float] = {}
+        self.dropped = 0
+
+    def on_sample(self, key: str, payload: bytes) -> None:
+        try:
+            msg = decode_picture(payload)
+        except PayloadError:
+            with self.lock:
+                self.dropped += 1
+            return
+        if msg.team == self.ignore_team:
+            return
+        with self.lock:
+            if isinstance(msg, PictureTrack):
+                now = self.wall()
+                self.tracks[msg.vehicle_id] = (msg, now)
+                self.team_seen[msg.team] = now
+            elif isinstance(msg, Alert):
+                self.alerts.append(msg)
+            else:
+                self.plans[(msg.team, msg.k)] = msg
+
+    def snapshot(self) -> tuple[dict[str, tuple[PictureTrack, float]], dict[str, float]]:
+        """Copies of the tracks (with arrival times) and of the latest arrival per team."""
+        with self.lock:
+            return dict(self.tracks), dict(self.team_seen)
+
+    def alert_log(self) -> list[Alert]:
+        """A copy of the alerts heard, oldest first."""
+        with self.lock:
+            return list(self.alerts)

@@ -1,0 +1,103 @@
+"""A drill's children: their argv (simulators, planners), environment and warm-up."""
+
+from __future__ import annotations
+
+import os
+import secrets
+import shutil
+import sys
+from pathlib import Path
+
+from groundstation.drill.config import DrillConfig
+from groundstation.drill.security import DrillSecurity
+from groundstation.drill.supervise import Child, free_udp_ports
+from groundstation.mission import Mission
+
+#: The children's environment: one BLAS thread each. Five processes share the host's cores
+#: and most of them hold the GIL in other threads; a multi-threaded OpenBLAS spins on cores
+#: nobody gives it (an eigh of 200 robots took 3 to 6 times as long on a busy 2-core host).
+CHILD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+
+
+#: Wall seconds of warm-up per robot at least: a planner of a 100 + 100 swarm needs ~10 s on
+#: a busy host to import, open a socket per UAV and warm its planner before mission time 0.
+WARMUP_S_PER_ROBOT = 0.08
+
+
+def warmup_for(robots: int, warmup_s: float) -> float:
+    """Wall seconds from launch to mission time 0: ``warmup_s`` (``--warmup``), or more for a
+    swarm (:data:`WARMUP_S_PER_ROBOT`; 6 + 6 robots keep the 10 s default)."""
+    return max(warmup_s, WARMUP_S_PER_ROBOT * robots)
+
+
+def child_env() -> dict[str, str]:
+    """The environment of a drill's children: this process's, with :data:`CHILD_ENV` where
+    the operator did not set those variables."""
+    return CHILD_ENV | dict(os.environ)
+
+
+def exe(name: str) -> str:
+    """The path of console script ``name`` (beside this Python first)."""
+    here = Path(sys.executable).parent / name
+    return str(here) if here.exists() else (shutil.which(name) or name)
+
+
+def common_args(cfg: DrillConfig, hub: str, t0: float,
+                security: DrillSecurity | None = None) -> list[str]:
+    """The flags every child of a drill gets: the clock, the hub, ``--security DIR``."""
+    return ["--speedup", str(cfg.speedup), "--t0-wall", f"{t0:.6f}", "--zenoh-connect", hub,
+            *(security.child_args if security is not None else [])]
+
+
+def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, t0: float,
+                   updates: int, security: DrillSecurity | None = None) -> list[Child]:
+    """The drill's processes: one simulator per team and one planner per team.
+
+    With ``security`` (a folder) every child gets ``--security DIR`` and the MAVLink team
+    signs with the folder's ``uav.key``; without it the drill writes a fresh key into ``out``.
+    """
+    common = common_args(cfg, hub, t0, security)
+    logs = out / "logs"
+    children = []
+    key_args: list[str] = []
+    seeds = {t.name: ["--seed", str(cfg.seed * len(mission.teams) + i)]
+             for i, t in enumerate(mission.teams)}  # seed 0: the uav sim's stream is 0
+    for team in mission.teams:
+        if team.transport != "mavlink":
+            continue
+        base = free_udp_ports(len(team.positions_enu_m))
+        if cfg.signing and cfg.c2 == "pymavlink":
+            key = security.team_key if security is not None else None
+            if key is None:
+                key = out / f"{team.name}.key"
+                key.write_text(secrets.token_hex(32) + "\n")
+                os.chmod(key, 0o600)
+            key_args = ["--signing-key", str(key)]
+        else:
+            key_args = []
+        sim = [exe("sim-vehicles"), "uav", str(mission.source), "--team", team.name,
+               "--gcs", f"udpout://127.0.0.1:{base}", *(key_args or ["--no-signing"]),
+               *seeds[team.name], *common]
+        if cfg.c2_loss:
+            sim += ["--c2-loss", str(cfg.c2_loss)]
+        children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log"))
+        plan = [exe("groundstation"), "plan", str(mission.source), "--team", team.name,
+                "--c2", cfg.c2, "--mavlink-gcs", f"udpin://127.0.0.1:{base}", *key_args,
+                "--out", str(out / team.name), "--updates", str(updates), *common]
+        for url in cfg.mavlink_out:
+            plan += ["--mavlink-out", url]
+        children.append(Child(f"{team.name}-planner", plan, logs / f"{team.name}-planner.log",
+                              restartable=cfg.restart_planners, finishes=True))
+    for team in mission.teams:
+        if team.transport != "zenoh":
+            continue
+        sim = [exe("sim-vehicles"), "ugv", str(mission.source), "--team", team.name,
+               *seeds[team.name], *common]
+        if cfg.c2_loss:
+            sim += ["--c2-loss", str(cfg.c2_loss)]
+        children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log"))
+        plan = [exe("groundstation"), "plan", str(mission.source), "--team", team.name,
+                "--out", str(out / team.name), "--updates", str(updates), *common]
+        children.append(Child(f"{team.name}-planner", plan, logs / f"{team.name}-planner.log",
+                              restartable=cfg.restart_planners, finishes=True))
+    return children

@@ -1,0 +1,334 @@
+"""What a planner detects in its telemetry and how it plans around it (no I/O).
+
+Detection runs on the network as observed (:mod:`groundstation.believed`): reported fixes,
+neighbour tables and C2 liveness, never the simulators' truth. Telemetry arrives late and
+at different rates (a fix every 0.1 s, a UAV's table every 0.5 wall s, the other team's
+through its planner), so two rules keep a busy machine from raising false alarms:
+
+- a pair's consistency interval is widened by how far its two ends moved over the lag
+  between a table and a fix (:class:`Motion`), and a noisy table that stopped changing is
+  no evidence: a table taken while a robot moved describes positions nobody reported;
+- a finding is raised only once every scan over ``CONFIRM_S`` mission seconds has seen it,
+  and cleared only once ``CLEAR_S`` of scans that could judge it have not
+  (:class:`Confirmer`): a race between a fresh table and a late fix lasts one lag, an
+  attack lasts.
+"""
+
+from __future__ import annotations
+
+import bisect
+import threading
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from groundstation.believed import Observed, View, assemble
+from groundstation.model.silence_detection import (
+    detect_flooding,
+    detect_jamming,
+    expected_links,
+    silent_weight,
+)
+from groundstation.model.spec import GameSpec
+from groundstation.model.spoof_detection import MIN_SLOPED_LINKS, detect_spoofing
+from groundstation.planner.alerts import CLEAR_S, CONFIRM_S, Confirmer, Finding
+from groundstation.protocol.vocab import AlertKind, Vec3
+
+#: Mission seconds after which a vehicle's telemetry is too old to judge or to judge by: its
+#: neighbour table no longer matches the others' fixes (a silent simulator is no attack).
+FRESH_S = 1.0
+#: Mission seconds of delay between a table and a fix that no timestamp shows, on an idle
+#: host (a beacon in a table is up to 0.2 s old).
+PAIR_LAG_S = 0.2
+#: Mission seconds over which a vehicle's speed is taken from its reports.
+SPEED_WINDOW_S = 0.5
+#: Mission seconds a noisy table may stay unchanged before it counts as not refreshed.
+REFRESH_S = 1.0
+#: Wall seconds of delay a busy host adds (at speedup s, ``s`` times as many mission
+#: seconds), added to PAIR_LAG_S, CONFIRM_S and CLEAR_S; REFRESH_S gets one wall second
+#: more (a UAV sends its table at 2 wall Hz).
+WALL_LAG_S = 0.05
+REFRESH_WALL_S = 1.0
+#: A pair with more slack than this (metres) says nothing about a spoof in this scan.
+JUDGE_SLACK_M = 0.25
+#: A spoofed vehicle is planned at its radio estimate only when that is better than this
+#: (metres of expected error); else at its last fix, frozen all the same.
+ESTIMATE_SPREAD_M = 0.5
+
+
+#: ``detector(spec, positions_m (n, 3), quality (n, n), known (n, n), slack_m (n, n),
+#: c2_alive (n,), ignore, noise)`` -> findings; ``quality[i, j]`` is how well receiver i
+#: hears transmitter j (0: not), ``known[i, j]`` whether i's table is evidence about the pair
+#: (i, j), ``slack_m`` how far a pair may have moved since (see :class:`Motion`); ``ignore``
+#: vehicles are neither judged nor used.
+Detector = Callable[[GameSpec, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                     tuple[int, ...], float], list[Finding]]
+
+
+def quality_matrix(spec: GameSpec, observed: Mapping[str, Observed]) -> np.ndarray:
+    """(n, n) link qualities as the vehicles report them: ``Q[i, j]`` how well vehicle i
+    hears vehicle j (its neighbour table), 0 when not heard or i is unknown."""
+    ids = spec.vehicle_ids
+    col = {v: j for j, v in enumerate(ids)}
+    q = np.zeros((len(ids), len(ids)))
+    for i, v in enumerate(ids):
+        o = observed.get(v)
+        for u, quality in (o.neighbours.items() if o is not None else ()):
+            if u in col and u != v:
+                q[i, col[u]] = float(quality)
+    return q
+
+
+def detect_attacks(spec: GameSpec, positions_m: np.ndarray, quality: np.ndarray,
+                   known: np.ndarray, slack_m: np.ndarray, alive: np.ndarray,
+                   ignore: tuple[int, ...], noise: float) -> list[Finding]:
+    """The model's detectors (:mod:`groundstation.model.spoof_detection`) as a :data:`Detector`.
+
+    Only pairs some ``known`` table speaks for are evidence, each with its ``slack_m``.
+    Flooding first (C2 up, mesh silent both ways, a known link predicted even ``slack_m``
+    farther apart), then spoofing among the others (fix against the known tables' radio
+    ranges, GNSS noise the largest team's), then jamming among the rest (a link of model
+    weight at ``slack_m`` farther of at least ``silent_weight(noise)`` that neither end
+    hears, by a known table).
+    """
+    ids, team = spec.vehicle_ids, spec.team_array
+    x = np.asarray(positions_m, dtype=float)
+    k = np.asarray(known, dtype=bool)
+    either = k | k.T
+    slack_m = np.maximum(slack_m, np.asarray(slack_m).T)  # one interval per pair: the wider
+    floor = silent_weight(noise)
+    expected = expected_links(x, team, spec.links, floor, slack_m) & either
+    flooded = detect_flooding(quality, alive, expected)
+    out = [Finding(AlertKind.FLOODING, (ids[i],),
+                   {"silent_links": float(expected[i].sum())},
+                   f"{ids[i]} answers on C2 but hears no one and no one hears it "
+                   f"({int(expected[i].sum())} predicted links silent): planned as removed")
+           for i in flooded]
+    skip = set(ignore) | set(flooded)
+    spoofs = detect_spoofing(x, np.where(k, quality, 0.0), team, spec.links, noise, ignore=skip,
+                             fix_noise_m=max(spec.gnss_noise_m, default=0.02), slack_m=slack_m)
+    for sv in spoofs:
+        v, est = ids[sv.index], np.array(sv.estimate_enu_m)
+        err = float(np.linalg.norm(x[sv.index] - est))
+        ev = {"residual_m": sv.residual_m, "threshold_m": sv.threshold_m, "fix_error_m": err,
+              "ranges": float(len(sv.ranges)), "disagreeing_links": float(len(sv.disagreeing))}
+        if np.isfinite(sv.estimate_spread_m):
+            ev["estimate_spread_m"] = sv.estimate_spread_m
+        ev.update({f"range_{ids[j]}_m": r for j, r in sv.ranges})
+        out.append(Finding(AlertKind.SPOOFING, (v,), ev,
+                           f"{v}'s fix is {err:.2f} m from where {len(sv.ranges)} radio ranges "
+                           f"put it (residual {sv.residual_m:.2f} m > {sv.threshold_m:.2f} m): "
+                           "frozen", sv.estimate_enu_m, sv.estimate_spread_m))
+    w = spec.weights(x)
+    d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+    for i, j in detect_jamming(x, quality, team, spec.links, floor, slack_m=slack_m,
+                               ignore=skip | {sv.index for sv in spoofs}):
+        if not either[i, j]:  # neither table may describe the link yet: no evidence
+            continue
+        out.append(Finding(AlertKind.JAMMING, (ids[i], ids[j]),
+                           {"model_weight": float(w[i, j]), "distance_m": float(d[i, j])},
+                           f"link {ids[i]}-{ids[j]}: model weight {w[i, j]:.2f} at "
+                           f"{d[i, j]:.2f} m but neither end hears the other: cut"))
+    return out
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """What one scan could judge: ``known`` (n, n) table-pair evidence, ``judged`` vehicles
+    (alive, fresh, not removed), the findings and the positions they were judged at."""
+
+    known: np.ndarray
+    judged: frozenset[int]
+    findings: list[Finding]
+    positions_m: np.ndarray
+
+
+def scan(spec: GameSpec, observed: Mapping[str, Observed], known: np.ndarray | None,
+         detector: Detector, quality_noise: float, fresh_s: float = FRESH_S,
+         slack_m: np.ndarray | None = None) -> Evidence:
+    """Run ``detector`` on the network as observed: reported positions (:func:`assemble`),
+    the reported qualities (:func:`quality_matrix`), C2 liveness; dead and unknown
+    vehicles, and those heard last more than ``fresh_s`` ago, are neither examined nor used.
+    ``known`` (default: every table) says which table speaks for which pair, ``slack_m``
+    (default 0) how far each pair may have moved since."""
+    seen, ids = assemble(spec, observed), spec.vehicle_ids
+    n = len(ids)
+    old = {i for i, v in enumerate(ids) if v in observed and observed[v].age_s > fresh_s}
+    gone = set(seen.removed) | old
+    k = np.ones((n, n), dtype=bool) if known is None else np.asarray(known, dtype=bool).copy()
+    np.fill_diagonal(k, False)
+    for i in gone:
+        k[i, :] = k[:, i] = False
+    alive = np.array([v in observed and observed[v].alive and i not in old
+                      for i, v in enumerate(ids)])
+    slack = np.zeros((n, n)) if slack_m is None else np.asarray(slack_m, dtype=float)
+    findings = detector(spec, seen.positions_m, quality_matrix(spec, observed), k, slack, alive,
+                        tuple(sorted(gone)), quality_noise)
+    return Evidence(k, frozenset(i for i in range(n) if i not in gone), findings,
+                    seen.positions_m)
+
+
+def frozen_at(f: Finding, fix_enu_m: Vec3) -> Vec3:
+    """Where a spoofed vehicle is planned (and shown): its radio estimate when that is better
+    than ``ESTIMATE_SPREAD_M``, else its last fix (a poor estimate would move others into
+    its true place as surely as the lie)."""
+    if f.estimate_enu_m is not None and f.estimate_spread_m <= ESTIMATE_SPREAD_M:
+        return f.estimate_enu_m
+    return fix_enu_m
+
+
+def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[Finding],
+           fade_weight: float = 0.0) -> View:
+    """The :class:`View` to plan on once ``findings`` are accounted for, as the paper plays
+    each attack: a spoofed vehicle is frozen (placed at its radio estimate when that is
+    better than ``ESTIMATE_SPREAD_M``), a flooded one removed, a jammed link cut (on top of
+    :func:`assemble`'s cut of unheard links; ``fade_weight`` as there)."""
+    ids = spec.vehicle_ids
+    obs = dict(observed)
+    frozen, jammed = [], []
+    for f in findings:
+        if f.kind is AlertKind.SPOOFING and f.targets[0] in obs:
+            o = obs[f.targets[0]]
+            obs[f.targets[0]] = replace(o, position_enu_m=frozen_at(f, o.position_enu_m))
+            frozen.append(ids.index(f.targets[0]))
+        elif f.kind is AlertKind.FLOODING and f.targets[0] in obs:
+            obs[f.targets[0]] = replace(obs[f.targets[0]], alive=False)
+        elif f.kind is AlertKind.JAMMING:
+            jammed.append(tuple(sorted((ids.index(f.targets[0]), ids.index(f.targets[1])))))
+    view = assemble(spec, obs, fade_weight)
+    gone = set(view.removed)
+    cut = sorted(set(view.cut_links) | {p for p in jammed if not gone & set(p)})
+    return replace(view, cut_links=tuple(cut), frozen=tuple(sorted(set(frozen) - gone)))
+
+
+class Motion:
+    """How far each pair may have moved between a neighbour table and the fixes it is
+    checked against, and which tables are being refreshed.
+
+    A table is taken as measured when its content last changed (``tau_i``; noisy radios
+    change every table). Row i's table is checked against the latest fixes, so the pair
+    (i, j) gets ``slack = d_i + d_j + m_i + m_j``: ``d_w`` how far w moved (as reported)
+    since ``tau_i``, and ``m_w = speed_w * (age_w + lag_s)`` how far it may be from its
+    report (``age_w`` how old the report is; ``lag_s`` the delays nobody measured: queues on
+    a busy host, the table's own trip). A noisy table unchanged for ``refresh_s`` is not
+    being refreshed (a lost datagram, C2 trouble) and is no evidence; an empty table (a
+    robot that hears no one) has no noise to change and counts as taken now; noise-free
+    tables change only with motion and always count (``noisy`` False). Mission seconds.
+    Thread-safe.
+    """
+
+    def __init__(self, ids: tuple[str, ...], lag_s: float = PAIR_LAG_S,
+                 refresh_s: float = REFRESH_S, noisy: bool = True) -> None:
+        self.ids, self.lag_s, self.refresh_s, self.noisy = tuple(ids), lag_s, refresh_s, noisy
+        self.keep_s = refresh_s + SPEED_WINDOW_S
+        self.lock = threading.Lock()
+        self.track: dict[str, tuple[list[float], list[np.ndarray]]] = {v: ([], []) for v in ids}
+        self.table: dict[str, tuple[dict[str, float], float]] = {}  # content and its arrival
+
+    def _at(self, v: str, t_s: float) -> np.ndarray:
+        """``v``'s report in force at ``t_s`` (the oldest kept if ``t_s`` is older)."""
+        h = self.track[v]
+        k = bisect.bisect_right(h[0], t_s) - 1
+        return h[1][max(k, 0)]
+
+    def update(self, observed: Mapping[str, Observed],
+               t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Note the observations at mission time ``t_s``; returns ``known`` (n, n), whether
+        row i's table is evidence, and ``slack_m`` (n, n), metres per pair (row: table)."""
+        n = len(self.ids)
+        fresh = np.zeros(n, dtype=bool)
+        seen = np.zeros(n, dtype=bool)
+        tau = np.zeros(n)
+        margin = np.zeros(n)
+        here = np.zeros((n, 3))
+        with self.lock:
+            for i, v in enumerate(self.ids):
+                o = observed.get(v)
+                if o is None:
+                    continue
+                seen[i] = True
+                here[i] = o.position_enu_m
+                times, points = self.track[v]
+                times.append(t_s)
+                points.append(here[i].copy())
+                drop = bisect.bisect_right(times, t_s - self.keep_s) - 1
+                if drop > 0:  # keep one sample at or before the window's start
+                    del times[:drop], points[:drop]
+                speed = float(np.linalg.norm(here[i] - self._at(v, t_s - SPEED_WINDOW_S)))
+                margin[i] = speed / SPEED_WINDOW_S * (max(o.age_s, 0.0) + self.lag_s)
+                table = dict(o.neighbours)
+                if v not in self.table or self.table[v][0] != table or not table:
+                    self.table[v] = (table, t_s)  # an empty table has no noise to change:
+                tau[i] = self.table[v][1]  # "hears no one" is about now, as fresh as its fix
+                fresh[i] = not self.noisy or t_s - tau[i] <= self.refresh_s
+            rows = np.flatnonzero(seen)
+            moved = np.zeros((n, n))  # moved[i, w]: how far w moved since row i's table
+            for w in rows:  # w's reports in force at every row's tau (as _at), at once
+                times, points = self.track[self.ids[w]]
+                at = np.maximum(np.searchsorted(times, tau[rows], side="right") - 1, 0)
+                moved[rows, w] = np.linalg.norm(here[w] - np.asarray(points)[at], axis=1)
+        slack = np.diag(moved)[:, None] + moved + margin[:, None] + margin[None, :]
+        slack[~seen, :] = 0.0
+        slack[:, ~seen] = 0.0
+        np.fill_diagonal(slack, 0.0)
+        known = np.repeat(fresh[:, None], n, axis=1)
+        np.fill_diagonal(known, False)
+        return known, slack
+
+
+class Watch:
+    """A planner's detection: :class:`Motion`, :func:`scan` with its ``detector`` and a
+    :class:`Confirmer`, fed with observations at any rate; :attr:`active` is what the next
+    plan accounts for. Thread-safe (the planner scans from its streamer and at its slots)."""
+
+    def __init__(self, spec: GameSpec, detector: Detector, quality_noise: float,
+                 speedup: float = 1.0) -> None:
+        self.spec, self.detector, self.quality_noise = spec, detector, quality_noise
+        lag_s = WALL_LAG_S * speedup  # a busy host's delays are wall time
+        self.motion = Motion(spec.vehicle_ids, PAIR_LAG_S + lag_s,
+                             REFRESH_S + REFRESH_WALL_S * speedup, noisy=quality_noise > 0)
+        self.book = Confirmer(CONFIRM_S + lag_s, CLEAR_S + lag_s)
+        self.lock = threading.Lock()
+
+    def scan(self, observed: Mapping[str, Observed], t_s: float,
+             k: int) -> tuple[list[Finding], list[Finding]]:
+        """Scan the observations at mission time ``t_s`` (alerts raised now are for update
+        ``k``); returns (newly raised, cleared)."""
+        with self.lock:
+            known, slack = self.motion.update(observed, t_s)
+            ev = scan(self.spec, observed, known, self.detector, self.quality_noise,
+                      slack_m=slack)
+            ids = self.spec.vehicle_ids
+
+            pair = np.maximum(slack, slack.T)
+            either = ev.known | ev.known.T
+            up = expected_links(ev.positions_m, self.spec.team_array, self.spec.links,
+                                silent_weight(self.quality_noise), pair) & either
+
+            def judged(f: Finding) -> bool:
+                """Could this scan have seen ``f``? Not with a vehicle gone, too few calm
+                known pairs for a spoof, or a link (or every link) too uncertain to miss."""
+                idx = [ids.index(v) for v in f.targets if v in ids]
+                if len(idx) != len(f.targets) or not set(idx) <= ev.judged:
+                    return False
+                i = idx[0]
+                if f.kind is AlertKind.SPOOFING:
+                    calm = either[i] & (pair[i] <= JUDGE_SLACK_M)
+                    return int(calm.sum()) >= MIN_SLOPED_LINKS
+                if f.kind is AlertKind.JAMMING:
+                    return bool(up[i, idx[1]])
+                return bool(up[i].any())
+
+            return self.book.update(ev.findings, t_s, k, judged)
+
+    @property
+    def active(self) -> list[Finding]:
+        """The findings in force (raised and not cleared)."""
+        with self.lock:
+            return list(self.book.active.values())
+
+    def raised_for(self, f: Finding, default: int) -> int:
+        """The update a cleared ``f`` had been raised for (``default`` if unknown); forgets it."""
+        with self.lock:
+            return self.book.since.pop(f.key, default)

@@ -1,0 +1,358 @@
+"""`groundstation plan`: one operator's planner process, playing its team's slots for real."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from groundstation.believed import Observed, PictureFeed
+from groundstation.mission import Mission
+from groundstation.model.game import planner_for
+from groundstation.model.silence_detection import silent_weight
+from groundstation.planner.config import PlanConfig, PlanConfigError  # noqa: F401 (API)
+from groundstation.planner.defence import Watch, defend, detect_attacks, frozen_at
+from groundstation.protocol import keys, picture
+from groundstation.protocol.clock import MissionClock
+from groundstation.protocol.payload import encode
+from groundstation.protocol.vocab import AlertKind, Mode
+from groundstation.transport.team_link import TeamLink, Track
+from groundstation.transport.zenoh_link import subscribe
+
+if TYPE_CHECKING:
+    from groundstation.planner.alerts import Finding
+    from groundstation.planner.defence import Detector
+
+STREAM_HZ = 5.0  # setpoints and picture, per mission second
+#: Re-engage (arm, OFFBOARD) a vehicle outside OFFBOARD this often, mission s (at most 0.5 wall
+#: s): a failsafe after a stream stall is undone within the update, not short of the setpoint.
+ENGAGE_S = 0.5
+#: A vehicle slower than this (m/s) is at rest: its GNSS fixes are averaged over the last
+#: FILTER_S mission seconds (white noise shrinks with the square root of the samples;
+#: chasing 2 cm RTK noise moves the whole game to another equilibrium).
+REST_M_S = 0.05
+FILTER_S = 1.5
+#: Scans for attacks between the slots, per mission second, and at most per wall second.
+SCAN_HZ = 4.0
+SCAN_MAX_WALL_HZ = 20.0
+#: At most this share of wall time goes to those scans (by their CPU cost): a 100 + 100 scan
+#: costs ~25 ms of CPU (0.25 s before its numpy rewrite), a 1000 + 1000 one far more; four
+#: a second must not starve the setpoint stream and the slot's plan.
+SCAN_MAX_SHARE = 0.25
+#: A slot's plan scans its own snapshot only while a scan is this cheap (CPU s; 6 + 6: 1.3 ms,
+#: 25 + 25: 3.5 ms); a dearer one (100 + 100: 25 ms of CPU, 50-350 ms of wall time in a
+#: drill that fills both cores) would be most of the plan's latency: the plan defends against
+#: what the streamer's latest scan (at most 1 / SCAN_HZ mission s old) found instead.
+INLINE_SCAN_MAX_S = 0.01
+#: A problem whose text only counts up is said again at most this often (wall s).
+PROBLEM_REPEAT_S = 10.0
+
+
+class PlannerProcess:
+    """The planner's loop; I/O comes in through ``link`` and ``session`` (both injected).
+
+    ``detector`` finds spoofing, jamming and flooding in the observed network (default
+    :func:`groundstation.planner.defence.detect_attacks`), also between the slots, so that what
+    lasts is raised before the next plan. ``cpu`` times the scans (their thread's CPU s).
+    """
+
+    def __init__(self, mission: Mission, cfg: PlanConfig, link: TeamLink, session,
+                 clock: MissionClock, wall: Callable[[], float] = time.monotonic,
+                 say: Callable[[str], None] = print, detector: Detector | None = None,
+                 cpu: Callable[[], float] = time.thread_time) -> None:
+        self.mission, self.cfg, self.link, self.session = mission, cfg, link, session
+        self.clock, self.wall, self.say, self.cpu = clock, wall, say, cpu
+        self.detector = detector or detect_attacks
+        radio = getattr(mission, "radio", None)
+        self.quality_noise = float(getattr(radio, "quality_noise", 0.02))
+        self.spoofed: dict[str, tuple[float, float, float]] = {}  # own, frozen: radio estimate
+        self.team = mission.team(cfg.team)
+        self.own = self.team.vehicle_ids
+        self.spec = mission.game_spec()
+        self.planner = planner_for(self.spec)
+        self.watch = Watch(self.spec, self.detector, self.quality_noise, self.clock.speedup)
+        self.targets: dict[str, tuple[float, float, float]] = {}
+        self.lock = threading.Lock()
+        self.picture = PictureFeed(wall, ignore_team=cfg.team)
+        self.stop = threading.Event()
+        self.reported: set[str] = set()
+        self._problem_said: dict[str, float] = {}  # problem text, digits masked -> wall s
+        self.records: list[dict] = []
+        self.history: dict[str, deque] = {v: deque() for v in self.own}
+        self.scan_wall_s: float | None = None  # CPU s of the latest scan (not inflated by load)
+        self.scan_took_s = 0.0  # wall s the latest scan took (inflated by load: GIL, CPU)
+        self.planning = threading.Event()  # set while a slot's plan is being made
+        self._subs = [subscribe(session, keys.ALL_PICTURE, self.picture.on_sample,
+                                remote_only=True)]
+        self._pub_plan = session.declare_publisher(keys.plan_key(cfg.team))
+        self._pub_alert = session.declare_publisher(keys.alert_key(cfg.team))
+        self._pub_track = {v: session.declare_publisher(keys.track_key(cfg.team, v))
+                           for v in self.own}
+
+    # -- inputs ---------------------------------------------------------------------
+    def _alive(self, tr: Track | None) -> bool:
+        return tr is not None and self.wall() - tr.received_s <= self.cfg.stale_s
+
+    def _estimate(self, v: str, tr: Track) -> tuple[float, float, float]:
+        """Position estimate of own vehicle ``v``: the mean fix while at rest, else the latest."""
+        h = self.history[v]
+        with self.lock:
+            if float(np.linalg.norm(tr.velocity_enu_m_s)) > REST_M_S:
+                h.clear()
+                return tuple(tr.position_enu_m)
+            if not h or h[-1][0] != tr.received_s:
+                h.append((tr.received_s, tuple(tr.position_enu_m)))
+            horizon = FILTER_S / self.clock.speedup
+            while h and h[-1][0] - h[0][0] > horizon:
+                h.popleft()
+            return tuple(float(c) for c in np.mean([p for _, p in h], axis=0))
+
+    def observe(self) -> tuple[dict[str, Observed], list[str], list[str], dict[str, Track]]:
+        """Snapshot: observations of every vehicle, own lost ids, stale teams, own tracks."""
+        tracks = self.link.tracks()
+        obs: dict[str, Observed] = {}
+        lost = []
+        for v in self.own:
+            tr = tracks.get(v)
+            if tr is None:
+                lost.append(v)
+                continue
+            alive = self._alive(tr)
+            if not alive:
+                lost.append(v)
+            age_s = (self.wall() - tr.received_s) * self.clock.speedup
+            obs[v] = Observed(self._estimate(v, tr), dict(tr.neighbours), alive, age_s)
+        others, seen = self.picture.snapshot()
+        stale = [t.name for t in self.mission.teams if t.name != self.cfg.team
+                 and self.wall() - seen.get(t.name, -1e9) > self.cfg.stale_s]
+        for v, (p, arrived) in others.items():
+            age_s = p.age_s + (self.wall() - arrived) * self.clock.speedup
+            obs[v] = Observed(p.position_enu_m, p.neighbours, p.healthy, age_s)
+        return obs, lost, stale, tracks
+
+    # -- outputs --------------------------------------------------------------------
+    def _stream_once(self, t_s: float, tracks: dict[str, Track], lost: list[str]) -> None:
+        with self.lock:
+            targets, spoofed = dict(self.targets), dict(self.spoofed)
+        for v, target in targets.items():  # a lost or spoofed vehicle gets none
+            if v not in lost and v not in spoofed:
+                self.link.send_setpoint(v, target)
+        for v in self.own:
+            tr = tracks.get(v)
+            if tr is None:
+                continue
+            age = (self.wall() - tr.received_s) * self.clock.speedup
+            where = spoofed[v] if v in spoofed else self._estimate(v, tr)
+            msg = picture.PictureTrack(self.cfg.team, v, t_s, where,
+                                       dict(tr.neighbours), tr.mode, tr.armed, v not in lost, age)
+            self._pub_track[v].put(encode(msg))
+
+    def _streamer(self) -> None:
+        period_wall = 1.0 / (STREAM_HZ * self.clock.speedup)
+        last_engage = last_scan = 0.0
+        engage_wall = min(0.5, ENGAGE_S / self.clock.speedup)
+        scan_wall = max(1.0 / (SCAN_HZ * self.clock.speedup), 1.0 / SCAN_MAX_WALL_HZ)
+        scan_gap = scan_wall
+        slot = self.mission.game.slot_s
+        while not self.stop.is_set():
+            obs, lost, _, tracks = self.observe()
+            if self.wall() - last_scan >= scan_gap and not self._plan_near():  # for the next plan
+                last_scan = self.wall()
+                try:
+                    self.detect(int(np.floor(self.clock.now_s() / slot)) + 2, obs)
+                except Exception as exc:  # noqa: BLE001 - the setpoint stream must go on
+                    self._problem(f"attack detection failed: {type(exc).__name__}: {exc}")
+                scan_gap = max(scan_wall, (self.scan_wall_s or 0.0) / SCAN_MAX_SHARE)
+            for v in self.own:  # hold where it is until the first plan: offboard needs setpoints
+                tr = tracks.get(v)
+                with self.lock:
+                    if tr is not None and v not in self.spoofed:
+                        self.targets.setdefault(v, tuple(tr.position_enu_m))
+            self._stream_once(self.clock.now_s(), tracks, lost)
+            if self.wall() - last_engage > engage_wall:
+                last_engage = self.wall()
+                for v, tr in tracks.items():
+                    if (v in self.targets and v not in lost
+                            and not (tr.armed and tr.mode == Mode.OFFBOARD)):
+                        self.link.engage(v)
+            self._report_problems()
+            self.stop.wait(period_wall)
+
+    def _report_problems(self) -> None:
+        for p in self.link.problems():
+            self._problem(p)
+
+    def _problem(self, p: str) -> None:
+        """Say a problem once; one whose text only counts up (``dropped 12 ...``) again at
+        most every :data:`PROBLEM_REPEAT_S` wall seconds (a flood is not a flood of lines)."""
+        if p in self.reported:
+            return
+        self.reported.add(p)
+        shape, now = re.sub(r"(?<![A-Za-z_])\d+", "#", p), self.wall()  # counts, not ids
+        if now - self._problem_said.get(shape, -math.inf) >= PROBLEM_REPEAT_S:
+            self._problem_said[shape] = now
+            self.say(f"{self.cfg.team} planner: PROBLEM: {p}")
+
+    # -- detection ------------------------------------------------------------------
+    def detect(self, k: int, obs: dict[str, Observed]) -> list[Finding]:
+        """Scan the observed network (:class:`~groundstation.planner.defence.Watch`: alerts raised
+        now are for update ``k``); alert what is newly confirmed on this team's vehicles (or
+        links), clear what is gone, and freeze spoofed own vehicles. Returns the findings
+        in force, for :func:`~groundstation.planner.defence.defend`."""
+        started, began = self.cpu(), self.wall()
+        raised, cleared = self.watch.scan(obs, self.wall() * self.clock.speedup, k)
+        self.scan_wall_s = self.cpu() - started
+        self.scan_took_s = self.wall() - began
+        findings = self.watch.active
+        own = set(self.own)
+        mine = [f for f in findings if set(f.targets) & own]
+        raised = [f for f in raised if set(f.targets) & own]
+        cleared = [f for f in cleared if set(f.targets) & own]
+        with self.lock:
+            self.spoofed = {f.targets[0]: frozen_at(f, obs[f.targets[0]].position_enu_m)
+                            for f in mine if f.kind is AlertKind.SPOOFING and f.targets[0] in obs}
+            for v in self.spoofed:
+                self.targets.pop(v, None)  # no more setpoints until the fix agrees again
+        for f, active in [(f, True) for f in raised] + [(f, False) for f in cleared]:
+            self._alert(k, f, active)
+        return findings
+
+    def _alert(self, k: int, f: Finding, active: bool) -> None:
+        what = "-".join(f.targets)
+        since = k if active else self.watch.raised_for(f, default=k)
+        text = f.text if active else f"{f.kind} of {what} no longer detected (raised at k={since})"
+        evidence = dict(f.evidence) if active else {"raised_update": float(since)}
+        msg = picture.Alert(self.cfg.team, self.clock.now_s(), k, f.kind, f.targets, active,
+                            evidence, text)
+        self._pub_alert.put(encode(msg))
+        numbers = " ".join(f"{n}={x:.3g}" for n, x in sorted(evidence.items()))
+        self.say(f"t={msg.t_s:.1f} s k={k:>3} {self.cfg.team} ALERT "
+                 f"{'raised' if active else 'cleared'} {f.kind} {what}: {text} [{numbers}]")
+        if self.cfg.out_dir:
+            with open(self.cfg.out_dir / f"alerts_{self.cfg.team}.jsonl", "a") as fh:
+                fh.write(encode(msg).decode() + "\n")
+
+    # -- the game -------------------------------------------------------------------
+    def play_update(self, k: int) -> dict:
+        """Solve and upload this team's move of update ``k``; returns the plan record."""
+        t_snap = self.wall()
+        obs, lost, stale, _ = self.observe()
+        t_obs = self.wall()
+        findings = self.detect(k, obs) if self.scan_inline() else list(self.watch.active)
+        view = defend(self.spec, obs, findings, silent_weight(self.quality_noise))
+        movers = [i for i, v in enumerate(self.mission.vehicle_ids) if v in self.own]
+        before = self.spec.lambda2(view.positions_m, view.cut_links, view.removed)
+        t_view = self.wall()
+        r = self.planner.best_response(view.positions_m, movers, frozen=view.frozen,
+                                       cut_links=view.cut_links, removed=view.removed)
+        setpoints = {}
+        for i in movers:
+            v = self.mission.vehicle_ids[i]
+            if v in lost or v in self.spoofed:
+                continue
+            setpoints[v] = tuple(float(c) for c in r.positions_m[i])
+        t_plan = self.wall()
+        with self.lock:
+            self.targets.update(setpoints)
+        for v, p in setpoints.items():
+            self.link.send_setpoint(v, p)
+        latency_ms = (self.wall() - t_snap) * 1e3
+        phases = (f"observe {(t_obs - t_snap) * 1e3:.0f}, view {(t_view - t_obs) * 1e3:.0f}, "
+                  f"plan {(t_plan - t_view) * 1e3:.0f}, send {(self.wall() - t_plan) * 1e3:.0f}")
+        rec = picture.PlanRecord(self.cfg.team, k, self.clock.now_s(), before, r.lambda2_after,
+                                 None if np.isnan(r.sdp_alpha) else r.sdp_alpha, r.status,
+                                 r.reason, r.solve_ms, r.solver_ms, latency_ms, setpoints,
+                                 tuple(lost), tuple(stale))
+        self._pub_plan.put(encode(rec))
+        note = ""
+        if lost:
+            note += f"; lost: {', '.join(lost)}"
+        if stale:
+            note += f"; picture of {', '.join(stale)} stale, playing on with the last one"
+        if self.spoofed:
+            note += f"; frozen (spoofed): {', '.join(sorted(self.spoofed))}"
+        self.say(f"k={k:>3} {self.cfg.team} {r.status:>10} lambda2 {before:.4f} -> "
+                 f"{r.lambda2_after:.4f} solve {r.solve_ms:.0f} ms latency {latency_ms:.0f} ms "
+                 f"({phases}){note}")
+        doc = json.loads(encode(rec))
+        self.records.append(doc)
+        if self.cfg.out_dir:  # one line per update, so a killed planner keeps what it played
+            with open(self.cfg.out_dir / f"plan_{self.cfg.team}.jsonl", "a") as f:
+                f.write(json.dumps(doc) + "\n")
+        return doc
+
+    def _plan_near(self) -> bool:
+        """No dear scan (not :meth:`scan_inline`) while a plan is made or due within 1.5 scans
+        (by the latest scan's wall time, which a busy host inflates, or its CPU time if more):
+        it would hold the GIL for most of the plan."""
+        if self.scan_inline() or self.planning.is_set():
+            return self.planning.is_set() and not self.scan_inline()
+        slot = self.mission.game.slot_s
+        k = int(np.floor(self.clock.now_s() / slot)) + 1
+        if not self.team.plays_in(k):
+            return False
+        took = max(self.scan_wall_s or 0.0, self.scan_took_s)  # on a busy host, its wall time
+        return self.clock.wall_at(k * slot) - time.time() < 1.5 * took
+
+    def scan_inline(self) -> bool:
+        """Whether a slot scans its own snapshot (:data:`INLINE_SCAN_MAX_S`): yes until a
+        scan was timed, and while scans are that cheap; else the streamer's scans serve."""
+        return self.scan_wall_s is None or self.scan_wall_s <= INLINE_SCAN_MAX_S
+
+    def _wait_until(self, mission_t_s: float) -> bool:
+        """Wait for mission time ``mission_t_s``; True if asked to stop meanwhile."""
+        delay = self.clock.wall_at(mission_t_s) - time.time()
+        return self.stop.wait(delay) if delay > 0 else self.stop.is_set()
+
+    def warm_up(self) -> None:
+        """Compile the SDP of the full network before the first slot (cvxpy's first solve of
+        a problem costs ~0.1 s more, a whole slot at high speedups)."""
+        movers = [i for i, v in enumerate(self.mission.vehicle_ids) if v in self.own]
+        self.planner.best_response(self.mission.positions_enu_m, movers)
+
+    def run(self, updates: int) -> int:
+        streamer = threading.Thread(target=self._streamer, name="streamer", daemon=True)
+        streamer.start()
+        self.warm_up()
+        slot = self.mission.game.slot_s
+        try:
+            first = max(1, int(np.floor(self.clock.now_s() / slot)) + 1)
+            if first > updates:
+                self.say(f"{self.cfg.team} planner: nothing to play: the game's {updates} updates "
+                         f"ended at mission time {updates * slot:.1f} s (check --t0-wall)")
+                return 1
+            if first > 1:
+                self.say(f"{self.cfg.team} planner: joining the game at update {first} "
+                         "(positions from telemetry)")
+            for k in range(first, updates + 1):
+                if self.stop.is_set():
+                    break
+                if self._wait_until((k - 1) * slot):
+                    break
+                if self.team.plays_in(k - 1):
+                    self.planning.set()
+                    try:
+                        self.play_update(k)
+                    finally:
+                        self.planning.clear()
+                elif self.scan_inline():  # another team's move: watch for attacks all the same
+                    self.detect(k, self.observe()[0])
+            self._wait_until(updates * slot)
+            interrupted = self.stop.is_set()
+        finally:
+            self.stop.set()
+            streamer.join(timeout=5)
+        self._report_problems()
+        return 130 if interrupted else 0
+
+    def close(self) -> None:
+        self.stop.set()
+        for s in self._subs:
+            s.undeclare()

@@ -1,0 +1,1 @@
+"""What a game writes: results.json (one builder, simulate and drill alike) and its figures."""

@@ -1,0 +1,54 @@
+"""A drill's verdict from what it recorded: ok, degraded, failed, and the exit code."""
+
+from groundstation.drill.verdict import drill_verdict
+
+SLOTS = {"uav": [1, 3, 5], "ugv": [2, 4, 6]}
+ALL = {"uav": [1, 3, 5], "ugv": [2, 4, 6]}
+
+
+def judge(**kw):
+    args = {"updates": 6, "played": [1, 2, 3, 4, 5, 6], "slots": SLOTS, "planned": ALL} | kw
+    return drill_verdict(**args)
+
+
+def test_a_drill_that_played_everything_is_ok_and_exits_0():
+    v = judge()
+    assert (v.verdict, v.reasons, v.exit_code) == ("ok", (), 0)
+    assert v.line("case") == "drill case: verdict ok"
+
+
+def test_a_team_that_never_planned_fails_the_drill():
+    v = judge(planned={"uav": [1, 3, 5]})
+    assert v.verdict == "failed" and v.exit_code == 1
+    assert v.reasons == ("the ugv planner never planned (updates 2, 4, 6)",)
+
+
+def test_updates_without_a_plan_degrade_it_and_are_named_as_ranges():
+    v = judge(slots={"uav": [1, 3, 5, 7, 9], "ugv": [2]}, played=list(range(1, 10)),
+              updates=9, planned={"uav": [1, 9], "ugv": [2]})
+    assert v.verdict == "degraded" and v.exit_code == 1
+    assert v.reasons == ("uav: updates 3, 5, 7 got no plan",)
+    cont = drill_verdict(updates=4, played=[1, 2, 3, 4], slots={"uav": [1, 2, 3, 4]},
+                         planned={"uav": [4]})
+    assert cont.reasons == ("uav: updates 1-3 got no plan",)
+
+
+def test_every_degradation_is_a_reason_and_failures_come_first():
+    v = judge(late=["ugv"], restarts={"uav-planner": 1, "ugv-planner": 0},
+              stale={"uav": [3, 5]}, lost={"ugv": ["ugv2", "ugv2"]},
+              problems={"uav-planner": ["uav1: command 176 refused", "uav2: x"]},
+              exits=["ugv-sim exited with code 3 at mission t 4.0 s"], played=[1, 2, 3])
+    assert v.verdict == "failed"
+    assert v.reasons == (
+        "3 of 6 updates played",
+        "ugv-sim exited with code 3 at mission t 4.0 s",
+        "ugv planner not ready at mission time 0 (joined late)",
+        "uav-planner restarted 1 time",
+        "uav: stale picture of another team in updates 3, 5",
+        "ugv: vehicles lost: ugv2",
+        "uav-planner reported: uav1: command 176 refused (+1 more)")
+
+
+def test_an_interrupted_drill_is_failed():
+    v = judge(interrupted=True)
+    assert v.verdict == "failed" and v.reasons[0] == "interrupted"
