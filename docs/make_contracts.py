@@ -289,7 +289,8 @@ def payloads_section() -> str:
 
 
 def vocabularies_section() -> str:
-    from groundstation.model.vocab import AttackKind, UpdateStatus
+    from groundstation.model.attacks import AttackKind
+    from groundstation.model.vocab import UpdateStatus
 
     lines = [_vocabulary(e) for e in (Mode, CommandKind, AdversaryAction, AlertKind, AttackKind,
                                       UpdateStatus)]

@@ -11,10 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from groundstation.attack_kinds import by_alert, effect_of
+from groundstation.model.faults import Faults
 from groundstation.model.spec import GameSpec
 from groundstation.protocol.payload import PayloadError
 from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord, decode_picture
-from groundstation.protocol.vocab import AlertKind
 
 #: Alerts a :class:`PictureFeed` keeps (the oldest are dropped first).
 MAX_ALERTS = 512
@@ -36,17 +37,16 @@ class View:
     """The network as the planner believes it: inputs of a best response.
 
     ``positions_m`` (n, 3) in the spec's vehicle order (unknown vehicles at their
-    start), ``cut_links`` pairs the model links but no vehicle reports hearing,
-    ``removed`` vehicles dead or never seen, ``frozen`` vehicles planned as unable to
-    move (spoofed). Its lambda_2 (what the planner believes) is
-    ``spec.lambda2(view.positions_m, view.cut_links, view.removed)``.
+    start); ``faults`` what the planner counts done to the network: ``cut_links`` the
+    model links no vehicle reports hearing (and links found jammed), ``removed`` vehicles
+    dead, never seen or found flooded, ``frozen`` vehicles planned as unable to move (found
+    spoofed). Its lambda_2 (what the planner believes) is
+    ``spec.lambda2(view.positions_m, view.faults)``.
     """
 
     positions_m: np.ndarray
-    cut_links: tuple[tuple[int, int], ...]
-    removed: tuple[int, ...]
+    faults: Faults
     unknown: tuple[str, ...]
-    frozen: tuple[int, ...] = ()
 
 
 def assemble(spec: GameSpec, observed: Mapping[str, Observed], fade_weight: float = 0.0) -> View:
@@ -86,17 +86,24 @@ def assemble(spec: GameSpec, observed: Mapping[str, Observed], fade_weight: floa
             heard = ids[j] in observed[ids[i]].neighbours or ids[i] in observed[ids[j]].neighbours
             if not heard:
                 cut.append((i, j))
-    return View(x, tuple(cut), tuple(removed), tuple(unknown))
+    return View(x, Faults(cut_links=cut, removed=removed), tuple(unknown))
 
 
-def flooded_by_alerts(alerts: Iterable[Alert]) -> set[str]:
-    """Vehicles a flooding alert is in force for: the latest alert of each team about each
-    vehicle (``alerts`` oldest first) was raised, not cleared."""
-    latest: dict[tuple[str, tuple[str, ...]], bool] = {}
+def removed_by_alerts(alerts: Iterable[Alert], spec: GameSpec) -> set[str]:
+    """Vehicles an alert in force takes off the network (the alert of an attack kind whose
+    effect removes its target, flooding today): the latest alert of each team about each
+    target (``alerts`` oldest first) was raised, not cleared."""
+    latest: dict[tuple[str, str, tuple[str, ...]], bool] = {}
     for a in alerts:
-        if a.alert_kind == AlertKind.FLOODING:
-            latest[(a.team, tuple(a.targets))] = a.active
-    return {targets[0] for (_, targets), on in latest.items() if on and targets}
+        latest[(a.team, a.alert_kind, tuple(a.targets))] = a.active
+    ids = spec.vehicle_ids
+    out: set[str] = set()
+    for (_, alert, targets), on in latest.items():
+        play = by_alert(alert)
+        if on and play is not None and all(v in ids for v in targets):
+            gone = effect_of(play.kind, [ids.index(v) for v in targets]).removed
+            out |= {ids[i] for i in gone}
+    return out
 
 
 class PictureFeed:

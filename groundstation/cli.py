@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from groundstation.attack_kinds import KINDS
 from groundstation.transport.c2 import link_kinds
 
 EPILOG = """examples:
@@ -60,9 +61,9 @@ def _command(sub, name: str, help: str, description: str, out_help: str) -> argp
 
 def _attack_flags(s: argparse.ArgumentParser, how: str) -> None:
     """--attack, --attack-start, --attack-duration: the same meaning for simulate and drill."""
-    s.add_argument("--attack", default="mission", choices=("mission", "none", "gps", "jam", "dos", "all"),
+    s.add_argument("--attack", default="mission", choices=("mission", "none", *KINDS, "all"),
                    help="'mission': the attacks as written (default); 'none': no attack; "
-                        "gps|jam|dos: only the mission's attacks of that kind, or a worst-case one "
+                        f"{'|'.join(KINDS)}: only the mission's attacks of that kind, or a worst-case one "
                         f"at --attack-start; {how}")
     s.add_argument("--attack-start", type=int, default=6,
                    help="first update of an attack the mission does not define (default 6)")

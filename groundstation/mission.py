@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from groundstation.model.attacks import AttackKind, TargetShape, attack_model
 from groundstation.model.links import LinkModel, LinkParams
 from groundstation.model.schedule import WORST, AttackSpec, TeamSchedule, shared_slot
 from groundstation.model.spec import (
@@ -20,7 +21,6 @@ from groundstation.model.spec import (
     GameSpec,
     Limits,
 )
-from groundstation.model.vocab import AttackKind
 
 ATTACK_KINDS = tuple(AttackKind)
 TRANSPORTS = ("mavlink", "zenoh")
@@ -271,12 +271,14 @@ def _attack(r: _Reader, doc: Any, i: int, vehicles: tuple[str, ...], updates: in
     if "duration_updates" in t:
         duration = r.integer(t, "duration_updates", where, minimum=1)
     target = t.get("target", WORST)
-    if kind == AttackKind.JAM and target != WORST:
+    link = attack_model(kind).target is TargetShape.LINK
+    if link and target != WORST:
         if (not isinstance(target, list) or len(target) != 2 or target[0] == target[1]
                 or not all(isinstance(v, str) for v in target)):
-            raise r.fail(f"{where}.target", f"a jam target is 'worst' or two vehicle ids, got {target!r}")
+            raise r.fail(f"{where}.target", f"a {kind} target is 'worst' or two vehicle ids, "
+                         f"got {target!r}")
         target = (target[0], target[1])
-    elif kind != AttackKind.JAM and target != WORST and not isinstance(target, str):
+    elif not link and target != WORST and not isinstance(target, str):
         raise r.fail(f"{where}.target", f"expected 'worst' or a vehicle id, got {target!r}")
     names = target if isinstance(target, tuple) else (target,)
     for v in names:

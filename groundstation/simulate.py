@@ -12,9 +12,9 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
 from groundstation.mission import Mission, MissionError, load_mission
+from groundstation.model.attacks import AttackKind
 from groundstation.model.game import UpdateRecord, planner_for, play
 from groundstation.model.schedule import WORST, AttackSpec
-from groundstation.model.vocab import AttackKind
 from groundstation.protocol.flags import check
 from groundstation.results import plots
 from groundstation.results.document import results_dict, write_results

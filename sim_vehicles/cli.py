@@ -6,6 +6,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from groundstation.attack_kinds import PLAYS
+
 USAGE = """usage: sim-vehicles {uav,ugv,spoofer,jammer} MISSION [options]
 
 Simulated vehicles for SITL drills; every process is its own OS process.
@@ -19,9 +21,10 @@ subcommands:
 Run `sim-vehicles SUBCOMMAND --help` for its options.
 """
 
+#: The simulators, then each attack kind's adversary process (``sim_vehicles/adversary/<name>.py``,
+#: named by its row of the attack table).
 SUBCOMMANDS = {"uav": "sim_vehicles.uav.sim", "ugv": "sim_vehicles.ugv",
-               "spoofer": "sim_vehicles.adversary.spoofer",
-               "jammer": "sim_vehicles.adversary.jammer"}
+               **{p.adversary: f"sim_vehicles.adversary.{p.adversary}" for p in PLAYS.values()}}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

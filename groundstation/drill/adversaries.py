@@ -8,19 +8,16 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from groundstation.attack_kinds import by_action, by_alert, play_of
 from groundstation.drill.supervise import Child
 from groundstation.mission import Mission
+from groundstation.model.attacks import AttackKind, TargetShape, attack_model
+from groundstation.model.faults import Faults, union
 from groundstation.model.game import AttackResolution, play
 from groundstation.model.schedule import WORST, AttackSpec
 from groundstation.model.spec import GameSpec
-from groundstation.model.vocab import AttackKind
 from groundstation.protocol.payload import PayloadError, decode
 from groundstation.protocol.sim import AdversaryReport
-from groundstation.protocol.vocab import AdversaryAction, AlertKind
-
-#: The ``sim-vehicles`` subcommand and the flags that play each attack kind.
-ADVERSARY = {AttackKind.GPS: ("spoofer", ()), AttackKind.JAM: ("jammer", ("--mode", "link")),
-             AttackKind.DOS: ("jammer", ("--mode", "node"))}
 
 
 def target_arg(attack: AttackSpec, vehicle_ids: Sequence[str]) -> str:
@@ -40,15 +37,14 @@ def adversary_argv(attack: AttackSpec, mission: Mission, exe: Callable[[str], st
     on the shared mission clock itself: started with the drill, it waits); ``name`` is its
     source name on the bus (``sim/adversary/<name>``), distinct per attack; a spoofer plays
     ``spoof_strategy`` (hold or drag)."""
-    sub, mode = ADVERSARY[attack.kind]
-    flag = "--victim" if attack.kind is AttackKind.GPS else "--target"
-    argv = [exe("sim-vehicles"), sub, str(mission.source), *(("--name", name) if name else ()),
-            *mode, flag, target_arg(attack, mission.vehicle_ids),
-            "--start-update", str(attack.start_update)]
+    row = play_of(attack.kind)
+    argv = [exe("sim-vehicles"), row.adversary, str(mission.source),
+            *(("--name", name) if name else ()), *row.adversary_flags, row.target_flag,
+            target_arg(attack, mission.vehicle_ids), "--start-update", str(attack.start_update)]
     if attack.duration_updates is not None:
         argv += ["--duration-updates", str(attack.duration_updates)]
-    if attack.kind is AttackKind.GPS:
-        argv += ["--strategy", spoof_strategy]
+    if row.strategy_flag is not None:
+        argv += [row.strategy_flag, spoof_strategy]
     return argv + list(common)
 
 
@@ -58,15 +54,12 @@ def adversary_children(mission: Mission, exe: Callable[[str], str], common: Sequ
     restarted: a crashed adversary is a failure of the drill, not a planner's hiccup)."""
     children = []
     for i, attack in enumerate(mission.attacks, start=1):
-        name = f"{attack.kind}-{ADVERSARY[attack.kind][0]}{i}"
+        name = f"{attack.kind}-{play_of(attack.kind).adversary}{i}"
         argv = adversary_argv(attack, mission, exe, common, name, spoof_strategy)
         children.append(Child(name, argv, logs / f"{name}.log", finishes=True))
     return children
 
 
-#: The paper's attack each adversary action plays.
-KIND_OF = {AdversaryAction.SPOOF: AttackKind.GPS, AdversaryAction.JAM_LINK: AttackKind.JAM,
-           AdversaryAction.FLOOD_NODE: AttackKind.DOS}
 InForce = tuple[AttackKind, int | tuple[int, int]]
 
 
@@ -111,19 +104,16 @@ class AdversaryLog:
             if r.since_t_s is None or t_s < r.since_t_s or (until is not None and t_s >= until):
                 continue
             idx = [self.index[v] for v in r.targets if v in self.index]
-            kind = KIND_OF[AdversaryAction(r.action)]
-            if kind is AttackKind.JAM and len(idx) == 2:
-                out.append((kind, (idx[0], idx[1])))
-            elif kind is not AttackKind.JAM and len(idx) == 1:
-                out.append((kind, idx[0]))
+            row = by_action(r.action)
+            if row is None or len(idx) != row.target.size:
+                continue
+            out.append((row.kind, (idx[0], idx[1]) if row.target is TargetShape.LINK else idx[0]))
         return sorted(out, key=str)
 
     @staticmethod
-    def faults(in_force: Sequence[InForce]) -> tuple[list[tuple[int, int]], list[int]]:
-        """Cut links and removed robots, as simulate counts jamming and DoS."""
-        cut = [t for k, t in in_force if k is AttackKind.JAM and isinstance(t, tuple)]
-        removed = [t for k, t in in_force if k is AttackKind.DOS and isinstance(t, int)]
-        return cut, removed
+    def faults(in_force: Sequence[InForce]) -> Faults:
+        """What the attacks in force do to the network, as simulate counts them."""
+        return union(attack_model(kind).effect(target) for kind, target in in_force)
 
 
 def resolutions(specs: Sequence[AttackSpec], played: Sequence[Sequence[InForce]]
@@ -145,9 +135,6 @@ def resolutions(specs: Sequence[AttackSpec], played: Sequence[Sequence[InForce]]
     return per_update, tuple(seen.values())
 
 
-#: The alert a planner should raise for each attack.
-ALERT_OF = {AttackKind.GPS: AlertKind.SPOOFING, AttackKind.JAM: AlertKind.JAMMING,
-            AttackKind.DOS: AlertKind.FLOODING}
 #: Updates after an attack's end during which an alert about it still counts as right.
 ALERT_GRACE_UPDATES = 2
 
@@ -157,7 +144,7 @@ def _names(target: int | tuple[int, int], ids: Sequence[str]) -> tuple[str, ...]
 
 
 def _matches(alert: Any, kind: AttackKind, names: tuple[str, ...]) -> bool:
-    return AlertKind(alert.kind) is ALERT_OF[kind] and set(alert.targets) == set(names)
+    return by_alert(alert.kind) is play_of(kind) and set(alert.targets) == set(names)
 
 
 def score_attacks(doc: dict, played: Sequence[AttackResolution], alerts: Sequence[Any],

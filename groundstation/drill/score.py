@@ -9,9 +9,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from groundstation.believed import Observed, PictureFeed, assemble, flooded_by_alerts
+from groundstation.believed import Observed, PictureFeed, assemble, removed_by_alerts
 from groundstation.drill.adversaries import AdversaryLog, resolutions
 from groundstation.mission import Mission
+from groundstation.model.faults import Faults
 from groundstation.model.game import GameResult, UpdateRecord
 from groundstation.model.metrics import converged_at
 from groundstation.model.silence_detection import silent_weight
@@ -77,9 +78,9 @@ class Scoreboard:
         x, gone = self.truth_state()
         mid = (k - 0.5) * self.mission.game.slot_s if t_s is None else t_s
         in_force = self.adversary.in_force(mid)
-        cut, flooded = AdversaryLog.faults(in_force)
+        damage = AdversaryLog.faults(in_force) | Faults(removed=gone)
         return {"k": k, "positions": x.tolist(),
-                "lambda2_truth": self.spec.lambda2(x, cut, sorted(set(gone) | set(flooded))),
+                "lambda2_truth": self.spec.lambda2(x, damage),
                 "lambda2_believed": self.lambda2_believed(), "attacks": in_force}
 
     def lambda2_believed(self) -> float:
@@ -88,12 +89,12 @@ class Scoreboard:
         alert is in force for is removed, as TRUE removes a flooded one)."""
         now = self.wall()
         tracks, _ = self.picture.snapshot()
-        flooded = flooded_by_alerts(self.picture.alert_log())
+        flooded = removed_by_alerts(self.picture.alert_log(), self.spec)
         obs = {v: Observed(tr.position_enu_m, tr.neighbours,
                            tr.healthy and now - seen <= self.stale_s and v not in flooded)
                for v, (tr, seen) in tracks.items()}
         view = assemble(self.spec, obs, silent_weight(self.mission.radio.quality_noise))
-        return self.spec.lambda2(view.positions_m, view.cut_links, view.removed)
+        return self.spec.lambda2(view.positions_m, view.faults)
 
     def vehicle_rows(self) -> list[tuple[str, str, str, int, bool]]:
         """(vehicle, mode, armed, links heard, healthy) per vehicle, from the picture."""

@@ -19,15 +19,17 @@ from typing import Any
 
 import numpy as np
 
-from groundstation.believed import Observed, assemble, flooded_by_alerts
+from groundstation.attack_kinds import by_action, by_alert, effects
+from groundstation.believed import Observed, assemble, removed_by_alerts
 from groundstation.foxglove.frame import Frame, LinkView, LogLine, RobotView
 from groundstation.mission import Mission
+from groundstation.model.attacks import TargetShape
+from groundstation.model.faults import Faults
 from groundstation.model.silence_detection import silent_weight
 from groundstation.protocol import keys
 from groundstation.protocol.payload import PayloadError, decode
 from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord
 from groundstation.protocol.sim import AdversaryReport, Truth
-from groundstation.protocol.vocab import AdversaryAction, AlertKind
 
 #: Links whose weight is at most this are not drawn.
 MIN_DRAWN_WEIGHT = 0.05
@@ -35,10 +37,6 @@ MIN_DRAWN_WEIGHT = 0.05
 LEVELS = ("debug", "info", "warning", "error", "fatal")
 #: Pending log lines kept between two frames (the oldest are dropped first, counted).
 MAX_PENDING_LOGS = 1000
-SPOOFED, FLOODED = "SPOOFED", "FLOODED"
-
-_MARK_OF_ACTION = {AdversaryAction.SPOOF: SPOOFED, AdversaryAction.FLOOD_NODE: FLOODED}
-_MARK_OF_ALERT = {AlertKind.SPOOFING: SPOOFED, AlertKind.FLOODING: FLOODED}
 
 
 def _pair(a: str, b: str) -> tuple[str, str]:
@@ -160,20 +158,16 @@ class SceneModel:
         """Marks per robot and jammed pairs in force (adversary reports and alerts)."""
         marks: dict[str, set[str]] = {}
         jammed: set[tuple[str, str]] = set()
-        for r in self._acting():
-            if r.action == AdversaryAction.JAM_LINK and len(r.targets) == 2:
-                jammed.add(_pair(*r.targets))
-            elif r.action in _MARK_OF_ACTION:
-                for v in r.targets:
-                    marks.setdefault(v, set()).add(_MARK_OF_ACTION[r.action])
-        for a in self.alerts.values():
-            if not a.active:
+        seen = [(by_action(r.action), r.targets) for r in self._acting()]
+        seen += [(by_alert(a.alert_kind), a.targets) for a in self.alerts.values() if a.active]
+        for play, targets in seen:
+            if play is None or len(targets) != play.target.size:
                 continue
-            if a.alert_kind == AlertKind.JAMMING and len(a.targets) == 2:
-                jammed.add(_pair(*a.targets))
-            elif a.alert_kind in _MARK_OF_ALERT:
-                for v in a.targets:
-                    marks.setdefault(v, set()).add(_MARK_OF_ALERT[a.alert_kind])
+            if play.target is TargetShape.LINK:
+                jammed.add(_pair(*targets))
+            else:
+                for v in targets:
+                    marks.setdefault(v, set()).add(play.mark)
         return marks, jammed
 
     def _acting(self) -> list[AdversaryReport]:
@@ -186,11 +180,11 @@ class SceneModel:
     def _lambda2_believed(self) -> float | None:
         if not self.tracks:
             return None
-        flooded = flooded_by_alerts(self.alerts.values())  # as the drill's BELIEVED
+        flooded = removed_by_alerts(self.alerts.values(), self.spec)  # as the drill's BELIEVED
         obs = {v: Observed(t.position_enu_m, t.neighbours, t.healthy and v not in flooded)
                for v, t in self.tracks.items()}
         view = assemble(self.spec, obs, self._fade)
-        return self.spec.lambda2(view.positions_m, view.cut_links, view.removed)
+        return self.spec.lambda2(view.positions_m, view.faults)
 
     def _lambda2_true(self) -> float | None:
         """TRUE lambda_2: truth positions, links the adversary jams cut, flooded robots and
@@ -198,20 +192,15 @@ class SceneModel:
         if not self.truth:
             return None
         x = np.array(self.spec.start_m, dtype=float)  # a copy: the spec's stays as it is
-        removed = set()
+        removed = []
         for i, v in enumerate(self.ids):
             if v in self.truth:
                 x[i] = self.truth[v].position_enu_m
             else:
-                removed.add(i)
-        cut = []
-        for r in self._acting():
-            idx = [self.index[v] for v in r.targets if v in self.index]
-            if r.action == AdversaryAction.JAM_LINK and len(idx) == 2:
-                cut.append((idx[0], idx[1]))
-            elif r.action == AdversaryAction.FLOOD_NODE:
-                removed.update(idx)
-        return self.spec.lambda2(x, cut, sorted(removed))
+                removed.append(i)
+        acting = [(play.kind, [self.index[v] for v in r.targets if v in self.index])
+                  for r in self._acting() if (play := by_action(r.action)) is not None]
+        return self.spec.lambda2(x, effects(acting) | Faults(removed=removed))
 
     def frame(self) -> Frame:
         """The scene now; takes the pending log lines (each line is in one frame only)."""

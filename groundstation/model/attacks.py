@@ -1,13 +1,36 @@
-"""Worst-case attack targets of section VI, with the paper's bound and the exact outcome."""
+"""The attack kinds, one row each: what they aim at, their worst-case candidates (section VI,
+with the paper's bound and the exact outcome) and what they do to the network."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 
+from groundstation.model.faults import Faults
 from groundstation.model.graph import fiedler, lambda2, laplacian
-from groundstation.model.vocab import AttackKind
+
+
+class AttackKind(StrEnum):
+    """The paper's three attacks: GPS spoofing (frozen robot), jamming (cut link), DoS (removed robot)."""
+
+    GPS = "gps"
+    JAM = "jam"
+    DOS = "dos"
+
+
+class TargetShape(StrEnum):
+    """What one attack aims at: a vehicle, or a link (two vehicles)."""
+
+    VEHICLE = "vehicle"
+    LINK = "link"
+
+    @property
+    def size(self) -> int:
+        """How many vehicles name a target of this shape."""
+        return 2 if self is TargetShape.LINK else 1
 
 
 @dataclass(frozen=True)
@@ -74,16 +97,51 @@ def dos_candidates(adjacency: np.ndarray) -> list[Candidate]:
     ]
 
 
-CANDIDATES = {AttackKind.GPS: gps_candidates, AttackKind.JAM: jam_candidates,
-              AttackKind.DOS: dos_candidates}
+Target = int | tuple[int, int]
+
+
+@dataclass(frozen=True)
+class AttackModel:
+    """One attack kind as the model knows it: the shape of its ``target``, its worst-case
+    ``candidates`` (adjacency in, every :class:`Candidate` out) and its ``effect`` on the
+    network (a resolved target in, the :class:`~groundstation.model.faults.Faults` it
+    causes out)."""
+
+    kind: AttackKind
+    target: TargetShape
+    candidates: Callable[[np.ndarray], list[Candidate]]
+    effect: Callable[[Target], Faults]
+
+
+#: Every attack kind, one row each: the one table the model reads.
+ATTACKS: dict[AttackKind, AttackModel] = {m.kind: m for m in (
+    AttackModel(AttackKind.GPS, TargetShape.VEHICLE, gps_candidates,
+                lambda i: Faults(frozen=(i,))),
+    AttackModel(AttackKind.JAM, TargetShape.LINK, jam_candidates,
+                lambda ij: Faults(cut_links=(ij,))),
+    AttackModel(AttackKind.DOS, TargetShape.VEHICLE, dos_candidates,
+                lambda i: Faults(removed=(i,))),
+)}
+
+
+def attack_model(kind: AttackKind | str) -> AttackModel:
+    """The row of ``kind``.
+
+    Raises
+    ------
+    ValueError
+        For a kind that is not in :data:`ATTACKS`, naming the known ones.
+    """
+    try:
+        return ATTACKS[AttackKind(kind)]
+    except ValueError:
+        raise ValueError(f"unknown attack kind {kind!r}; expected "
+                         f"{', '.join(ATTACKS)}") from None
 
 
 def candidates(kind: AttackKind | str, adjacency: np.ndarray) -> list[Candidate]:
-    """All candidates of attack ``kind`` (gps, jam or dos)."""
-    try:
-        return CANDIDATES[AttackKind(kind)](adjacency)
-    except ValueError:
-        raise ValueError(f"unknown attack kind {kind!r}; expected gps, jam or dos") from None
+    """All candidates of attack ``kind`` (a key of :data:`ATTACKS`)."""
+    return attack_model(kind).candidates(adjacency)
 
 
 def worst_case(kind: AttackKind | str, adjacency: np.ndarray) -> Candidate:

@@ -16,6 +16,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from groundstation.model import planning as _planning
+from groundstation.model.faults import NO_FAULTS, Faults
 from groundstation.model.graph import DISCONNECTED
 from groundstation.model.links import LinkModel
 from groundstation.model.planning import Response
@@ -91,8 +92,7 @@ class FirstOrderPlanner:
         self._solver_s = 0.0
 
     def best_response(self, positions_m: np.ndarray, movers: Iterable[int],
-                      frozen: Iterable[int] = (), cut_links: Iterable[tuple[int, int]] = (),
-                      removed: Iterable[int] = ()) -> Response:
+                      faults: Faults = NO_FAULTS) -> Response:
         """Move ``movers`` (global indices) to raise lambda_2, others fixed.
 
         Same contract as :meth:`groundstation.model.planning.Planner.best_response`;
@@ -102,11 +102,11 @@ class FirstOrderPlanner:
         self._solver_s = 0.0
         x = np.array(positions_m, dtype=float)
         n = len(x)
-        gone, still = set(int(r) for r in removed), set(int(f) for f in frozen)
+        gone, still = set(faults.removed), set(faults.frozen)
         keep = np.array([i for i in range(n) if i not in gone], dtype=int)
         local = np.full(n, -1)
         local[keep] = np.arange(len(keep))
-        cut = [(int(local[i]), int(local[j])) for i, j in cut_links
+        cut = [(int(local[i]), int(local[j])) for i, j in faults.cut_links
                if local[int(i)] >= 0 and local[int(j)] >= 0]
         move = np.array(sorted({int(m) for m in movers} - gone - still), dtype=int)
         teams = self.team_index[keep]

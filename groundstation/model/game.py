@@ -9,12 +9,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from groundstation.model import attacks as atk
+from groundstation.model.attacks import AttackKind
+from groundstation.model.faults import NO_FAULTS, Faults, union
 from groundstation.model.graph import apply_faults
 from groundstation.model.metrics import converged_at
 from groundstation.model.planning import Planner, Response, team_optimal
 from groundstation.model.schedule import WORST, AttackSpec
 from groundstation.model.spec import GameSpec
-from groundstation.model.vocab import AttackKind, UpdateStatus
+from groundstation.model.vocab import UpdateStatus
 
 if TYPE_CHECKING:
     from groundstation.model.first_order import FirstOrderPlanner
@@ -92,15 +94,16 @@ def planner_for(spec: GameSpec) -> Planner | FirstOrderPlanner:
 
 
 def resolve_attack(spec: AttackSpec, game: GameSpec, positions_m: np.ndarray,
-                   cut: list[tuple[int, int]], removed: list[int]) -> AttackResolution:
-    """Resolve ``spec``'s target on the network as it stands (with faults already in force).
+                   in_force: Faults = NO_FAULTS) -> AttackResolution:
+    """Resolve ``spec``'s target on the network as it stands (with ``in_force`` already
+    done to it).
 
     Raises
     ------
     ValueError
         If ``spec`` asks for the worst target and there is nothing to attack.
     """
-    a, keep = apply_faults(game.weights(positions_m), cut, removed)
+    a, keep = apply_faults(game.weights(positions_m), in_force.cut_links, in_force.removed)
     mapped = []
     for c in atk.candidates(spec.kind, a):
         t = (int(keep[c.target[0]]), int(keep[c.target[1]])) if isinstance(c.target, tuple) \
@@ -114,12 +117,10 @@ def resolve_attack(spec: AttackSpec, game: GameSpec, positions_m: np.ndarray,
     return AttackResolution(spec, spec.target, "named", tuple(mapped))
 
 
-def faults(active: list[AttackResolution]) -> tuple[list[int], list[tuple[int, int]], list[int]]:
-    """Frozen robots, cut links and removed robots under the attacks in force."""
-    frozen = [a.target for a in active if a.kind is AttackKind.GPS]
-    cut = [a.target for a in active if a.kind is AttackKind.JAM]
-    removed = [a.target for a in active if a.kind is AttackKind.DOS]
-    return frozen, cut, removed
+def faults(active: list[AttackResolution]) -> Faults:
+    """What the attacks in force do to the network, each by its kind's row of
+    :data:`~groundstation.model.attacks.ATTACKS`."""
+    return union(atk.attack_model(a.kind).effect(a.target) for a in active)
 
 
 def play(spec: GameSpec, planner: Planner | None = None, updates: int | None = None,
@@ -163,21 +164,21 @@ def play(spec: GameSpec, planner: Planner | None = None, updates: int | None = N
         else None
     for k in range(1, n_updates + 1):
         for asked in [a for a in pending if a.start_update == k]:
-            _, cut, removed = faults([a for a in resolved if a.active_at(k)])
-            resolved.append(resolve_attack(asked, spec, x, cut, removed))
+            resolved.append(resolve_attack(asked, spec, x,
+                                           faults([a for a in resolved if a.active_at(k)])))
         active = [a for a in resolved if a.active_at(k)]
-        frozen, cut, removed = faults(active)
-        before = spec.lambda2(x, cut, removed)
+        damage = faults(active)
+        before = spec.lambda2(x, damage)
         team = spec.playing_team(k)
         if team is None:
             rec = UpdateRecord(k, None, before, before, float("nan"), UpdateStatus.IDLE, "", 0.0,
                                0.0, x.copy(), tuple(active))
         else:
             movers = np.flatnonzero(team_index == team)
-            key = (team, x.tobytes(), tuple(frozen), tuple(cut), tuple(removed))
+            key = (team, x.tobytes(), damage)
             hit = memo.get(key) if memo is not None else None
             if hit is None:
-                r = planner.best_response(x, movers, frozen, cut, removed)
+                r = planner.best_response(x, movers, damage)
                 if memo is not None:
                     memo[key] = r
             else:  # the same question as before: its answer, at no cost

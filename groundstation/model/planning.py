@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from groundstation.model.faults import NO_FAULTS, Faults
 from groundstation.model.graph import DISCONNECTED, lambda2
 from groundstation.model.links import LinkModel, pair_params, weight_matrix, weights_and_slopes
 from groundstation.model.sdp import BestResponseSdp, Topology
@@ -111,8 +112,7 @@ class Planner:
         return self._cache[key]
 
     def best_response(self, positions_m: np.ndarray, movers: Iterable[int],
-                      frozen: Iterable[int] = (), cut_links: Iterable[tuple[int, int]] = (),
-                      removed: Iterable[int] = ()) -> Response:
+                      faults: Faults = NO_FAULTS) -> Response:
         """Move ``movers`` (global indices) to maximise lambda_2, others fixed.
 
         Parameters
@@ -121,12 +121,10 @@ class Planner:
             (n, 3) current positions of all robots.
         movers : iterable of int
             Robots this player controls.
-        frozen : iterable of int
-            Robots that cannot move (GPS-spoofed); they stay in the network.
-        cut_links : iterable of (int, int)
-            Links with weight 0 (jammed, or not heard).
-        removed : iterable of int
-            Robots out of the network (DoS, lost); they neither move nor link.
+        faults : Faults
+            What is done to the network: ``frozen`` robots cannot move (GPS-spoofed) and
+            stay in it; ``cut_links`` have weight 0 (jammed, or not heard); ``removed``
+            robots are out of it (DoS, lost) and neither move nor link.
 
         Returns
         -------
@@ -135,8 +133,8 @@ class Planner:
         """
         t_start = self.clock()
         x = np.array(positions_m, dtype=float)
-        gone, still = set(int(r) for r in removed), set(int(f) for f in frozen)
-        cut = [(int(i), int(j)) for i, j in cut_links]
+        gone, still = set(faults.removed), set(faults.frozen)
+        cut = list(faults.cut_links)
         keep = np.array([i for i in range(len(x)) if i not in gone], dtype=int)
         move = np.array(sorted(int(m) for m in movers if int(m) not in gone | still), dtype=int)
         w_all, s_all = weights_and_slopes(x, self.team_index, self.links)
@@ -263,7 +261,7 @@ def team_optimal(planner: Planner, positions_m: np.ndarray, tolerance: float,
     everyone = [i for i in range(len(x)) if i not in set(gone)]
     lam = lambda2(weight_matrix(x, planner.team_index, planner.links), removed=gone)
     for _ in range(max_rounds):
-        r = planner.best_response(x, everyone, removed=gone)
+        r = planner.best_response(x, everyone, Faults(removed=gone))
         x = r.positions_m
         gain = (r.lambda2_after - lam) / max(lam, DISCONNECTED)
         lam = r.lambda2_after

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-from groundstation.model.vocab import AttackKind
+from groundstation.model.attacks import AttackKind, TargetShape, attack_model
 
 WORST: Literal["worst"] = "worst"
 
@@ -74,7 +74,7 @@ class AttackSpec:
     target: Target = WORST
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "kind", AttackKind(self.kind))
+        object.__setattr__(self, "kind", attack_model(self.kind).kind)
         if self.start_update < 1:
             raise ValueError(f"attack start_update must be >= 1, got {self.start_update}")
         if self.duration_updates is not None and self.duration_updates < 1:
@@ -83,14 +83,13 @@ class AttackSpec:
         t = self.target
         if t == WORST:
             return
-        if self.kind is AttackKind.JAM:
-            ok = isinstance(t, tuple) and len(t) == 2 and t[0] != t[1] and min(t) >= 0
+        if attack_model(self.kind).target is TargetShape.LINK:
+            ok, want = (isinstance(t, tuple) and len(t) == 2 and t[0] != t[1]
+                        and min(t) >= 0), "two vehicle indices"
         else:
-            ok = isinstance(t, int) and not isinstance(t, bool) and t >= 0
+            ok, want = isinstance(t, int) and not isinstance(t, bool) and t >= 0, "a vehicle index"
         if not ok:
-            raise ValueError(f"{self.kind} attack target must be 'worst' or "
-                             f"{'two vehicle indices' if self.kind is AttackKind.JAM else 'a vehicle index'},"
-                             f" got {t!r}")
+            raise ValueError(f"{self.kind} attack target must be 'worst' or {want}, got {t!r}")
 
     def active_at(self, k: int) -> bool:
         """True during 1-based update ``k``."""

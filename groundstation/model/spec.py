@@ -7,6 +7,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from groundstation.model.faults import NO_FAULTS, Faults
 from groundstation.model.graph import lambda2
 from groundstation.model.links import LinkModel, weight_matrix
 from groundstation.model.schedule import AttackSpec, TeamSchedule, playing_team, round_slots
@@ -131,11 +132,10 @@ class GameSpec:
         """(n, n) link weights of the network at ``positions_m``."""
         return weight_matrix(positions_m, self.team_array, self.links)
 
-    def lambda2(self, positions_m: np.ndarray, cut_links: Iterable[tuple[int, int]] = (),
-                removed: Iterable[int] = ()) -> float:
-        """lambda_2 of the network at ``positions_m`` (n, 3) after cutting ``cut_links`` and
-        removing ``removed`` (vehicle indices)."""
-        return lambda2(self.weights(positions_m), cut_links, removed)
+    def lambda2(self, positions_m: np.ndarray, faults: Faults = NO_FAULTS) -> float:
+        """lambda_2 of the network at ``positions_m`` (n, 3) with ``faults`` done to it (its
+        cut links at weight 0, its removed vehicles gone)."""
+        return lambda2(self.weights(positions_m), faults.cut_links, faults.removed)
 
     def with_attacks(self, attacks: Iterable[AttackSpec]) -> GameSpec:
         """The same game with other attacks."""

@@ -1,16 +1,8 @@
-"""The model's vocabulary: attack kinds and the status of an update, as string enums."""
+"""The model's vocabulary: the status of an update, as a string enum (attack kinds: model/attacks.py)."""
 
 from __future__ import annotations
 
 from enum import StrEnum
-
-
-class AttackKind(StrEnum):
-    """The paper's three attacks: GPS spoofing (frozen robot), jamming (cut link), DoS (removed robot)."""
-
-    GPS = "gps"
-    JAM = "jam"
-    DOS = "dos"
 
 
 class UpdateStatus(StrEnum):

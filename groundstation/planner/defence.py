@@ -23,7 +23,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from groundstation.attack_kinds import by_alert, effects
 from groundstation.believed import Observed, View, assemble
+from groundstation.model.attacks import TargetShape
 from groundstation.model.silence_detection import (
     detect_flooding,
     detect_jamming,
@@ -155,7 +157,7 @@ def scan(spec: GameSpec, observed: Mapping[str, Observed], known: np.ndarray | N
     seen, ids = assemble(spec, observed), spec.vehicle_ids
     n = len(ids)
     old = {i for i, v in enumerate(ids) if v in observed and observed[v].age_s > fresh_s}
-    gone = set(seen.removed) | old
+    gone = set(seen.faults.removed) | old
     k = np.ones((n, n), dtype=bool) if known is None else np.asarray(known, dtype=bool).copy()
     np.fill_diagonal(k, False)
     for i in gone:
@@ -181,25 +183,26 @@ def frozen_at(f: Finding, fix_enu_m: Vec3) -> Vec3:
 def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[Finding],
            fade_weight: float = 0.0) -> View:
     """The :class:`View` to plan on once ``findings`` are accounted for, as the paper plays
-    each attack: a spoofed vehicle is frozen (placed at its radio estimate when that is
-    better than ``ESTIMATE_SPREAD_M``), a flooded one removed, a jammed link cut (on top of
-    :func:`assemble`'s cut of unheard links; ``fade_weight`` as there)."""
+    each attack: each finding counts as its attack kind's effect on the network (the
+    alert's row of :data:`groundstation.attack_kinds.PLAYS`, the effect of the model's
+    row), on top of :func:`assemble`'s cut of unheard links (``fade_weight`` as there): a
+    spoofed vehicle is frozen, a flooded one removed, a jammed link cut. A finding that
+    carries a good radio estimate of its vehicle places it there (:func:`frozen_at`)."""
     ids = spec.vehicle_ids
     obs = dict(observed)
-    frozen, jammed = [], []
+    found = []
     for f in findings:
-        if f.kind is AlertKind.SPOOFING and f.targets[0] in obs:
+        play = by_alert(f.kind)
+        if play is None or not all(v in ids for v in f.targets):
+            continue
+        if play.target is TargetShape.VEHICLE:
+            if f.targets[0] not in obs:
+                continue
             o = obs[f.targets[0]]
             obs[f.targets[0]] = replace(o, position_enu_m=frozen_at(f, o.position_enu_m))
-            frozen.append(ids.index(f.targets[0]))
-        elif f.kind is AlertKind.FLOODING and f.targets[0] in obs:
-            obs[f.targets[0]] = replace(obs[f.targets[0]], alive=False)
-        elif f.kind is AlertKind.JAMMING:
-            jammed.append(tuple(sorted((ids.index(f.targets[0]), ids.index(f.targets[1])))))
+        found.append((play.kind, [ids.index(v) for v in f.targets]))
     view = assemble(spec, obs, fade_weight)
-    gone = set(view.removed)
-    cut = sorted(set(view.cut_links) | {p for p in jammed if not gone & set(p)})
-    return replace(view, cut_links=tuple(cut), frozen=tuple(sorted(set(frozen) - gone)))
+    return replace(view, faults=view.faults | effects(found))
 
 
 class Motion:

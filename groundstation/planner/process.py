@@ -248,10 +248,9 @@ class PlannerProcess:
         findings = self.detect(k, obs) if self.scan_inline() else list(self.watch.active)
         view = defend(self.spec, obs, findings, silent_weight(self.quality_noise))
         movers = [i for i, v in enumerate(self.mission.vehicle_ids) if v in self.own]
-        before = self.spec.lambda2(view.positions_m, view.cut_links, view.removed)
+        before = self.spec.lambda2(view.positions_m, view.faults)
         t_view = self.wall()
-        r = self.planner.best_response(view.positions_m, movers, frozen=view.frozen,
-                                       cut_links=view.cut_links, removed=view.removed)
+        r = self.planner.best_response(view.positions_m, movers, view.faults)
         setpoints = {}
         for i in movers:
             v = self.mission.vehicle_ids[i]

@@ -12,9 +12,9 @@ from typing import Any
 import numpy as np
 
 from groundstation.mission import Mission
+from groundstation.model.attacks import AttackKind
 from groundstation.model.game import AttackResolution, GameResult
 from groundstation.model.metrics import resilience
-from groundstation.model.vocab import AttackKind
 
 SCHEMA_VERSION = 1
 TOP_CANDIDATES = 5

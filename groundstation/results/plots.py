@@ -10,12 +10,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from groundstation.attack_kinds import PLAYS, effects  # noqa: E402
 from groundstation.model.links import LinkModel, weight_matrix  # noqa: E402
-from groundstation.model.vocab import AttackKind  # noqa: E402
 
 TEAM_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple")
-RUN_COLOURS = {"none": "black", AttackKind.GPS: "tab:green", AttackKind.JAM: "tab:blue",
-               AttackKind.DOS: "tab:red"}
+RUN_COLOURS = {"none": "black", **{kind: p.colour for kind, p in PLAYS.items()}}
 
 
 def _series(doc: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -34,10 +33,12 @@ def configuration_figure(doc: dict, links: LinkModel, path: Path) -> Path:
     final = traj[-1]
     w = weight_matrix(final, team_index, links)
     removed = set()
-    if doc["updates"]:
-        for a in doc["updates"][-1].get("attacks", []):
-            if a["kind"] == AttackKind.DOS:
-                removed.add(doc["vehicles"].index(a["target"]))
+    if doc["updates"]:  # robots the attacks in force at the end take off the network
+        ids = doc["vehicles"]
+        in_force = [(a["kind"], [ids.index(v) for v in (a["target"] if isinstance(a["target"], list)
+                                                        else [a["target"]])])
+                    for a in doc["updates"][-1].get("attacks", [])]
+        removed = set(effects(in_force).removed)
     n = len(final)
     for i in range(n):
         for j in range(i + 1, n):

@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+from groundstation.attack_kinds import KINDS
+
 
 def add_parser(sub) -> None:
     """The ``study`` subcommand's flags."""
@@ -24,8 +26,8 @@ def add_parser(sub) -> None:
     s.add_argument("--size", default="6+6", metavar="UAVS+UGVS", help="robots per team (6+6)")
     s.add_argument("--missions", type=int, default=200, help="missions to generate (200)")
     s.add_argument("--seed", type=int, default=0, help="seed of the generator (0)")
-    s.add_argument("--attacks", default="gps,jam,dos", metavar="KINDS",
-                   help="comma-separated gps,jam,dos, or none (default: all three)")
+    s.add_argument("--attacks", default=",".join(KINDS), metavar="KINDS",
+                   help=f"comma-separated {','.join(KINDS)}, or none (default: all of them)")
     s.add_argument("--layout", default="mixed", choices=("strip", "cluster", "mixed"),
                    help="starting layouts (mixed: strip or cluster per mission)")
     s.add_argument("--updates", type=int, default=20, help="updates per game (20)")

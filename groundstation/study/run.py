@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from groundstation.attack_kinds import KINDS
 from groundstation.model.links import LinkModel, LinkParams
 from groundstation.protocol.flags import check
 from groundstation.study.generate import GenerateError, MissionShape, generate, parse_size
@@ -27,7 +28,7 @@ if TYPE_CHECKING:
 
 CONFIG = "study_config.json"
 ROWS = "missions.jsonl"
-KIND_CHOICES = ("gps", "jam", "dos")
+KIND_CHOICES = KINDS
 
 
 class StudyError(ValueError):

@@ -13,8 +13,9 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 from scipy import stats as _st
 
+from groundstation.attack_kinds import KINDS
+
 Z95 = 1.959963984540054
-KINDS = ("gps", "jam", "dos")
 MODES = ("transient", "persistent")
 
 

@@ -12,8 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from groundstation.attack_kinds import KINDS
+from groundstation.model.attacks import AttackKind
 from groundstation.model.game import GameResult, planner_for, play
-from groundstation.model.vocab import AttackKind
 from groundstation.results.document import results_dict
 from groundstation.simulate import scenarios
 from groundstation.study.generate import MissionShape, generate
@@ -37,7 +38,7 @@ class StudyTask:
     shape: MissionShape
     seed: int
     index: int
-    kinds: tuple[str, ...] = ("gps", "jam", "dos")
+    kinds: tuple[str, ...] = KINDS
     team_optimal: bool = True
 
 

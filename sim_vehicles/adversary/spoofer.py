@@ -11,7 +11,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from groundstation.model.vocab import AttackKind
+from groundstation.model.attacks import AttackKind
 from groundstation.protocol import keys
 from groundstation.protocol.payload import encode
 from groundstation.protocol.sim import GnssSpoof

@@ -7,9 +7,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from groundstation.mission import Mission
-from groundstation.model.attacks import worst_case
+from groundstation.model.attacks import AttackKind, worst_case
 from groundstation.model.links import weight_matrix
-from groundstation.model.vocab import AttackKind
 
 WORST = "worst"
 

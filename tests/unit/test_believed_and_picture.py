@@ -31,10 +31,10 @@ def everyone_hears_everyone(mission):
 
 def test_full_view_is_the_start_configuration(mission):
     view = assemble(mission, everyone_hears_everyone(mission))
-    assert view.cut_links == () and view.removed == () and view.unknown == ()
+    assert view.faults.cut_links == () and view.faults.removed == () and view.unknown == ()
     np.testing.assert_array_equal(view.positions_m, mission.start_m)
     # README: the case study starts at lambda_2 = 0.016
-    assert mission.lambda2(view.positions_m, view.cut_links, view.removed) == pytest.approx(0.016,
+    assert mission.lambda2(view.positions_m, view.faults) == pytest.approx(0.016,
                                                                                           abs=5e-4)
 
 
@@ -53,9 +53,9 @@ def test_unheard_link_is_cut_and_one_sided_report_is_enough(mission):
     a, b = "uav1", "uav2"
     assert b in obs[a].neighbours
     obs[a] = Observed(obs[a].position_enu_m, {k: q for k, q in obs[a].neighbours.items() if k != b}, True)
-    assert assemble(mission, obs).cut_links == ()          # uav2 still reports uav1
+    assert assemble(mission, obs).faults.cut_links == ()          # uav2 still reports uav1
     obs[b] = Observed(obs[b].position_enu_m, {k: q for k, q in obs[b].neighbours.items() if k != a}, True)
-    assert assemble(mission, obs).cut_links == ((ids.index(a), ids.index(b)),)
+    assert assemble(mission, obs).faults.cut_links == ((ids.index(a), ids.index(b)),)
 
 
 def test_dead_and_unknown_vehicles_are_removed(mission):
@@ -64,7 +64,7 @@ def test_dead_and_unknown_vehicles_are_removed(mission):
     del obs["uav6"]
     view = assemble(mission, obs)
     ids = mission.vehicle_ids
-    assert set(view.removed) == {ids.index("ugv3"), ids.index("uav6")}
+    assert set(view.faults.removed) == {ids.index("ugv3"), ids.index("uav6")}
     assert view.unknown == ("uav6",)
 
 
@@ -117,6 +117,6 @@ def test_an_unheard_link_weaker_than_the_noise_resolves_is_kept_at_its_model_wei
     for a, b in (("uav1", "uav2"), ("uav2", "uav1")):
         obs[a] = Observed(obs[a].position_enu_m,
                           {k: q for k, q in obs[a].neighbours.items() if k != b}, True)
-    assert (i, j) in assemble(mission, obs).cut_links  # unheard both ways: cut
-    assert (i, j) not in assemble(mission, obs, fade_weight=w[i, j] + 1e-6).cut_links
-    assert (i, j) in assemble(mission, obs, fade_weight=w[i, j] - 1e-6).cut_links
+    assert (i, j) in assemble(mission, obs).faults.cut_links  # unheard both ways: cut
+    assert (i, j) not in assemble(mission, obs, fade_weight=w[i, j] + 1e-6).faults.cut_links
+    assert (i, j) in assemble(mission, obs, fade_weight=w[i, j] - 1e-6).faults.cut_links

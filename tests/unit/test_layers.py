@@ -4,7 +4,7 @@ through others, and every key is spelled once.
 Every package (and each flat module of ``groundstation``) is a unit of :data:`LAYERS`, which
 names the units it may import (``docs/architecture.md`` draws them): ``model`` and
 ``protocol`` at the bottom, importing nothing of the project; ``mission``, ``transport``,
-``security``, ``believed``, ``recording`` and ``results`` on them; the processes and tools
+``security``, ``attack_kinds``, ``believed``, ``recording`` and ``results`` on them; the processes and tools
 (``foxglove``, ``analyze``, ``simulate``, ``study``, ``planner``, ``drill``, ``sim_vehicles``)
 above; the two command lines on top.
 """
@@ -34,22 +34,27 @@ LAYERS: dict[str, tuple[str, ...]] = {
     G + "mission": _BASE,
     G + "transport": (G + "protocol",),
     G + "security": (G + "protocol",),
-    G + "believed": _BASE,
+    G + "attack_kinds": _BASE,
+    G + "believed": (*_BASE, G + "attack_kinds"),
     G + "recording": (G + "protocol",),
-    G + "results": (*_BASE, G + "mission"),
-    G + "foxglove": (*_BASE, G + "mission", G + "believed", G + "recording"),
+    G + "results": (*_BASE, G + "mission", G + "attack_kinds"),
+    G + "foxglove": (*_BASE, G + "mission", G + "attack_kinds", G + "believed", G + "recording"),
     G + "analyze": (*_BASE, G + "mission", G + "recording"),
     G + "simulate": (*_BASE, G + "mission", G + "results"),
-    G + "study": (*_BASE, G + "mission", G + "results", G + "simulate", G + "analyze"),
-    G + "planner": (*_BASE, G + "mission", G + "transport", G + "security", G + "believed",
-                    G + "recording", G + "foxglove"),
-    G + "drill": (*_BASE, G + "mission", G + "transport", G + "security", G + "believed",
-                  G + "recording", G + "results", G + "foxglove", G + "simulate", G + "planner"),
+    G + "study": (*_BASE, G + "mission", G + "attack_kinds", G + "results", G + "simulate",
+                  G + "analyze"),
+    G + "planner": (*_BASE, G + "mission", G + "transport", G + "security", G + "attack_kinds",
+                    G + "believed", G + "recording", G + "foxglove"),
+    G + "drill": (*_BASE, G + "mission", G + "transport", G + "security", G + "attack_kinds",
+                  G + "believed", G + "recording", G + "results", G + "foxglove", G + "simulate",
+                  G + "planner"),
     G + "cli": tuple(G + u for u in (
-        "model", "protocol", "mission", "transport", "security", "believed", "recording",
+        "model", "protocol", "mission", "transport", "security", "attack_kinds", "believed",
+        "recording",
         "results", "foxglove", "analyze", "simulate", "study", "planner", "drill")),
-    "sim_vehicles": (*_BASE, G + "mission", G + "transport", G + "security"),
-    "sim_vehicles.cli": (*_BASE, G + "mission", G + "transport", G + "security", "sim_vehicles"),
+    "sim_vehicles": (*_BASE, G + "mission", G + "transport", G + "security", G + "attack_kinds"),
+    "sim_vehicles.cli": (*_BASE, G + "mission", G + "transport", G + "security",
+                         G + "attack_kinds", "sim_vehicles"),
 }
 
 

@@ -10,8 +10,9 @@ from groundstation.drill.adversaries import (
     score_attacks,
 )
 from groundstation.mission import parse_mission
+from groundstation.model.attacks import AttackKind
+from groundstation.model.faults import Faults
 from groundstation.model.schedule import AttackSpec
-from groundstation.model.vocab import AttackKind
 from groundstation.protocol.payload import encode
 from groundstation.protocol.sim import AdversaryReport
 
@@ -67,7 +68,7 @@ def test_reports_put_attacks_in_force_for_their_interval_on_the_mission_clock():
     uav1, ugv4, ugv2 = (IDS.index(v) for v in ("uav1", "ugv4", "ugv2"))
     assert log.in_force(8.9) == []  # before both started
     assert set(log.in_force(13.0)) == {(AttackKind.JAM, (uav1, ugv4)), (AttackKind.DOS, ugv2)}
-    assert AdversaryLog.faults(log.in_force(13.0)) == ([(uav1, ugv4)], [ugv2])
+    assert AdversaryLog.faults(log.in_force(13.0)) == Faults(cut_links=[(uav1, ugv4)], removed=[ugv2])
     assert log.in_force(14.0) == [(AttackKind.JAM, (uav1, ugv4))]  # the flood's planned end
     log.on_sample("k", report("jam1", "jam_link", ["uav1", "ugv4"], False, 16.0, until=15.5))
     assert log.in_force(15.0) == [(AttackKind.JAM, (uav1, ugv4))]  # it said it stopped at 15.5

@@ -9,6 +9,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from groundstation.mission import MissionError, parse_mission
+from groundstation.model.faults import Faults
 from groundstation.model.first_order import FirstOrderPlanner
 from groundstation.model.game import planner_for, play
 from groundstation.model.links import LinkModel, LinkParams
@@ -92,7 +93,7 @@ def test_best_response_keeps_the_limits_and_never_lowers_lambda2(x, team, frozen
     assume(separated(x))
     planner = FirstOrderPlanner(TEAMS, LINKS, LIMITS)
     movers = np.flatnonzero(TEAMS == team)
-    r = planner.best_response(x, movers, frozen, cut, removed)
+    r = planner.best_response(x, movers, Faults(frozen, cut, removed))
     xn = r.positions_m
     before = lambda2_of(x, TEAMS, LINKS, cut, removed)
     after = lambda2_of(xn, TEAMS, LINKS, cut, removed)
@@ -125,8 +126,8 @@ def test_disconnected_network_closes_the_gap():
 def test_nobody_can_move_is_frozen():
     x = np.array([[0, 0, 3.0], [1.0, 0, 3.0], [2.0, 0, 3.0],
                   [0, 2, 0.0], [1.0, 2, 0.0], [2.0, 2, 0.0]])
-    r = FirstOrderPlanner(TEAMS, LINKS, LIMITS).best_response(x, [0, 1, 2], frozen=[0, 1],
-                                                               removed=[2])
+    r = FirstOrderPlanner(TEAMS, LINKS, LIMITS).best_response(
+        x, [0, 1, 2], Faults(frozen=[0, 1], removed=[2]))
     assert r.status is UpdateStatus.FROZEN
     np.testing.assert_array_equal(r.positions_m, x)
 

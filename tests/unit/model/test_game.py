@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from groundstation.mission import load_mission
+from groundstation.model.attacks import AttackKind
 from groundstation.model.game import planner_for, play
 from groundstation.model.metrics import converged_at
 from groundstation.model.schedule import AttackSpec, TeamSchedule, playing_team, round_slots
-from groundstation.model.vocab import AttackKind, UpdateStatus
+from groundstation.model.vocab import UpdateStatus
 
 ROOT = Path(__file__).resolve().parents[3]
 CASE = ROOT / "missions" / "paper_case_study.toml"

@@ -6,6 +6,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from groundstation.model.faults import Faults
 from groundstation.model.links import LinkModel, LinkParams, weights_and_slopes
 from groundstation.model.planning import Limits, Planner, team_optimal
 from groundstation.model.sdp import BestResponseSdp, Topology
@@ -31,7 +32,7 @@ def test_problem_is_dpp_and_built_once_per_topology():
     sdp = next(iter(p._cache.values()))
     assert sdp.is_dpp()
     p.best_response(x, [3, 4, 5])
-    p.best_response(x, [3, 4, 5], frozen=[4])
+    p.best_response(x, [3, 4, 5], Faults(frozen=[4]))
     assert p.compiled == 3
 
 
@@ -142,21 +143,21 @@ def test_sdp_separation_holds_where_the_law_pulls_robots_together():
 
 def test_frozen_robot_stays_and_removed_robot_is_out(lambda2_of):
     p = planner()
-    r = p.best_response(START, [0, 1, 2], frozen=[1])
+    r = p.best_response(START, [0, 1, 2], Faults(frozen=[1]))
     np.testing.assert_array_equal(r.positions_m[1], START[1])
-    r = p.best_response(START, [0, 1, 2], removed=[4])
+    r = p.best_response(START, [0, 1, 2], Faults(removed=[4]))
     np.testing.assert_array_equal(r.positions_m[4], START[4])
     assert r.lambda2_before == pytest.approx(lambda2_of(START, TEAMS, LINKS, removed=[4]), rel=1e-9)
 
 
 def test_everyone_frozen_is_reported():
-    r = planner().best_response(START, [0, 1, 2], frozen=[0, 1, 2])
+    r = planner().best_response(START, [0, 1, 2], Faults(frozen=[0, 1, 2]))
     assert r.status is UpdateStatus.FROZEN
     np.testing.assert_array_equal(r.positions_m, START)
 
 
 def test_cut_link_counts_as_zero(lambda2_of):
-    r = planner().best_response(START, [0, 1, 2], cut_links=[(0, 1)])
+    r = planner().best_response(START, [0, 1, 2], Faults(cut_links=[(0, 1)]))
     cut = lambda2_of(START, TEAMS, LINKS, cut_links=[(0, 1)])
     assert cut < lambda2_of(START, TEAMS, LINKS)
     assert r.lambda2_before == pytest.approx(cut, rel=1e-9)

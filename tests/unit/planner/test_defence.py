@@ -47,8 +47,8 @@ def test_an_honest_case_study_is_not_flagged_and_defend_changes_nothing(mission)
     obs = everyone_hears_everyone(mission)
     assert scan(mission, obs, None, detect_attacks, 0.02).findings == []
     plain, defended = assemble(mission, obs), defend(mission, obs, [])
-    assert defended.cut_links == plain.cut_links and defended.removed == plain.removed
-    assert defended.frozen == () and np.array_equal(defended.positions_m, plain.positions_m)
+    assert defended.faults == plain.faults and defended.faults.frozen == ()
+    assert np.array_equal(defended.positions_m, plain.positions_m)
 
 
 def test_one_lying_fix_is_flagged_alone_and_re_estimated_from_its_ranges(mission):
@@ -64,7 +64,7 @@ def test_one_lying_fix_is_flagged_alone_and_re_estimated_from_its_ranges(mission
     assert np.linalg.norm(np.subtract(found[0].estimate_enu_m, truth)) < 0.1
     view = defend(mission, obs, found)
     i = ids.index("uav3")
-    assert view.frozen == (i,) and np.linalg.norm(view.positions_m[i] - truth) < 0.1
+    assert view.faults.frozen == (i,) and np.linalg.norm(view.positions_m[i] - truth) < 0.1
 
 
 def test_defend_removes_the_flooded_and_cuts_the_jammed(mission):
@@ -72,8 +72,8 @@ def test_defend_removes_the_flooded_and_cuts_the_jammed(mission):
     ids = mission.vehicle_ids
     view = defend(mission, obs, [Finding(AlertKind.FLOODING, ("ugv2",)),
                                  Finding(AlertKind.JAMMING, ("ugv1", "uav1"))])
-    assert ids.index("ugv2") in view.removed
-    assert tuple(sorted((ids.index("uav1"), ids.index("ugv1")))) in view.cut_links
+    assert ids.index("ugv2") in view.faults.removed
+    assert tuple(sorted((ids.index("uav1"), ids.index("ugv1")))) in view.faults.cut_links
 
 
 

@@ -13,6 +13,7 @@ import pytest
 
 from groundstation.believed import PictureFeed
 from groundstation.mission import parse_mission
+from groundstation.model.faults import Faults
 from groundstation.model.links import weight
 from groundstation.planner.alerts import Finding
 from groundstation.planner.process import PlanConfig, PlannerProcess
@@ -264,7 +265,7 @@ def test_a_flooded_uav_is_planned_as_removed_and_alerted(field):
     f.scans({}, 1, silent={"uav3"})
     rec = f.proc.play_update(1)
     x = np.array([TRUTH[v] for v in IDS])
-    remaining = MISSION.game_spec().lambda2(x, removed=[IDS.index("uav3")])
+    remaining = MISSION.game_spec().lambda2(x, Faults(removed=[IDS.index("uav3")]))
     assert rec["lambda2_before"] == pytest.approx(remaining, rel=1e-6)
     assert rec["setpoints"]["uav3"] == pytest.approx(TRUTH["uav3"])  # removed: does not move
     got = wait_until(f.alerts, 20, "the flooding alert")
@@ -279,7 +280,7 @@ def test_a_jammed_link_is_cut_and_alerted(field):
     f.scans({}, 1, silent={jammed})
     rec = f.proc.play_update(1)
     x = np.array([TRUTH[v] for v in IDS])
-    cut = MISSION.game_spec().lambda2(x, cut_links=[(IDS.index("uav1"), IDS.index("ugv1"))])
+    cut = MISSION.game_spec().lambda2(x, Faults(cut_links=[(IDS.index("uav1"), IDS.index("ugv1"))]))
     assert rec["lambda2_before"] == pytest.approx(cut, rel=1e-6)
     got = wait_until(f.alerts, 20, "the jamming alert")
     assert [(a.alert_kind, a.targets, a.active) for a in got] == [

@@ -196,11 +196,11 @@ def test_a_silent_vehicle_is_lost_after_stale_s_and_removed_from_the_view(planne
     assert lost == ["uav1"] and not obs["uav1"].alive and obs["uav2"].alive
     view = assemble(proc.spec, obs)
     uav1, uav2 = MISSION.vehicle_ids.index("uav1"), MISSION.vehicle_ids.index("uav2")
-    assert uav1 in view.removed and uav2 not in view.removed
+    assert uav1 in view.faults.removed and uav2 not in view.faults.removed
     # heard again: alive, back in the view
     link.hear("uav1", START["uav1"], wall.now)
     obs, lost, _, _ = proc.observe()
-    assert lost == [] and MISSION.vehicle_ids.index("uav1") not in assemble(proc.spec, obs).removed
+    assert lost == [] and MISSION.vehicle_ids.index("uav1") not in assemble(proc.spec, obs).faults.removed
 
 
 def test_a_uav_lost_mid_game_gets_no_more_setpoints_and_the_record_says_so(planner, tmp_path):

@@ -6,9 +6,9 @@ from pathlib import Path
 import pytest
 
 from groundstation.mission import load_mission
+from groundstation.model.attacks import AttackKind
 from groundstation.model.game import play
 from groundstation.model.schedule import AttackSpec
-from groundstation.model.vocab import AttackKind
 from groundstation.results import plots
 from groundstation.results.document import check_results, results_dict, write_results
 
