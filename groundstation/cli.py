@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from groundstation.protocol import logs
 from groundstation.transport.c2 import link_kinds
 
 EPILOG = """examples:
@@ -47,6 +48,7 @@ def _parser() -> argparse.ArgumentParser:
     from groundstation.security.cli import add_parser as _keys_parser
 
     _keys_parser(sub)
+    logs.add_flag(p)  # on every subcommand too
     return p
 
 
@@ -173,6 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (2 on bad input, with a one-line error)."""
     args = _parser().parse_args(argv)
     try:
+        logs.configure(args.log_level)
         if args.command == "simulate":
             from groundstation.simulate import SimulateConfig, run
 

@@ -6,6 +6,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from groundstation.protocol import logs
+
 USAGE = """usage: sim-vehicles {uav,ugv,spoofer,jammer} MISSION [options]
 
 Simulated vehicles for SITL drills; every process is its own OS process.
@@ -16,7 +18,8 @@ subcommands:
   spoofer  a GPS spoofer on the physics bus (counterfeit GNSS on one vehicle)
   jammer   a jammer on the physics bus (one radio link, or one robot's mesh radio)
 
-Run `sim-vehicles SUBCOMMAND --help` for its options.
+Run `sim-vehicles SUBCOMMAND --help` for its options; every subcommand takes
+--log-level {debug,info,warning,error} (diagnostics on stderr; default info).
 """
 
 SUBCOMMANDS = {"uav": "sim_vehicles.uav.sim", "ugv": "sim_vehicles.ugv",
@@ -35,6 +38,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"sim-vehicles: error: unknown subcommand {name!r} "
               f"(choose from {', '.join(SUBCOMMANDS)})",
               file=sys.stderr)
+        return 2
+    try:
+        logs.configure(logs.level_in(rest))
+    except logs.LogLevelError as exc:
+        print(f"sim-vehicles {name}: error: {exc}", file=sys.stderr)
         return 2
     try:
         module = importlib.import_module(SUBCOMMANDS[name])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import signal
 import sys
@@ -16,6 +17,7 @@ from typing import Any, ClassVar, NoReturn, Self
 import numpy as np
 
 from groundstation.mission import Mission, load_mission
+from groundstation.protocol import logs
 from groundstation.protocol.clock import MissionClock, check_speedup
 from groundstation.protocol.flags import check
 from groundstation.security import SecurityError, check_security_dir, session_security
@@ -34,6 +36,7 @@ from sim_vehicles.vehicle import SETPOINT_TIMEOUT_S, SimVehicle
 #: Mission seconds of the longest physics sub-step, and the most sub-steps per tick.
 MAX_STEP_S = 0.1
 MAX_SUBSTEPS = 20
+log = logging.getLogger(__name__)
 
 
 class SimConfigError(ValueError):
@@ -217,6 +220,7 @@ def add_common_flags(p: argparse.ArgumentParser, *, team_help: str = "",
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the GNSS noise, the link quality noise and the C2 loss "
                         "(default 0)")
+    logs.add_flag(p)  # read by sim_vehicles.cli, which sets logging up before parsing
     if vehicles:
         p.add_argument("--c2-loss", type=float, default=0.0, metavar="P", help=c2_loss_help)
         p.add_argument("--setpoint-timeout", type=float, default=SETPOINT_TIMEOUT_S,
@@ -319,7 +323,9 @@ class SimProcess:
                                   rng=self.radio_rng, **self.bus_options())
             self.open_c2()
             print(f"zenoh listening on {' '.join(listen_locators(self.session))}", flush=True)
-            print("\n".join([self.banner(), *said]), flush=True)
+            print(self.banner(), flush=True)
+            for w in said:
+                log.warning(w)
             t_s = self.loop()
         finally:
             self.close_c2()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from groundstation.analyze.sources import AnalyzeConfig, AnalyzeError, discover, find_mission, load
@@ -19,9 +18,7 @@ def main(args: argparse.Namespace) -> int:
     if links is None:
         raise AnalyzeError("no link law: give --mission MISSION or --links "
                            "same_team=RHO1,RHO2,ALPHA [cross_team=RHO1,RHO2,ALPHA]")
-    quiet = not sys.stderr.isatty()
-    data = load(cfg, src, mission, (lambda s: None) if quiet else
-                (lambda s: print(f"groundstation analyze: {s}", file=sys.stderr)))
+    data = load(cfg, src, mission)
     if not data.vehicles:
         raise AnalyzeError(f"{', '.join(map(str, cfg.paths))}: no vehicle telemetry in the logs")
     out = cfg.out_dir or _default_out()

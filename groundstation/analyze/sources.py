@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -14,6 +15,8 @@ from groundstation.analyze.logdata import LogData, merge, rebase
 from groundstation.mission import Mission, load_mission
 from groundstation.model.links import LinkModel, LinkParams
 from groundstation.protocol.flags import check
+
+log = logging.getLogger(__name__)
 
 #: What a run folder holds that analyze reads.
 RUN_FILES = ("results.json", "drill.mcap", "uav/*.tlog", "*/*.tlog", "*.tlog")
@@ -149,8 +152,7 @@ def vehicle_namer(mission: Mission | None, tlog: Path) -> Callable[[int], tuple[
     return lambda sid: (f"mav{sid}", "mav") if sid < 250 else None
 
 
-def load(cfg: AnalyzeConfig, src: Sources, mission: Mission | None,
-         say: Callable[[str], None]) -> LogData:
+def load(cfg: AnalyzeConfig, src: Sources, mission: Mission | None) -> LogData:
     """Read every log onto one time base (mission seconds when a drill's t0 is known)."""
     from groundstation.analyze.mcap_read import read_mcap
     from groundstation.analyze.tlog_read import read_tlog
@@ -162,7 +164,7 @@ def load(cfg: AnalyzeConfig, src: Sources, mission: Mission | None,
     parts = []
     ids = mission.vehicle_ids if mission is not None else ()
     for path in src.tlogs:
-        say(f"reading {path}")
+        log.info("reading %s", path)
         part = read_tlog(path, vehicle_of=vehicle_namer(mission, path), origin_lla=origin,
                          vehicle_ids=ids)
         t0 = (src.results or {}).get("t0_wall")
@@ -170,7 +172,7 @@ def load(cfg: AnalyzeConfig, src: Sources, mission: Mission | None,
             part = rebase(part, float(t0), float(src.results.get("speedup", 1.0)))
         parts.append(part)
     for path in src.mcaps:
-        say(f"reading {path}")
+        log.info("reading %s", path)
         parts.append(read_mcap(path, picture_vehicles=not src.tlogs))
     try:
         return merge(parts)

@@ -44,9 +44,11 @@ def exe(name: str) -> str:
 
 def common_args(cfg: DrillConfig, hub: str, t0: float,
                 security: DrillSecurity | None = None) -> list[str]:
-    """The flags every child of a drill gets: the clock, the hub, ``--security DIR``."""
+    """The flags every child of a drill gets: the clock, the hub, ``--security DIR``, the
+    drill's ``--log-level``."""
     return ["--speedup", str(cfg.speedup), "--t0-wall", f"{t0:.6f}", "--zenoh-connect", hub,
-            *(security.child_args if security is not None else [])]
+            *(security.child_args if security is not None else []),
+            "--log-level", cfg.log_level]
 
 
 def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, t0: float,

@@ -9,6 +9,8 @@ from pathlib import Path
 from groundstation.planner.config import check_mavlink_out, parse_host_port
 from groundstation.protocol.clock import check_speedup
 from groundstation.protocol.flags import check
+from groundstation.protocol.logs import DEFAULT as DEFAULT_LOG_LEVEL
+from groundstation.protocol.logs import check_level
 from groundstation.simulate import ATTACK_CHOICES
 
 C2_CLIENTS = ("pymavlink", "mavsdk")
@@ -42,6 +44,7 @@ class DrillConfig:
     foxglove: tuple[str, int] | str | None = None  # the drill's live Foxglove view
     security_dir: Path | None = None  # --security DIR; None: keys init into <run>/security
     insecure: bool = False  # --insecure: plain TCP Zenoh (warned)
+    log_level: str = DEFAULT_LOG_LEVEL  # --log-level: the drill's and every child's
 
     def __post_init__(self) -> None:
         if self.attack not in ATTACK_CHOICES:
@@ -57,6 +60,7 @@ class DrillConfig:
             object.__setattr__(self, "speedup", check_speedup(self.speedup))
         except ValueError as exc:
             raise DrillConfigError(str(exc)) from None
+        object.__setattr__(self, "log_level", check_level(self.log_level))
         if self.spoof_strategy not in ("hold", "drag"):
             raise DrillConfigError(f"--spoof-strategy must be hold or drag, got "
                                    f"{self.spoof_strategy!r}")
@@ -94,4 +98,5 @@ class DrillConfig:
                    attack_start=args.attack_start, attack_duration=args.attack_duration,
                    seed=args.seed, spoof_strategy=args.spoof_strategy,
                    mavlink_out=tuple(args.mavlink_out), foxglove=args.foxglove,
-                   security_dir=args.security, insecure=args.insecure)
+                   security_dir=args.security, insecure=args.insecure,
+                   log_level=getattr(args, "log_level", DEFAULT_LOG_LEVEL))

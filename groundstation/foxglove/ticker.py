@@ -3,7 +3,7 @@ rate and hands each message to sinks (the live server, the drill's MCAP recorder
 
 from __future__ import annotations
 
-import sys
+import logging
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -19,6 +19,8 @@ RATE_HZ = 5.0
 MAX_CPU_SHARE = 0.1
 #: A sink takes ``(topic, message, wire, unix_ns)``: the rendered message and its wire form.
 Sink = Callable[[str, Any, Wire, int], None]
+
+log = logging.getLogger(__name__)
 
 
 def recording_sink(recorder: Any) -> Sink:
@@ -36,7 +38,7 @@ class SceneTicker:
     """Render ``model`` every ``1 / rate_hz`` wall seconds (or, when a frame costs more than
     :data:`MAX_CPU_SHARE` of that, every ``frame CPU s / MAX_CPU_SHARE``) and feed every sink.
 
-    A sink that raises is reported once on stderr and the others go on. :meth:`close` stops
+    A sink that raises is logged once and the others go on. :meth:`close` stops
     the thread (idempotent); ``frames`` counts the frames rendered, ``busy_s`` the wall time
     spent rendering and in the sinks.
 
@@ -78,8 +80,8 @@ class SceneTicker:
                 except Exception as exc:  # one broken sink must not stop the others
                     if i not in self._failed:
                         self._failed.add(i)
-                        print(f"foxglove: scene sink {i} failed: {type(exc).__name__}: {exc}",
-                              file=sys.stderr, flush=True)
+                        log.error("foxglove: scene sink %d failed: %s: %s", i,
+                                  type(exc).__name__, exc)
         self.frames += 1
         self.busy_s += time.perf_counter() - t
         self.frame_cpu_s = time.thread_time() - cpu
@@ -90,8 +92,7 @@ class SceneTicker:
             try:
                 self.tick()
             except Exception as exc:  # a bug in rendering: say it, keep the drill going
-                print(f"foxglove: scene frame failed: {type(exc).__name__}: {exc}",
-                      file=sys.stderr, flush=True)
+                log.error("foxglove: scene frame failed: %s: %s", type(exc).__name__, exc)
             next_t += max(self.period_s, self.frame_cpu_s / MAX_CPU_SHARE)
             delay = next_t - time.monotonic()
             if delay < 0:  # late (a busy host): skip the missed frames, do not burst
@@ -110,5 +111,4 @@ class SceneTicker:
             try:
                 self.tick()
             except Exception as exc:
-                print(f"foxglove: last scene frame failed: {type(exc).__name__}: {exc}",
-                      file=sys.stderr, flush=True)
+                log.error("foxglove: last scene frame failed: %s: %s", type(exc).__name__, exc)

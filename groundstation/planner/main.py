@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import logging
 import signal
 from dataclasses import replace
 
@@ -14,6 +15,8 @@ from groundstation.recording import TlogTap
 from groundstation.security import session_security
 from groundstation.transport.c2 import C2Spec, GeoOrigin, Tap, open_team_link, resolve_kind
 from groundstation.transport.zenoh_link import open_session
+
+log = logging.getLogger(__name__)
 
 
 def c2_spec(mission: Mission, team: TeamConfig, cfg: PlanConfig, clock: MissionClock,
@@ -68,7 +71,7 @@ def run(cfg: PlanConfig) -> int:
         print(f"{cfg.team} planner: {len(proc.own)} vehicles, speedup {cfg.speedup}, "
               f"t0 {clock.t0_wall:.3f}", flush=True)
         for w in warnings:
-            print(w, flush=True)
+            log.warning(w)
         return proc.run(cfg.updates or mission.game.updates)
     finally:
         for s, h in old.items():

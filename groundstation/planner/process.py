@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import math
 import re
 import threading
@@ -29,6 +30,8 @@ from groundstation.transport.zenoh_link import subscribe
 if TYPE_CHECKING:
     from groundstation.planner.alerts import Finding
     from groundstation.planner.defence import Detector
+
+log = logging.getLogger(__name__)
 
 STREAM_HZ = 5.0  # setpoints and picture, per mission second
 #: Re-engage (arm, OFFBOARD) a vehicle outside OFFBOARD this often, mission s (at most 0.5 wall
@@ -190,7 +193,7 @@ class PlannerProcess:
             self._problem(p)
 
     def _problem(self, p: str) -> None:
-        """Say a problem once; one whose text only counts up (``dropped 12 ...``) again at
+        """Log a problem once; one whose text only counts up (``dropped 12 ...``) again at
         most every :data:`PROBLEM_REPEAT_S` wall seconds (a flood is not a flood of lines)."""
         if p in self.reported:
             return
@@ -198,7 +201,7 @@ class PlannerProcess:
         shape, now = re.sub(r"(?<![A-Za-z_])\d+", "#", p), self.wall()  # counts, not ids
         if now - self._problem_said.get(shape, -math.inf) >= PROBLEM_REPEAT_S:
             self._problem_said[shape] = now
-            self.say(f"{self.cfg.team} planner: PROBLEM: {p}")
+            log.warning("%s planner: PROBLEM: %s", self.cfg.team, p)
 
     # -- detection ------------------------------------------------------------------
     def detect(self, k: int, obs: dict[str, Observed]) -> list[Finding]:

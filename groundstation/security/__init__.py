@@ -7,6 +7,7 @@ Public API: :func:`init_security_dir` / :func:`check_security_dir` (``keys.py``)
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -26,20 +27,20 @@ __all__ = ["INSECURE_WARNING", "ROLES", "SecurityDir", "SecurityError", "check_r
            "zenoh_config_for"]
 
 
-def _print(text: str) -> None:
-    print(text, flush=True)
+log = logging.getLogger(__name__)
 
 
 def session_security(role: str, security_dir: str | Path | None,
-                     say: Callable[[str], object] = _print) -> dict[str, Any] | None:
+                     say: Callable[[str], object] = log.warning) -> dict[str, Any] | None:
     """The ``security=`` argument of ``open_session`` for a process of ``role``.
 
     ``security_dir`` None (no ``--security``, or ``--insecure``): ``say``s
-    :data:`INSECURE_WARNING` (default: on stdout; a process whose first line is read by
-    others collects it and prints it after that line) and returns None (plain TCP, as
-    before issue 12). Raises :class:`SecurityError` for a bad folder.
+    :data:`INSECURE_WARNING` (default: a logged warning; a process whose first line is read
+    by others collects it and logs it after that line) and returns None (plain TCP).
+    Raises :class:`SecurityError` for a bad folder.
     """
     if security_dir is None:
         say(INSECURE_WARNING)
         return None
+    log.debug("%s: Zenoh over mutual TLS with the certificate from %s", role, security_dir)
     return zenoh_config_for(role, security_dir)

@@ -10,8 +10,8 @@ from typing import Any
 from groundstation.security.acl import access_control
 from groundstation.security.keys import ROLES, check_role, check_security_dir
 
-#: The warning every process prints when it runs without ``--security`` (``--insecure``).
-INSECURE_WARNING = "WARNING: --insecure: Zenoh traffic unauthenticated and unencrypted"
+#: The warning every process logs when it runs without ``--security`` (``--insecure``).
+INSECURE_WARNING = "--insecure: Zenoh traffic unauthenticated and unencrypted"
 
 
 def tls_section(role: str, security_dir: str | Path) -> dict[str, Any]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import datetime as dt
 import ipaddress
+import logging
 import os
 import secrets
 import stat
@@ -23,6 +24,8 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from groundstation.protocol.mavlink_codec import SigningKeyError, load_signing_key
+
+log = logging.getLogger(__name__)
 
 #: The process roles, one certificate each (common name = the role).
 ROLES = ("uav-planner", "ugv-planner", "uav-sim", "ugv-sim", "adversary", "drill")
@@ -92,6 +95,7 @@ def _write_private(path: Path, data: bytes) -> None:
     with os.fdopen(fd, "wb") as f:
         f.write(data)
     os.chmod(path, 0o600)  # the umask may have taken bits away, never added
+    log.debug("wrote %s (mode 0600)", path)
 
 
 def _pem_key(key: ec.EllipticCurvePrivateKey) -> bytes:

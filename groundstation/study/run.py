@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import time
 from dataclasses import asdict, dataclass, field
@@ -24,6 +25,8 @@ from groundstation.study.generate import GenerateError, MissionShape, generate, 
 
 if TYPE_CHECKING:
     from groundstation.study.tasks import StudyTask
+
+log = logging.getLogger(__name__)
 
 CONFIG = "study_config.json"
 ROWS = "missions.jsonl"
@@ -229,7 +232,7 @@ def run(cfg: StudyConfig, out: Path, *, workers: int | None = None, ray: str | N
         cfg_path.write_text(json.dumps(cfg.to_json(), indent=2) + "\n")
     finished, damaged = read_finished(out / ROWS)
     if damaged:
-        console.print(f"  {damaged} damaged line(s) of {ROWS} skipped: those missions play again")
+        log.warning("%d damaged line(s) of %s skipped: those missions play again", damaged, ROWS)
     tasks = cfg.tasks({m["index"] for m in finished})
     before = len(finished)
     backend = f"ray {ray}" if ray else f"{workers or os.cpu_count()} local processes"

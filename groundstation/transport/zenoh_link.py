@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-import sys
+import logging
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -13,6 +13,8 @@ import zenoh
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 #: The same for a secured session (``security`` given): TLS.
 DEFAULT_TLS_LISTEN = "tls/127.0.0.1:0"
+
+log = logging.getLogger(__name__)
 
 
 class ZenohLinkError(RuntimeError):
@@ -112,7 +114,7 @@ def put(session: zenoh.Session, key: str, payload: bytes) -> None:
 
 
 def _report(key: str, exc: BaseException) -> None:
-    print(f"zenoh subscriber on {key}: {type(exc).__name__}: {exc}", file=sys.stderr)
+    log.error("zenoh subscriber on %s: %s: %s", key, type(exc).__name__, exc)
 
 
 def subscribe(session: zenoh.Session, key: str, callback: Callable[[str, bytes], None], *,

@@ -4,6 +4,7 @@ adversary sees (TRUE positions on ``sim/truth/*``, the unencrypted picture), the
 from __future__ import annotations
 
 import argparse
+import logging
 import threading
 import time
 from dataclasses import dataclass
@@ -21,6 +22,8 @@ from groundstation.transport.zenoh_link import subscribe
 from sim_vehicles.adversary.target import TargetError, true_positions
 from sim_vehicles.process import SimConfig, SimConfigError, SimProcess, add_common_flags, check_finite
 from sim_vehicles.vehicle import SimVehicle
+
+log = logging.getLogger(__name__)
 
 #: Mission seconds between two attack signals, and how long each stays in force: a killed
 #: adversary's signal lapses by itself within LEASE_S.
@@ -200,8 +203,8 @@ class AdversaryProcess(SimProcess):
             skew, self.skew_s = self.skew_s, 0.0
         self.clock.t0_wall -= skew / self.config.speedup
         self._synced = True
-        print(f"{self.PROG}: adopted the simulators' mission clock (t = "
-              f"{self.clock.now_s():.2f} s)", flush=True)
+        log.info("%s: adopted the simulators' mission clock (t = %.2f s)", self.PROG,
+                 self.clock.now_s())
         return False
 
     def on_tick(self, t_s: float, wall_s: float) -> None:
@@ -209,9 +212,9 @@ class AdversaryProcess(SimProcess):
         if not self.sync_clock():
             return
         if abs(self.skew_s) > LEASE_S / 2 and not self._skew_said:
-            print(f"{self.PROG}: warning: the simulators' mission clock is {self.skew_s:+.1f} s "
-                  "off ours: pass the drill's --t0-wall (signals would lapse early or late)",
-                  flush=True)
+            log.warning("%s: the simulators' mission clock is %+.1f s off ours: pass the "
+                        "drill's --t0-wall (signals would lapse early or late)", self.PROG,
+                        self.skew_s)
             self._skew_said = True
         if self.since_t_s is None:
             if t_s < c.start_t_s:
@@ -223,15 +226,14 @@ class AdversaryProcess(SimProcess):
                     named is not None and all(v in self.truth for v in named))
             if not ready:
                 if not self._waiting_said:
-                    print(f"{self.PROG}: waiting for the TRUE positions on the bus",
-                          flush=True)
+                    log.info("%s: waiting for the TRUE positions on the bus", self.PROG)
                     self._waiting_said = True
                 return
             try:
                 self.targets = named or self.choose(positions)
                 self.capture(t_s)
             except TargetError as exc:
-                print(f"{self.PROG}: t = {t_s:.2f} s: nothing to attack: {exc}", flush=True)
+                log.warning("%s: t = %.2f s: nothing to attack: %s", self.PROG, t_s, exc)
                 self.stop.set()
                 return
             self.since_t_s = t_s

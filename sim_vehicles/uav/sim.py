@@ -9,8 +9,8 @@ vehicle's address explicitly.
 from __future__ import annotations
 
 import argparse
+import logging
 import selectors
-import sys
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -36,6 +36,7 @@ from sim_vehicles.process import (
 from sim_vehicles.uav.protocol import UavEndpoint
 
 PROG = "sim-vehicles uav"
+log = logging.getLogger(__name__)
 #: Wall seconds between physics ticks (telemetry streams run on wall-clock rates).
 TICK_S = 0.02
 
@@ -100,7 +101,7 @@ def parser() -> argparse.ArgumentParser:
     sign.add_argument("--no-signing", action="store_true",
                       help="accept unsigned MAVLink (stock MAVSDK cannot sign)")
     p.add_argument("--trace", action="store_true",
-                   help="print every accepted message but setpoints and heartbeats to stderr")
+                   help="log every accepted message but setpoints and heartbeats (info)")
     return p
 
 
@@ -187,7 +188,7 @@ class UavSim(SimProcess):
 
 
 def _trace(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
+    log.info(line)
 
 
 def _batch(frames: Sequence[bytes], limit: int = 1400) -> list[bytes]:

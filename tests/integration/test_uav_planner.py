@@ -62,7 +62,8 @@ class Planner:
             self.lines.append((time.monotonic(), line))
 
     def output(self) -> str:
-        return "".join(line for _, line in self.lines)
+        """Its stdout so far, then its stderr (diagnostics: PROBLEM lines)."""
+        return "".join(line for _, line in self.lines) + self.err_path.read_text(errors="replace")
 
     def wait_for(self, text: str, timeout_s: float) -> float:
         """Monotonic time of the first stdout line containing ``text``."""

@@ -344,7 +344,7 @@ def test_old_neighbour_tables_are_no_attack(field, fixes_go_on):
     assert f.alerts() == [] and not any("ALERT" in s for s in f.said)
 
 
-def test_a_failing_detector_is_reported_once_and_the_setpoints_go_on(field):
+def test_a_failing_detector_is_reported_once_and_the_setpoints_go_on(field, caplog):
     def boom(*_):
         raise RuntimeError("detector bug")
 
@@ -354,11 +354,11 @@ def test_a_failing_detector_is_reported_once_and_the_setpoints_go_on(field):
     streamer.start()
     try:
         wait_until(lambda: any("attack detection failed: RuntimeError: detector bug" in s
-                               for s in f.said), 20, "the problem")
+                               for s in caplog.messages), 20, "the problem")
         sent = len(f.link.setpoints)
         wait_until(lambda: len(f.link.setpoints) > sent + 6, 20, "setpoints after the failure")
     finally:
         f.proc.stop.set()
         streamer.join(timeout=10)
     assert not streamer.is_alive()
-    assert sum("attack detection failed" in s for s in f.said) == 1
+    assert sum("attack detection failed" in s for s in caplog.messages) == 1
