@@ -7,6 +7,7 @@ import sys
 from collections.abc import Sequence
 
 from groundstation.attack_kinds import PLAYS
+from groundstation.protocol import logs
 
 USAGE = """usage: sim-vehicles {uav,ugv,spoofer,jammer} MISSION [options]
 
@@ -18,7 +19,8 @@ subcommands:
   spoofer  a GPS spoofer on the physics bus (counterfeit GNSS on one vehicle)
   jammer   a jammer on the physics bus (one radio link, or one robot's mesh radio)
 
-Run `sim-vehicles SUBCOMMAND --help` for its options.
+Run `sim-vehicles SUBCOMMAND --help` for its options; every subcommand takes
+--log-level {debug,info,warning,error} (diagnostics on stderr; default info).
 """
 
 #: The simulators, then each attack kind's adversary process (``sim_vehicles/adversary/<name>.py``,
@@ -38,6 +40,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"sim-vehicles: error: unknown subcommand {name!r} "
               f"(choose from {', '.join(SUBCOMMANDS)})",
               file=sys.stderr)
+        return 2
+    try:
+        logs.configure(logs.level_in(rest))
+    except logs.LogLevelError as exc:
+        print(f"sim-vehicles {name}: error: {exc}", file=sys.stderr)
         return 2
     try:
         module = importlib.import_module(SUBCOMMANDS[name])
