@@ -1,7 +1,6 @@
 """The attack table above the model: one row per kind, read by the drill, the planners, the
 scene, the figures and the study."""
 
-import pytest
 
 from groundstation import attack_kinds as ak
 from groundstation.model.attacks import ATTACKS, TargetShape
