@@ -15,6 +15,7 @@ from typing import Any, BinaryIO
 from groundstation.protocol import all_payloads, keys
 from groundstation.protocol.payload import PayloadError, decode, json_schema
 from groundstation.protocol.tlog import record_stamp, split_frames
+from groundstation.transport.zenoh_link import undeclare_all
 
 #: Zenoh key expressions an :class:`McapRecorder` records by default.
 DEFAULT_KEY_EXPRS = keys.RECORDED
@@ -331,11 +332,7 @@ class McapRecorder:
             if self._closed:
                 return
             self._closed = True
-        for sub in self._subs:
-            try:
-                sub.undeclare()
-            except Exception:  # the session may already be closed
-                pass
+        undeclare_all(self._subs)
         self._queue.put(None)
         self._thread.join()
         try:

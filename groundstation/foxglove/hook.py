@@ -9,6 +9,7 @@ from typing import Any
 from groundstation.foxglove.scene import SceneModel
 from groundstation.foxglove.ticker import RATE_HZ, SceneTicker, recording_sink
 from groundstation.mission import Mission
+from groundstation.transport.zenoh_link import undeclare_all
 
 
 class SceneFeed:
@@ -45,11 +46,7 @@ class SceneFeed:
 
     def close(self) -> None:
         """Stop subscribing, rendering and serving (idempotent)."""
-        for sub in self._subs:
-            try:
-                sub.undeclare()
-            except Exception:  # the session may already be closed
-                pass
+        undeclare_all(self._subs)
         self._subs.clear()
         if self.live is not None:
             self.live.close()

@@ -16,6 +16,7 @@ from groundstation.foxglove.ticker import RATE_HZ, SceneTicker, Sink
 from groundstation.protocol import keys
 from groundstation.protocol.payload import PayloadError, decode, json_schema
 from groundstation.protocol.picture import PlanRecord
+from groundstation.transport.zenoh_link import undeclare_all
 
 
 class LiveViewError(OSError):
@@ -121,11 +122,7 @@ class LiveView:
         with self._lock:
             if self._closed:
                 return
-        for sub in self._subs:
-            try:
-                sub.undeclare()
-            except Exception:  # the session may already be closed
-                pass
+        undeclare_all(self._subs)
         self.ticker.close()
         with self._lock:
             self._closed = True

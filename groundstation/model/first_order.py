@@ -62,14 +62,9 @@ class FirstOrderPlanner:
 
     Parameters
     ----------
-    team_index : numpy.ndarray
-        (n,) team label of every robot of the mission.
-    links : LinkModel
-        Same-team and cross-team link laws.
-    limits : Limits
-        Separation, altitude bands and step bound.
-    retries : int
-        How many times a rejected step is halved before keeping positions.
+    team_index, links, limits, retries
+        As :class:`~groundstation.model.planning.Planner`'s (a rejected step is halved
+        ``retries`` times before positions are kept).
     clock : callable, optional
         Seconds for ``solve_ms`` / ``solver_ms`` (injected; default: the SDP planner's).
     cluster_gap : float

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import zenoh
@@ -111,6 +111,16 @@ def listen_locators(session: zenoh.Session, timeout_s: float = 2.0) -> list[str]
 def put(session: zenoh.Session, key: str, payload: bytes) -> None:
     """Publish ``payload`` once on ``key``."""
     session.put(key, payload)
+
+
+def undeclare_all(entities: Iterable[Any]) -> None:
+    """Undeclare every subscriber, publisher or token of ``entities``; one whose session is
+    already closed is skipped (closing is idempotent)."""
+    for entity in entities:
+        try:
+            entity.undeclare()
+        except Exception:  # the session may already be closed
+            pass
 
 
 def _report(key: str, exc: BaseException) -> None:
