@@ -2,9 +2,10 @@
 
 Run from the repository root: ``.venv/bin/python tests/golden/regenerate.py``. It plays
 ``groundstation simulate missions/paper_case_study.toml --attack all --no-team-optimal``
-and keeps, per run, what a refactoring must not change: every update's ``positions``
-and ``lambda2``, and ``converged_at`` (timing fields are left out). Regenerate only when
-a change of behaviour is intended, and say so in the commit.
+and keeps, per run, what a refactoring must not change: every update's ``positions``,
+``lambda2``, ``lambda2_before``, ``status`` and ``attack``, and ``converged_at`` (timing
+fields are left out). Regenerate only when a change of behaviour is intended, and say so in
+the commit; tests/golden/README.md says how the comparison's tolerances were measured.
 """
 
 from __future__ import annotations
@@ -29,16 +30,19 @@ def essentials(out: Path) -> dict:
         runs[name] = {
             "converged_at": doc["converged_at"],
             "lambda2": [u["lambda2"] for u in doc["updates"]],
+            "lambda2_before": [u["lambda2_before"] for u in doc["updates"]],
             "positions": [u["positions"] for u in doc["updates"]],
             "attack": [u["attack"] for u in doc["updates"]],
+            "status": [u["status"] for u in doc["updates"]],
         }
     return runs
 
 
-def play(out: Path) -> dict:
+def play(out: Path, mission: Path = MISSION) -> dict:
+    """The golden fields of `simulate --attack all --no-team-optimal` on ``mission``."""
     from groundstation.cli import main
 
-    code = main(["simulate", str(MISSION), "--attack", "all", "--no-team-optimal", "--quiet",
+    code = main(["simulate", str(mission), "--attack", "all", "--no-team-optimal", "--quiet",
                  "--out", str(out)])
     if code != 0:
         raise SystemExit(f"simulate exited with {code}")
