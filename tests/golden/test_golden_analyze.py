@@ -31,6 +31,8 @@ def _close(a, b, path="") -> list[str]:
             return [f"{path}: {len(a)} items, expected {len(b)}"]
         return [d for i, (x, y) in enumerate(zip(a, b, strict=True)) for d in _close(x, y, f"{path}[{i}]")]
     if isinstance(a, float) or isinstance(b, float):
+        # no solver, no iteration: fixed logs through eigh and sums differ by <= 2e-15
+        # across BLAS kernels (OPENBLAS_CORETYPE Nehalem, Haswell); 1e-6 only absorbs that
         if a is None or b is None or a != pytest.approx(b, rel=1e-6, abs=1e-9):
             return [f"{path}: {a} != {b}"]
         return []

@@ -80,6 +80,8 @@ def test_case_study_is_monotone_and_converges(baseline, spec, lambda2_of):
     lam = np.concatenate([[baseline.initial_lambda2], baseline.lambda2])
     assert np.all(np.diff(lam) >= -1e-12)
     # README: equilibrium at update 17 of 20 (a flat round needs two slots after it)
+    # exact: 17 under every legitimate variation of tests/golden/README.md; its rounds are
+    # >= 5x the measured spread of the rises away from the 1e-3 threshold
     assert baseline.converged_at == 17
     assert lam[-1] > 100 * lam[0]
     # recorded lambda2 is the truth of the recorded positions (independent reference)
@@ -90,6 +92,7 @@ def test_case_study_is_monotone_and_converges(baseline, spec, lambda2_of):
 
 def test_equilibrium_is_close_to_the_team_optimum(baseline):
     # README: the equilibrium is 99.6% of the team optimum (5.725)
+    # abs 5e-3: the README's rounding; BLAS kernels and nudged starts move it by <= 4e-5
     assert baseline.team_optimal_lambda2 == pytest.approx(5.725, abs=5e-3)
     assert baseline.lambda2[-1] >= 0.99 * baseline.team_optimal_lambda2
 

@@ -24,6 +24,7 @@ def test_a_planner_that_played_other_games_plays_this_one_as_a_fresh_one():
     play(spec, used, 7, with_team_optimal=False)  # other games first: another history
     play(spec, used, 12, with_team_optimal=False)
     again = play(spec, used, 12, with_team_optimal=False)
+    # exact: one process, one BLAS; across machines the game is not (tests/golden/README.md)
     np.testing.assert_array_equal(positions(again), positions(fresh))
     assert [r.lambda2 for r in again.updates] == [r.lambda2 for r in fresh.updates]
 
@@ -33,6 +34,7 @@ def test_reusing_answers_at_a_fixed_point_changes_nothing(monkeypatch):
     reused = play(spec, planner_for(spec), 30, with_team_optimal=False)
     monkeypatch.setattr(Planner, "deterministic", False)
     asked = play(spec, planner_for(spec), 30, with_team_optimal=False)
+    # exact: the same questions in the same process get the same answers, bit for bit
     np.testing.assert_array_equal(positions(reused), positions(asked))
     assert [r.status for r in reused.updates] == [r.status for r in asked.updates]
     # the case study reaches a fixed point: its last rounds repeat and cost nothing
