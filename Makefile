@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo simulate test lint bench clean
+.PHONY: install demo simulate test test-fast lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -25,6 +25,10 @@ simulate: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=15 tests  # drills share one worker; the slowest 15 listed
+
+# everything but the tests that start drills or simulators as OS processes (marker `drill`)
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -n 2 -m "not drill" tests
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
