@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -50,3 +51,15 @@ def kill_group(proc: subprocess.Popen) -> None:
     proc.wait(10)
     if proc.stdout:
         proc.stdout.close()
+
+
+def wait_until(predicate, what: str, timeout_s: float = 30.0, every_s: float = 0.02):
+    """Poll ``predicate()`` until it returns something truthy and return that; fail naming
+    ``what`` after ``timeout_s`` (generous: a busy 2-core host is slow, never wrong)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        got = predicate()
+        if got:
+            return got
+        assert time.monotonic() < deadline, f"timed out after {timeout_s} s waiting for {what}"
+        time.sleep(every_s)

@@ -227,7 +227,9 @@ def test_link_jamming_of_the_worst_link_for_one_update(field):
 
 def test_node_flooding_silences_the_victim_both_ways_until_sigint_on_the_adopted_clock(field):
     f = field
-    time.sleep(0.5)  # the simulator's clock is ahead of a fresh process's by 2.5 s or more
+    # the simulator's clock 2.5 s or more ahead of a fresh process's own, so that a jammer
+    # that did not adopt it would be told apart
+    f["states"].wait(lambda s: s["ugv1"].t_s >= 2.5, "the simulator's mission time 2.5 s")
     jammer = attacker(f, "jammer", "--mode", "node", "--target", "ugv3", shared_t0=False)
     f["states"].wait(lambda s: not s["ugv3"].neighbours
                      and all("ugv3" not in s[v].neighbours for v in IDS),
@@ -247,10 +249,11 @@ def test_node_flooding_silences_the_victim_both_ways_until_sigint_on_the_adopted
 def test_heard_qualities_carry_the_mission_noise(field):
     f = field
     samples = []
-    while len(samples) < 40:
-        s = f["states"].wait(lambda s: True, "states")
-        samples.append(s["ugv1"].neighbours["ugv2"])  # 0.8 m: the true quality is 1
-        time.sleep(0.05)
+    last = None
+    while len(samples) < 40:  # 40 reports of ugv1, each a fresh measurement
+        s = f["states"].wait(lambda s, last=last: s["ugv1"] is not last, "a fresh ugv1 state")
+        last = s["ugv1"]
+        samples.append(last.neighbours["ugv2"])  # 0.8 m: the true quality is 1
     q = np.array(samples)
     assert q.max() <= 1.0 and q.min() < 0.995 and q.min() > 0.9  # 0.02 noise, clipped at 1
 

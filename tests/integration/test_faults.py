@@ -19,6 +19,7 @@ from fault_helpers import (
     ugv_planner_drops,
     ugv_sim_counters,
 )
+from proc_helpers import wait_until
 from test_by_hand import LEAD_S, by_hand_commands, plans, started  # noqa: F401 (a fixture)
 from test_by_hand import UPDATES as BY_HAND_UPDATES
 from test_drill import descendants_alive, drill  # noqa: F401 (drill: a fixture)
@@ -134,16 +135,24 @@ def test_junk_at_a_uav_port_does_not_take_its_replies_away():
     try:
         hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0, 4, 3)
         vehicle.sendto(bytes(hb.pack(signer)), ("127.0.0.1", base))
-        deadline = time.monotonic() + 5
-        while "uav1" not in link.tracks() and time.monotonic() < deadline:
-            time.sleep(0.01)
+
+        def from_the_link() -> bytes | None:
+            try:
+                return vehicle.recv(65535)
+            except TimeoutError:
+                return None
+
+        # the link took uav1's address from its signed heartbeat: its GCS heartbeat comes
+        wait_until(from_the_link, "the link's first datagram to uav1")
         for _ in range(50):  # junk, empty datagrams, then an unsigned heartbeat of system 1
             junk.sendto(b"\xfd\x09garbage", ("127.0.0.1", base))
             junk.sendto(b"", ("127.0.0.1", base))
             time.sleep(0.002)  # not faster than the link reads: the kernel would drop some
         junk.sendto(bytes(hb.pack(mav.MAVLink(None, srcSystem=1, srcComponent=1))),
                     ("127.0.0.1", base))
-        time.sleep(0.3)
+        # every datagram read (the unsigned heartbeat, sent last, is the second accepted)
+        wait_until(lambda: any(" accepted=2 malformed=50 " in line and "empty=50 " in line
+                               for line in link.rx_summary()), "the link to read the junk")
         link.send_setpoint("uav1", (1.0, 2.0, 3.0))
         got = []
         deadline = time.monotonic() + 3

@@ -50,9 +50,16 @@ def test_receive_is_bounded():
             UdpLink(f"udpout://127.0.0.1:{server.local_address[1]}") as client:
         for i in range(20):
             client.send(bytes([i]))
-        time.sleep(0.1)
-        assert len(server.receive(limit=5)) == 5
-        assert len(server.receive()) == 15
+        batches: list[list[bytes]] = []
+        deadline = time.monotonic() + 10
+        while sum(map(len, batches)) < 20:  # every datagram, read at most 5 a call
+            assert time.monotonic() < deadline, batches
+            if got := server.receive(limit=5):
+                batches.append(got)
+            else:
+                time.sleep(0.005)
+        assert all(len(b) <= 5 for b in batches) and len(batches) >= 4, batches
+        assert [d for b in batches for d in b] == [bytes([i]) for i in range(20)]
 
 
 def test_team_link_taps_every_datagram_both_ways_and_keeps_to_its_clocks():

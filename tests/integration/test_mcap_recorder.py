@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -11,7 +12,7 @@ from mcap.reader import make_reader
 
 from groundstation.protocol.payload import encode
 from groundstation.protocol.picture import PictureTrack, PlanRecord
-from groundstation.protocol.sim import Beacon, GnssSpoof, Jam, Truth
+from groundstation.protocol.sim import AdversaryReport, Beacon, GnssSpoof, Jam, Truth
 from groundstation.protocol.swarm import Command, Setpoint, VehicleState
 from groundstation.recording import McapRecorder
 from groundstation.transport.zenoh_link import listen_locators, open_session
@@ -42,6 +43,11 @@ PUTS = [
     ("swarm/ugv/ugv2/state", b'{"v": 1, "kind": "state"}', "groundstation.UnknownJson"),
     ("sim/truth/ugv3", b"\x00not json", None),
 ]
+#: The probe that waits for the routes: of a schema none of PUTS has, so probes still in
+#: flight when PUTS go out are told apart by the recorder's per-schema counts.
+PROBE = ("sim/adversary/probe", encode(AdversaryReport("probe", "jam_link", ("ugv1", "ugv2"),
+                                                       True, 0.0, 0.0, None, "link", {})),
+         "groundstation.AdversaryReport")
 
 
 def test_records_every_key_expression_with_schemas(tmp_path: Path):
@@ -53,17 +59,17 @@ def test_records_every_key_expression_with_schemas(tmp_path: Path):
         recorder = McapRecorder(path, rec_session)
         try:
             deadline = time.monotonic() + 10
-            while not recorder.counts:  # until the routes exist both ways
-                pub_session.put("picture/probe", b'{"v": 1, "kind": "probe"}')
+            while not recorder.counts[PROBE[2]]:  # until the routes exist both ways
+                pub_session.put(PROBE[0], PROBE[1])
                 assert time.monotonic() < deadline, "recorder never heard the probe"
                 time.sleep(0.05)
-            time.sleep(0.5)  # probes still in flight land before the count is taken
-            probes = sum(recorder.counts.values())
+            assert set(recorder.counts) == {PROBE[2]}, recorder.counts
             for key, payload, _ in PUTS:
                 pub_session.put(key, payload)
             pub_session.put("other/topic", b'{"v": 1}')  # outside the key expressions
-            deadline = time.monotonic() + 5
-            while sum(recorder.counts.values()) - probes < len(PUTS):
+            wanted = Counter(name or "raw" for _, _, name in PUTS)
+            deadline = time.monotonic() + 10
+            while any(recorder.counts[name] < n for name, n in wanted.items()):
                 assert time.monotonic() < deadline, dict(recorder.counts)
                 time.sleep(0.02)
         finally:
@@ -75,7 +81,7 @@ def test_records_every_key_expression_with_schemas(tmp_path: Path):
 
     with open(path, "rb") as f:
         reader = make_reader(f, validate_crcs=True)
-        rows = [(s, c, m) for s, c, m in reader.iter_messages() if c.topic != "picture/probe"]
+        rows = [(s, c, m) for s, c, m in reader.iter_messages() if c.topic != PROBE[0]]
         metadata = list(reader.iter_metadata())
     by_topic = {c.topic: (s, c, m) for s, c, m in rows}
     assert len(rows) == len(by_topic) == len(PUTS)

@@ -77,9 +77,12 @@ def test_ugv_failsafe_after_the_mission_timeout(start_sim, zenoh_client):
         wait(lambda r: r, "ugv1 state")
         client.put("swarm/ugv/ugv1/cmd", encode(Command("arm", 0.0)))
         streamer.start()
-        time.sleep(0.1)
-        client.put("swarm/ugv/ugv1/cmd", encode(Command("offboard", 0.0)))
-        wait(lambda r: r[-1][1] == "offboard", "offboard")
+        deadline = time.monotonic() + 30
+        while reports[-1][1] != "offboard":  # refused until a setpoint landed: ask again
+            assert time.monotonic() < deadline, reports[-1]
+            client.put("swarm/ugv/ugv1/cmd", encode(Command("offboard", 0.0)))
+            seen = len(reports)
+            wait(lambda r, seen=seen: len(r) > seen, "a fresh state")
     finally:
         stop.set()
         if streamer.is_alive():

@@ -53,6 +53,29 @@ def exchange(a, b, t0: float, rounds: int) -> float:
     return t
 
 
+def exchange_until(a, b, t0: float, done, what: str, timeout_s: float = 30.0) -> float:
+    """Beacon rounds as :func:`exchange` until ``done(t)``; returns that mission time."""
+    t, deadline = t0, time.monotonic() + timeout_s
+    while True:
+        t = exchange(a, b, t, 1)
+        if done(t):
+            return t
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+
+
+def wait_heard(bus, put, what: str, applied=lambda: True, timeout_s: float = 30.0) -> None:
+    """``put()`` (a valid sample without lasting effect) again until ``bus`` has applied one
+    (and ``applied()``): the sessions are linked and the bus's subscription is known on the
+    sender's side."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        put()
+        time.sleep(0.02)
+        if bus.poll(0.0) > 0 and applied():
+            return
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+
+
 def wait_for(predicate, timeout_s: float = 5.0) -> None:
     deadline = time.monotonic() + timeout_s
     while not predicate():
@@ -62,12 +85,19 @@ def wait_for(predicate, timeout_s: float = 5.0) -> None:
 
 def test_neighbours_across_processes_equal_the_weight_matrix(buses):
     a, b, _ = buses
-    time.sleep(0.3)  # let the sessions connect and declare
-    t = exchange(a, b, 0.0, 6)
     ids, x = MISSION.vehicle_ids, MISSION.positions_enu_m
     w = weight_matrix(x, MISSION.team_index, MISSION.links)
+    heard = {v: {ids[j] for j in range(len(ids)) if w[i, j] > 0} for i, v in enumerate(ids)}
+
+    def bus_of(v):
+        return a if v in a.vehicles else b
+
+    # once every beacon has crossed between the sessions (their links and declarations take
+    # a moment), each radio hears exactly the vehicles the weight matrix links it to
+    t = exchange_until(a, b, 0.0, lambda t: all(bus_of(v).neighbours(v, t).keys() == heard[v]
+                                                for v in ids), "every radio to hear its links")
     for i, v in enumerate(ids):
-        bus = a if v in a.vehicles else b
+        bus = bus_of(v)
         expected = {ids[j]: w[i, j] for j in range(len(ids)) if w[i, j] > 0}
         got = bus.neighbours(v, t)
         assert got.keys() == expected.keys(), v
@@ -79,7 +109,11 @@ def test_neighbours_across_processes_equal_the_weight_matrix(buses):
 
 def test_jam_gnss_and_malformed_samples(buses):
     a, b, s1 = buses
-    time.sleep(0.3)
+    wait_heard(b, lambda: s1.put("sim/jam/probe", encode(Jam())), "the jam route")
+    wait_heard(b, lambda: s1.put("sim/gnss/uav3", encode(GnssSpoof(  # expired at once
+        "uav3", "probe", -100.0, (0.0, 0.0, 3.0), 0.0))), "the gnss route",
+        lambda: b.counterfeit_for("uav3", -1.0))
+    a.poll(0.0)  # its own session's probes
     s1.put("sim/jam/j", encode(Jam(links=(("ugv1", "uav1"),), nodes=("uav2",), until_t_s=5.0)))
     s1.put("sim/gnss/uav3", encode(GnssSpoof("uav3", "sp", -100.0, (9.0, 9.0, 3.0), 3.0)))
     s1.put("sim/gnss/uav3", b"{not json")

@@ -164,12 +164,14 @@ def test_pymavlink_sees_streams_params_and_acks(uav_sim):
         assert av.capabilities & mavutil.mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
         assert command(conn, 3, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
                        mavutil.mavlink.MAVLINK_MSG_ID_ATTITUDE, -1) == 0
-        time.sleep(0.3)
-        conn.recv_match(type="ATTITUDE", blocking=False)  # drain what was in flight
-        while conn.recv_match(blocking=False) is not None:
-            pass
-        with pytest.raises(AssertionError):
-            wait_for(conn, "ATTITUDE", 1.0)
+        # the stream stops with the ack (frames before it were read with it): none among the
+        # next 10 position reports, a stream of the same 10 Hz that ATTITUDE had
+        after: list = []
+        while sum(m.get_type() == "LOCAL_POSITION_NED" for m in after) < 10:
+            m = conn.recv_match(blocking=True, timeout=10)
+            assert m is not None, after
+            after.append(m)
+        assert [m for m in after if m.get_type() == "ATTITUDE"] == []
     finally:
         conn.close()
     assert sim.stop() == 0

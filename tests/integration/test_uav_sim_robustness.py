@@ -56,17 +56,25 @@ def test_signing_rejects_unsigned_and_accepts_signed(uav_sim):
                 attacker.sendto(codec.encode(frame, time.time()), sim_addr)
                 time.sleep(0.02)
         attacker.close()
-        time.sleep(0.5)
+        from sim_vehicles.uav.params import from_wire
+
+        def rejected() -> int:
+            gcs.mav.param_request_read_send(2, 1, b"SIM_SIG_REJECT", -1)
+            rej = wait_for(gcs, "PARAM_VALUE", 3, lambda m: m.param_id == "SIM_SIG_REJECT")
+            assert mc.C.MAV_PARAM_TYPE_INT32 == rej.param_type
+            return from_wire(rej.param_value, rej.param_type)
+
+        # every forged frame was read (and refused) before the vehicle's state is looked at
+        deadline = time.monotonic() + 30
+        while (n := rejected()) < 10:
+            assert time.monotonic() < deadline, n
+            time.sleep(0.05)
+        assert n == 10
         hb = wait_for(gcs, "HEARTBEAT", 3)
         assert not hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         assert hb.custom_mode == mc.px4_custom_mode("HOLD")
         lp = wait_for(gcs, "LOCAL_POSITION_NED", 3)
         assert (lp.x, lp.y) == pytest.approx((0.5, 2.0), abs=0.1)  # did not move
-        gcs.mav.param_request_read_send(2, 1, b"SIM_SIG_REJECT", -1)
-        rej = wait_for(gcs, "PARAM_VALUE", 3, lambda m: m.param_id == "SIM_SIG_REJECT")
-        assert mc.C.MAV_PARAM_TYPE_INT32 == rej.param_type
-        from sim_vehicles.uav.params import from_wire
-        assert from_wire(rej.param_value, rej.param_type) == 10
         # the team's signed commands are obeyed
         assert command(gcs, 2, 400, 1) == 0
         for _ in range(5):
@@ -115,7 +123,12 @@ def test_fuzzed_frames_are_dropped_and_it_keeps_answering(uav_sim):
                 f = bytearray(b"\xfd") + f[1:]  # valid frame, possibly odd values
             fuzz.sendto(bytes(f), target)
         fuzz.close()
-        time.sleep(0.5)
+        # the simulator reads its socket in order: once the AUTOPILOT_VERSION asked for after
+        # the fuzz is here (no fuzzed frame asks for it), every fuzzed frame has been read
+        conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                   mavutil.mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                   0, 0, 0, 0, 0, 0)
+        wait_for(conn, "AUTOPILOT_VERSION", 30)
         while conn.recv_match(blocking=False) is not None:  # acks the fuzz provoked
             pass
         assert command(conn, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE,
@@ -192,7 +205,11 @@ def test_c2_loss_drops_frames_both_ways(uav_sim):
 
 def test_sigterm_exits_zero_and_reports(uav_sim):
     sim = uav_sim()
-    time.sleep(0.3)
+    conn = connect(sim.base)
+    try:
+        wait_for(conn, "HEARTBEAT", 10)  # it is up and flying its vehicles
+    finally:
+        conn.close()
     assert sim.stop() == 0
     out = sim.stdout()
     for k in (1, 2, 3):

@@ -74,8 +74,13 @@ def test_arm_offboard_setpoint_arrival_then_failsafe_hold(start_sim, zenoh_clien
     streamer = threading.Thread(target=stream, daemon=True)
     streamer.start()
     try:
-        time.sleep(0.1)
-        client.put(f"{key}/cmd", encode(Command("offboard", 0.0)))
+        # offboard is refused until a setpoint has arrived: asked again until it holds
+        deadline = time.monotonic() + 30
+        while states.latest["ugv1"].mode != "offboard":
+            assert time.monotonic() < deadline, states.latest["ugv1"]
+            client.put(f"{key}/cmd", encode(Command("offboard", 0.0)))
+            seen = states.count
+            states.wait(lambda s, seen=seen: s.count > seen, what="a fresh state")
         states.wait(lambda s: s.latest["ugv1"].mode == "offboard" and s.latest["ugv1"].armed,
                     what="armed and offboard")
         states.wait(lambda s: np.linalg.norm(np.array(s.latest["ugv1"].position_enu_m)
@@ -88,8 +93,10 @@ def test_arm_offboard_setpoint_arrival_then_failsafe_hold(start_sim, zenoh_clien
         stop.set()
         streamer.join()
     # setpoints stopped: after the 1 s (mission) timeout it holds where it is
-    states.wait(lambda s: s.latest["ugv1"].mode == "hold", timeout_s=5.0, what="failsafe")
-    time.sleep(0.5)
+    states.wait(lambda s: s.latest["ugv1"].mode == "hold", timeout_s=30.0, what="failsafe")
+    seen = states.count  # and stays there over the next reports of every vehicle
+    states.wait(lambda s: s.count >= seen + 5 * len(UGV.vehicle_ids), what="fresh states")
+    assert states.latest["ugv1"].mode == "hold"
     assert np.linalg.norm(np.array(states.latest["ugv1"].position_enu_m) - target) < 0.15
     assert states.latest["ugv2"].mode == "hold" and not states.latest["ugv2"].armed
     assert sim.terminate() == 0
@@ -107,7 +114,10 @@ def test_neighbours_follow_radio_model_beacons_and_jamming(start_sim, zenoh_clie
     x = np.array(UGV.positions_enu_m)
     w = weight_matrix(x, np.zeros(len(x), dtype=int), MISSION.links)
     ids = UGV.vehicle_ids
-    time.sleep(0.5)  # a full neighbour window at speedup 5
+    # once a full neighbour window of beacons is in, each hears the vehicles w links it to
+    states.wait(lambda s: all(s.latest[v].neighbours.keys() == {
+        ids[j] for j in range(len(ids)) if j != i and w[i, j] > 0} for i, v in enumerate(ids)),
+        what="every UGV hearing its links")
     for i, v in enumerate(ids):
         expected = {ids[j]: w[i, j] for j in range(len(ids)) if j != i and w[i, j] > 0}
         got = states.latest[v].neighbours

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from proc_helpers import console_script, kill_group
+from proc_helpers import console_script, kill_group, wait_until
 from test_ugv_sim import CASE_STUDY, UGV, States
 
 from groundstation.protocol.payload import decode, encode
@@ -153,8 +153,8 @@ def test_an_adversary_reaches_sim_only(start_sim, sec, sessions):
     keep = [adversary.declare_subscriber("picture/**", lambda x: stolen.append(str(x.key_expr))),
             adversary.declare_subscriber("**", lambda x: stolen.append(str(x.key_expr))),
             watcher.declare_subscriber("picture/**", lambda x: seen_by_drill.append("x"))]
-    time.sleep(0.5)  # the gossip mesh forms (the adversary links to the planner directly)
-    assert len(list(adversary.info.peers_zid())) >= 2
+    # the gossip mesh forms: the adversary links to the planner directly, besides the sim
+    wait_until(lambda: len(list(adversary.info.peers_zid())) >= 2, "the adversary's two links")
     # its physics works: flood ugv2's radio, the simulator obeys
     adversary.put("sim/jam/test", encode(Jam(links=(), nodes=("ugv2",))))
     states.wait(lambda s: not s.latest["ugv2"].neighbours

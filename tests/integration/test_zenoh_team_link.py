@@ -65,14 +65,12 @@ def test_setpoints_and_engage_drive_a_ugv_then_sim_death_is_a_problem(start_sim,
         streamer = threading.Thread(target=stream, daemon=True)
         streamer.start()
         try:
-            time.sleep(0.15)
-
-            def engaged():
+            def engaged():  # engaged again until a setpoint has landed and offboard holds
                 link.engage("ugv1")
                 t = link.tracks()["ugv1"]
                 return t.armed and t.mode == "offboard"
 
-            wait_until(engaged, 5, "ugv1 armed and offboard")
+            wait_until(engaged, 30, "ugv1 armed and offboard")
 
             def arrived_track():
                 t = link.tracks()["ugv1"]
