@@ -51,7 +51,6 @@ GAP_S = 5.0  # mission seconds without the link
 #: Router B's connect retry (zenoh-config ``connect/retry``; the default starts at 1 s and
 #: doubles up to 4 s, so a heal would wait up to 4 s for B's next try).
 RETRY = {"period_init_ms": 100, "period_max_ms": 200, "period_increase_factor": 1.5}
-NEIGHBOUR_WINDOW_S = 1.0  # sim_vehicles.bus: a radio's neighbours are the last second's
 #: Wall s allowed around each network event (in-flight samples, the planner's snapshot).
 MARGIN_S = 0.25
 
@@ -81,10 +80,11 @@ class Sides:
         self.proxy = TcpProxy(self.port_a)
         self.router_b = self._keep(router(self.port_b, [f"tcp/127.0.0.1:{self.proxy.port}"]))
         self._lock = threading.Lock()
-        #: wall times of samples from the other side: on A of picture/uav/**, on B of ugv's
-        self.arrived: dict[str, list[float]] = {"A": [], "B": []}
-        #: the side's own tracks: (wall time, whether the vehicle's radio heard the other team)
-        self.heard: dict[str, list[tuple[float, bool]]] = {"A": [], "B": []}
+        #: samples from the other side (on A of picture/uav/**, on B of ugv's): (wall time of
+        #: arrival, mission time of publication)
+        self.arrived: dict[str, list[tuple[float, float]]] = {"A": [], "B": []}
+        #: the side's own tracks: (wall time, vehicle, whether its radio heard the other team)
+        self.heard: dict[str, list[tuple[float, str, bool]]] = {"A": [], "B": []}
         for side, hub, own, other in (("A", self.hub_a, "ugv", "uav"),
                                       ("B", self.hub_b, "uav", "ugv")):
             obs = self._keep(open_session(connect=[hub], mode="client"))
@@ -97,9 +97,10 @@ class Sides:
         return s
 
     def _recorder(self, side: str):
-        def on_sample(_sample: zenoh.Sample) -> None:
+        def on_sample(sample: zenoh.Sample) -> None:
+            t_s = picture.decode_picture(sample.payload.to_bytes()).t_s
             with self._lock:
-                self.arrived[side].append(time.time())
+                self.arrived[side].append((time.time(), t_s))
         return on_sample
 
     def _radios(self, side: str, other: str):
@@ -107,14 +108,14 @@ class Sides:
             track = picture.decode_picture(sample.payload.to_bytes())
             hears = any(n.startswith(other) for n in track.neighbours)
             with self._lock:
-                self.heard[side].append((time.time(), hears))
+                self.heard[side].append((time.time(), track.vehicle_id, hears))
         return on_sample
 
-    def times(self, side: str) -> list[float]:
+    def times(self, side: str) -> list[tuple[float, float]]:
         with self._lock:
             return list(self.arrived[side])
 
-    def radios(self, side: str) -> list[tuple[float, bool]]:
+    def radios(self, side: str) -> list[tuple[float, str, bool]]:
         with self._lock:
             return list(self.heard[side])
 
@@ -183,10 +184,10 @@ def test_partition_between_the_sides_mid_game(sides, procs, tmp_path):
 
     clock.sleep_until(CUT_AT_S)
     sides.proxy.cut()
-    cut_wall = time.time()
+    cut_wall, cut_t = time.time(), clock.now_s()  # the link is down from here
     clock.sleep_until(CUT_AT_S + GAP_S)
+    heal_wall = time.time()  # and until here
     sides.proxy.heal()
-    heal_wall = time.time()
 
     planners = {n: procs.procs[n] for n in ("uav-planner", "ugv-planner")}
     clock.sleep_until(UPDATES * SLOT_S)
@@ -202,23 +203,26 @@ def test_partition_between_the_sides_mid_game(sides, procs, tmp_path):
     assert alive_with(t0) == []
     test_s = time.monotonic() - t_test
 
-    # the proxy is the only path: nothing of the other side reaches either side while cut
+    # the proxy is the only path: of the other side's picture, what arrives while it is cut
+    # was published before the cut (in flight), nothing published since
     resumed = {}
     for side in ("A", "B"):
         times = sides.times(side)
-        assert any(t < cut_wall for t in times), side  # the link carried the picture before
-        assert [t for t in times if cut_wall + MARGIN_S < t < heal_wall] == [], side
-        resumed[side] = first_after(times, heal_wall)
+        assert any(t < cut_wall for t, _ in times), side  # the link carried the picture before
+        assert [t_s for t, t_s in times if cut_wall < t < heal_wall and t_s > cut_t] == [], side
+        resumed[side] = first_after([t for t, _ in times], heal_wall)
         assert resumed[side] is not None, (side, logs)  # and again after the heal
-    # and sim/** crosses it too: no radio on either side hears the other team while cut
-    # (once the simulators' 1 mission-s neighbour window has passed), as before and after
-    quiet_from = cut_wall + NEIGHBOUR_WINDOW_S / SPEEDUP + 2 * MARGIN_S
+    # and sim/** crosses it too: a radio that stopped hearing the other team while cut does
+    # not hear it again until the heal, and by then none hears it (as before and after)
     for side in ("A", "B"):
         heard = sides.radios(side)
-        assert any(h for t, h in heard if t < cut_wall), (side, logs)
-        assert [t for t, h in heard if h and quiet_from < t < heal_wall] == [], side
-        assert [t for t, h in heard if not h and quiet_from < t < heal_wall] != [], side
-        assert any(h for t, h in heard if t > resumed[side]), (side, logs)
+        assert any(h for t, _, h in heard if t < cut_wall), (side, logs)
+        cut = [(v, h) for t, v, h in heard if cut_wall < t < heal_wall]
+        for v in sorted({v for v, _ in cut}):
+            mine = [h for u, h in cut if u == v]
+            assert mine[-1] is False, (side, v, mine)  # quiet by the heal
+            assert mine == sorted(mine, reverse=True), (side, v, mine)  # never heard again
+        assert any(h for t, _, h in heard if t > resumed[side]), (side, logs)
     reconnect_s = sides.proxy.forwarded_at[-1] - heal_wall
     assert len(sides.proxy.forwarded_at) == 2 and reconnect_s >= 0  # one link, one reconnect
 

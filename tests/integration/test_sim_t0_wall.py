@@ -45,6 +45,7 @@ def test_ugv_and_uav_sims_share_one_mission_clock(start_sim, zenoh_client):
     t0 = time.time() - 100.0  # mission time 0 was 100 wall seconds ago
     clock = MissionClock(SPEEDUP, t0)
     flags = ["--speedup", str(SPEEDUP), "--t0-wall", repr(t0)]
+    t_start = clock.now_s()  # before either simulator exists: nothing they stamp is earlier
     ugv = start_sim("ugv", CASE_STUDY, *flags)
 
     os.environ["MAVLINK20"] = "1"
@@ -55,11 +56,13 @@ def test_ugv_and_uav_sims_share_one_mission_clock(start_sim, zenoh_client):
         sim_uav = start_sim("uav", CASE_STUDY, "--gcs", every_uav, "--no-signing", *flags)
         session = zenoh_client(ugv.locators + sim_uav.locators)
 
+        # each stamp on the shared clock: after the simulators started, before it arrived (a
+        # simulator counting from its own start would stamp a few seconds, not 200)
         state, t_ugv = _first(session, "swarm/ugv/ugv2/state", VehicleState, clock)
-        assert state.t_s == pytest.approx(t_ugv, abs=0.5)
-        assert t_ugv > 2 * 100.0
+        assert t_start <= state.t_s <= t_ugv, (t_start, state.t_s, t_ugv)
+        assert t_start > 2 * 100.0
         truth, t_uav = _first(session, "sim/truth/uav3", Truth, clock)
-        assert truth.t_s == pytest.approx(t_uav, abs=0.5)
+        assert t_start <= truth.t_s <= t_uav, (t_start, truth.t_s, t_uav)
 
         # queued datagrams may be old (never ahead of the clock); a fresh one must agree
         deadline = time.monotonic() + 5

@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -70,12 +71,33 @@ def test_a_raising_task_gives_one_line_naming_its_index_and_exception() -> None:
     assert 3 not in seen
 
 
+def _pool_workers(pid: int) -> list[int]:
+    """Running children of ``pid`` that are spawned pool workers (not the resource tracker)."""
+    found = []
+    for child in _children(pid):
+        try:
+            cmd = Path("/proc", str(child), "cmdline").read_bytes()
+        except OSError:
+            continue
+        if b"spawn_main" in cmd and _running(child):
+            found.append(child)
+    return found
+
+
 def test_closing_the_generator_early_stops_the_pool() -> None:
-    gen = run_tasks(toy_tasks.sleep_s, [0.0] + [30.0] * 3, workers=2)
+    gen = run_tasks(toy_tasks.sleep_s, [0.0] + [3600.0] * 3, workers=2)
     assert next(gen) == (0, 0.0)
-    t0 = time.monotonic()
-    gen.close()  # would wait ~30 s for the running sleeps if the workers were not stopped
-    assert time.monotonic() - t0 < 20
+    workers = _pool_workers(os.getpid())
+    assert len(workers) == 2, workers  # both busy with an hour's sleep
+    # a close that waited for the running tasks would not return within the hour
+    closer = threading.Thread(target=gen.close, daemon=True)
+    closer.start()
+    closer.join(120)
+    assert not closer.is_alive(), "closing the generator waits for the running tasks"
+    deadline = time.monotonic() + 30
+    while any(_running(p) for p in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not [p for p in workers if _running(p)]  # the workers were stopped
 
 
 STUDY_SCRIPT = textwrap.dedent("""
