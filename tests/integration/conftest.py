@@ -13,6 +13,7 @@ import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 from proc_helpers import console_script, kill_group
@@ -117,3 +118,79 @@ def zenoh_client():
 
 # the UAV simulator fixture, shared by test_uav_sim*.py
 from uav_helpers import uav_sim  # noqa: E402,F401
+
+# --- drills shared by the tests that only read them ------------------------------------
+# A drill is five or more processes and tens of seconds: tests that read the same kind of
+# run read one. Each is started once per xdist worker that asks for it (the tests that ask
+# share the "drills" group, so that is once) and stopped with its group by the fixture,
+# also when it or a test fails.
+
+@dataclass
+class PlayedDrill:
+    """A drill that ran to its end: its process, exit code and printed text."""
+
+    drill: Any
+    code: int
+    text: str
+    watch: Any = None  # the Foxglove client that watched it live, if any
+
+    @property
+    def out(self) -> Path:
+        return self.drill.out
+
+    def results(self) -> dict:
+        return self.drill.results()
+
+
+def _played(drill, watch=None) -> PlayedDrill:
+    try:
+        code, text = drill.wait()
+    except BaseException:
+        drill.kill()
+        raise
+    return PlayedDrill(drill, code, text, watch)
+
+
+@pytest.fixture(scope="session")
+def calm_drill(tmp_path_factory) -> PlayedDrill:
+    """The case study without attack as ``groundstation drill`` runs it by default
+    (secured over TLS), for 12 updates at speedup 3 (the separation constraint becomes
+    active from about update 10; a 0.67 wall s slot leaves room on a busy host), with
+    ``--foxglove`` on a free port watched live by a WebSocket client while it plays."""
+    from drill_helpers import Drill
+    from foxglove_watch import FOXGLOVE_PER_TOPIC, FOXGLOVE_TOPICS, FoxgloveWatch
+
+    d = Drill(tmp_path_factory.mktemp("calm") / "drill", 12, "--speedup", "3",
+              "--attack", "none", "--foxglove", "127.0.0.1:0")
+    try:
+        watch = FoxgloveWatch(d.lines, lambda: d.proc.poll() is None, FOXGLOVE_TOPICS,
+                              FOXGLOVE_PER_TOPIC)
+        played = _played(d, watch)
+        yield played
+    finally:
+        d.kill()
+
+
+@pytest.fixture(scope="session")
+def attacked_drills(tmp_path_factory):
+    """``played(kind)``: the drill under a worst-case attack of ``kind`` (jam, dos), run
+    once for every test that reads it; all stopped at the end of the session."""
+    from drill_helpers import ATTACK_DURATION, ATTACK_SPEEDUP, ATTACK_START, ATTACK_UPDATES, Drill
+
+    runs: dict[str, PlayedDrill] = {}
+    started = []
+
+    def played(kind: str) -> PlayedDrill:
+        if kind not in runs:
+            d = Drill(tmp_path_factory.mktemp(kind) / kind, ATTACK_UPDATES, "--speedup",
+                      ATTACK_SPEEDUP, "--attack", kind, "--attack-start", str(ATTACK_START),
+                      "--attack-duration", str(ATTACK_DURATION))
+            started.append(d)
+            runs[kind] = _played(d)
+        return runs[kind]
+
+    try:
+        yield played
+    finally:
+        for d in started:
+            d.kill()

@@ -8,28 +8,30 @@ import os
 import re
 import signal
 import subprocess
-import threading
-import time
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 import pytest
+from drill_helpers import (  # noqa: F401 (Drill, descendants_alive: imported from here too)
+    CASE,
+    ROOT,
+    Drill,
+    assert_missing_updates_reported,
+    descendants_alive,
+    missing_updates,
+)
 from drill_oracle import case_study
 from mcap_schemas import validate_mcap
-from proc_helpers import console_script, processes_with
+from proc_helpers import console_script
 
 #: Drills run one at a time (one xdist worker): each is five processes on a 2-core machine.
 pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
 
-ROOT = Path(__file__).resolve().parents[2]
-CASE = ROOT / "missions" / "paper_case_study.toml"
-SPEEDUP = "10"  # the default; tests that need slower clocks pass --speedup
 #: README, benchmarks: five drills of the case study ended within -3.2% .. +0.6% of
 #: simulate's 5.699: how far timing alone (telemetry and picture lag behind the robots
 #: that still move, on a busy machine) moves one drill's lambda_2.
 DRILL_SPREAD = 0.032
-NO_PLAN = "no plan received"  # the status results.json gives an update nobody played
 
 
 def belief_tolerance(noise_floor: float) -> float:
@@ -40,94 +42,6 @@ def belief_tolerance(noise_floor: float) -> float:
     between drills for the lag of the picture behind the robots still moving.
     """
     return 3.0 * noise_floor + DRILL_SPREAD
-
-
-def drill_argv(out: Path, updates: int, *extra: str) -> list[str]:
-    return [console_script("groundstation"), "drill", str(CASE), "--out", str(out), "--updates",
-            str(updates), "--speedup", SPEEDUP, "--warmup", "10", "--no-team-optimal", *extra]
-
-
-def missing_updates(doc: dict) -> list[int]:
-    """Updates of results.json for which no planner published a plan."""
-    return [u["k"] for u in doc["updates"] if u["status"] == NO_PLAN]
-
-
-def assert_missing_updates_reported(code: int, out: str, doc: dict) -> None:
-    """The drill's contract for updates nobody played: exit 1 and a FAILURE naming them."""
-    assert missing_updates(doc), doc["updates"]
-    assert code == 1, out
-    assert re.search(r"^FAILURE: .*no plan", out, re.M), out
-    assert any("no plan" in f for f in doc["failures"]), doc["failures"]
-
-
-def descendants_alive(out: Path) -> list[str]:
-    """Processes whose command line names this drill's output folder (its children)."""
-    return processes_with(str(out), exclude=("pytest", "groundstation drill"))
-
-
-class Drill:
-    """A drill process started by a test; always stopped with its group."""
-
-    def __init__(self, out: Path, updates: int, *extra: str) -> None:
-        self.out = out
-        self.proc = subprocess.Popen(drill_argv(out, updates, *extra), stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, start_new_session=True, text=True)
-        self.lines: list[str] = []
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.append(line)
-
-    def wait_for_update(self, k: int, timeout: float = 90) -> None:
-        """Block until the drill has sampled update ``k``."""
-        deadline = time.monotonic() + timeout
-        mark = f"update {k:>3}:"
-        while not any(line.startswith(mark) for line in self.lines):
-            assert self.proc.poll() is None, "".join(self.lines)
-            assert time.monotonic() < deadline, "".join(self.lines)
-            time.sleep(0.05)
-
-    def children(self) -> dict[str, dict]:
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline:
-            try:
-                procs = json.loads((self.out / "processes.json").read_text())
-                if all(p.get("pid") for p in procs):
-                    return {p["name"]: p for p in procs}
-            except (OSError, ValueError):
-                pass
-            time.sleep(0.2)
-        raise AssertionError("drill never wrote processes.json")
-
-    def wait(self, timeout: float = 180) -> tuple[int, str]:
-        self.proc.wait(timeout=timeout)
-        self._reader.join(timeout=10)
-        return self.proc.returncode, "".join(self.lines)
-
-    def results(self) -> dict:
-        return json.loads((self.out / "results.json").read_text())
-
-    def kill(self) -> None:
-        """Stop the drill (SIGTERM lets it stop its children), then anything left of it."""
-        if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGTERM)
-            try:
-                self.proc.wait(20)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(10)
-        try:  # children left behind (the drill itself was killed): their groups, by pid
-            procs = json.loads((self.out / "processes.json").read_text())
-        except (OSError, ValueError):
-            procs = []
-        for p in procs:
-            if p.get("pid"):
-                try:
-                    os.killpg(p["pid"], signal.SIGKILL)
-                except (ProcessLookupError, PermissionError):
-                    pass
 
 
 @pytest.fixture
@@ -208,10 +122,8 @@ def assert_teams_kept_separation(mcap_path: Path) -> None:
         assert closest[team.name] >= floor, (team.name, closest[team.name], team.min_separation_m)
 
 
-def test_drill_writes_results_tlogs_and_mcap_and_keeps_separation(drill):
-    # 12 updates: the separation constraint becomes active from about update 10
-    d = drill(12, "--speedup", "3")  # a slot of 0.67 wall s: room on a busy host
-    code, out = d.wait()
+def test_drill_writes_results_tlogs_and_mcap_and_keeps_separation(calm_drill):
+    d, code, out = calm_drill, calm_drill.code, calm_drill.text  # conftest.py: 12 updates
     assert code == 0, out
     assert descendants_alive(d.out) == []
     doc = json.loads((d.out / "results.json").read_text())

@@ -3,9 +3,11 @@
 Each drill is the case study for 8 updates at speedup 2 (the adversary reacts to a plan
 within a fraction of a mission second even on a busy host) with one worst-case attack while
 the network is still forming, so that every plan moves robots: jamming and flooding from
-update 4 for 3 updates; the spoof from update 3 for 5, so that the victim's team plans it
-twice (a hold spoof is seen only once the lie and the body have parted by more than the
-radio noise resolves, about 0.55 m: one plan may move the victim less).
+update 4 for 3 updates (conftest.attacked_drills: the flooded drill is read by
+test_zenoh_security.py too); the hold spoof from update 3 for 5, so that the victim's team
+plans it twice (a hold spoof is seen only once the lie and the body have parted by more
+than the radio noise resolves, about 0.55 m: one plan may move the victim less); the drag
+spoof from update 3 to the end, so that its alert stands until the drill ends.
 """
 
 from __future__ import annotations
@@ -14,15 +16,22 @@ import json
 
 import numpy as np
 import pytest
+from drill_helpers import (
+    ATTACK_DURATION,
+    ATTACK_SPEEDUP,
+    ATTACK_START,
+    ATTACK_UPDATES,
+    Drill,
+    descendants_alive,
+)
 from drill_oracle import case_study
-from test_drill import Drill, descendants_alive
 
 #: Drills run one at a time (one xdist worker): each is five or six processes on 2 cores.
-pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
+pytestmark = [pytest.mark.integration, pytest.mark.drill, pytest.mark.xdist_group("drills")]
 
 CASE = case_study()
-SPEEDUP = "2"
-START, DURATION, UPDATES = 4, 3, 8
+SPEEDUP = ATTACK_SPEEDUP
+START, DURATION, UPDATES = ATTACK_START, ATTACK_DURATION, ATTACK_UPDATES
 ALERT = {"gps": "spoofing", "jam": "jamming", "dos": "flooding"}
 #: How far a frozen (hold-spoofed) body may creep while the spoofer catches up with a plan.
 FROZEN_M = 0.5
@@ -50,16 +59,18 @@ def attacked(tmp_path):
 
 
 def played(doc: dict, start: int = START, duration: int = DURATION) -> dict:
+    """The one attack row; ``duration`` 0: until the end (no end update)."""
     (row,) = doc["attacks"]
-    assert (row["start_update"], row["end_update"]) == (start, start + duration - 1), row
+    end = start + duration - 1 if duration else None
+    assert (row["start_update"], row["end_update"]) == (start, end), row
     return row
 
 
 @pytest.mark.parametrize("kind", ["jam", "dos"])
 def test_jamming_and_flooding_are_played_detected_and_counted_as_simulate_counts_them(
-        attacked, kind):
-    d = attacked(kind)
-    code, out = d.wait()
+        attacked_drills, kind):
+    d = attacked_drills(kind)
+    code, out = d.code, d.text
     assert code == 0, out
     assert descendants_alive(d.out) == []
     doc = d.results()
@@ -128,12 +139,16 @@ def test_a_hold_spoof_freezes_its_victim_and_is_caught_from_the_radios(attacked)
             lies.append(np.linalg.norm(np.subtract(p["setpoints"][victim], truth[i])))
             w = CASE.weights(truth)[i]
             rangeable.append(int(((w > SLOPED[0]) & (w < SLOPED[1])).sum()) >= MIN_SLOPED)
+    # the victim's team plans it twice in the window, about 1 m each time (max_step_m), away
+    # from where its body stays: the second lie is over SEEN_LIE_M and where radios range it
+    seen = [lie > SEEN_LIE_M and ok for lie, ok in zip(lies, rangeable, strict=True)]
+    assert any(seen), (victim, lies, rangeable)
+    assert row["detected_as"] == "spoofing", (lies, rangeable, doc["alerts"])
+    assert start <= row["detected_update"] <= start + duration, doc["alerts"]
     raised = [a for a in doc["alerts"] if a["kind"] == "spoofing" and a["active"]]
+    assert raised, doc["alerts"]
     assert all(a["target"] == [victim] for a in raised), raised  # never an honest neighbour
     assert doc["false_alarms"] == 0, doc["alerts"]
-    if any(lie > SEEN_LIE_M and ok for lie, ok in zip(lies, rangeable, strict=True)):
-        assert row["detected_as"] == "spoofing", (lies, rangeable, doc["alerts"])
-        assert start <= row["detected_update"] <= start + duration, doc["alerts"]
     spoofer_log = (d.out / "logs" / "gps-spoofer1.log").read_text()
     assert f"spoof {victim} (hold)" in spoofer_log
     json.dumps(doc)  # the document stays JSON
@@ -142,23 +157,32 @@ def test_a_hold_spoof_freezes_its_victim_and_is_caught_from_the_radios(attacked)
 def test_a_drag_spoof_is_caught_and_its_victim_frozen(attacked):
     """The counterfeit walks away from the truth at 0.5 m/s and the victim's controller keeps
     its false fix on the plan: the body is dragged while the operator sees it in place,
-    until the radios disagree by more than the noise resolves (about a second)."""
-    start, duration = 3, 4
-    d = attacked("gps", start, duration, "--spoof-strategy", "drag")
+    until the radios disagree by more than the noise resolves (about a second); from the
+    alert on, its planner sends it nothing (it is frozen where the radios put it)."""
+    start = 3
+    d = attacked("gps", start, 0, "--spoof-strategy", "drag")  # 0: until the drill ends
     code, out = d.wait()
     assert code == 0, out
     doc = d.results()
-    row = played(doc, start, duration)
+    row = played(doc, start, 0)
     victim = row["target"]
     assert doc["spoof_strategy"] == "drag"
     assert f"spoof {victim} (drag)" in (d.out / "logs" / "gps-spoofer1.log").read_text()
     assert row["detected_as"] == "spoofing", doc["alerts"]
-    assert start <= row["detected_update"] <= start + duration, doc["alerts"]
+    # caught within what the window of a 4-update spoof allows (benchmarks: 1-2 updates)
+    assert start <= row["detected_update"] <= start + 4, doc["alerts"]
     raised = [a for a in doc["alerts"] if a["kind"] == "spoofing" and a["active"]]
+    assert raised, doc["alerts"]
     assert all(a["target"] == [victim] for a in raised), raised  # never an honest neighbour
     assert doc["false_alarms"] == 0, doc["alerts"]
+    # the spoof lasts to the end, so the alert does too, and every plan of the victim's
+    # team after it leaves the victim out; its team plays every other update, and the
+    # drill's last update (8) comes after the latest detection allowed (7)
+    assert not [a for a in doc["alerts"] if a["target"] == [victim] and not a["active"]]
     team = victim.rstrip("0123456789")
     plans = [json.loads(line) for line in
              (d.out / team / f"plan_{team}.jsonl").read_text().splitlines()]
-    frozen = [p["k"] for p in plans if p["k"] > row["detected_update"] and p["k"] < start + duration]
-    assert all(victim not in p["setpoints"] for p in plans if p["k"] in frozen), plans
+    after = [p for p in plans if p["k"] > row["detected_update"]]
+    assert after, (row["detected_update"], [p["k"] for p in plans])
+    assert all(victim not in p["setpoints"] for p in after), after
+    assert any(victim in p["setpoints"] for p in plans if p["k"] < start), plans  # before

@@ -8,20 +8,19 @@ secured drills: one calm, one whose jammer (role adversary) still floods through
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from drill_helpers import ATTACK_DURATION, ATTACK_START
 from mcap.reader import make_reader
-from proc_helpers import console_script, kill_group, wait_until
+from proc_helpers import wait_until
 from test_ugv_sim import CASE_STUDY, UGV, States
 
 from groundstation.protocol.payload import decode, encode
+from groundstation.protocol.picture import PictureTrack
 from groundstation.protocol.sim import Jam
 from groundstation.protocol.swarm import Command, Setpoint, VehicleState
 from groundstation.security import init_security_dir, zenoh_config_for
@@ -192,28 +191,14 @@ def test_the_ugv_planner_commands_the_robot(start_sim, sec, sessions):
 
 
 # --- secured drills end to end -----------------------------------------------------------
-
-def run_drill(out: Path, *flags: str, timeout_s: float = 240.0) -> tuple[int, str]:
-    argv = [console_script("groundstation"), "drill", str(CASE_STUDY), "--speedup", "5",
-            "--no-team-optimal", "--updates", "4", "--out", str(out), *flags]
-    log = out.parent / f"{out.name}.out"
-    with log.open("wb") as f:
-        proc = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, start_new_session=True,
-                                env=os.environ | {"COLUMNS": "200"})
-    try:
-        code = proc.wait(timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.send_signal(signal.SIGINT)
-        raise
-    finally:
-        kill_group(proc)
-    return code, log.read_text(errors="replace")
+# Both read drills shared with other modules (conftest.py): the calm drill, secured as
+# every drill is by default, and the drill under flooding.
 
 
+@pytest.mark.drill
 @pytest.mark.xdist_group("drills")
-def test_a_secured_drill_runs_over_tls_by_default(tmp_path):
-    out = tmp_path / "calm"
-    code, text = run_drill(out, "--attack", "none")
+def test_a_secured_drill_runs_over_tls_by_default(calm_drill):
+    out, code, text = calm_drill.out, calm_drill.code, calm_drill.text
     assert code == 0, text
     assert "--insecure" not in text
     sec = out / "security"
@@ -237,28 +222,33 @@ def test_a_secured_drill_runs_over_tls_by_default(tmp_path):
     assert {"swarm", "picture", "sim"} <= topics
 
 
+@pytest.mark.drill
 @pytest.mark.xdist_group("drills")
-def test_the_jammer_still_floods_through_sim_with_security_on(tmp_path):
-    out = tmp_path / "dos"
-    code, text = run_drill(out, "--attack", "dos", "--attack-start", "2",
-                           "--attack-duration", "2")
-    doc = json.loads((out / "results.json").read_text())
-    assert code in (0, 1), text  # the verdict may be degraded under attack; never bad input
+def test_the_jammer_still_floods_through_sim_with_security_on(attacked_drills):
+    run = attacked_drills("dos")
+    out, doc = run.out, run.results()
+    # exit 0: the verdict judges the drill (missed plans, exits, restarts, stale pictures,
+    # lost vehicles, problems reported), never the attack it played; an attack that made the
+    # drill exit 1 would be a drill that failed to play it
+    assert run.code == 0, run.text
+    assert doc["verdict"] == "ok", doc["verdict_reasons"]
     (row,) = doc["attacks"]
-    assert (row["start_update"], row["end_update"]) == (2, 3), row
+    assert (row["start_update"], row["end_update"]) == (
+        ATTACK_START, ATTACK_START + ATTACK_DURATION - 1), row
     procs = {p["name"]: p["argv"] for p in json.loads((out / "processes.json").read_text())}
     (jammer,) = [a for n, a in procs.items() if "jammer" in n]
     assert "--security" in jammer and jammer[jammer.index("--zenoh-connect") + 1].startswith("tls/")
+    assert "--insecure" not in jammer
     target = row["target"]
-    jams, flooded = [], []
+    team = target.rstrip("0123456789")
+    jams, heard = [], []
     with (out / "drill.mcap").open("rb") as f:
         for _, channel, message in make_reader(f).iter_messages():
             if channel.topic.startswith("sim/jam/"):
                 jams.append(channel.topic)
-            elif channel.topic.startswith("swarm/") and channel.topic.endswith("/state"):
-                s = decode(VehicleState, message.data)
-                if s.vehicle_id == target and not s.neighbours:
-                    flooded.append(s.t_s)
+            elif channel.topic == f"picture/{team}/track/{target}":
+                heard.append(decode(PictureTrack, message.data).neighbours)
     assert jams, "no jamming signal crossed to the drill"
-    if target.startswith("ugv"):  # its own state says its radio was silenced
-        assert flooded, f"{target} never lost its neighbours"
+    # the victim's own planner saw its radio silenced (its track, UAV or UGV alike), and
+    # hearing its neighbours outside the attack
+    assert any(n for n in heard) and {} in heard, (target, heard)
