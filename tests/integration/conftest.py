@@ -1,4 +1,5 @@
-"""Shared fixtures of the integration tests: simulator processes and Zenoh client sessions.
+"""Shared fixtures of the integration tests: simulator processes, Zenoh client sessions and
+the drills that several tests read; the ``drill`` mark of the tests that start processes.
 
 Every process a test starts runs in its own session (process group) and is
 killed with its group on teardown, also when the test fails.
@@ -19,6 +20,21 @@ import pytest
 from proc_helpers import console_script, kill_group
 
 ROOT = Path(__file__).resolve().parents[2]
+
+#: Fixtures that start drills or simulators as OS processes (here and in the modules that
+#: define their own): a test that uses one, itself or through another fixture, is marked
+#: ``drill`` (``make test-fast`` leaves it out). Tests that start such processes inline
+#: carry the mark themselves.
+PROCESS_FIXTURES = frozenset({
+    "start_sim", "uav_sim", "calm_drill", "attacked_drills",
+    "drill", "attacked", "started", "procs", "start_planner",
+})
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if PROCESS_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.drill)
 CASE_STUDY = ROOT / "missions" / "paper_case_study.toml"
 
 

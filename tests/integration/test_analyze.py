@@ -22,7 +22,9 @@ from proc_helpers import console_script
 
 from groundstation.analyze.events import EVENT_KINDS
 
-pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
+#: A drill is five or more processes on 2 cores: the tests that run one (marked, not the
+#: module) share one xdist worker, one drill at a time.
+pytestmark = pytest.mark.integration
 
 ROOT = Path(__file__).resolve().parents[2]
 CASE = ROOT / "missions" / "paper_case_study.toml"
@@ -121,6 +123,7 @@ def attack(results: dict, kind: str) -> dict:
     return next(a for a in results["attacks"] if a["kind"] == kind)
 
 
+@pytest.mark.xdist_group("drills")
 def test_the_run_folder_gives_the_documented_document_tables_figures_and_report(attacked):
     doc, out = attacked["doc"], attacked["out"]
     assert doc["time_base"] == "mission"
@@ -149,6 +152,7 @@ def test_the_run_folder_gives_the_documented_document_tables_figures_and_report(
     assert len(doc["plans"]) == UPDATES and doc["truth"] is not None
 
 
+@pytest.mark.xdist_group("drills")
 def test_the_jammed_link_and_the_flooded_robot_are_events_when_the_adversary_struck(attacked):
     doc, res = attacked["doc"], attacked["results"]
     jam = attack(res, "jam")["target"]
@@ -169,6 +173,7 @@ def test_the_jammed_link_and_the_flooded_robot_are_events_when_the_adversary_str
                    and iso <= e["t_s"] <= t_dos + 4.0 for e in doc["events"])
 
 
+@pytest.mark.xdist_group("drills")
 def test_the_drag_spoof_shows_as_the_victim_disagreeing_with_its_radios(attacked):
     doc, res = attacked["doc"], attacked["results"]
     victim = attack(res, "gps")["target"]
@@ -193,6 +198,7 @@ def test_the_drag_spoof_shows_as_the_victim_disagreeing_with_its_radios(attacked
     assert 0.7 * window.min() <= measured <= 1.3 * window.max(), (measured, window)
 
 
+@pytest.mark.xdist_group("drills")
 def test_damaged_logs_are_read_up_to_the_damage(attacked, tmp_path):
     run = tmp_path / "run"
     run.mkdir()
@@ -231,6 +237,7 @@ def test_bad_input_is_one_line_and_exit_2(argv, needle, tmp_path):
     assert len(lines) == 1 and needle in lines[0], done.stderr
 
 
+@pytest.mark.xdist_group("drills")
 def test_a_run_folder_without_t0_wall_is_refused_with_what_to_do(attacked, tmp_path):
     run = tmp_path / "old"
     (run / "uav").mkdir(parents=True)

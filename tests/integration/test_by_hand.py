@@ -22,7 +22,8 @@ from proc_helpers import console_script, processes_with
 
 from groundstation.drill.supervise import free_tcp_port, free_udp_ports
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(60), pytest.mark.xdist_group("drills")]
+pytestmark = [pytest.mark.integration, pytest.mark.drill, pytest.mark.timeout(60),
+              pytest.mark.xdist_group("drills")]
 
 ROOT = Path(__file__).resolve().parents[2]
 CASE = ROOT / "missions" / "paper_case_study.toml"

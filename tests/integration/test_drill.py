@@ -25,8 +25,9 @@ from drill_oracle import case_study
 from mcap_schemas import validate_mcap
 from proc_helpers import console_script
 
-#: Drills run one at a time (one xdist worker): each is five processes on a 2-core machine.
-pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
+#: Drills run one at a time (one xdist worker): each is five processes on a 2-core machine;
+#: the tests that run none (bad input) are not held to that.
+pytestmark = pytest.mark.integration
 
 #: README, benchmarks: five drills of the case study ended within -3.2% .. +0.6% of
 #: simulate's 5.699: how far timing alone (telemetry and picture lag behind the robots
@@ -122,6 +123,7 @@ def assert_teams_kept_separation(mcap_path: Path) -> None:
         assert closest[team.name] >= floor, (team.name, closest[team.name], team.min_separation_m)
 
 
+@pytest.mark.xdist_group("drills")
 def test_drill_writes_results_tlogs_and_mcap_and_keeps_separation(calm_drill):
     d, code, out = calm_drill, calm_drill.code, calm_drill.text  # conftest.py: 12 updates
     assert code == 0, out
@@ -169,6 +171,7 @@ def plan_records(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines()]
 
 
+@pytest.mark.xdist_group("drills")
 def test_ugv_simulator_killed_mid_drill(drill):
     mission = case_study(CASE)
     ugvs = list(mission.team("ugv").vehicle_ids)
@@ -211,6 +214,7 @@ def test_ugv_simulator_killed_mid_drill(drill):
     assert doc["updates"][-1]["lambda2_believed"] == pytest.approx(uav_only, rel=tol)
 
 
+@pytest.mark.xdist_group("drills")
 def test_planner_killed_and_restarted(drill):
     d = drill(24, "--speedup", "3", name="restarted")  # room to rejoin and converge
     d.wait_for_update(5)
@@ -239,6 +243,7 @@ def test_planner_killed_and_restarted(drill):
     assert doc["final_lambda2"] == pytest.approx(reference, rel=tol), (reference, doc["lambda2_truth"])
 
 
+@pytest.mark.xdist_group("drills")
 def test_drill_whose_planners_start_after_the_game_exits_1(drill):
     # a warm-up far too short: importing a planner alone takes seconds, and the whole game
     # (3 updates of 2 s at speedup 100: 0.06 s) is over before either planner can play
@@ -275,6 +280,7 @@ def test_drill_on_a_bad_mission_is_one_line_exit_2(tmp_path, text, needle):
     assert not out.exists()  # nothing was started, nothing written
 
 
+@pytest.mark.xdist_group("drills")
 def test_drill_converges_with_20_percent_c2_loss(drill):
     d = drill(20, "--speedup", "3", "--c2-loss", "0.2")
     code, out = d.wait()
@@ -288,6 +294,7 @@ def test_drill_converges_with_20_percent_c2_loss(drill):
         doc["lambda2_truth"][-1], rel=belief_tolerance(doc["noise_floor"]))
 
 
+@pytest.mark.xdist_group("drills")
 def test_ctrl_c_stops_every_child_and_keeps_what_was_played(drill):
     d = drill(20, "--speedup", "5")
     d.wait_for_update(3)

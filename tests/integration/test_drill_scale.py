@@ -13,7 +13,7 @@ import pytest
 from proc_helpers import console_script, processes_with
 
 #: Drills run one at a time (one xdist worker): each is five processes on a 2-core machine.
-pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
+pytestmark = [pytest.mark.integration, pytest.mark.drill, pytest.mark.xdist_group("drills")]
 
 ROOT = Path(__file__).resolve().parents[2]
 SWARM = ROOT / "missions" / "swarm_25.toml"

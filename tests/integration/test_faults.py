@@ -26,7 +26,9 @@ from test_drill import descendants_alive, drill  # noqa: F401 (drill: a fixture)
 
 from groundstation.drill.supervise import free_tcp_port, free_udp_ports
 
-pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
+#: A drill is five or more processes on 2 cores: the tests that run one (marked, not the
+#: module) share one xdist worker, one drill at a time.
+pytestmark = pytest.mark.integration
 
 FLOOD_HZ = 10_000.0  # malformed datagrams per second at each of UAV 1's two sockets
 ZENOH_FLOOD_HZ = 500.0  # garbage payloads per second on swarm/ugv/** (2,000: see the report)
@@ -50,6 +52,7 @@ def _wait_sockets(pid: int, n: int, timeout_s: float = 30.0) -> list[tuple[int, 
     raise AssertionError(f"process {pid} never opened {n} UDP sockets: {udp_sockets_of(pid)}")
 
 
+@pytest.mark.xdist_group("drills")
 def test_flood_of_garbage_is_counted_and_crashes_nothing(drill):  # noqa: F811
     # --insecure: the flooder's Zenoh session carries no certificate; with security on (the
     # default) it never links and nothing of it reaches swarm/** (test_zenoh_security.py).
@@ -172,6 +175,8 @@ def test_junk_at_a_uav_port_does_not_take_its_replies_away():
         summary
 
 
+@pytest.mark.drill
+@pytest.mark.xdist_group("drills")
 def test_host_clocks_200_ms_apart_still_play_every_slot(started, tmp_path):  # noqa: F811
     """The UGV side's processes are told a mission time 0 200 ms later than the UAV side's,
     as if their hosts' clocks disagreed by 200 ms (1 mission s at speedup 5, half a slot):

@@ -33,8 +33,7 @@ from groundstation.protocol import picture
 from groundstation.protocol.clock import MissionClock
 from groundstation.transport.zenoh_link import open_session
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(120),
-              pytest.mark.xdist_group("drills")]
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 
 #: Speedup 1 with --stale-s 1 on both planners: the stale threshold is in wall seconds, and
 #: at speedup 5 the 5 mission-second cut would be 1 wall s, stale only after 3 (the
@@ -165,6 +164,8 @@ def first_after(times: list[float], t: float) -> float | None:
     return next((x for x in times if x > t), None)
 
 
+@pytest.mark.drill
+@pytest.mark.xdist_group("drills")  # a drill's four processes, on time: not beside another
 def test_partition_between_the_sides_mid_game(sides, procs, tmp_path):
     t_test = time.monotonic()
     key = tmp_path / "uav.key"

@@ -74,6 +74,7 @@ def test_a_udp_port_in_use_is_one_line_naming_it_exit_1():
     assert lines[0].startswith("groundstation: error: ")
 
 
+@pytest.mark.drill  # a planner process that runs until Ctrl-C
 def test_sigint_of_a_running_planner_exits_130_and_leaves_no_child(tmp_path):
     marker = f"gs-sigint-{os.getpid()}-{time.monotonic_ns()}"
     out = tmp_path / marker  # the marker in the command line finds the planner and its children

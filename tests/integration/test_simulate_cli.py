@@ -29,6 +29,7 @@ def demo_command(out: Path) -> list[str]:
     return argv
 
 
+@pytest.mark.drill
 @pytest.mark.xdist_group("drills")  # a drill's five processes: one drill at a time on 2 cores
 def test_make_demo_command_writes_results_and_plots(tmp_path):
     out = tmp_path / "demo"

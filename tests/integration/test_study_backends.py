@@ -19,9 +19,10 @@ import toy_tasks  # noqa: E402
 
 from groundstation.study.backends import BackendError, StudyTaskError, run_tasks  # noqa: E402
 
-#: With the drills: a Ray head is a handful of busy processes, and a drill beside it on 2 cores
-#: misses its slots.
-pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
+pytestmark = pytest.mark.integration
+#: The tests on the Ray head go with the drills: the head is a handful of busy processes,
+#: and a drill beside it on 2 cores misses its slots. The address checks need no head.
+RAY_HEAD = pytest.mark.xdist_group("drills")
 TASKS = [(a, 10 * a + 1) for a in range(7)]
 
 
@@ -33,6 +34,7 @@ def ray_address(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         yield address
 
 
+@RAY_HEAD
 def test_results_over_the_cluster_match_a_direct_computation(ray_address: str) -> None:
     started = []
     got = list(run_tasks(toy_tasks.square_plus, TASKS, ray_address=ray_address,
@@ -42,6 +44,7 @@ def test_results_over_the_cluster_match_a_direct_computation(ray_address: str) -
     assert started == [f"Ray cluster at {ray_address} (2 CPUs)"]
 
 
+@RAY_HEAD
 def test_a_raising_task_on_the_cluster_names_its_index(ray_address: str) -> None:
     with pytest.raises(StudyTaskError) as info:
         for _ in run_tasks(toy_tasks.fail_on, TASKS, ray_address=ray_address):
@@ -50,6 +53,7 @@ def test_a_raising_task_on_the_cluster_names_its_index(ray_address: str) -> None
     assert str(info.value) == "study task 3 failed: ValueError: toy failure for a=3"
 
 
+@RAY_HEAD
 def test_the_driver_can_join_again_after_a_failure(ray_address: str) -> None:
     got = dict(run_tasks(toy_tasks.square_plus, [(5, 0)], ray_address=ray_address))
     assert got == {0: 25}
@@ -70,6 +74,7 @@ def test_a_malformed_port_is_one_line() -> None:
         list(run_tasks(toy_tasks.square_plus, TASKS, ray_address="127.0.0.1:x"))
 
 
+@RAY_HEAD
 def test_a_study_on_the_cluster_gives_the_pool_s_table(ray_address: str, tmp_path: Path) -> None:
     """`groundstation study --ray ADDRESS` against the same study on the local pool."""
     import json

@@ -26,7 +26,7 @@ from groundstation.protocol.swarm import Command, Setpoint, VehicleState
 from groundstation.security import init_security_dir, zenoh_config_for
 from groundstation.transport.zenoh_link import open_session
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.drill]  # simulators and drills
 
 START = np.array(UGV.positions_enu_m[0])
 TARGET = START + np.array([2.0, 0.5, 0.0])
@@ -195,7 +195,6 @@ def test_the_ugv_planner_commands_the_robot(start_sim, sec, sessions):
 # every drill is by default, and the drill under flooding.
 
 
-@pytest.mark.drill
 @pytest.mark.xdist_group("drills")
 def test_a_secured_drill_runs_over_tls_by_default(calm_drill):
     out, code, text = calm_drill.out, calm_drill.code, calm_drill.text
@@ -222,7 +221,6 @@ def test_a_secured_drill_runs_over_tls_by_default(calm_drill):
     assert {"swarm", "picture", "sim"} <= topics
 
 
-@pytest.mark.drill
 @pytest.mark.xdist_group("drills")
 def test_the_jammer_still_floods_through_sim_with_security_on(attacked_drills):
     run = attacked_drills("dos")
