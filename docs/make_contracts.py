@@ -11,6 +11,7 @@ import inspect
 import sys
 from enum import StrEnum
 
+from groundstation.drill.ready import CLOCK_MARGIN_S, CLOCK_PERIOD_S
 from groundstation.protocol import all_payloads, keys
 from groundstation.protocol.payload import VERSION, FieldType, Spec
 from groundstation.protocol.vocab import AdversaryAction, AlertKind, CommandKind, Mode
@@ -46,6 +47,8 @@ _ROLES = {
     "plan": ("the team's planner, once per update it plays", "the other planners, the drill"),
     "alert": ("the team's planner, once when it raises a detection and once when it clears it",
               "the other planners, the drill (scoring, live view)"),
+    "clock": (f"the drill, once every child is ready, then every {CLOCK_PERIOD_S:g} s",
+              "every child the drill started (`--t0-from-drill`)"),
 }
 
 
@@ -57,19 +60,31 @@ def _key_table() -> str:
     rows = [(f"`{specs[kind].key}`", f"`{kind}`", *roles) for kind, roles in _ROLES.items()]
     rows.insert(3, (f"`{keys.vehicle_key('<team>', '<vehicle>')}`", "liveliness token",
                     "the simulator, per vehicle", "the planner (a vehicle gone)"))
+    rows.append((f"`{keys.ready_key('<role>', '<name>')}`", "liveliness token",
+                 "each child the drill started, once ready (`<name>`: its team; an "
+                 "adversary's source name)", "the drill (it waits for every child)"))
     return _table(("key", "payload", "who publishes", "who subscribes"), rows)
 
 
 KEYS = f"""## Zenoh key space
 
-Three key spaces, each with one owner (all spelled in `groundstation/protocol/keys.py`):
+Four key spaces, each with one owner (all spelled in `groundstation/protocol/keys.py`):
 
 {_key_table()}
 
 Planners never subscribe to `{keys.SIM}/**`: truth is for the physics and the scorer. The
 common picture `{keys.ALL_PICTURE}` is not encrypted: anyone on the Zenoh network (an
 adversary included) can read it. A drill records `{" ".join(keys.RECORDED)}` in
-`drill.mcap`, each payload under its JSON Schema below.
+`drill.mcap`, each payload under its JSON Schema below, from halfway between the
+publication of its clock and mission time 0 (every child is on the drill's clock by then).
+
+A drill starts its children with `--t0-from-drill`: each declares its ready token when it
+is ready (a simulator after its first tick, a planner once it hears every own vehicle and
+has compiled its SDP, an adversary once it hears every TRUE position); when every token is
+there the drill fixes mission time 0 {CLOCK_MARGIN_S:g} s ahead and publishes it on
+`{keys.clock_key()}` (again and again: a restarted planner adopts it too). Only the drill may
+publish the clock; each child role may declare only its own ready tokens, which only the
+drill sees ([security.md](security.md)).
 
 UAVs do not use Zenoh for C2: UAV k (1-based, MAVLink system id k) talks MAVLink 2 on
 UDP port `base + k - 1` (`groundstation.protocol.keys.uav_port`), as PX4 SITL
@@ -166,7 +181,9 @@ tables, a robot under a flooding alert removed), `lambda2_expected`,
 lambda_2 that GNSS noise alone causes at the final configuration),
 `noise_tolerance = max(tolerance, 2 noise_floor)` (the tolerance `converged_at` uses
 in a drill), `converged_at_strict` (with the mission's `tolerance`), `speedup`,
-`t0_wall` (Unix time of mission time 0: mission t = (Unix t - t0_wall) x speedup), `c2`,
+`t0_wall` (Unix time of mission time 0: mission t = (Unix t - t0_wall) x speedup, fixed
+once every process announced itself ready), `ready_s` (wall seconds from launch until
+each process was ready), `c2`,
 `signing`, `c2_loss`, `seed` (of the simulators' noise), `spoof_strategy` (hold or
 drag), `processes` (restarts and exits), `failures`, `events`, `interrupted`,
 `dropped_payloads`, and `verdict` (`ok`, `degraded` or `failed`) with `verdict_reasons`
@@ -276,7 +293,7 @@ def _payload(spec: Spec) -> str:
 
 def payloads_section() -> str:
     """Every registered payload with its key and fields, in key-space order."""
-    order = (keys.SWARM, keys.SIM, keys.PICTURE)
+    order = (keys.SWARM, keys.SIM, keys.PICTURE, keys.DRILL)
     specs = sorted(all_payloads().values(), key=lambda s: (order.index(keys.space_of(s.key)), s.key))
     intro = (f"## Payloads\n\nEvery payload is one UTF-8 JSON object `{{\"v\": {VERSION}, \"kind\": "
              "KIND, ...fields}`. Decoding is strict: a wrong version or kind, a missing or "

@@ -88,6 +88,10 @@ def _plan_parser(sub) -> None:
     _common(s)
     s.add_argument("--t0-wall", type=float, default=None, metavar="T",
                    help="Unix time of mission time 0, shared by every process (default: now)")
+    s.add_argument("--t0-from-drill", action="store_true",
+                   help="take mission time 0 from the drill that started this planner (its "
+                        "clock on Zenoh), after announcing readiness to it (own telemetry "
+                        "heard, SDP compiled); what groundstation drill passes its planners")
     s.add_argument("--zenoh-connect", nargs="+", default=[], metavar="E",
                    help="Zenoh endpoints to connect to (peers or a router), e.g. tcp/127.0.0.1:7447")
     s.add_argument("--zenoh-listen", nargs="+", default=[], metavar="E",
@@ -160,10 +164,13 @@ def _drill_parser(sub) -> None:
     _security_flag(s, drill=True)
     s.add_argument("--no-restart", action="store_true", help="do not restart a crashed planner")
     s.add_argument("--no-team-optimal", action="store_true", help="skip the centralized benchmark")
-    s.add_argument("--warmup", type=float, default=10.0,
-                   help="wall seconds from launch to mission time 0 (default 10: each planner "
-                        "imports and compiles its SDP first, ~2 s on an idle host, several on "
-                        "a busy one)")
+    s.add_argument("--warmup", type=float, default=None, metavar="S",
+                   help="the fewest wall seconds from launch to mission time 0 (default: none; "
+                        "mission time 0 is fixed 1.5 s after every process announced itself "
+                        "ready: simulators up, planners hearing their vehicles)")
+    s.add_argument("--ready-timeout", type=float, default=None, metavar="S",
+                   help="wall seconds every process gets to announce itself ready; the drill "
+                        "fails naming the one that did not (default 60 plus 0.1 per robot)")
     _attack_flags(s, "each attack is played by an adversary process (sim-vehicles spoofer or "
                      "jammer) on the physics bus; 'all': one drill per kind into sub-folders, "
                      "with comparison.json and Fig. 3")

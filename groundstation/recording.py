@@ -198,7 +198,8 @@ class McapRecorder:
     path : str or os.PathLike
         MCAP file to create.
     session : zenoh.Session or None
-        Open session to subscribe on; None: only :meth:`record` feeds it.
+        Open session to subscribe on; None: only :meth:`record` feeds it (until
+        :meth:`listen`).
     key_exprs : sequence of str
         Key expressions to subscribe to.
     clock_ns : callable
@@ -235,8 +236,12 @@ class McapRecorder:
         self._thread.start()
         self._subs = []
         if session is not None:
-            for ke in self.key_exprs:
-                self._subs.append(session.declare_subscriber(ke, self._on_sample))
+            self.listen(session)
+
+    def listen(self, session: Any) -> None:
+        """Subscribe on ``session`` to :attr:`key_exprs`: record their traffic from now on."""
+        for ke in self.key_exprs:
+            self._subs.append(session.declare_subscriber(ke, self._on_sample))
 
     def _on_sample(self, sample: Any) -> None:
         ts = sample.timestamp

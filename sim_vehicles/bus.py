@@ -224,6 +224,15 @@ class PhysicsBus:
             del signals[source]
         return [sig for sig, _ in signals.values()]
 
+    def rebase(self, jump_s: float) -> None:
+        """The mission clock jumped by ``jump_s`` (a drill's clock adopted): shift what the
+        bus keeps in mission time (its schedule, the radios heard). Jamming and GNSS
+        signals keep their times: their senders stamp them on the drill's clock."""
+        self._next_truth_t += jump_s
+        self._next_beacon_t += jump_s
+        for table in self.tables.values():
+            table.rebase(jump_s)
+
     def close(self) -> None:
         """Undeclare the bus's subscribers and publishers (the session stays open)."""
         for s in self._subs:

@@ -9,23 +9,24 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, ClassVar, NoReturn, Self
+from typing import Any, ClassVar
 
 import numpy as np
 
-from groundstation.mission import Mission, load_mission
-from groundstation.protocol.clock import MissionClock, check_speedup
-from groundstation.protocol.flags import check
-from groundstation.security import SecurityError, check_security_dir, session_security
-from groundstation.transport.zenoh_link import (
-    MODES,
-    ZenohLinkError,
-    listen_locators,
-    open_session,
-)
+from groundstation.mission import Mission
+from groundstation.protocol.clock import PENDING_T0_LEAD_S, MissionClock
+from groundstation.security import SecurityError, session_security
+from groundstation.transport.zenoh_link import ZenohLinkError, listen_locators, open_session
 from sim_vehicles.bus import PhysicsBus
+from sim_vehicles.config import (  # noqa: F401 (API: the shared flags and config live there)
+    SimArgumentParser,
+    SimConfig,
+    SimConfigError,
+    add_common_flags,
+    check_finite,
+    pick_team,
+)
+from sim_vehicles.drill_start import DrillStart
 from sim_vehicles.gnss import GnssReceiver
 from sim_vehicles.kinematics import KinematicLimits
 from sim_vehicles.radio import drop
@@ -34,27 +35,6 @@ from sim_vehicles.vehicle import SETPOINT_TIMEOUT_S, SimVehicle
 #: Mission seconds of the longest physics sub-step, and the most sub-steps per tick.
 MAX_STEP_S = 0.1
 MAX_SUBSTEPS = 20
-
-
-class SimConfigError(ValueError):
-    """A bad flag or mission for a simulator process; the message is one line naming the flag."""
-
-
-def pick_team(mission: Mission, team: str | None, transport: str) -> str:
-    """``team``, or the mission's first team on ``transport``; SimConfigError otherwise.
-
-    An unknown team name raises the mission's own MissionError (file and reason).
-    """
-    if team is None:
-        for t in mission.teams:
-            if t.transport == transport:
-                return t.name
-        raise SimConfigError(f"{mission.source}: no team with transport = {transport!r}")
-    t = mission.team(team)
-    if t.transport != transport:
-        raise SimConfigError(f"{mission.source}: --team {t.name}: the team uses {t.transport}, "
-                             f"not {transport}")
-    return t.name
 
 
 def build_vehicles(mission: Mission, team: str, *, ground: bool,
@@ -108,124 +88,6 @@ class C2Loss:
         return self.passed_out + self.lost_out
 
 
-def check_finite(name: str, value: float | None, *, optional: bool = False) -> None:
-    """SimConfigError naming ``name`` unless ``value`` keeps the flag's rule
-    (:mod:`groundstation.protocol.flags`)."""
-    try:
-        check(name, value, optional=optional)
-    except ValueError as exc:
-        raise SimConfigError(str(exc)) from None
-
-
-@dataclass(frozen=True, kw_only=True)
-class SimConfig:
-    """What every simulator process is given, validated once (built by keyword).
-
-    ``setpoint_timeout_s``: offboard-loss timeout (PX4 COM_OF_LOSS_T), MISSION seconds.
-    ``duration_s``: stop at this mission time (None: run until SIGINT/SIGTERM).
-    """
-
-    #: The team transport this kind of process hosts ("mavlink", "zenoh"; "": no vehicles).
-    TRANSPORT: ClassVar[str] = "zenoh"
-    #: The security role of each kind (its certificate with ``--security``).
-    ROLES: ClassVar[dict[str, str]] = {"mavlink": "uav-sim", "zenoh": "ugv-sim", "": "adversary"}
-
-    mission: Mission
-    team: str
-    speedup: float = 1.0
-    t0_wall: float | None = None
-    zenoh_connect: tuple[str, ...] = ()
-    zenoh_listen: tuple[str, ...] = ()
-    zenoh_mode: str = "peer"
-    seed: int = 0
-    c2_loss: float = 0.0
-    setpoint_timeout_s: float = SETPOINT_TIMEOUT_S
-    duration_s: float | None = None
-    security_dir: Path | None = None  # groundstation keys init DIR; None: plain TCP (warned)
-
-    role = property(lambda self: self.ROLES[self.TRANSPORT])  # uav-sim, ugv-sim or adversary
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.mission, Mission):
-            raise SimConfigError(f"mission must be a loaded Mission, got {type(self.mission).__name__}")
-        if self.TRANSPORT:
-            pick_team(self.mission, self.team, self.TRANSPORT)
-        try:
-            check_speedup(self.speedup)
-        except ValueError as exc:
-            raise SimConfigError(str(exc)) from None
-        if self.zenoh_mode not in MODES:
-            raise SimConfigError(f"--zenoh-mode must be one of {MODES}, got {self.zenoh_mode!r}")
-        for flag, value in (("--t0-wall", self.t0_wall), ("--seed", self.seed),
-                            ("--c2-loss", self.c2_loss),
-                            ("--setpoint-timeout", self.setpoint_timeout_s),
-                            ("--duration", self.duration_s)):
-            check_finite(flag, value, optional=flag in ("--t0-wall", "--duration"))
-        if self.security_dir is not None:
-            try:
-                check_security_dir(self.security_dir, (self.role,))
-            except SecurityError as exc:
-                raise SimConfigError(f"--security: {exc}") from None
-
-    @classmethod
-    def from_args(cls, args: argparse.Namespace) -> Self:
-        """The config of parsed flags (see :func:`add_common_flags`); loads the mission."""
-        return cls(**{"security_dir": args.security} | cls.kwargs_from_args(args))
-
-    @classmethod
-    def kwargs_from_args(cls, args: argparse.Namespace) -> dict[str, Any]:
-        """Keyword arguments of the shared flags; subclasses add their own."""
-        mission = load_mission(args.mission)
-        return dict(mission=mission, team=pick_team(mission, args.team, cls.TRANSPORT),
-                    speedup=args.speedup, t0_wall=args.t0_wall,
-                    zenoh_connect=tuple(args.zenoh_connect), zenoh_listen=tuple(args.zenoh_listen),
-                    zenoh_mode=args.zenoh_mode, seed=args.seed, c2_loss=args.c2_loss,
-                    setpoint_timeout_s=args.setpoint_timeout, duration_s=args.duration)
-
-
-class SimArgumentParser(argparse.ArgumentParser):
-    """argparse with one-line errors (``PROG: error: ...``, exit 2), no usage dump."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def add_common_flags(p: argparse.ArgumentParser, *, team_help: str = "",
-                     c2_loss_help: str = "", vehicles: bool = True) -> None:
-    """The flags every simulator process shares (the drill passes them to all);
-    ``vehicles=False`` (an adversary): without --team, --c2-loss, --setpoint-timeout."""
-    p.add_argument("mission", help="mission TOML file")
-    if vehicles:
-        p.add_argument("--team", help=team_help)
-    p.add_argument("--speedup", type=float, default=1.0,
-                   help="mission seconds per wall second, the same in every drill process "
-                        "(default %(default)s)")
-    p.add_argument("--t0-wall", type=float, default=None, metavar="T",
-                   help="Unix time (seconds) of mission time 0, shared by every drill process "
-                        "(NTP-synchronised hosts); may be in the future; default: now")
-    p.add_argument("--zenoh-connect", action="extend", nargs="+", default=[], metavar="ENDPOINT",
-                   help="Zenoh endpoints to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    p.add_argument("--zenoh-listen", action="extend", nargs="+", default=[], metavar="ENDPOINT",
-                   help="Zenoh endpoints to listen on (repeatable; default tcp/127.0.0.1:0, "
-                        "a free port, printed at start-up)")
-    p.add_argument("--zenoh-mode", choices=MODES, default="peer",
-                   help="peer (default, no router) or client of a zenohd router in --zenoh-connect")
-    p.add_argument("--security", type=Path, default=None, metavar="DIR",
-                   help="Zenoh over mutual TLS with this role's certificate from DIR "
-                        "(groundstation keys init DIR) and access control by role; without it: "
-                        "plain TCP, unauthenticated (a warning is printed)")
-    p.add_argument("--seed", type=int, default=0,
-                   help="seed of the GNSS noise, the link quality noise and the C2 loss "
-                        "(default 0)")
-    if vehicles:
-        p.add_argument("--c2-loss", type=float, default=0.0, metavar="P", help=c2_loss_help)
-        p.add_argument("--setpoint-timeout", type=float, default=SETPOINT_TIMEOUT_S,
-                       metavar="S", help="offboard-loss timeout: MISSION seconds without "
-                       "setpoints before HOLD (PX4 COM_OF_LOSS_T; default %(default)s)")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="stop at this mission time (default: run until SIGINT/SIGTERM)")
-
-
 class SimProcess:
     """One simulator process: Zenoh session, physics bus, signals, tick loop, exit summary.
 
@@ -235,7 +97,8 @@ class SimProcess:
     (wait up to a wall timeout for C2 input and apply it), :meth:`on_tick` (after
     physics and the bus, at mission time ``t_s``: telemetry), :meth:`banner` (the
     start-up line after ``zenoh listening on ...``) and :meth:`summary_lines`
-    (what to say at exit). :meth:`run` drives them; it returns the exit code.
+    (what to say at exit). :meth:`run` drives them; it returns the exit code. With
+    ``t0_from_drill``, :meth:`ready` and :meth:`rebase` serve its :class:`DrillStart`.
     """
 
     PROG: ClassVar[str] = "sim-vehicles"
@@ -245,7 +108,9 @@ class SimProcess:
     def __init__(self, config: SimConfig) -> None:
         self.config = config
         self.stop = threading.Event()
-        self.clock = MissionClock(config.speedup, config.t0_wall, sleep=self.stop.wait)
+        t0 = time.time() + PENDING_T0_LEAD_S if config.t0_from_drill else config.t0_wall
+        self.clock = MissionClock(config.speedup, t0, sleep=self.stop.wait)
+        self.drill: DrillStart | None = None
         self.rng = np.random.default_rng(config.seed)  # GNSS noise
         self.c2_rng = np.random.default_rng([config.seed, 2])  # C2 loss
         self.radio_rng = np.random.default_rng([config.seed, 3])  # link quality noise
@@ -299,6 +164,24 @@ class SimProcess:
     def c2_losses(self) -> Iterable[C2Loss]:
         return (self.c2,)
 
+    def ready(self) -> bool:
+        """Whether the process is ready for the drill, checked after each tick (default:
+        yes, after the first: session, bus and C2 open, the vehicles published once)."""
+        return True
+
+    def rebase(self, jump_s: float) -> None:
+        """The mission clock jumped by ``jump_s`` (the drill's adopted): shift what is kept in
+        mission time (vehicles, bus; subclasses add their own)."""
+        for v in self.vehicles.values():
+            v.rebase(jump_s)
+        if self.bus is not None:
+            self.bus.rebase(jump_s)
+
+    @property
+    def clock_pending(self) -> bool:
+        """Whether the process still waits for the drill's clock."""
+        return self.drill is not None and self.drill.pending
+
     # --- the process -------------------------------------------------------------------------
 
     def run(self) -> int:
@@ -318,11 +201,16 @@ class SimProcess:
                                   quality_noise=c.mission.radio.quality_noise,
                                   rng=self.radio_rng, **self.bus_options())
             self.open_c2()
+            if c.t0_from_drill:
+                self.drill = DrillStart(self.session, c.role, c.ready_name, self.clock,
+                                        self.PROG, self.ready, self.rebase)
             print(f"zenoh listening on {' '.join(listen_locators(self.session))}", flush=True)
             print("\n".join([self.banner(), *said]), flush=True)
             t_s = self.loop()
         finally:
             self.close_c2()
+            if self.drill is not None:
+                self.drill.close()
             if self.bus is not None:
                 self.bus.close()
             if self.session is not None:
@@ -347,10 +235,14 @@ class SimProcess:
             if now - next_tick > period:  # behind (many vehicles, a busy host): a loop that
                 self.wait_c2(0.0)  # only ticks would never read C2 and miss every command
             next_tick = max(next_tick + period, now - period)
+            if self.drill is not None:
+                t_prev += self.drill.adopt()
             t = self.clock.now_s()
             self.step(t_prev, t)
             self.bus.publish(t)
             self.on_tick(t, now)
+            if self.drill is not None:
+                self.drill.announce()
             t_prev = t
             if self.config.duration_s is not None and t >= self.config.duration_s:
                 break

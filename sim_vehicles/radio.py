@@ -138,6 +138,10 @@ class NeighbourTable:
     def clear(self) -> None:
         self._last.clear()
 
+    def rebase(self, jump_s: float) -> None:
+        """The mission clock jumped by ``jump_s`` (a drill's clock adopted): shift the times heard."""
+        self._last = {k: (q, t + jump_s) for k, (q, t) in self._last.items()}
+
 
 def drop(rng: np.random.Generator, p: float) -> bool:
     """True with probability ``p`` (a lost packet, e.g. ``p = 0.2`` for 20 % C2 loss)."""

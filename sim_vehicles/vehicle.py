@@ -91,6 +91,12 @@ class SimVehicle:
         self.setpoint_enu_m = p
         self.last_setpoint_t_s = float(t_s)
 
+    def rebase(self, jump_s: float) -> None:
+        """The mission clock jumped by ``jump_s`` (a drill's clock adopted): shift the time
+        of the last setpoint, so that a fresh one stays fresh."""
+        if self.last_setpoint_t_s is not None:
+            self.last_setpoint_t_s += float(jump_s)
+
     def setpoint_fresh(self, t_s: float) -> bool:
         return (self.last_setpoint_t_s is not None
                 and t_s - self.last_setpoint_t_s <= self.setpoint_timeout_s)

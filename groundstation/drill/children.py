@@ -1,4 +1,4 @@
-"""A drill's children: their argv (simulators, planners), environment and warm-up."""
+"""A drill's children: their argv (simulators, planners), environment and ready keys."""
 
 from __future__ import annotations
 
@@ -12,22 +12,17 @@ from groundstation.drill.config import DrillConfig
 from groundstation.drill.security import DrillSecurity
 from groundstation.drill.supervise import Child, free_udp_ports
 from groundstation.mission import Mission
+from groundstation.protocol import keys
 
 #: The children's environment: one BLAS thread each. Five processes share the host's cores
 #: and most of them hold the GIL in other threads; a multi-threaded OpenBLAS spins on cores
 #: nobody gives it (an eigh of 200 robots took 3 to 6 times as long on a busy 2-core host).
 CHILD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-
-
-#: Wall seconds of warm-up per robot at least: a planner of a 100 + 100 swarm needs ~10 s on
-#: a busy host to import, open a socket per UAV and warm its planner before mission time 0.
-WARMUP_S_PER_ROBOT = 0.08
-
-
-def warmup_for(robots: int, warmup_s: float) -> float:
-    """Wall seconds from launch to mission time 0: ``warmup_s`` (``--warmup``), or more for a
-    swarm (:data:`WARMUP_S_PER_ROBOT`; 6 + 6 robots keep the 10 s default)."""
-    return max(warmup_s, WARMUP_S_PER_ROBOT * robots)
+#: The security role of each child by its team's transport (the role the process takes:
+#: sim_vehicles' SimConfig.ROLES, the planner's by its team), the first segment of its ready key.
+SIM_ROLE = {"mavlink": "uav-sim", "zenoh": "ugv-sim"}
+PLANNER_ROLE = {"mavlink": "uav-planner", "zenoh": "ugv-planner"}
+ADVERSARY_ROLE = "adversary"
 
 
 def child_env() -> dict[str, str]:
@@ -42,21 +37,22 @@ def exe(name: str) -> str:
     return str(here) if here.exists() else (shutil.which(name) or name)
 
 
-def common_args(cfg: DrillConfig, hub: str, t0: float,
-                security: DrillSecurity | None = None) -> list[str]:
-    """The flags every child of a drill gets: the clock, the hub, ``--security DIR``."""
-    return ["--speedup", str(cfg.speedup), "--t0-wall", f"{t0:.6f}", "--zenoh-connect", hub,
+def common_args(cfg: DrillConfig, hub: str, security: DrillSecurity | None = None) -> list[str]:
+    """The flags every child of a drill gets: the clock (the drill's, once every child is
+    ready: ``--t0-from-drill``), the hub, ``--security DIR``."""
+    return ["--speedup", str(cfg.speedup), "--t0-from-drill", "--zenoh-connect", hub,
             *(security.child_args if security is not None else [])]
 
 
-def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, t0: float,
-                   updates: int, security: DrillSecurity | None = None) -> list[Child]:
-    """The drill's processes: one simulator per team and one planner per team.
+def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, updates: int,
+                   security: DrillSecurity | None = None) -> list[Child]:
+    """The drill's processes: one simulator per team and one planner per team, each with
+    its ready key.
 
     With ``security`` (a folder) every child gets ``--security DIR`` and the MAVLink team
     signs with the folder's ``uav.key``; without it the drill writes a fresh key into ``out``.
     """
-    common = common_args(cfg, hub, t0, security)
+    common = common_args(cfg, hub, security)
     logs = out / "logs"
     children = []
     key_args: list[str] = []
@@ -80,14 +76,16 @@ def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, t0: 
                *seeds[team.name], *common]
         if cfg.c2_loss:
             sim += ["--c2-loss", str(cfg.c2_loss)]
-        children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log"))
+        children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log",
+                              ready_key=keys.ready_key(SIM_ROLE[team.transport], team.name)))
         plan = [exe("groundstation"), "plan", str(mission.source), "--team", team.name,
                 "--c2", cfg.c2, "--mavlink-gcs", f"udpin://127.0.0.1:{base}", *key_args,
                 "--out", str(out / team.name), "--updates", str(updates), *common]
         for url in cfg.mavlink_out:
             plan += ["--mavlink-out", url]
         children.append(Child(f"{team.name}-planner", plan, logs / f"{team.name}-planner.log",
-                              restartable=cfg.restart_planners, finishes=True))
+                              restartable=cfg.restart_planners, finishes=True,
+                              ready_key=keys.ready_key(PLANNER_ROLE[team.transport], team.name)))
     for team in mission.teams:
         if team.transport != "zenoh":
             continue
@@ -95,9 +93,11 @@ def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, t0: 
                *seeds[team.name], *common]
         if cfg.c2_loss:
             sim += ["--c2-loss", str(cfg.c2_loss)]
-        children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log"))
+        children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log",
+                              ready_key=keys.ready_key(SIM_ROLE[team.transport], team.name)))
         plan = [exe("groundstation"), "plan", str(mission.source), "--team", team.name,
                 "--out", str(out / team.name), "--updates", str(updates), *common]
         children.append(Child(f"{team.name}-planner", plan, logs / f"{team.name}-planner.log",
-                              restartable=cfg.restart_planners, finishes=True))
+                              restartable=cfg.restart_planners, finishes=True,
+                              ready_key=keys.ready_key(PLANNER_ROLE[team.transport], team.name)))
     return children

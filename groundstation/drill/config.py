@@ -26,7 +26,8 @@ class DrillConfig:
     out_dir: Path | None = None
     speedup: float = 5.0
     updates: int | None = None
-    warmup_s: float = 10.0  # wall seconds from launch to mission time 0
+    warmup_s: float | None = None  # the fewest wall seconds from launch to mission time 0
+    ready_timeout_s: float | None = None  # None: 60 s plus an allowance per robot
     c2: str = "pymavlink"  # or "mavsdk" (unsigned: MAVSDK cannot sign)
     signing: bool = True
     c2_loss: float = 0.0
@@ -51,7 +52,8 @@ class DrillConfig:
             for flag, value, optional in (
                     ("--attack-start", self.attack_start, False),
                     ("--attack-duration", self.attack_duration, False),
-                    ("--updates", self.updates, True), ("--warmup", self.warmup_s, False),
+                    ("--updates", self.updates, True), ("--warmup", self.warmup_s, True),
+                    ("--ready-timeout", self.ready_timeout_s, True),
                     ("--seed", self.seed, False), ("--c2-loss", self.c2_loss, False)):
                 check(flag, value, optional=optional)
             object.__setattr__(self, "speedup", check_speedup(self.speedup))
@@ -87,7 +89,7 @@ class DrillConfig:
         """The config of ``groundstation drill``'s parsed flags."""
         return cls(mission_path=args.mission, out_dir=args.out,
                    speedup=5.0 if args.speedup is None else args.speedup, updates=args.updates,
-                   warmup_s=args.warmup, c2=args.c2,
+                   warmup_s=args.warmup, ready_timeout_s=args.ready_timeout, c2=args.c2,
                    signing=not args.no_signing and args.c2 == "pymavlink",  # MAVSDK cannot sign
                    c2_loss=args.c2_loss, restart_planners=not args.no_restart,
                    team_optimal=not args.no_team_optimal, attack=args.attack,

@@ -16,19 +16,27 @@ from rich.table import Table
 from groundstation.drill.adversaries import adversary_children, predict, resolutions, score_attacks
 from groundstation.drill.blas import one_blas_thread
 from groundstation.drill.children import (  # noqa: F401 (API: these lived here)
+    ADVERSARY_ROLE,
     CHILD_ENV,
-    WARMUP_S_PER_ROBOT,
     build_children,
     child_env,
     common_args,
-    warmup_for,
 )
 from groundstation.drill.children import exe as _exe
 from groundstation.drill.config import DrillConfig, DrillConfigError  # noqa: F401 (API)
+from groundstation.drill.ready import (
+    CLOCK_MARGIN_S,
+    ClockBeacon,
+    Readiness,
+    ReadyBoard,
+    fix_t0,
+    ready_timeout_for,
+    wait_ready,
+)
 from groundstation.drill.score import Scoreboard, drill_document, missing_plans
 from groundstation.drill.security import drill_security
 from groundstation.drill.supervise import Child, free_tcp_port, stop_all
-from groundstation.drill.verdict import Verdict, drill_verdict
+from groundstation.drill.verdict import FAILED, Verdict, drill_verdict
 from groundstation.foxglove.hook import SceneFeed
 from groundstation.mission import Mission, load_mission
 from groundstation.model.game import planner_for, team_optimum
@@ -67,6 +75,8 @@ class Drill:
         self.stop = threading.Event()
         self.events: list[str] = []
         self.late: list[str] = []  # teams whose planner was not publishing at mission time 0
+        self.t0_wall: float | None = None  # fixed once every child is ready
+        self.ready_s: dict[str, float] = {}  # wall s from launch until each child was ready
 
     def event(self, text: str, t_s: float) -> None:
         line = f"[t {t_s:7.1f} s] {text}"
@@ -85,35 +95,53 @@ class Drill:
         subs = [subscribe(session, keys.sim_channel(keys.TRUTH), board.on_truth),
                 subscribe(session, keys.ALL_PICTURE, board.picture.on_sample),
                 subscribe(session, keys.sim_channel(keys.ADVERSARY), board.adversary.on_sample)]
-        recorder = McapRecorder(self.out / "drill.mcap", session)
+        ready = ReadyBoard(session)
+        # drill.mcap records the Zenoh traffic once the children are on the drill's clock
+        recorder = McapRecorder(self.out / "drill.mcap", None)
         try:  # the Foxglove scene: recorded in drill.mcap, served live with --foxglove
             scene = SceneFeed(m, session, recorder, cfg.foxglove, f"groundstation drill {m.name}",
                               (keys.ALL_PICTURE, f"{keys.SIM}/**"), say=self.console.print)
         except OSError:
             recorder.close()
+            ready.close()
             session.close()
             raise
         event = self.event  # process events also go to the scene's /log
         self.event = lambda text, t_s: (event(text, t_s), scene.log(  # type: ignore[method-assign]
             f"[t {t_s:7.1f} s] {text}", "error" if "exited with code" in text else "warning"))
-        warmup_s = warmup_for(len(m.vehicle_ids), cfg.warmup_s)
-        t0 = time.time() + warmup_s
-        self.t0_wall = t0  # Unix time of mission time 0: the key from log stamps to the mission
-        clock = MissionClock(cfg.speedup, t0)
-        children = build_children(m, cfg, self.out, hub, t0, updates, security)
-        children += adversary_children(m, _exe, common_args(cfg, hub, t0, security),
-                                       self.out / "logs", self.cfg.spoof_strategy)
+        children = build_children(m, cfg, self.out, hub, updates, security)
+        adversaries = adversary_children(m, _exe, common_args(cfg, hub, security),
+                                         self.out / "logs", self.cfg.spoof_strategy)
+        for c in adversaries:
+            c.ready_key = keys.ready_key(ADVERSARY_ROLE, c.name)  # its --name
+        children += adversaries
         old = {s: signal.signal(s, lambda *_: self.stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
         samples: list[dict] = []
         failures: list[str] = []
+        beacon = None
+        launched = time.time()
         wall0 = time.monotonic()
         try:
             for c in children:
                 c.start(child_env())
             self.console.print(f"drill {m.name}: {len(children)} processes, speedup {cfg.speedup}, "
-                               f"{updates} updates, warm-up {warmup_s:.1f} s, output {self.out}/")
+                               f"{updates} updates, output {self.out}/")
             scene.log(f"drill {m.name}: started " + ", ".join(c.name for c in children))
             self._write_processes(children)
+            got = wait_ready(children, ready, ready_timeout_for(len(m.vehicle_ids),
+                                                                cfg.ready_timeout_s),
+                             self.stop, wall0)
+            if got.failure is not None or got.interrupted:
+                return self._not_ready(got)
+            # Unix time of mission time 0: the key from log stamps to the mission
+            self.t0_wall, self.ready_s = fix_t0(time.time(), launched, cfg.warmup_s), got.ready_s
+            beacon = ClockBeacon(session, self.t0_wall, cfg.speedup)
+            beacon.tick()
+            clock = MissionClock(cfg.speedup, self.t0_wall)
+            self.console.print(
+                f"drill {m.name}: every process ready in {max(got.ready_s.values()):.1f} s ("
+                + ", ".join(f"{n} {s:.1f} s" for n, s in got.ready_s.items())
+                + f"); mission time 0 in {self.t0_wall - time.time():.1f} s")
             live = Live(console=self.console, refresh_per_second=4, transient=True) \
                 if (cfg.live if cfg.live is not None else self.console.is_terminal) else None
             if live:
@@ -121,9 +149,13 @@ class Drill:
             try:
                 slot = m.game.slot_s
                 k_next, alerts_shown = 1, 0
-                checked_ready = False
+                checked_ready = recording = False
                 while not self.stop.is_set() and k_next <= updates:
                     now = clock.now_s()
+                    beacon.tick()
+                    if not recording and now >= -CLOCK_MARGIN_S / 2 * cfg.speedup:
+                        recorder.listen(session)  # halfway to t0: every child has adopted it
+                        recording = True
                     self._supervise(children, failures, now)
                     if not checked_ready and now >= 0.0:
                         checked_ready = True
@@ -158,11 +190,20 @@ class Drill:
             scene.log(f"drill {m.name}: processes stopped")
             scene.close()
             recorder.close()
+            if beacon is not None:
+                beacon.close()
+            ready.close()
             for s in subs:
                 s.undeclare()
             session.close()
         wall_s = time.monotonic() - wall0
         return self._finish(children, samples, failures, board, wall_s, updates)
+
+    def _not_ready(self, got: Readiness) -> int:
+        """A child not ready (or Ctrl-C first): one line, the verdict; the caller stops all."""
+        why = "interrupted before every process was ready" if got.interrupted else got.failure
+        self.console.print(Verdict(FAILED, (str(why),)).line(self.mission.name))
+        return 130 if got.interrupted else 1
 
     def _show_alerts(self, board: Scoreboard, shown: int, now: float) -> int:
         """Print the planners' alerts that arrived since the last call; returns how many were."""
@@ -216,6 +257,7 @@ class Drill:
         spec = m.game_spec()
         lam0 = spec.lambda2(spec.start_m)
         extra = {"wall_s": wall_s, "speedup": self.cfg.speedup, "t0_wall": self.t0_wall,
+                 "ready_s": self.ready_s,
                  "c2": self.cfg.c2,
                  "signing": self.cfg.signing and self.cfg.c2 == "pymavlink",
                  "c2_loss": self.cfg.c2_loss, "seed": self.cfg.seed,

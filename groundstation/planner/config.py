@@ -59,7 +59,9 @@ class PlanConfig:
 
     ``c2`` is ``auto`` (by the team's transport) or a kind of
     :func:`~groundstation.transport.c2.link_kinds`; ``stale_s`` wall seconds without
-    telemetry (or picture) before a vehicle (or the other team's picture) counts as lost.
+    telemetry (or picture) before a vehicle (or the other team's picture) counts as lost;
+    ``t0_from_drill``: mission time 0 comes from the drill's clock, after the planner
+    announced itself ready to the drill (instead of ``t0_wall``).
     """
 
     mission_path: Path
@@ -67,6 +69,7 @@ class PlanConfig:
     out_dir: Path | None = None
     speedup: float = 1.0
     t0_wall: float | None = None
+    t0_from_drill: bool = False
     updates: int | None = None
     zenoh_connect: tuple[str, ...] = ()
     zenoh_listen: tuple[str, ...] = ()
@@ -90,6 +93,8 @@ class PlanConfig:
             check("--stale-s", self.stale_s)
         except ValueError as exc:
             raise PlanConfigError(str(exc)) from None
+        if self.t0_from_drill and self.t0_wall is not None:
+            raise PlanConfigError("--t0-wall and --t0-from-drill exclude each other")
         if self.c2 != "auto" and self.c2 not in link_kinds():
             raise PlanConfigError(f"--c2 must be auto or one of {', '.join(link_kinds())}, "
                                   f"got {self.c2!r}")
@@ -120,4 +125,5 @@ class PlanConfig:
                    zenoh_listen=tuple(args.zenoh_listen), zenoh_mode=args.zenoh_mode,
                    c2=args.c2, mavlink_gcs=args.mavlink_gcs, signing_key=args.signing_key,
                    stale_s=args.stale_s, mavlink_out=tuple(args.mavlink_out),
-                   foxglove=args.foxglove, security_dir=args.security)
+                   foxglove=args.foxglove, security_dir=args.security,
+                   t0_from_drill=args.t0_from_drill)

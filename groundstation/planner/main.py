@@ -4,15 +4,17 @@
 from __future__ import annotations
 
 import signal
+import time
 from dataclasses import replace
 
 from groundstation.mission import Mission, TeamConfig, load_mission
 from groundstation.planner.config import PlanConfig, PlanConfigError
 from groundstation.planner.process import PlannerProcess
-from groundstation.protocol.clock import MissionClock
+from groundstation.protocol.clock import PENDING_T0_LEAD_S, MissionClock
 from groundstation.recording import TlogTap
 from groundstation.security import session_security
 from groundstation.transport.c2 import C2Spec, GeoOrigin, Tap, open_team_link, resolve_kind
+from groundstation.transport.drill_link import DrillLink
 from groundstation.transport.zenoh_link import open_session
 
 
@@ -42,12 +44,14 @@ def run(cfg: PlanConfig) -> int:
     role = "uav-planner" if team.transport == "mavlink" else "ugv-planner"
     warnings: list[str] = []  # said after the start line, which callers wait for
     security = session_security(role, cfg.security_dir, warnings.append)  # bad folder: exit 2
-    clock = MissionClock(cfg.speedup, cfg.t0_wall)
+    # started by a drill: mission time 0 far ahead until the drill's clock is adopted
+    clock = MissionClock(cfg.speedup, time.time() + PENDING_T0_LEAD_S
+                         if cfg.t0_from_drill else cfg.t0_wall)
     spec = c2_spec(mission, team, cfg, clock)  # reads the key: a bad key file is bad input
     if cfg.out_dir:
         cfg.out_dir.mkdir(parents=True, exist_ok=True)
     tlogs = TlogTap(cfg.out_dir, team.vehicle_ids) if cfg.out_dir and kind.taps_raw else None
-    session = link = proc = scene = None
+    session = link = proc = scene = drill = None
     old = {}
     try:
         session = open_session(list(cfg.zenoh_listen) or None, list(cfg.zenoh_connect) or None,
@@ -61,12 +65,17 @@ def run(cfg: PlanConfig) -> int:
                               say=lambda s: print(s, flush=True))
         spec = replace(spec, tap=tlogs)
         link = open_team_link(kind.name, spec, session=session)
-        proc = PlannerProcess(mission, cfg, link, session, clock, say=lambda s: print(s, flush=True))
+        if cfg.t0_from_drill:
+            drill = DrillLink(session, role, team.name, cfg.speedup,
+                              say=lambda s: print(f"{cfg.team} planner: {s}", flush=True))
+        proc = PlannerProcess(mission, cfg, link, session, clock, say=lambda s: print(s, flush=True),
+                              drill=drill)
         stop = proc.stop
         old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
         link.start()
-        print(f"{cfg.team} planner: {len(proc.own)} vehicles, speedup {cfg.speedup}, "
-              f"t0 {clock.t0_wall:.3f}", flush=True)
+        t0 = "from the drill" if cfg.t0_from_drill else f"{clock.t0_wall:.3f}"
+        print(f"{cfg.team} planner: {len(proc.own)} vehicles, speedup {cfg.speedup}, t0 {t0}",
+              flush=True)
         for w in warnings:
             print(w, flush=True)
         return proc.run(cfg.updates or mission.game.updates)
@@ -77,6 +86,8 @@ def run(cfg: PlanConfig) -> int:
             scene.close()
         if proc is not None:
             proc.close()
+        if drill is not None:
+            drill.close()
         if link is not None:
             link.close()
         if session is not None:

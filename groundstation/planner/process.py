@@ -29,6 +29,7 @@ from groundstation.transport.zenoh_link import subscribe
 if TYPE_CHECKING:
     from groundstation.planner.alerts import Finding
     from groundstation.planner.defence import Detector
+    from groundstation.transport.drill_link import DrillLink
 
 STREAM_HZ = 5.0  # setpoints and picture, per mission second
 #: Re-engage (arm, OFFBOARD) a vehicle outside OFFBOARD this often, mission s (at most 0.5 wall
@@ -61,13 +62,18 @@ class PlannerProcess:
     ``detector`` finds spoofing, jamming and flooding in the observed network (default
     :func:`groundstation.planner.defence.detect_attacks`), also between the slots, so that what
     lasts is raised before the next plan. ``cpu`` times the scans (their thread's CPU s).
+    ``drill`` (started by a drill, ``--t0-from-drill``): the planner announces itself ready
+    once every own vehicle is heard and plays on the drill's clock (:meth:`join_drill`).
     """
 
     def __init__(self, mission: Mission, cfg: PlanConfig, link: TeamLink, session,
                  clock: MissionClock, wall: Callable[[], float] = time.monotonic,
                  say: Callable[[str], None] = print, detector: Detector | None = None,
-                 cpu: Callable[[], float] = time.thread_time) -> None:
+                 cpu: Callable[[], float] = time.thread_time,
+                 drill: DrillLink | None = None) -> None:
         self.mission, self.cfg, self.link, self.session = mission, cfg, link, session
+        self.drill = drill
+        self.clock_pending = drill is not None  # until the drill's clock is adopted
         self.clock, self.wall, self.say, self.cpu = clock, wall, say, cpu
         self.detector = detector or detect_attacks
         radio = getattr(mission, "radio", None)
@@ -163,7 +169,8 @@ class PlannerProcess:
         slot = self.mission.game.slot_s
         while not self.stop.is_set():
             obs, lost, _, tracks = self.observe()
-            if self.wall() - last_scan >= scan_gap and not self._plan_near():  # for the next plan
+            if (not self.clock_pending and self.wall() - last_scan >= scan_gap
+                    and not self._plan_near()):  # for the next plan
                 last_scan = self.wall()
                 try:
                     self.detect(int(np.floor(self.clock.now_s() / slot)) + 2, obs)
@@ -317,12 +324,37 @@ class PlannerProcess:
         movers = [i for i, v in enumerate(self.mission.vehicle_ids) if v in self.own]
         self.planner.best_response(self.mission.positions_enu_m, movers)
 
+    def join_drill(self) -> None:
+        """Announce readiness to the drill once every own vehicle was heard (the SDP is
+        compiled by then), wait for the drill's clock and adopt it. A restarted planner
+        hears the clock the drill repeats and plays on it without waiting for its vehicles.
+        Returns when the clock is adopted or the planner is stopped."""
+        assert self.drill is not None
+        team = self.cfg.team
+        self.say(f"{team} planner: solver compiled, waiting for its vehicles and the drill's clock")
+        while not self.stop.is_set():
+            if not self.drill.announced:
+                tracks = self.link.tracks()
+                if all(self._alive(tracks.get(v)) for v in self.own):
+                    self.drill.announce_ready()
+                    self.say(f"{team} planner: ready ({len(self.own)} vehicles heard), "
+                             f"announced on {self.drill.key}")
+            t0 = self.drill.wait(0.05)
+            if t0 is not None:
+                self.clock.adopt(t0)
+                self.clock_pending = False
+                self.say(f"{team} planner: mission clock from the drill: t0 {t0:.3f} "
+                         f"(mission t = {self.clock.now_s():.2f} s)")
+                return
+
     def run(self, updates: int) -> int:
         streamer = threading.Thread(target=self._streamer, name="streamer", daemon=True)
         streamer.start()
         self.warm_up()
         slot = self.mission.game.slot_s
         try:
+            if self.drill is not None:
+                self.join_drill()
             first = max(1, int(np.floor(self.clock.now_s() / slot)) + 1)
             if first > updates:
                 self.say(f"{self.cfg.team} planner: nothing to play: the game's {updates} updates "

@@ -7,7 +7,12 @@ from collections.abc import Callable
 
 from groundstation.protocol.flags import MAX_SPEEDUP, check
 
-__all__ = ["MAX_SPEEDUP", "MissionClock", "check_speedup"]
+__all__ = ["MAX_SPEEDUP", "PENDING_T0_LEAD_S", "MissionClock", "check_speedup"]
+
+#: Wall seconds ahead of start-up where mission time 0 lies for a drill's child until it
+#: adopts the drill's clock (``--t0-from-drill``): its mission time is then far below any
+#: game time, so nothing of the game starts before the drill has fixed mission time 0.
+PENDING_T0_LEAD_S = 3600.0
 
 
 def check_speedup(speedup: float) -> float:
@@ -50,6 +55,16 @@ class MissionClock:
         self._wall = wall
         self._sleep = sleep
         self.t0_wall = wall() if t0_wall is None else float(t0_wall)
+
+    def adopt(self, t0_wall: float) -> float:
+        """Take ``t0_wall`` as mission time 0 from now on (a drill's clock); returns the jump
+        of the mission time, mission seconds (positive: forward)."""
+        t0_wall = float(t0_wall)
+        if not abs(t0_wall) < float("inf"):
+            raise ValueError(f"t0_wall must be finite, got {t0_wall}")
+        jump_s = (self.t0_wall - t0_wall) * self.speedup
+        self.t0_wall = t0_wall
+        return jump_s
 
     def now_s(self) -> float:
         """Mission seconds since t0."""

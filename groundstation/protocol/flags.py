@@ -55,7 +55,9 @@ _COUNT = Rule(lo=1, integer=True)
 #: Every numeric flag of every command, by name.
 RULES: dict[str, Rule] = {
     "--speedup": Rule(lo=0.0, hi=MAX_SPEEDUP, lo_open=True),
-    "--warmup": Rule(lo=0.0, lo_open=True, note="wall seconds from launch to mission time 0"),
+    "--warmup": Rule(lo=0.0, lo_open=True,
+                     note="the fewest wall seconds from launch to mission time 0"),
+    "--ready-timeout": Rule(lo=0.0, lo_open=True, note="wall seconds"),
     "--t0-wall": Rule(lo=0.0, lo_open=True, note="Unix seconds"),
     "--updates": _COUNT,
     "--attack-start": _COUNT,

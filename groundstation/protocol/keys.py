@@ -1,13 +1,15 @@
 """Every Zenoh key expression of the project and the UAV port rule, spelled once (pure).
 
-Three key spaces, one owner each:
+Four key spaces, one owner each:
 
 - ``swarm/<team>/<vehicle>/{state,setpoint,cmd}`` and the liveliness token
   ``swarm/<team>/<vehicle>``: a Zenoh team's command and control (vehicle <-> its planner);
 - ``sim/{truth,beacon,gnss,jam}/...``: the physics bus between simulators (and, for
   scoring, the drill). Planners never read it;
 - ``picture/<team>/{track/<vehicle>,plan}``: the common operating picture between
-  planners (and whoever eavesdrops: it is not encrypted).
+  planners (and whoever eavesdrops: it is not encrypted);
+- ``drill/clock`` and the liveliness tokens ``drill/ready/<role>/<name>``: a drill's start
+  (each child announces itself ready, the drill then fixes mission time 0 for all).
 
 UAV k (1-based) of a MAVLink team talks on UDP port ``base + k - 1``
 (:func:`uav_port`), as PX4 SITL multi-vehicle does (14540, 14541, ...).
@@ -18,6 +20,7 @@ from __future__ import annotations
 SWARM = "swarm"
 SIM = "sim"
 PICTURE = "picture"
+DRILL = "drill"
 #: Everything a drill records.
 RECORDED = (f"{SWARM}/**", f"{PICTURE}/**", f"{SIM}/**")
 ALL_PICTURE = f"{PICTURE}/**"
@@ -134,10 +137,30 @@ def alert_key(team: str) -> str:
     return f"{PICTURE}/{team}/{ALERT}"
 
 
+# -- drill/**: a drill's start (readiness, the mission clock) ---------------------------
+CLOCK, READY = "clock", "ready"
+
+
+def clock_key() -> str:
+    """``drill/clock``: the mission clock a drill fixes once every child is ready."""
+    return f"{DRILL}/{CLOCK}"
+
+
+def ready_key(role: str, name: str) -> str:
+    """``drill/ready/<role>/<name>``: the liveliness token of a drill's child that is ready
+    (``role`` its security role, ``name`` its team or, for an adversary, its source name)."""
+    return f"{DRILL}/{READY}/{role}/{name}"
+
+
+def ready_tokens(role: str = "*") -> str:
+    """``drill/ready/<role>/*``: the ready tokens of one role (every role: ``*``)."""
+    return ready_key(role, "*")
+
+
 def space_of(key: str) -> str:
-    """The key space (``swarm``, ``sim`` or ``picture``) of a key; '' for none of them."""
+    """The key space (``swarm``, ``sim``, ``picture`` or ``drill``) of a key; '' for none."""
     head = key.split("/", 1)[0]
-    return head if head in (SWARM, SIM, PICTURE) else ""
+    return head if head in (SWARM, SIM, PICTURE, DRILL) else ""
 
 
 # -- MAVLink UDP ports -----------------------------------------------------------------

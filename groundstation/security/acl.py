@@ -13,6 +13,8 @@ same table on its own links, and the table is written in terms of the REMOTE rol
   read (a planner never sends ``picture/**`` to the adversary, even if it subscribes to
   ``**``, because the egress rule matches each sample's key);
 - liveliness tokens only from ``ugv-sim``, only to the roles that read the team's C2;
+- a drill's start: the clock ``drill/clock`` only from ``drill``, to every child role; each
+  child role's ready token ``drill/ready/<role>/*`` only from that role, only to ``drill``;
 - everything else is denied (``default_permission: deny``): a certificate of another
   common name gets nothing, and a session without one never connects (mutual TLS).
 
@@ -37,6 +39,7 @@ _TOKENS = keys.team_vehicles("*")
 _SWARM = f"{keys.SWARM}/**"
 _SIM = f"{keys.SIM}/**"
 _PICTURE = keys.ALL_PICTURE
+_CLOCK = keys.clock_key()
 
 #: What each role may publish (its puts are accepted on these keys only).
 PUTS: dict[str, tuple[str, ...]] = {
@@ -45,25 +48,28 @@ PUTS: dict[str, tuple[str, ...]] = {
     "ugv-sim": (_STATE, _SIM),
     "uav-sim": (_SIM,),
     "adversary": (_SIM,),
-    "drill": (_PICTURE,),
+    "drill": (_PICTURE, _CLOCK),
 }
 #: What each role may read (its subscriptions are accepted, and samples sent to it, on these).
 READS: dict[str, tuple[str, ...]] = {
-    "ugv-planner": (_STATE, _PICTURE),
-    "uav-planner": (_PICTURE,),
-    "ugv-sim": (_SETPOINT, _CMD, _SIM),
-    "uav-sim": (_SIM,),
-    "adversary": (_SIM,),
+    "ugv-planner": (_STATE, _PICTURE, _CLOCK),
+    "uav-planner": (_PICTURE, _CLOCK),
+    "ugv-sim": (_SETPOINT, _CMD, _SIM, _CLOCK),
+    "uav-sim": (_SIM, _CLOCK),
+    "adversary": (_SIM, _CLOCK),
     "drill": (_SWARM, _PICTURE, _SIM),
 }
 #: Who declares the vehicles' liveliness tokens, and who may see them.
 TOKEN_DECLARERS = ("ugv-sim",)
 TOKEN_READERS = ("ugv-planner", "drill")
+#: The children a drill starts (each declares its own ready token), and who sees those.
+READY_DECLARERS = ("ugv-planner", "uav-planner", "ugv-sim", "uav-sim", "adversary")
+READY_READERS = ("drill",)
 
 
 def spaces(role: str) -> tuple[str, ...]:
-    """The key spaces ``role`` deals with (``swarm/**``, ``sim/**``, ``picture/**``): where our
-    own subscriptions may be announced to it."""
+    """The key spaces ``role`` deals with (``swarm/**``, ``sim/**``, ``picture/**``,
+    ``drill/**``): where our own subscriptions may be announced to it."""
     tops = dict.fromkeys(k.split("/", 1)[0] for k in (*PUTS[role], *READS[role]))
     return tuple(f"{top}/**" for top in tops)
 
@@ -93,6 +99,15 @@ def role_rules(role: str) -> list[dict[str, Any]]:
         rules += [_rule(f"{role}: liveliness to it", "egress", ("liveliness_token",), (_TOKENS,)),
                   _rule(f"{role}: its liveliness interest", "ingress",
                         ("declare_liveliness_subscriber", "liveliness_query"), (_TOKENS,))]
+    if role in READY_DECLARERS:
+        rules.append(_rule(f"{role}: its ready token", "ingress", ("liveliness_token",),
+                           (keys.ready_tokens(role),)))
+    if role in READY_READERS:
+        rules += [_rule(f"{role}: ready tokens to it", "egress", ("liveliness_token",),
+                        (keys.ready_tokens(),)),
+                  _rule(f"{role}: its interest in ready tokens", "ingress",
+                        ("declare_liveliness_subscriber", "liveliness_query"),
+                        (keys.ready_tokens(),))]
     return rules
 
 

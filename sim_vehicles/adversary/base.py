@@ -56,6 +56,10 @@ class AdversaryConfig(SimConfig):
         check_finite("--duration-updates", self.duration_updates, optional=True)
 
     @property
+    def ready_name(self) -> str:
+        return self.name
+
+    @property
     def start_t_s(self) -> float:
         return (self.start_update - 1) * self.mission.game.slot_s
 
@@ -68,7 +72,8 @@ class AdversaryConfig(SimConfig):
     @classmethod
     def kwargs_from_args(cls, args: argparse.Namespace) -> dict[str, Any]:
         return dict(mission=load_mission(args.mission), speedup=args.speedup,
-                    t0_wall=args.t0_wall, zenoh_connect=tuple(args.zenoh_connect),
+                    t0_wall=args.t0_wall, t0_from_drill=args.t0_from_drill,
+                    zenoh_connect=tuple(args.zenoh_connect),
                     zenoh_listen=tuple(args.zenoh_listen), zenoh_mode=args.zenoh_mode,
                     seed=args.seed, duration_s=args.duration, name=args.name,
                     start_update=args.start_update, duration_updates=args.duration_updates)
@@ -189,9 +194,17 @@ class AdversaryProcess(SimProcess):
         return (f"{self.PROG}: {self.ACTION.value} from update {c.start_update} "
                 f"(t = {c.start_t_s:g} s) {end}; speedup {c.speedup}")
 
+    def ready(self) -> bool:
+        """Ready for the drill once the TRUE position of every vehicle was heard."""
+        with self._lock:
+            return all(v in self.truth for v in self.config.mission.vehicle_ids)
+
     def sync_clock(self) -> bool:
         """Without ``--t0-wall``, adopt the simulators' mission time from the first Truth
-        heard (once); True when the clock is the simulators'."""
+        heard (once); True when the clock is the simulators'. Started by a drill
+        (``--t0-from-drill``): True once the drill's clock is adopted."""
+        if self.config.t0_from_drill:
+            return not self.clock_pending
         if self.config.t0_wall is not None or self._synced:
             return True
         with self._lock:
@@ -208,7 +221,9 @@ class AdversaryProcess(SimProcess):
         c = self.config
         if not self.sync_clock():
             return
-        if abs(self.skew_s) > LEASE_S / 2 and not self._skew_said:
+        # (on a drill's clock: from mission time 0 on, when every simulator has adopted it)
+        if (abs(self.skew_s) > LEASE_S / 2 and not self._skew_said
+                and (t_s >= 0.0 or not c.t0_from_drill)):
             print(f"{self.PROG}: warning: the simulators' mission clock is {self.skew_s:+.1f} s "
                   "off ours: pass the drill's --t0-wall (signals would lapse early or late)",
                   flush=True)

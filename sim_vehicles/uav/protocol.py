@@ -113,6 +113,10 @@ class UavEndpoint:
             {"SIM_SIG_REJECT": lambda: self.codec.counters.rejected,
              "SIM_RX_BAD": lambda: self.codec.counters.malformed + self.codec.counters.unknown})
 
+    def rebase(self, jump_s: float) -> None:
+        """The mission clock jumped by ``jump_s`` (a drill's clock adopted): shift the budget."""
+        self._table_free_t_s += jump_s
+
     # --- incoming ----------------------------------------------------------------------
 
     def handle(self, datagram: bytes, wall_s: float, t_s: float) -> list[bytes]:

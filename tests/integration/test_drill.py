@@ -327,24 +327,6 @@ def test_planner_killed_and_restarted(drill):
     assert doc["final_lambda2"] == pytest.approx(reference, rel=tol), (reference, doc["lambda2_truth"])
 
 
-def test_drill_whose_planners_start_after_the_game_exits_1(drill):
-    # a warm-up far too short: importing a planner alone takes seconds, and the whole game
-    # (3 updates of 2 s at speedup 100: 0.06 s) is over before either planner can play
-    d = drill(3, "--speedup", "100", "--warmup", "0.5")
-    code, out = d.wait()
-    assert descendants_alive(d.out) == []
-    doc = d.results()
-    assert [u["k"] for u in doc["updates"]] == [1, 2, 3]
-    assert missing_updates(doc) == [1, 2, 3]
-    assert_missing_updates_reported(code, out, doc)
-    # neither team played: the drill failed, and it claims no equilibrium
-    assert doc["verdict"] == "failed", doc["verdict_reasons"]
-    assert {"the uav planner never planned (updates 1, 3)",
-            "the ugv planner never planned (updates 2)"} <= set(doc["verdict_reasons"])
-    assert doc["converged_at"] is None and "equilibrium at update 0" not in out
-    assert "verdict failed" in out.rstrip().splitlines()[-1]
-
-
 @pytest.mark.parametrize("text, needle", [
     (None, "cannot read"),
     ('name = "x"\n[game]\nupdates = "many"\n', "links"),

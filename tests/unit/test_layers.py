@@ -185,7 +185,7 @@ def test_importing_the_protocol_loads_no_model_or_transport():
     assert out == "[]"
 
 
-SPACES = ("swarm/", "sim/", "picture/")
+SPACES = ("swarm/", "sim/", "picture/", "drill/")
 
 
 def _key_literals(path: Path, root: Path = ROOT) -> list[str]:
@@ -203,7 +203,7 @@ def _key_literals(path: Path, root: Path = ROOT) -> list[str]:
 
 def test_every_key_expression_is_spelled_once_in_protocol_keys():
     keys_py = ROOT / "groundstation" / "protocol" / "keys.py"
-    assert _key_literals(keys_py) == []  # keys.py composes them from SWARM, SIM, PICTURE
+    assert _key_literals(keys_py) == []  # keys.py composes them from SWARM, SIM, PICTURE, DRILL
     offenders = [hit for p in _files(*SOURCES) if p != keys_py for hit in _key_literals(p)]
     assert offenders == []
 

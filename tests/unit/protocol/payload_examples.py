@@ -1,5 +1,6 @@
 """One example of every registered payload kind (shared by the protocol tests)."""
 
+from groundstation.protocol.drill import DrillClock
 from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord
 from groundstation.protocol.sim import AdversaryReport, Beacon, GnssSpoof, Jam, Truth
 from groundstation.protocol.swarm import Command, Setpoint, VehicleState
@@ -31,4 +32,5 @@ EXAMPLES = [
     PLAN,
     PlanRecord("uav", 1, 0.0, 0.0, 0.1, None, "connecting", "closing gaps", 1.0, 0.5, 2.0, {},
                (), ("ugv",)),
+    DrillClock(1797000000.25, 5.0),
 ]

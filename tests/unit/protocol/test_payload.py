@@ -27,7 +27,7 @@ def test_round_trip(obj):
 
 def test_every_kind_has_an_example():
     assert {type(o) for o in EXAMPLES} == {s.cls for s in all_payloads().values()}
-    assert KINDS == ["adversary", "alert", "beacon", "cmd", "gnss", "jam", "plan", "setpoint",
+    assert KINDS == ["adversary", "alert", "beacon", "clock", "cmd", "gnss", "jam", "plan", "setpoint",
                      "state", "track", "truth"]
 
 

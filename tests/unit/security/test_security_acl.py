@@ -127,3 +127,21 @@ def test_zenoh_accepts_the_config_and_listens_on_tls_by_default(sec):
 def test_an_unknown_role_is_one_line(sec):
     with pytest.raises(SecurityError, match="unknown security role 'pilot'"):
         zenoh_config_for("pilot", sec)
+
+
+CHILDREN = ("uav-planner", "ugv-planner", "uav-sim", "ugv-sim", "adversary")
+
+
+def test_only_the_drill_publishes_the_clock_and_every_child_reads_it(acl):
+    assert who(acl, "ingress", "put", "drill/clock") == {"drill"}  # an adversary's is refused
+    assert who(acl, "egress", "put", "drill/clock") == set(CHILDREN)
+    assert who(acl, "ingress", "declare_subscriber", "drill/clock") == set(CHILDREN)
+
+
+@pytest.mark.parametrize("role", CHILDREN)
+def test_each_child_declares_only_its_own_ready_token_and_only_the_drill_sees_it(acl, role):
+    key = f"drill/ready/{role}/ugv"
+    assert who(acl, "ingress", "liveliness_token", key) == {role}
+    assert who(acl, "egress", "liveliness_token", key) == {"drill"}
+    assert who(acl, "ingress", "declare_liveliness_subscriber", "drill/ready/*/*") == {"drill"}
+    assert who(acl, "ingress", "put", key) == set()
