@@ -30,7 +30,7 @@ sys.path.insert(0, str(FLOODER.parent))
 from fault_helpers import udp_sockets_of  # noqa: E402  (the tests' /proc reader)
 
 DRILL = ("--speedup", "5", "--updates", "20", "--attack", "none", "--no-team-optimal",
-         "--insecure", "--warmup", "15")
+         "--insecure")
 
 
 def drill(out: Path, flood: argparse.Namespace | None) -> dict:

@@ -48,9 +48,6 @@ duration_updates = 3
 target = "worst"
 """
 STEP_S = 0.5  # the default 2 Hz grid
-#: Wall seconds to mission time 0: this is the suite's first drill, started beside the other
-#: worker's own start-up; with 10 s both planners joined 2-3 s late in two fresh-clone runs.
-WARMUP_S = 20
 #: A UAV sends its neighbour table twice per wall second: up to 2.5 mission s at speedup 5.
 UAV_TABLE_S = 0.5 * SPEEDUP
 #: A UGV's table rides on its state, 10 Hz mission.
@@ -81,7 +78,7 @@ def attacked(tmp_path_factory):
     run = base / "run"
     proc = subprocess.Popen(
         [console_script("groundstation"), "drill", str(mission), "--out", str(run),
-         "--updates", str(UPDATES), "--speedup", str(SPEEDUP), "--warmup", str(WARMUP_S),
+         "--updates", str(UPDATES), "--speedup", str(SPEEDUP),
          "--no-team-optimal", "--spoof-strategy", "drag"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:

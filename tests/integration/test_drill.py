@@ -44,7 +44,7 @@ def belief_tolerance(noise_floor: float) -> float:
 
 def drill_argv(out: Path, updates: int, *extra: str) -> list[str]:
     return [console_script("groundstation"), "drill", str(CASE), "--out", str(out), "--updates",
-            str(updates), "--speedup", SPEEDUP, "--warmup", "10", "--no-team-optimal", *extra]
+            str(updates), "--speedup", SPEEDUP, "--no-team-optimal", *extra]
 
 
 def missing_updates(doc: dict) -> list[int]:

@@ -29,7 +29,7 @@ def drill(tmp_path: Path):
     out = tmp_path / "swarm"
     proc = subprocess.Popen(
         [console_script("groundstation"), "drill", str(SWARM), "--out", str(out), "--updates",
-         str(UPDATES), "--speedup", SPEEDUP, "--warmup", "12", "--no-team-optimal"],
+         str(UPDATES), "--speedup", SPEEDUP, "--no-team-optimal"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True, text=True)
     yield proc, out
     if proc.poll() is None:

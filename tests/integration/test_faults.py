@@ -29,8 +29,8 @@ pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("drills")]
 
 FLOOD_HZ = 10_000.0  # malformed datagrams per second at each of UAV 1's two sockets
 ZENOH_FLOOD_HZ = 500.0  # garbage payloads per second on swarm/ugv/** (2,000: see the report)
-#: with test_drill's --no-team-optimal; a longer warm-up than its 10 s: the host is shared
-SHORT = ("--speedup", "5", "--attack", "none", "--warmup", "15")
+#: with test_drill's --no-team-optimal
+SHORT = ("--speedup", "5", "--attack", "none")
 UPDATES = 8
 SKEW_S = 0.2  # wall seconds between the two sides' mission time 0
 
