@@ -17,13 +17,17 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
+from groundstation.drill.ready import ClockBeacon, ReadyBoard, fix_t0
+from groundstation.drill.supervise import free_tcp_port
 from groundstation.drill.supervise import free_udp_ports as free_udp_base
 from groundstation.mission import load_mission
+from groundstation.protocol import keys
 from groundstation.protocol import mavlink_codec as mc
 from groundstation.transport.mavlink_link import UdpLink
 from groundstation.transport.mavlink_telemetry import TelemetryAssembler
+from groundstation.transport.zenoh_link import open_session
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]  # a retried flight is ~50 s
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]  # a flight is ~15 s
 
 BIN = Path(sys.executable).parent
 CASE_STUDY = Path(__file__).resolve().parents[2] / "missions" / "paper_case_study.toml"
@@ -31,12 +35,13 @@ MISSION = load_mission(CASE_STUDY)
 UAVS = MISSION.team("uav").vehicle_ids
 SPEEDUP = 5.0
 UPDATES = 3  # the UAV team plays updates 1 and 3 (period 2, offset 0)
-#: Wall seconds from launch to mission time 0 (planner start-up ~3 s, SDP warm-up, engage);
-#: when a loaded machine makes the planner join late, the flight is flown again, later.
-LEADS_S = (6.0, 16.0)
 KEY_1, KEY_2 = bytes(range(32)), bytes(range(100, 132))
-
-
+#: Wall seconds the children get to be ready, and the planner to fly its updates (generous:
+#: a busy 2-core host; the flight itself is 3 updates of 0.4 s after mission time 0).
+READY_S = 60.0
+FLIGHT_S = 60.0
+#: UAV planner and UAV simulator, as the drill names their ready tokens.
+PLANNER_READY, SIM_READY = keys.ready_key("uav-planner", "uav"), keys.ready_key("uav-sim", "uav")
 
 
 def key_file(tmp_path: Path, key: bytes, name: str) -> Path:
@@ -93,16 +98,68 @@ class Planner:
         self.proc.stdout.close()
 
 
+class DrillSide:
+    """The test in the drill's place: a Zenoh session the planner and the simulator connect to
+    (``hub``), the ready tokens they declare, and the clock it fixes once they are ready."""
+
+    def __init__(self) -> None:
+        self.hub = f"tcp/127.0.0.1:{free_tcp_port()}"
+        self.session = open_session([self.hub], None)
+        self.board = ReadyBoard(self.session)
+        self.beacon: ClockBeacon | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def wait_ready(self, key: str, timeout_s: float = READY_S) -> None:
+        deadline = time.monotonic() + timeout_s
+        while self.board.seen_at(key) is None:
+            assert time.monotonic() < deadline, f"{key} never declared within {timeout_s} s"
+            time.sleep(0.05)
+
+    def start_clock(self) -> float:
+        """Fix mission time 0 the drill's margin ahead and publish it until :meth:`close`."""
+        t0 = fix_t0(time.time(), time.time(), None)
+        self.beacon = ClockBeacon(self.session, t0, SPEEDUP)
+        beacon = self.beacon
+
+        def repeat() -> None:
+            while not self._stop.is_set():
+                beacon.tick()
+                self._stop.wait(0.1)
+
+        self._thread = threading.Thread(target=repeat, daemon=True)
+        self._thread.start()
+        return t0
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5)
+        if self.beacon is not None:
+            self.beacon.close()
+        self.board.close()
+        self.session.close()
+
+
+@pytest.fixture
+def drill_side():
+    d = DrillSide()
+    yield d
+    d.close()
+
+
 @pytest.fixture
 def start_planner(tmp_path):
-    """Factory: ``start_planner(base, t0_wall, out, *flags)`` -> :class:`Planner` writing to
-    ``out``; every planner is killed with its process group on teardown."""
+    """Factory: ``start_planner(base, hub, out, *flags)`` -> :class:`Planner` writing to
+    ``out``, on the clock of the drill at ``hub``; every planner is killed with its process
+    group on teardown."""
     started: list[Planner] = []
 
-    def start(base: int, t0_wall: float, out: Path, *flags: str) -> Planner:
+    def start(base: int, hub: str, out: Path, *flags: str) -> Planner:
         argv = [str(BIN / "groundstation"), "plan", str(CASE_STUDY), "--team", "uav",
-                "--updates", str(UPDATES), "--speedup", str(SPEEDUP), "--t0-wall", repr(t0_wall),
-                "--mavlink-gcs", f"udpin://127.0.0.1:{base}", "--out", str(out), *flags]
+                "--updates", str(UPDATES), "--speedup", str(SPEEDUP), "--t0-from-drill",
+                "--zenoh-connect", hub, "--mavlink-gcs", f"udpin://127.0.0.1:{base}",
+                "--out", str(out), *flags]
         p = Planner(argv, tmp_path / f"planner{len(started)}.stderr")
         started.append(p)
         return p
@@ -122,26 +179,32 @@ class Flight:
     out: Path
 
 
-def fly(tmp_path: Path, start_sim, start_planner, planner_flags: list[str],
-        sim_flags: list[str]) -> Flight:
-    """Start planner and simulator on fresh ports with a shared mission time 0, and wait for
-    the planner to finish its updates (again with a longer lead if it joined late)."""
-    for attempt, lead in enumerate(LEADS_S):
-        base = free_udp_base(len(UAVS))
-        t0 = time.time() + lead
-        out = tmp_path / f"plan{attempt}"
-        planner = start_planner(base, t0, out, *planner_flags)
-        sim = start_sim("uav", CASE_STUDY, "--gcs", f"udpout://127.0.0.1:{base}", "--speedup",
-                        str(SPEEDUP), "--t0-wall", repr(t0), *sim_flags)
-        planner.wait_for("uav planner: 6 vehicles", lead + 20)
-        code = planner.wait(lead + 30)
-        late = "joining the game" in planner.output() or "nothing to play" in planner.output()
-        if not late:  # a loaded host can take longer than the lead to compile the SDP
-            assert code == 0, planner.output()
-            return Flight(planner, sim, base, out)
-        sim.terminate()
-    raise AssertionError(f"the planner joined late even {LEADS_S[-1]} s ahead:\n"
-                         f"{planner.output()}")
+def fly(tmp_path: Path, start_sim, start_planner, drill_side: DrillSide,
+        planner_flags: list[str], sim_flags: list[str], *, planner_ready: bool = True) -> Flight:
+    """Start planner and simulator on fresh ports, fix mission time 0 once both are ready
+    (as the drill does), and wait for the planner to finish its updates, on time.
+
+    ``planner_ready=False``: a planner that never hears its vehicles (a wrong key) is taken
+    as ready once its solver is compiled and it has said what is wrong with every UAV."""
+    base = free_udp_base(len(UAVS))
+    out = tmp_path / "plan"
+    planner = start_planner(base, drill_side.hub, out, *planner_flags)
+    sim = start_sim("uav", CASE_STUDY, "--gcs", f"udpout://127.0.0.1:{base}", "--speedup",
+                    str(SPEEDUP), "--t0-from-drill", "--zenoh-connect", drill_side.hub,
+                    *sim_flags)
+    drill_side.wait_ready(SIM_READY)
+    if planner_ready:
+        drill_side.wait_ready(PLANNER_READY)
+    else:
+        planner.wait_for("uav planner: solver compiled", READY_S)
+        for v in UAVS:
+            planner.wait_for(f"PROBLEM: {v}: ", READY_S)
+    drill_side.start_clock()
+    code = planner.wait(FLIGHT_S)
+    assert code == 0, planner.output()
+    assert "mission clock from the drill" in planner.output(), planner.output()
+    assert "joining the game" not in planner.output(), planner.output()  # it was on time
+    return Flight(planner, sim, base, out)
 
 
 def exit_counters(sim) -> dict[str, dict[str, int]]:
@@ -162,16 +225,29 @@ def plan_records(out: Path) -> list[dict]:
     return [json.loads(line) for line in (out / "plan_uav.jsonl").read_text().splitlines()]
 
 
-def listen_to_team(base: int, key: bytes | None, timeout_s: float = 4.0) -> TelemetryAssembler:
+def holding(state) -> bool:
+    """Armed and in HOLD: offboard lost (COM_OF_LOSS_T) after the planner's last setpoint."""
+    return state.armed and state.mode == "hold"
+
+
+def listen_to_team(base: int, key: bytes | None, until=lambda state: True,
+                   timeout_s: float = 30.0) -> TelemetryAssembler:
     """Take the planner's place on its ports (it has exited) and fold what the UAVs say
-    until every one has reported a position and a heartbeat."""
+    until every one has reported a position and a heartbeat and its state passes ``until``
+    (the test fails after ``timeout_s``)."""
     asm = TelemetryAssembler(UAVS, MISSION.vehicle_ids)
     links = [UdpLink(f"udpin://127.0.0.1:{base + k}") for k in range(len(UAVS))]
     codecs = [mc.MavlinkCodec(255, 190, key=key) for _ in links]
     deadline = time.monotonic() + timeout_s
+
+    def done(v: str) -> bool:
+        s = asm.state(v)
+        return s.position_enu_m is not None and bool(s.heartbeats) and until(s)
+
     try:
-        while time.monotonic() < deadline and not all(
-                asm.state(v).position_enu_m is not None and asm.state(v).heartbeats for v in UAVS):
+        while not all(done(v) for v in UAVS):
+            assert time.monotonic() < deadline, {v: (asm.state(v).mode, asm.state(v).armed)
+                                                 for v in UAVS}
             for link, codec in zip(links, codecs, strict=True):
                 for datagram in link.receive():
                     for r in codec.parse(datagram):
@@ -205,10 +281,11 @@ def assert_flew_to_the_plan(records: list[dict], final: dict[str, tuple], tolera
     assert travelled > 2.0, final
 
 
-def test_wrong_signing_key_is_reported_and_nothing_moves(tmp_path, start_sim, start_planner):
-    f = fly(tmp_path, start_sim, start_planner,
+def test_wrong_signing_key_is_reported_and_nothing_moves(tmp_path, start_sim, start_planner,
+                                                        drill_side):
+    f = fly(tmp_path, start_sim, start_planner, drill_side,
             ["--signing-key", str(key_file(tmp_path, KEY_2, "k2.key"))],
-            ["--signing-key", str(key_file(tmp_path, KEY_1, "k1.key"))])
+            ["--signing-key", str(key_file(tmp_path, KEY_1, "k1.key"))], planner_ready=False)
     out = f.planner.output()
     for v in UAVS:
         assert f"PROBLEM: {v}: telemetry signature does not verify: wrong signing key" in out, out
@@ -224,13 +301,12 @@ def test_wrong_signing_key_is_reported_and_nothing_moves(tmp_path, start_sim, st
                for c in counters.values()), counters
 
 
-def test_signed_pymavlink_planner_flies_the_team(tmp_path, start_sim, start_planner):
+def test_signed_pymavlink_planner_flies_the_team(tmp_path, start_sim, start_planner, drill_side):
     key = key_file(tmp_path, KEY_1, "uav.key")
-    f = fly(tmp_path, start_sim, start_planner, ["--signing-key", str(key)],
+    f = fly(tmp_path, start_sim, start_planner, drill_side, ["--signing-key", str(key)],
             ["--signing-key", str(key)])
     assert "PROBLEM" not in f.planner.output(), f.planner.output()
-    time.sleep(1.5)  # COM_OF_LOSS_T (1 s wall) after the last setpoint: offboard -> hold
-    asm = listen_to_team(f.base, KEY_1)
+    asm = listen_to_team(f.base, KEY_1, until=holding)  # COM_OF_LOSS_T after the last setpoint
     assert_flew_to_the_plan(plan_records(f.out),
                             {v: asm.state(v).position_enu_m for v in UAVS}, 0.3)
     assert all(asm.state(v).armed and asm.state(v).mode == "hold" for v in UAVS)
@@ -251,12 +327,12 @@ def test_signed_pymavlink_planner_flies_the_team(tmp_path, start_sim, start_plan
     assert (mc.C.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20000) in rates  # 10 Hz x speedup 5
 
 
-def test_mavsdk_planner_flies_the_unsigned_team(tmp_path, start_sim, start_planner):
-    f = fly(tmp_path, start_sim, start_planner, ["--c2", "mavsdk"], ["--no-signing"])
+def test_mavsdk_planner_flies_the_unsigned_team(tmp_path, start_sim, start_planner, drill_side):
+    f = fly(tmp_path, start_sim, start_planner, drill_side, ["--c2", "mavsdk"], ["--no-signing"])
     assert "PROBLEM" not in f.planner.output(), f.planner.output()
     assert "Traceback" not in f.planner.err_path.read_text(errors="replace")
-    time.sleep(1.5)  # the planner closed MAVSDK: its 20 Hz setpoints stop, offboard -> hold
-    asm = listen_to_team(f.base, None)
+    # the planner closed MAVSDK: its 20 Hz setpoints stop, offboard -> hold
+    asm = listen_to_team(f.base, None, until=holding)
     assert_flew_to_the_plan(plan_records(f.out),
                             {v: asm.state(v).position_enu_m for v in UAVS}, 0.3)
     assert all(asm.state(v).armed and asm.state(v).mode == "hold" for v in UAVS)
