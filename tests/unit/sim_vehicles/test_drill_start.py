@@ -1,16 +1,33 @@
-"""A simulator adopting a drill's clock: mission time jumps, what it keeps in mission time
+"""A process started by a drill (``--t0-from-drill``): the flag excludes ``--t0-wall``; when
+a simulator adopts the drill's clock, mission time jumps and what it keeps in mission time
 moves with it (an offboard vehicle stays offboard, the radios heard stay heard)."""
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from groundstation.cli import main as groundstation_main
 from groundstation.protocol.clock import PENDING_T0_LEAD_S, MissionClock
+from sim_vehicles import ugv
+from sim_vehicles.adversary import jammer
 from sim_vehicles.gnss import GnssReceiver
 from sim_vehicles.kinematics import KinematicLimits
 from sim_vehicles.radio import NeighbourTable
 from sim_vehicles.vehicle import Mode, SimVehicle
 
 SPEEDUP = 5.0
+CASE_STUDY = Path(__file__).resolve().parents[3] / "missions" / "paper_case_study.toml"
+BOTH = ["--t0-wall", "1800000000", "--t0-from-drill"]
+
+
+@pytest.mark.parametrize("main", [ugv.main, jammer.main,
+                                  lambda argv: groundstation_main(["plan", "--team", "ugv", *argv])],
+                         ids=["ugv", "jammer", "plan"])
+def test_t0_wall_and_t0_from_drill_together_are_one_line_exit_2(main, capsys):
+    assert main([str(CASE_STUDY), *BOTH]) == 2
+    err = capsys.readouterr().err
+    assert "--t0-wall and --t0-from-drill exclude each other" in err and err.count("\n") == 1
 
 
 def test_adopting_a_t0_returns_the_jump_of_mission_time():
