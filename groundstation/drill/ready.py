@@ -86,8 +86,8 @@ class Readiness:
 def wait_ready(children: Sequence[Child], board: ReadyBoard, timeout_s: float,
                stop: threading.Event, launched: float, poll_s: float = 0.05) -> Readiness:
     """Wait until every child's ready token is seen (``launched``: the board's wall time at
-    launch). A child that exits first fails at once; one that is not ready after
-    ``timeout_s`` fails then."""
+    launch). A child that exits meanwhile (ready or not) fails at once; one that is not
+    ready after ``timeout_s`` fails then."""
     ready_s: dict[str, float] = {}
     deadline = launched + timeout_s
     while True:
@@ -95,9 +95,10 @@ def wait_ready(children: Sequence[Child], board: ReadyBoard, timeout_s: float,
             at = board.seen_at(c.ready_key) if c.ready_key else None
             if at is not None:
                 ready_s.setdefault(c.name, at - launched)
-            elif (code := c.poll()) is not None:
-                return Readiness(ready_s, f"{c.name} exited with code {code} before it was "
-                                          f"ready (log {c.log})")
+            if (code := c.poll()) is not None:
+                when = "before every process was" if c.name in ready_s else "before it was"
+                return Readiness(ready_s, f"{c.name} exited with code {code} {when} ready "
+                                          f"(log {c.log})")
         if len(ready_s) == len(children):
             return Readiness(ready_s)
         if stop.is_set():

@@ -88,6 +88,15 @@ def test_a_child_that_exits_before_it_is_ready_fails_the_start_at_once_naming_it
     assert wall.t < 101.0  # at once, not after the timeout
 
 
+def test_a_ready_child_that_exits_while_the_others_get_ready_fails_the_start_too():
+    wall = FakeWall()
+    kids = [child("ugv-sim", code=-9), child("ugv-planner")]
+    board = FakeBoard(wall, {"drill/ready/r/ugv-sim": 100.0})
+    got = wait_ready(kids, board, 60.0, TickingStop(wall), launched=100.0)  # type: ignore[arg-type]
+    assert got.failure == ("ugv-sim exited with code -9 before every process was ready "
+                           "(log /run/logs/ugv-sim.log)")
+
+
 def test_a_child_never_ready_fails_after_the_timeout_in_one_line():
     wall = FakeWall()
     kids = [child("uav-sim"), child("ugv-planner"), child("gps-spoofer1")]
