@@ -15,14 +15,8 @@ from groundstation.protocol.payload import PayloadError, decode, encode
 from groundstation.protocol.swarm import Command, Setpoint, VehicleState
 from groundstation.protocol.vocab import CommandKind, Mode
 from groundstation.transport.zenoh_link import subscribe
-from sim_vehicles.process import (
-    SimArgumentParser,
-    SimConfig,
-    SimProcess,
-    add_common_flags,
-    check_finite,
-    main_for,
-)
+from sim_vehicles.config import SimArgumentParser, SimConfig, add_common_flags, check_finite
+from sim_vehicles.process import SimProcess, main_for
 from sim_vehicles.vehicle import SimVehicle, vec3
 
 PROG = "sim-vehicles ugv"

@@ -17,7 +17,8 @@ from groundstation.protocol.sim import Jam
 from groundstation.protocol.vocab import AdversaryAction
 from sim_vehicles.adversary.base import AdversaryConfig, AdversaryProcess, add_adversary_flags
 from sim_vehicles.adversary.target import TargetError, parse_target, worst_target
-from sim_vehicles.process import SimArgumentParser, SimConfigError, main_for
+from sim_vehicles.config import SimArgumentParser, SimConfigError
+from sim_vehicles.process import main_for
 
 PROG = "sim-vehicles jammer"
 MODES = ("link", "node")

@@ -18,8 +18,9 @@ from groundstation.protocol.sim import GnssSpoof
 from groundstation.protocol.vocab import AdversaryAction, Vec3
 from sim_vehicles.adversary.base import AdversaryConfig, AdversaryProcess, add_adversary_flags
 from sim_vehicles.adversary.target import TargetError, parse_target, worst_target
+from sim_vehicles.config import SimArgumentParser, SimConfigError, check_finite
 from sim_vehicles.gnss import GnssReceiver
-from sim_vehicles.process import SimArgumentParser, SimConfigError, check_finite, main_for
+from sim_vehicles.process import main_for
 from sim_vehicles.vehicle import vec3
 
 PROG = "sim-vehicles spoofer"

@@ -24,15 +24,8 @@ from groundstation.transport.mavlink_link import (
     parse_address,
     team_addresses,
 )
-from sim_vehicles.process import (
-    C2Loss,
-    SimArgumentParser,
-    SimConfig,
-    SimConfigError,
-    SimProcess,
-    add_common_flags,
-    main_for,
-)
+from sim_vehicles.config import SimArgumentParser, SimConfig, SimConfigError, add_common_flags
+from sim_vehicles.process import C2Loss, SimProcess, main_for
 from sim_vehicles.uav.protocol import UavEndpoint
 
 PROG = "sim-vehicles uav"

@@ -43,7 +43,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         run = Path(tmp) / "run"
         subprocess.run([str(BIN / "groundstation"), "drill", MISSION, "--out", str(run),
-                        "--updates", "6", "--speedup", "5", "--warmup", "4",
+                        "--updates", "6", "--speedup", "5",
                         "--no-team-optimal", "--attack", "jam", "--attack-start", "3",
                         "--attack-duration", "2"], check=True, cwd=ROOT)
         shutil.rmtree(HERE, ignore_errors=True)

@@ -25,7 +25,7 @@ ATTACK_UPDATES, ATTACK_SPEEDUP, ATTACK_START, ATTACK_DURATION = 8, "2", 4, 3
 
 def drill_argv(out: Path, updates: int, *extra: str) -> list[str]:
     return [console_script("groundstation"), "drill", str(CASE), "--out", str(out), "--updates",
-            str(updates), "--speedup", SPEEDUP, "--warmup", "10", "--no-team-optimal", *extra]
+            str(updates), "--speedup", SPEEDUP, "--no-team-optimal", *extra]
 
 
 def missing_updates(doc: dict) -> list[int]:

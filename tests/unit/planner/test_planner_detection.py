@@ -16,7 +16,8 @@ from groundstation.mission import parse_mission
 from groundstation.model.faults import Faults
 from groundstation.model.links import weight
 from groundstation.planner.alerts import Finding
-from groundstation.planner.process import PlanConfig, PlannerProcess
+from groundstation.planner.config import PlanConfig
+from groundstation.planner.process import PlannerProcess
 from groundstation.protocol import keys
 from groundstation.protocol.clock import MissionClock
 from groundstation.protocol.payload import encode

@@ -13,7 +13,8 @@ import pytest
 from groundstation.believed import assemble
 from groundstation.mission import parse_mission
 from groundstation.model.links import weight
-from groundstation.planner.process import PlanConfig, PlannerProcess
+from groundstation.planner.config import PlanConfig
+from groundstation.planner.process import PlannerProcess
 from groundstation.protocol import keys
 from groundstation.protocol.clock import MissionClock
 from groundstation.protocol.payload import encode

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from groundstation.planner.process import INLINE_SCAN_MAX_S, PlanConfig, PlannerProcess
+from groundstation.planner.config import PlanConfig
+from groundstation.planner.process import INLINE_SCAN_MAX_S, PlannerProcess
 from groundstation.protocol.clock import MissionClock
 from tests.unit.planner.test_planner_process import MISSION, START, FakeLink, Wall, sessions  # noqa: F401
 

@@ -9,7 +9,7 @@ from groundstation.mission import MissionError, parse_mission
 from sim_vehicles.adversary.jammer import JammerConfig
 from sim_vehicles.adversary.spoofer import SpooferConfig
 from sim_vehicles.adversary.target import TargetError, parse_target, worst_target
-from sim_vehicles.process import SimConfigError
+from sim_vehicles.config import SimConfigError
 from sim_vehicles.radio import measured_quality
 
 

@@ -11,7 +11,8 @@ import pytest
 
 from groundstation.mission import MissionError, load_mission
 from sim_vehicles import ugv
-from sim_vehicles.process import C2Loss, SimConfigError, pick_team
+from sim_vehicles.config import SimConfigError, pick_team
+from sim_vehicles.process import C2Loss
 from sim_vehicles.uav import sim as uav
 
 CASE_STUDY = Path(__file__).resolve().parents[3] / "missions" / "paper_case_study.toml"

@@ -8,7 +8,8 @@ import pytest
 
 from groundstation.mission import MissionError, load_mission
 from sim_vehicles import cli, ugv
-from sim_vehicles.process import SimConfigError, build_vehicles, pick_team
+from sim_vehicles.config import SimConfigError, pick_team
+from sim_vehicles.process import build_vehicles
 
 CASE_STUDY = Path(__file__).resolve().parents[3] / "missions" / "paper_case_study.toml"
 
