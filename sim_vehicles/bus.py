@@ -90,6 +90,7 @@ class PhysicsBus:
         self.beacon_period_s = 1.0 / beacon_rate_hz
         self.truth_period_s = 1.0 / truth_rate_hz
         self.jam = JamState()
+        self.neighbour_window_s = float(neighbour_window_s)
         self.tables = {v: NeighbourTable(neighbour_window_s) for v in self.vehicles}
         self.dropped = 0
         self.dropped_by_kind: Counter[str] = Counter()

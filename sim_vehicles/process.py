@@ -106,6 +106,7 @@ class SimProcess:
         t0 = time.time() + PENDING_T0_LEAD_S if config.t0_from_drill else config.t0_wall
         self.clock = MissionClock(config.speedup, t0, sleep=self.stop.wait)
         self.drill: DrillStart | None = None
+        self.listened_s = 0.0  # mission seconds ticked: how long the radios have listened
         self.rng = np.random.default_rng(config.seed)  # GNSS noise
         self.c2_rng = np.random.default_rng([config.seed, 2])  # C2 loss
         self.radio_rng = np.random.default_rng([config.seed, 3])  # link quality noise
@@ -160,9 +161,10 @@ class SimProcess:
         return (self.c2,)
 
     def ready(self) -> bool:
-        """Whether the process is ready for the drill, checked after each tick (default:
-        yes, after the first: session, bus and C2 open, the vehicles published once)."""
-        return True
+        """Whether the process is ready for the drill, checked after each tick (default: its
+        session, bus and C2 are open and its radios have listened for a whole neighbour
+        window, so the tables its telemetry reports miss no neighbour that is on the air)."""
+        return self.bus is not None and self.listened_s >= self.bus.neighbour_window_s
 
     def rebase(self, jump_s: float) -> None:
         """The mission clock jumped by ``jump_s`` (the drill's adopted): shift what is kept in
@@ -235,6 +237,7 @@ class SimProcess:
             if self.drill is not None:
                 t_prev += self.drill.adopt()
             t = self.clock.now_s()
+            self.listened_s += max(0.0, t - t_prev)
             self.step(t_prev, t)
             self.bus.publish(t)
             self.on_tick(t, now)

@@ -172,7 +172,11 @@ class PlannerProcess:
         slot = self.mission.game.slot_s
         while not self.stop.is_set():
             obs, lost, _, tracks = self.observe()
-            if (not self.clock_pending and self.wall() - last_scan >= scan_gap
+            # the watch starts with the game, at mission time 0 (no attack plays before
+            # update 1): before it the other team's picture and the neighbour tables of
+            # processes just started are still filling, and an unheard link is no attack
+            if (not self.clock_pending and self.clock.now_s() >= 0.0
+                    and self.wall() - last_scan >= scan_gap
                     and not self._plan_near()):  # for the next plan
                 last_scan = self.wall()
                 try:

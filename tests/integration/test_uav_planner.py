@@ -71,12 +71,15 @@ class Planner:
         return "".join(line for _, line in self.lines) + self.err_path.read_text(errors="replace")
 
     def wait_for(self, text: str, timeout_s: float) -> float:
-        """Monotonic time of the first stdout line containing ``text``."""
+        """Monotonic time of the first stdout line containing ``text``, or of the poll that
+        found it in stderr (diagnostics such as PROBLEM lines are logged there)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             for t, line in list(self.lines):
                 if text in line:
                     return t
+            if text in self.err_path.read_text(errors="replace"):
+                return time.monotonic()
             if self.proc.poll() is not None and not self._reader.is_alive():
                 break
             time.sleep(0.05)

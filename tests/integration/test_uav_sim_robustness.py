@@ -124,11 +124,19 @@ def test_fuzzed_frames_are_dropped_and_it_keeps_answering(uav_sim):
             fuzz.sendto(bytes(f), target)
         fuzz.close()
         # the simulator reads its socket in order: once the AUTOPILOT_VERSION asked for after
-        # the fuzz is here (no fuzzed frame asks for it), every fuzzed frame has been read
-        conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-                                   mavutil.mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
-                                   0, 0, 0, 0, 0, 0)
-        wait_for(conn, "AUTOPILOT_VERSION", 30)
+        # the fuzz is here (no fuzzed frame asks for it), every fuzzed frame has been read.
+        # 1,500 datagrams at once can fill its receive buffer, and a datagram that finds it
+        # full is lost (UDP): the request is sent again each second until the answer comes
+        deadline = time.monotonic() + 30
+        while True:
+            conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                       mavutil.mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                       0, 0, 0, 0, 0, 0)
+            try:
+                wait_for(conn, "AUTOPILOT_VERSION", 1.0)
+                break
+            except AssertionError:
+                assert time.monotonic() < deadline, "no AUTOPILOT_VERSION within 30 s of the fuzz"
         while conn.recv_match(blocking=False) is not None:  # acks the fuzz provoked
             pass
         assert command(conn, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE,
