@@ -81,8 +81,8 @@ publication of its clock and mission time 0 (every child is on the drill's clock
 A drill starts its children with `--t0-from-drill`: each declares its ready token when it
 is ready (a simulator once its radios have listened for a neighbour window, a planner once it
 hears every own vehicle and has compiled its SDP, an adversary once it hears every TRUE
-position); when every token is there the drill fixes mission time 0 {CLOCK_MARGIN_S:g} s ahead and publishes it on
-`{keys.clock_key()}` (again and again: a restarted planner adopts it too). Only the drill may
+position); when every token is there the drill fixes mission time 0 {CLOCK_MARGIN_S:g} s ahead
+and publishes it on `{keys.clock_key()}` (again and again: a restarted planner adopts it too). Only the drill may
 publish the clock; each child role may declare only its own ready tokens, which only the
 drill sees ([security.md](security.md)).
 
