@@ -78,13 +78,13 @@ adversary included) can read it. A drill records `{" ".join(keys.RECORDED)}` in
 `drill.mcap`, each payload under its JSON Schema below, from halfway between the
 publication of its clock and mission time 0 (every child is on the drill's clock by then).
 
-A drill starts its children with `--t0-from-drill`: each declares its ready token when it
-is ready (a simulator once its radios have listened for a neighbour window, a planner once it
+A drill starts its children with `--t0-from-drill`: each declares its ready token when it is
+ready (a simulator once its radios have listened for a neighbour window, a planner once it
 hears every own vehicle and has compiled its SDP, an adversary once it hears every TRUE
-position); when every token is there the drill fixes mission time 0 {CLOCK_MARGIN_S:g} s ahead
-and publishes it on `{keys.clock_key()}` (again and again: a restarted planner adopts it too). Only the drill may
-publish the clock; each child role may declare only its own ready tokens, which only the
-drill sees ([security.md](security.md)).
+position); when every token is there the drill fixes mission time 0 {CLOCK_MARGIN_S:g} s
+ahead and publishes it on `{keys.clock_key()}` (again and again: a restarted planner adopts
+it too). Only the drill may publish the clock; each child role may declare only its own
+ready tokens, which only the drill sees ([security.md](security.md)).
 
 UAVs do not use Zenoh for C2: UAV k (1-based, MAVLink system id k) talks MAVLink 2 on
 UDP port `base + k - 1` (`groundstation.protocol.keys.uav_port`), as PX4 SITL
