@@ -140,10 +140,10 @@ def test_a_hold_spoof_freezes_its_victim_and_is_caught_from_the_radios(attacked)
             w = CASE.weights(truth)[i]
             rangeable.append(int(((w > SLOPED[0]) & (w < SLOPED[1])).sum()) >= MIN_SLOPED)
     # the victim's team plans it twice in the window, about 1 m each time (max_step_m), away
-    # from where its body stays: the second lie is over SEEN_LIE_M and where radios range it
-    seen = [lie > SEEN_LIE_M and ok for lie, ok in zip(lies, rangeable, strict=True)]
-    assert any(seen), (victim, lies, rangeable)
-    assert row["detected_as"] == "spoofing", (lies, rangeable, doc["alerts"])
+    # from where its body stays: by the second plan the lie is over SEEN_LIE_M and where
+    # radios range it, so it is caught in every run, at the latest from that plan (a lie
+    # caught at the first plan freezes the victim: the second plan leaves it out)
+    assert row["detected_as"] == "spoofing", (victim, lies, rangeable, doc["alerts"])
     assert start <= row["detected_update"] <= start + duration, doc["alerts"]
     raised = [a for a in doc["alerts"] if a["kind"] == "spoofing" and a["active"]]
     assert raised, doc["alerts"]
