@@ -169,15 +169,15 @@ def _played(drill, watch=None) -> PlayedDrill:
 
 @pytest.fixture(scope="session")
 def calm_drill(tmp_path_factory) -> PlayedDrill:
-    """The case study without attack as ``groundstation drill`` runs it by default
-    (secured over TLS), for 12 updates at speedup 3 (the separation constraint becomes
-    active from about update 10; a 0.67 wall s slot leaves room on a busy host), with
-    ``--foxglove`` on a free port watched live by a WebSocket client while it plays."""
-    from drill_helpers import Drill
+    """The README's ``make demo``: the case study without attack as ``groundstation drill``
+    runs it by default (secured over TLS), 20 updates at speedup 3 (a 0.67 wall s slot leaves
+    room on a busy host), plus ``--foxglove`` on a free port watched live by a WebSocket
+    client while it plays (the live view changes nothing of the game)."""
+    from drill_helpers import Drill, demo_command
     from foxglove_watch import FOXGLOVE_PER_TOPIC, FOXGLOVE_TOPICS, FoxgloveWatch
 
-    d = Drill(tmp_path_factory.mktemp("calm") / "drill", 12, "--speedup", "3",
-              "--attack", "none", "--foxglove", "127.0.0.1:0")
+    out = tmp_path_factory.mktemp("calm") / "drill"
+    d = Drill(out, 0, argv=[*demo_command(out), "--foxglove", "127.0.0.1:0"])
     try:
         watch = FoxgloveWatch(d.lines, lambda: d.proc.poll() is None, FOXGLOVE_TOPICS,
                               FOXGLOVE_PER_TOPIC)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shlex
 import signal
 import subprocess
 import threading
@@ -21,6 +22,17 @@ NO_PLAN = "no plan received"  # the status results.json gives an update nobody p
 #: The attacked drills (conftest.attacked_drills): the case study for 8 updates at speedup 2
 #: with one worst-case attack from update 4 for 3 updates (test_drill_attacks.py says why).
 ATTACK_UPDATES, ATTACK_SPEEDUP, ATTACK_START, ATTACK_DURATION = 8, "2", 4, 3
+
+
+def demo_command(out: Path) -> list[str]:
+    """The Makefile's demo recipe (the README's ``make demo``), its output folder moved to
+    ``out``."""
+    text = (ROOT / "Makefile").read_text()
+    recipe = re.search(r"^demo:.*\n\t(.+)$", text, re.M).group(1)
+    argv = shlex.split(recipe.replace("$(BIN)", str(ROOT / ".venv" / "bin")))
+    if "--out" in argv:
+        argv[argv.index("--out") + 1] = str(out)
+    return argv
 
 
 def drill_argv(out: Path, updates: int, *extra: str) -> list[str]:
@@ -49,9 +61,11 @@ def descendants_alive(out: Path) -> list[str]:
 class Drill:
     """A drill process started by a test; always stopped with its group."""
 
-    def __init__(self, out: Path, updates: int, *extra: str) -> None:
+    def __init__(self, out: Path, updates: int, *extra: str, argv: list[str] | None = None) -> None:
+        """``argv``: the whole command line instead of :func:`drill_argv`'s."""
         self.out = out
-        self.proc = subprocess.Popen(drill_argv(out, updates, *extra), stdout=subprocess.PIPE,
+        argv = argv if argv is not None else drill_argv(out, updates, *extra)
+        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, start_new_session=True, text=True)
         self.lines: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)

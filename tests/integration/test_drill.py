@@ -125,12 +125,12 @@ def assert_teams_kept_separation(mcap_path: Path) -> None:
 
 @pytest.mark.xdist_group("drills")
 def test_drill_writes_results_tlogs_and_mcap_and_keeps_separation(calm_drill):
-    d, code, out = calm_drill, calm_drill.code, calm_drill.text  # conftest.py: 12 updates
+    d, code, out = calm_drill, calm_drill.code, calm_drill.text  # conftest.py: make demo
     assert code == 0, out
     assert descendants_alive(d.out) == []
     doc = json.loads((d.out / "results.json").read_text())
-    assert [u["k"] for u in doc["updates"]] == list(range(1, 13))
-    assert len(doc["lambda2_truth"]) == 12 and len(doc["lambda2_believed"]) == 12
+    assert [u["k"] for u in doc["updates"]] == list(range(1, 21))
+    assert len(doc["lambda2_truth"]) == 20 and len(doc["lambda2_believed"]) == 20
     assert doc["lambda2_truth"][-1] > 3 * doc["initial_lambda2"]
     assert 0.0 < doc["noise_floor"] < 0.05, doc["noise_floor"]
     assert doc["lambda2_believed"][-1] == pytest.approx(

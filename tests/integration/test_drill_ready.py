@@ -103,7 +103,7 @@ def test_children_announce_themselves_and_adopt_the_drills_clock_never_an_advers
         board.close()
 
 
-@pytest.mark.xdist_group("drills")
+@pytest.mark.drill  # out of the serial "drills" group: no game is played, no slot to keep
 def test_a_planner_that_exits_before_it_is_ready_fails_the_drill_at_once(tmp_path):
     # a relay to a ground station whose name does not resolve: the UAV planner stops at once
     d = Drill(tmp_path / "bad-relay", 4, "--mavlink-out", "udpout://no-such-host.invalid:14550")
@@ -122,7 +122,7 @@ def test_a_planner_that_exits_before_it_is_ready_fails_the_drill_at_once(tmp_pat
     assert not (d.out / "results.json").exists()
 
 
-@pytest.mark.xdist_group("drills")
+@pytest.mark.drill
 def test_children_not_ready_in_time_fail_the_drill_in_one_line(tmp_path):
     # no planner imports its solver, opens its link and hears its six vehicles in 0.5 s
     d = Drill(tmp_path / "impatient", 4, "--ready-timeout", "0.5")

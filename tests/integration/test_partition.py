@@ -13,7 +13,8 @@ proxy is the only path (checked: observers on each side hear nothing of the othe
 while it is cut).
 
 Not run through ``groundstation drill``: the drill's children all connect to the drill's
-own hub, so a partition between the sides needs this by-hand topology.
+own hub, so a partition between the sides needs this by-hand topology; the test takes the
+drill's other part, fixing mission time 0 once every process has declared itself ready.
 """
 
 from __future__ import annotations
@@ -28,8 +29,9 @@ import zenoh
 from tcp_proxy import TcpProxy
 from test_by_hand import Started, alive_with, by_hand_commands, plans
 
+from groundstation.drill.ready import ClockBeacon, ReadyBoard, fix_t0
 from groundstation.drill.supervise import free_tcp_port, free_udp_ports
-from groundstation.protocol import picture
+from groundstation.protocol import keys, picture
 from groundstation.protocol.clock import MissionClock
 from groundstation.transport.zenoh_link import open_session
 
@@ -44,7 +46,7 @@ SPEEDUP = 1.0
 STALE_S = 1.0
 UPDATES = 10
 SLOT_S = 2.0  # game.slot_s of the case study
-LEAD_S = 14.0  # wall s from the first start to mission time 0 (planners import and warm up)
+READY_S = 60.0  # wall s the four processes get to declare themselves ready (generous)
 CUT_AT_S = 2 * SLOT_S  # mission time of update 3: updates 4 (ugv) and 5 (uav) play blind
 GAP_S = 5.0  # mission seconds without the link
 #: Router B's connect retry (zenoh-config ``connect/retry``; the default starts at 1 s and
@@ -143,12 +145,16 @@ def procs(tmp_path):
 
 def rewired(argv: list[str], hub: str) -> list[str]:
     """A by-hand command as a client of ``hub`` only, at :data:`SPEEDUP`, :data:`UPDATES`
-    updates and (planners) ``--stale-s`` :data:`STALE_S`."""
+    updates, (planners) ``--stale-s`` :data:`STALE_S`, on the clock this test fixes once
+    every process is ready (``--t0-from-drill`` instead of the doc's ``--t0-wall``)."""
     out: list[str] = []
     it = iter(argv)
     for arg in it:
         if arg in ("--zenoh-listen", "--zenoh-connect"):
             next(it)  # the doc's one hub endpoint
+        elif arg == "--t0-wall":
+            out.append("--t0-from-drill")
+            next(it)
         elif arg == "--speedup":
             out += [arg, str(SPEEDUP)]
             next(it)
@@ -172,9 +178,7 @@ def test_partition_between_the_sides_mid_game(sides, procs, tmp_path):
     key.write_text(secrets.token_hex(32) + "\n")
     key.chmod(0o600)
     out = tmp_path / "runs"
-    t0 = repr(time.time() + LEAD_S)
-    clock = MissionClock(SPEEDUP, float(t0))
-    cmds = by_hand_commands(key, out, 0, free_udp_ports(6), t0)
+    cmds = by_hand_commands(key, out, 0, free_udp_ports(6), "0")
     hub = {"ugv-sim": sides.hub_a, "ugv-planner": sides.hub_a,
            "uav-sim": sides.hub_b, "uav-planner": sides.hub_b}
     for name in ("uav-sim", "ugv-sim"):
@@ -182,6 +186,28 @@ def test_partition_between_the_sides_mid_game(sides, procs, tmp_path):
         procs.wait_line(name, "zenoh listening on")
     for name in ("uav-planner", "ugv-planner"):
         procs.start(name, rewired(cmds[name], hub[name]))
+    # the test in the drill's place, on each side's router: mission time 0 once every
+    # process has declared itself ready, the clock published on both sides until the end
+    boards = {side: ReadyBoard(r) for side, r in (("A", sides.router_a), ("B", sides.router_b))}
+    deadline = time.monotonic() + READY_S
+    for name, side in (("ugv-sim", "A"), ("ugv-planner", "A"), ("uav-sim", "B"),
+                       ("uav-planner", "B")):
+        while boards[side].seen_at(keys.ready_key(name, name.split("-")[0])) is None:
+            assert time.monotonic() < deadline, (name, procs.all_logs())
+            time.sleep(0.05)
+    t0_wall = fix_t0(time.time(), time.time(), None)
+    clock = MissionClock(SPEEDUP, t0_wall)
+    beacons = [ClockBeacon(r, t0_wall, SPEEDUP) for r in (sides.router_a, sides.router_b)]
+    stop_beacons = threading.Event()
+
+    def repeat() -> None:
+        while not stop_beacons.is_set():
+            for b in beacons:
+                b.tick()
+            stop_beacons.wait(0.1)
+
+    repeater = threading.Thread(target=repeat, daemon=True)
+    repeater.start()
 
     clock.sleep_until(CUT_AT_S)
     sides.proxy.cut()
@@ -195,13 +221,17 @@ def test_partition_between_the_sides_mid_game(sides, procs, tmp_path):
     deadline = time.monotonic() + 15.0
     while any(p.poll() is None for p in planners.values()) and time.monotonic() < deadline:
         time.sleep(0.05)
+    stop_beacons.set()
+    repeater.join(5)
+    for b in [*beacons, *boards.values()]:
+        b.close()
     logs = procs.all_logs()
     for name, proc in planners.items():
         assert proc.returncode == 0, logs
         assert "joining the game" not in procs.log(name), logs  # up before mission time 0
     assert procs.interrupt("ugv-sim") == 0, logs  # the simulators run until Ctrl-C
     assert procs.interrupt("uav-sim") == 0, logs
-    assert alive_with(t0) == []
+    assert alive_with(sides.hub_a) == [] and alive_with(sides.hub_b) == []
     test_s = time.monotonic() - t_test
 
     # the proxy is the only path: of the other side's picture, what arrives while it is cut

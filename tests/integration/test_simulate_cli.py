@@ -3,7 +3,6 @@
 import json
 import os
 import re
-import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -18,31 +17,16 @@ ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
 
 
-def demo_command(out: Path) -> list[str]:
-    """The Makefile's demo recipe, with its output folder moved to ``out``."""
-    text = (ROOT / "Makefile").read_text()
-    recipe = re.search(r"^demo:.*\n\t(.+)$", text, re.M).group(1)
-    recipe = recipe.replace("$(BIN)", str(BIN))
-    argv = shlex.split(recipe)
-    if "--out" in argv:
-        argv[argv.index("--out") + 1] = str(out)
-    return argv
-
-
-@pytest.mark.drill
-@pytest.mark.xdist_group("drills")  # a drill's five processes: one drill at a time on 2 cores
-def test_make_demo_command_writes_results_and_plots(tmp_path):
-    out = tmp_path / "demo"
-    proc = subprocess.run(demo_command(out), cwd=ROOT, capture_output=True, text=True, timeout=240,
-                          env={**os.environ, "COLUMNS": "120"})
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    doc = json.loads((out / "results.json").read_text())
+@pytest.mark.xdist_group("drills")  # it reads the session's make-demo drill (conftest.calm_drill)
+def test_make_demo_command_writes_results_and_plots(calm_drill):
+    assert calm_drill.code == 0, calm_drill.text
+    doc = calm_drill.results()
     assert doc["converged_at"] is not None
     # the drill plays through GNSS noise and real latencies: within 10% of the team optimum
     assert doc["equilibrium_fraction_of_team_optimal"] >= 0.9
     assert len(doc["lambda2_believed"]) == len(doc["updates"]) == 20
-    assert (out / "fig2a_configuration.png").stat().st_size > 1000
-    assert str(out) in proc.stdout  # says where the results are
+    assert (calm_drill.out / "fig2a_configuration.png").stat().st_size > 1000
+    assert str(calm_drill.out) in calm_drill.text  # says where the results are
 
 
 def test_simulate_attack_all_writes_runs_and_comparison(tmp_path):
