@@ -135,7 +135,11 @@ def test_drill_writes_results_tlogs_and_mcap_and_keeps_separation(calm_drill):
     assert 0.0 < doc["noise_floor"] < 0.05, doc["noise_floor"]
     assert doc["lambda2_believed"][-1] == pytest.approx(
         doc["lambda2_truth"][-1], rel=belief_tolerance(doc["noise_floor"]))
-    assert all(u["status"] in ("moved", "shrunk") for u in doc["updates"]), doc["updates"]
+    # every update was played; a step is kept (none acceptable) only once at the equilibrium
+    conv = doc["converged_at"]
+    assert conv is not None, doc["lambda2_truth"]
+    assert all(u["status"] in ("moved", "shrunk") or (u["status"] == "kept" and u["k"] > conv)
+               for u in doc["updates"]), doc["updates"]
     assert doc["failures"] == []
     # no adversary played: the planners' detectors, on noisy radios, raise nothing
     assert doc["attacks"] == [] and doc["alerts"] == [] and doc["false_alarms"] == 0

@@ -297,7 +297,7 @@ def test_rewired_command_is_a_client_of_its_side_only():
             "--speedup", "5.0", "--t0-wall", "1.5"]
     assert rewired(argv, "tcp/127.0.0.1:9") == [
         "gs", "plan", "case.toml", "--updates", str(UPDATES), "--stale-s", str(STALE_S),
-        "--speedup", str(SPEEDUP), "--t0-wall", "1.5",
+        "--speedup", str(SPEEDUP), "--t0-from-drill",
         "--zenoh-mode", "client", "--zenoh-connect", "tcp/127.0.0.1:9"]
     sim = ["sim", "uav", "case.toml", "--zenoh-listen", "tcp/x:1", "--speedup", "5.0"]
     assert rewired(sim, "h") == ["sim", "uav", "case.toml", "--speedup", str(SPEEDUP),
