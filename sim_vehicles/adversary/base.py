@@ -20,7 +20,7 @@ from groundstation.protocol.sim import AdversaryReport, Truth
 from groundstation.protocol.vocab import AdversaryAction, Vec3
 from groundstation.transport.zenoh_link import subscribe
 from sim_vehicles.adversary.target import TargetError, true_positions
-from sim_vehicles.config import SimConfig, SimConfigError, add_common_flags, check_finite
+from sim_vehicles.config import SimArgumentParser, SimConfig, SimConfigError, add_common_flags, check_finite
 from sim_vehicles.process import SimProcess
 from sim_vehicles.vehicle import SimVehicle
 
@@ -83,8 +83,14 @@ class AdversaryConfig(SimConfig):
                     start_update=args.start_update, duration_updates=args.duration_updates)
 
 
-def add_adversary_flags(p: argparse.ArgumentParser, name: str) -> None:
-    """The shared flags (without team and C2) and the attack window's."""
+def adversary_parser(prog: str, name: str, what: str, on_signal: str) -> argparse.ArgumentParser:
+    """An adversary's parser: its ``--help`` says ``what`` it does (from the TRUE positions
+    on ``sim/truth``), where it reports and what it undoes first ``on_signal``; with the
+    shared flags (without team and C2) and the attack window's."""
+    p = SimArgumentParser(
+        prog=prog, description=f"{what}, from the TRUE positions on "
+        f"{keys.sim_channel(keys.TRUTH)}; reports on {keys.adversary_key('<name>')}. Exits when "
+        f"its window ends; on SIGINT/SIGTERM {on_signal}. See docs/adversary.md.")
     add_common_flags(p, vehicles=False)
     p.add_argument("--name", default=name,
                    help=f"source name on the bus: sim/.../{name} (default %(default)s)")
@@ -93,6 +99,7 @@ def add_adversary_flags(p: argparse.ArgumentParser, name: str) -> None:
                         "[(k-1) slot_s, k slot_s); default 1)")
     p.add_argument("--duration-updates", type=int, default=None, metavar="N",
                    help="updates the attack lasts (default: until stopped)")
+    return p
 
 
 class AdversaryProcess(SimProcess):

@@ -15,9 +15,9 @@ from groundstation.protocol import keys
 from groundstation.protocol.payload import encode
 from groundstation.protocol.sim import Jam
 from groundstation.protocol.vocab import AdversaryAction
-from sim_vehicles.adversary.base import AdversaryConfig, AdversaryProcess, add_adversary_flags
+from sim_vehicles.adversary.base import AdversaryConfig, AdversaryProcess, adversary_parser
 from sim_vehicles.adversary.target import TargetError, parse_target, worst_target
-from sim_vehicles.config import SimArgumentParser, SimConfigError
+from sim_vehicles.config import SimConfigError
 from sim_vehicles.process import main_for
 
 PROG = "sim-vehicles jammer"
@@ -102,13 +102,10 @@ class Jammer(AdversaryProcess):
 
 
 def parser() -> argparse.ArgumentParser:
-    p = SimArgumentParser(
-        prog=PROG, description="Jammer: noise on one radio link (--mode link) or flooding of "
-        f"one robot's mesh radio (--mode node) on {keys.jam_key('<name>')}, chosen from the "
-        f"TRUE positions on {keys.sim_channel(keys.TRUTH)}; reports on "
-        f"{keys.adversary_key('<name>')}. Exits when its window ends; on SIGINT/SIGTERM the "
-        "noise ends first. See docs/adversary.md.")
-    add_adversary_flags(p, "jammer")
+    p = adversary_parser(
+        PROG, "jammer", "Jammer: noise on one radio link (--mode link) or flooding of one "
+        f"robot's mesh radio (--mode node) on {keys.jam_key('<name>')}, chosen",
+        "the noise ends first")
     p.add_argument("--mode", choices=MODES, default="link",
                    help="link: jam one link; node: flood one robot (DoS) (default link)")
     p.add_argument("--target", default="worst", metavar="worst|ID|ID-ID",

@@ -16,9 +16,9 @@ from groundstation.protocol import keys
 from groundstation.protocol.payload import encode
 from groundstation.protocol.sim import GnssSpoof
 from groundstation.protocol.vocab import AdversaryAction, Vec3
-from sim_vehicles.adversary.base import AdversaryConfig, AdversaryProcess, add_adversary_flags
+from sim_vehicles.adversary.base import AdversaryConfig, AdversaryProcess, adversary_parser
 from sim_vehicles.adversary.target import TargetError, parse_target, worst_target
-from sim_vehicles.config import SimArgumentParser, SimConfigError, check_finite
+from sim_vehicles.config import SimConfigError, check_finite
 from sim_vehicles.gnss import GnssReceiver
 from sim_vehicles.process import main_for
 from sim_vehicles.vehicle import vec3
@@ -125,13 +125,10 @@ class Spoofer(AdversaryProcess):
 
 
 def parser() -> argparse.ArgumentParser:
-    p = SimArgumentParser(
-        prog=PROG, description="GPS spoofer: captures one vehicle's GNSS receiver with a "
-        f"counterfeit on {keys.gnss_key('<victim>')}, from the TRUE positions on "
-        f"{keys.sim_channel(keys.TRUTH)} and the unencrypted picture; reports on "
-        f"{keys.adversary_key('<name>')}. Exits when its window ends; on SIGINT/SIGTERM "
-        "it releases the receiver first. See docs/adversary.md.")
-    add_adversary_flags(p, "spoofer")
+    p = adversary_parser(
+        PROG, "spoofer", "GPS spoofer: captures one vehicle's GNSS receiver with a counterfeit "
+        f"on {keys.gnss_key('<victim>')} (following the unencrypted picture)",
+        "it releases the receiver first")
     p.add_argument("--victim", default="worst", metavar="worst|ID",
                    help="vehicle to spoof; worst: max weighted degree sum_j w_ij from the "
                         "TRUE geometry at the start (default)")
