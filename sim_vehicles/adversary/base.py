@@ -85,10 +85,10 @@ class AdversaryConfig(SimConfig):
 
 def adversary_parser(prog: str, name: str, what: str, on_signal: str) -> argparse.ArgumentParser:
     """An adversary's parser: its ``--help`` says ``what`` it does (from the TRUE positions
-    on ``sim/truth``), where it reports and what it undoes first ``on_signal``; with the
+    on ``sim/truth``: its target), where it reports and what it undoes first ``on_signal``; with the
     shared flags (without team and C2) and the attack window's."""
     p = SimArgumentParser(
-        prog=prog, description=f"{what}, from the TRUE positions on "
+        prog=prog, description=f"{what}, chosen from the TRUE positions on "
         f"{keys.sim_channel(keys.TRUTH)}; reports on {keys.adversary_key('<name>')}. Exits when "
         f"its window ends; on SIGINT/SIGTERM {on_signal}. See docs/adversary.md.")
     add_common_flags(p, vehicles=False)

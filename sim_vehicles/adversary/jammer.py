@@ -104,7 +104,7 @@ class Jammer(AdversaryProcess):
 def parser() -> argparse.ArgumentParser:
     p = adversary_parser(
         PROG, "jammer", "Jammer: noise on one radio link (--mode link) or flooding of one "
-        f"robot's mesh radio (--mode node) on {keys.jam_key('<name>')}, chosen",
+        f"robot's mesh radio (--mode node) on {keys.jam_key('<name>')}",
         "the noise ends first")
     p.add_argument("--mode", choices=MODES, default="link",
                    help="link: jam one link; node: flood one robot (DoS) (default link)")
