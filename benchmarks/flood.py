@@ -1,4 +1,4 @@
-"""How far a flooded drill gets against an undisturbed one (issue 12's fault target: within 5%).
+"""How far a flooded drill gets against an undisturbed one (the fault target: within 5%).
 
 Plays the case study twice as `groundstation drill` (20 updates, speedup 5, no attack,
 `--insecure` so that the flooder's certificate-less Zenoh session reaches the parsers):

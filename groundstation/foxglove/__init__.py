@@ -1,1 +1,1 @@
-"""Foxglove live view and scene recording of a drill or a planner's picture (issue 11)."""
+"""Foxglove live view and scene recording of a drill or a planner's picture."""

@@ -1,4 +1,4 @@
-"""Faults under load (issue 12, part 3): a flood of malformed datagrams and Zenoh garbage
+"""Faults under load: a flood of malformed datagrams and Zenoh garbage
 during a drill; junk at a UAV's planner port; host clocks 200 ms apart.
 
 Every process is started in its own process group and stopped by the test (the drill

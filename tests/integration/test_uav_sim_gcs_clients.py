@@ -1,4 +1,4 @@
-"""The UAV simulator as MAVProxy and QGroundControl meet it (issue 11, point 4), as a real
+"""The UAV simulator as MAVProxy and QGroundControl meet it, as a real
 process: FTP is NAKed at once so parameters come over PARAM_REQUEST_LIST without a timeout,
 long STATUSTEXTs arrive whole, SYS_STATUS raises no false alarm, AUTOPILOT_VERSION is honest."""
 

@@ -1,4 +1,4 @@
-"""Zenoh security with real sessions and processes on loopback (issue 12, part 1).
+"""Zenoh security with real sessions and processes on loopback.
 
 A UGV simulator started with ``--security DIR`` is driven by sessions of different
 credentials; an authenticated ``drill``-role session watches its state. Then two short

@@ -1,4 +1,5 @@
-"""The generated Zenoh config: TLS section per role and the ACL read back against issue 12's rules.
+"""The generated Zenoh config: TLS section per role, and the ACL read back against the rules
+of docs/security.md.
 
 The decision is re-derived here from the JSON alone with Zenoh's documented semantics
 (default deny; a message is allowed when one allow rule of the remote subject's policies
