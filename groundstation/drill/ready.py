@@ -29,7 +29,7 @@ READY_TIMEOUT_S = 60.0
 READY_TIMEOUT_S_PER_ROBOT = 0.1
 #: Wall seconds from "every child ready" to mission time 0: each child hears the clock and
 #: adopts it (a planner at once, a simulator at its next tick, tens of milliseconds).
-CLOCK_MARGIN_S = 1.5
+CLOCK_MARGIN_S = 1.0
 #: Wall seconds between two publications of the clock (a restarted planner waits at most this).
 CLOCK_PERIOD_S = 0.2
 
