@@ -20,6 +20,7 @@ from groundstation.model.game import planner_for
 from groundstation.model.silence_detection import silent_weight
 from groundstation.planner.config import PlanConfig
 from groundstation.planner.defence import Watch, defend, detect_attacks, frozen_at
+from groundstation.planner.plausible import Bounds, screen_all
 from groundstation.protocol import keys, picture
 from groundstation.protocol.clock import MissionClock
 from groundstation.protocol.payload import encode
@@ -35,25 +36,21 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 STREAM_HZ = 5.0  # setpoints and picture, per mission second
-#: Re-engage (arm, OFFBOARD) a vehicle outside OFFBOARD this often, mission s (at most 0.5 wall
-#: s): a failsafe after a stream stall is undone within the update, not short of the setpoint.
+#: Re-engage (arm, OFFBOARD) a vehicle out of OFFBOARD this often, mission s (<= 0.5 wall s).
 ENGAGE_S = 0.5
 #: A vehicle slower than this (m/s) is at rest: its GNSS fixes are averaged over the last
-#: FILTER_S mission seconds (white noise shrinks with the square root of the samples;
-#: chasing 2 cm RTK noise moves the whole game to another equilibrium).
+#: FILTER_S mission s (chasing 2 cm RTK noise moves the game to another equilibrium).
 REST_M_S = 0.05
 FILTER_S = 1.5
-#: Scans for attacks between the slots, per mission second, and at most per wall second.
+#: Scans for attacks between the slots, per mission second, and at most per wall second; at
+#: most SCAN_MAX_SHARE of wall time goes to them by their CPU cost (a 100 + 100 scan costs
+#: ~25 ms): they must not starve the setpoint stream and the slot's plan.
 SCAN_HZ = 4.0
 SCAN_MAX_WALL_HZ = 20.0
-#: At most this share of wall time goes to those scans (by their CPU cost): a 100 + 100 scan
-#: costs ~25 ms of CPU (0.25 s before its numpy rewrite), a 1000 + 1000 one far more; four
-#: a second must not starve the setpoint stream and the slot's plan.
 SCAN_MAX_SHARE = 0.25
 #: A slot's plan scans its own snapshot only while a scan is this cheap (CPU s; 6 + 6: 1.3 ms,
-#: 25 + 25: 3.5 ms); a dearer one (100 + 100: 25 ms of CPU, 50-350 ms of wall time in a
-#: drill that fills both cores) would be most of the plan's latency: the plan defends against
-#: what the streamer's latest scan (at most 1 / SCAN_HZ mission s old) found instead.
+#: 25 + 25: 3.5 ms); a dearer one would be most of the plan's latency (100 + 100: 50-350 ms of
+#: wall time on full cores): the plan defends against the streamer's latest scan instead.
 INLINE_SCAN_MAX_S = 0.01
 #: A problem whose text only counts up is said again at most this often (wall s).
 PROBLEM_REPEAT_S = 10.0
@@ -92,6 +89,7 @@ class PlannerProcess:
         self.picture = PictureFeed(wall, ignore_team=cfg.team)
         self.stop = threading.Event()
         self.reported: set[str] = set()
+        self.bounds, self.implausible = Bounds.of(mission, cfg.team), 0  # tracks refused/cleaned
         self._problem_said: dict[str, float] = {}  # problem text, digits masked -> wall s
         self.records: list[dict] = []
         self.history: dict[str, deque] = {v: deque() for v in self.own}
@@ -106,6 +104,14 @@ class PlannerProcess:
                            for v in self.own}
 
     # -- inputs ---------------------------------------------------------------------
+    def _own_tracks(self) -> dict[str, Track]:
+        """The link's believable tracks (planner.plausible); each refusal counted, said once."""
+        tracks, refused = screen_all(self.link.tracks(), self.bounds)
+        self.implausible += len(refused)
+        for why in refused:
+            self._problem(why)
+        return tracks
+
     def _alive(self, tr: Track | None) -> bool:
         return tr is not None and self.wall() - tr.received_s <= self.cfg.stale_s
 
@@ -125,7 +131,7 @@ class PlannerProcess:
 
     def observe(self) -> tuple[dict[str, Observed], list[str], list[str], dict[str, Track]]:
         """Snapshot: observations of every vehicle, own lost ids, stale teams, own tracks."""
-        tracks = self.link.tracks()
+        tracks = self._own_tracks()
         obs: dict[str, Observed] = {}
         lost = []
         for v in self.own:
@@ -172,9 +178,8 @@ class PlannerProcess:
         slot = self.mission.game.slot_s
         while not self.stop.is_set():
             obs, lost, _, tracks = self.observe()
-            # the watch starts with the game, at mission time 0 (no attack plays before
-            # update 1): before it the other team's picture and the neighbour tables of
-            # processes just started are still filling, and an unheard link is no attack
+            # the watch starts with the game (no attack before update 1): before it, tables
+            # and the other team's picture are still filling, and an unheard link is no attack
             if (not self.clock_pending and self.clock.now_s() >= 0.0
                     and self.wall() - last_scan >= scan_gap
                     and not self._plan_near()):  # for the next plan
@@ -325,8 +330,7 @@ class PlannerProcess:
         return self.stop.wait(delay) if delay > 0 else self.stop.is_set()
 
     def warm_up(self) -> None:
-        """Compile the SDP of the full network before the first slot (cvxpy's first solve of
-        a problem costs ~0.1 s more, a whole slot at high speedups)."""
+        """Compile the full network's SDP before the first slot (a first solve costs ~0.1 s more)."""
         movers = [i for i, v in enumerate(self.mission.vehicle_ids) if v in self.own]
         self.planner.best_response(self.mission.positions_enu_m, movers)
 
@@ -340,7 +344,7 @@ class PlannerProcess:
         self.say(f"{team} planner: solver compiled, waiting for its vehicles and the drill's clock")
         while not self.stop.is_set():
             if not self.drill.announced:
-                tracks = self.link.tracks()
+                tracks = self._own_tracks()
                 if all(self._alive(tracks.get(v)) for v in self.own):
                     self.drill.announce_ready()
                     self.say(f"{team} planner: ready ({len(self.own)} vehicles heard), "
