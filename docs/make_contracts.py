@@ -174,25 +174,24 @@ conform. Numbers that are not finite are written as null.
 {_RESULT_TABLE}
 
 A drill adds, per update, `lambda2_truth` (from `sim/truth/*`; `lambda2` is the same
-number), `lambda2_believed` (from the common picture: tracks and neighbour
-tables, a robot under a flooding alert removed), `lambda2_expected`,
-`latency_ms`, `lost` and `stale` (from the plan records), and at the top
-`lambda2_truth[]`, `lambda2_believed[]`, `noise_floor` (relative standard deviation of
-lambda_2 that GNSS noise alone causes at the final configuration),
-`noise_tolerance = max(tolerance, 2 noise_floor)` (the tolerance `converged_at` uses
-in a drill), `converged_at_strict` (with the mission's `tolerance`), `speedup`,
-`t0_wall` (Unix time of mission time 0: mission t = (Unix t - t0_wall) x speedup, fixed
-once every process announced itself ready), `ready_s` (wall seconds from launch until
-each process was ready), `c2`,
-`signing`, `c2_loss`, `seed` (of the simulators' noise), `spoof_strategy` (hold or
-drag), `processes` (restarts and exits), `failures`, `events`, `interrupted`,
-`dropped_payloads`, and `verdict` (`ok`, `degraded` or `failed`) with `verdict_reasons`
-(one line each, failures first). `failed`: interrupted, fewer updates played than asked,
-a team whose planner never planned (then `converged_at` is null: no game was played), a
-process that exited for good. `degraded`: updates without a plan, a planner not ready at
-mission time 0, a restarted planner, plans on a stale picture, vehicles a planner lost,
-problems a planner reported (its `PROBLEM:` lines). The drill's last line states the
-verdict; it exits 0 only for `ok` (1 otherwise, 130 when interrupted).
+number), `lambda2_believed` (from the common picture: tracks and neighbour tables, a robot
+under a flooding alert removed), `lambda2_expected`, `latency_ms`, `lost` and `stale` (from
+the plan records), and at the top `lambda2_truth[]`, `lambda2_believed[]`, `noise_floor`
+(relative standard deviation of lambda_2 that GNSS noise alone causes at the final
+configuration), `noise_tolerance = max(tolerance, 2 noise_floor)` (the tolerance
+`converged_at` uses in a drill), `converged_at_strict` (with the mission's `tolerance`),
+`speedup`, `t0_wall` (Unix time of mission time 0: mission t = (Unix t - t0_wall) x speedup,
+fixed once every process announced itself ready), `ready_s` (wall seconds from launch until
+each process was ready), `c2`, `signing`, `c2_loss`, `seed` (of the simulators' noise),
+`spoof_strategy` (hold or drag), `processes` (restarts and exits), `failures`, `events`,
+`interrupted`, `dropped_payloads` (malformed), `refused_payloads` (picture payloads whose
+body claims another key, team or vehicle than their key), and `verdict` (`ok`, `degraded` or
+`failed`) with `verdict_reasons` (one line each, failures first). `failed`: interrupted,
+fewer updates played than asked, a team whose planner never planned (then `converged_at` is
+null: no game was played), a process that exited for good. `degraded`: updates without a
+plan, a planner not ready at mission time 0, a restarted planner, plans on a stale picture,
+vehicles a planner lost, problems a planner reported (its `PROBLEM:` lines). The drill's
+last line states the verdict; it exits 0 only for `ok` (1 otherwise, 130 when interrupted).
 
 A drill under attack (`--attack`, or the mission's `[[attacks]]`) fills `attack` and
 `attacks` per update from what the adversary processes report on `sim/adversary/*`

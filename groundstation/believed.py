@@ -15,7 +15,7 @@ from groundstation.attack_kinds import by_alert, effect_of
 from groundstation.model.faults import Faults
 from groundstation.model.spec import GameSpec
 from groundstation.protocol.payload import PayloadError
-from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord, decode_picture
+from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord, decode_picture, speaks_for
 
 #: Alerts a :class:`PictureFeed` keeps (the oldest are dropped first).
 MAX_ALERTS = 512
@@ -109,7 +109,9 @@ def removed_by_alerts(alerts: Iterable[Alert], spec: GameSpec) -> set[str]:
 class PictureFeed:
     """The common picture as heard on ``picture/**``: each vehicle's latest track with the
     (injected) wall time it arrived, each plan record by (team, k); malformed samples are
-    dropped and counted. Thread-safe: Zenoh callbacks feed :meth:`on_sample`.
+    dropped and counted, and so are well-formed ones whose body is not what their key may
+    carry (:func:`~groundstation.protocol.picture.speaks_for`: another team's or vehicle's).
+    Thread-safe: Zenoh callbacks feed :meth:`on_sample`.
 
     ``ignore_team``: a planner ignores its own team's picture (it has the telemetry).
     Alerts are kept in arrival order, the latest ``max_alerts``.
@@ -123,7 +125,8 @@ class PictureFeed:
         self.plans: dict[tuple[str, int], PlanRecord] = {}
         self.alerts: deque[Alert] = deque(maxlen=max_alerts)
         self.team_seen: dict[str, float] = {}
-        self.dropped = 0
+        self.dropped = 0  # malformed
+        self.refused = 0  # well formed, but not what their key may carry (speaks_for)
 
     def on_sample(self, key: str, payload: bytes) -> None:
         try:
@@ -131,6 +134,10 @@ class PictureFeed:
         except PayloadError:
             with self.lock:
                 self.dropped += 1
+            return
+        if not speaks_for(key, msg):  # a body that claims another key, team or vehicle
+            with self.lock:
+                self.refused += 1
             return
         if msg.team == self.ignore_team:
             return

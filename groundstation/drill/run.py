@@ -266,7 +266,8 @@ class Drill:
                  "processes": [{"name": c.name, "restarts": c.restarts, "exits": c.exits}
                                for c in children],
                  "interrupted": self.stop.is_set(),
-                 "dropped_payloads": board.dropped + board.picture.dropped + board.adversary.dropped}
+                 "dropped_payloads": board.dropped + board.picture.dropped + board.adversary.dropped,
+                 "refused_payloads": board.picture.refused}
         with board.picture.lock:
             plans = dict(board.picture.plans)
         exits = list(failures)

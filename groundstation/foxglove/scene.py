@@ -28,7 +28,7 @@ from groundstation.model.faults import Faults
 from groundstation.model.silence_detection import silent_weight
 from groundstation.protocol import keys
 from groundstation.protocol.payload import PayloadError, decode
-from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord
+from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord, speaks_for
 from groundstation.protocol.sim import AdversaryReport, Truth
 
 #: Links whose weight is at most this are not drawn.
@@ -83,8 +83,9 @@ class SceneModel:
     def feed(self, key: str, payload: bytes) -> None:
         """Take one Zenoh sample (any key; the ones the scene does not show are ignored).
 
-        Malformed payloads and vehicles outside the mission are counted in
-        :attr:`malformed`, never raised.
+        Malformed payloads, picture payloads that are not what their key may carry
+        (:func:`~groundstation.protocol.picture.speaks_for`) and vehicles outside the
+        mission are counted in :attr:`malformed`, never raised.
         """
         parts = key.split("/")
         kind: Any = None
@@ -103,7 +104,9 @@ class SceneModel:
         try:
             msg = decode(kind, payload)
         except PayloadError:
-            with self.lock:
+            msg = None
+        if msg is None or (parts[0] == keys.PICTURE and not speaks_for(key, msg)):
+            with self.lock:  # malformed, or a body that is not what its key may carry
                 self.malformed[parts[0]] += 1
             return
         with self.lock:

@@ -131,3 +131,20 @@ def decode_picture(data: bytes | bytearray | memoryview) -> Any:
     """Bytes of ``picture/**`` -> :class:`PictureTrack`, :class:`PlanRecord` or :class:`Alert`;
     PayloadError otherwise."""
     return decode_any(data, (PictureTrack, PlanRecord, Alert))
+
+
+def speaks_for(key: str, msg: Any) -> bool:
+    """Whether ``msg`` (decoded from ``key``) is what that key may carry: the key its own team
+    and vehicle give (``picture/<team>/track/<vehicle>``, ``.../plan``, ``.../alert``), and a
+    track of a vehicle of that team (vehicle ids are the team's name and a 1-based index). A
+    receiver trusts the key, which access control vouches for, never the body's claim."""
+    if isinstance(msg, PictureTrack):
+        number = msg.vehicle_id[len(msg.team):]
+        return (key == keys.track_key(msg.team, msg.vehicle_id)
+                and msg.vehicle_id.startswith(msg.team) and number.isdigit()
+                and not number.startswith("0"))
+    if isinstance(msg, PlanRecord):
+        return key == keys.plan_key(msg.team)
+    if isinstance(msg, Alert):
+        return key == keys.alert_key(msg.team)
+    return False

@@ -120,3 +120,26 @@ def test_an_unheard_link_weaker_than_the_noise_resolves_is_kept_at_its_model_wei
     assert (i, j) in assemble(mission, obs).faults.cut_links  # unheard both ways: cut
     assert (i, j) not in assemble(mission, obs, fade_weight=w[i, j] + 1e-6).faults.cut_links
     assert (i, j) in assemble(mission, obs, fade_weight=w[i, j] - 1e-6).faults.cut_links
+
+
+def test_the_feed_trusts_the_key_not_the_body():
+    """A track published by the UAV team's planner for a UGV (its own key, another team's
+    vehicle), a body claiming another key, a track of no vehicle of its team: each is
+    refused and counted; only the track that is what its key may carry is kept."""
+    feed = PictureFeed()
+
+    def track(team: str, vehicle: str) -> bytes:
+        return encode(picture.PictureTrack(team, vehicle, 1.0, (0.0, 0.0, 0.0), {}, "offboard",
+                                           True, True, 0.0))
+
+    feed.on_sample("picture/uav/track/ugv3", track("uav", "ugv3"))   # speaks for a UGV
+    feed.on_sample("picture/ugv/track/ugv3", track("uav", "ugv3"))   # body: another team
+    feed.on_sample("picture/uav/track/uav1", track("uav", "uav2"))   # body: another vehicle
+    feed.on_sample("picture/uav/track/uav01", track("uav", "uav01"))  # no index of a team
+    feed.on_sample("picture/uav/track/uavx", track("uav", "uavx"))
+    feed.on_sample("picture/ugv/alert", encode(picture.Alert(
+        "uav", 1.0, 1, "jamming", ("uav1", "ugv4"), True, {}, "on the other team's key")))
+    feed.on_sample("picture/uav/track/uav1", track("uav", "uav1"))   # honest
+    tracks, seen = feed.snapshot()
+    assert set(tracks) == {"uav1"} and set(seen) == {"uav"}
+    assert feed.refused == 6 and feed.dropped == 0 and feed.alert_log() == []
