@@ -108,7 +108,7 @@ origin = { lat_deg = 47.397742, lon_deg = 8.545594, alt_m = 488.0 }
 [links.same_team]          # one link law inside a team ...
 rho1_m = 1.0               # full strength below rho1
 rho2_m = 3.0               # no link beyond rho2
-alpha = 5.0                # exp(-alpha (d - rho1) / (rho2 - rho1)) between
+alpha = 5.0                # exp(-alpha (d - rho1) / (rho2 - rho1)) between; > 0
 [links.cross_team]         # ... and one across teams (cross-layer radios)
 rho1_m = 1.5
 rho2_m = 5.0
@@ -132,7 +132,7 @@ altitude_m = [2.0, 4.0]    # band; [0.0, 0.0] holds a team on the ground
 positions = [[0.5, 1.0, 3.0], [2.0, 0.5, 3.0]]   # start, ENU metres
 max_speed_m_s = 2.0        # optional, simulator limits and GNSS noise
 max_accel_m_s2 = 2.0
-gnss_noise_m = 0.02
+gnss_noise_m = 0.02        # 1-sigma, in [0, 10]
 [[attacks]]                # optional, any number; played by `simulate`
 kind = "dos"               # "gps" | "jam" | "dos"
 start_update = 10          # updates are numbered from 1, as in the paper
@@ -140,7 +140,8 @@ duration_updates = 2       # absent: until the end
 target = "worst"           # or "uav3", or ["uav1", "ugv4"] for a jammed link
 [radio]                    # optional: the simulated radios
 quality_noise = 0.02       # 1-sigma Gaussian noise of each measured link quality (absolute,
-                           # clipped to [0, 1], seeded by the simulators' --seed; 0 = exact)
+                           # clipped to [0, 1], seeded by the simulators' --seed; 0 = exact;
+                           # at most 0.25)
 ```
 """
 

@@ -24,6 +24,10 @@ from groundstation.model.spec import (
 
 ATTACK_KINDS = tuple(AttackKind)
 TRANSPORTS = ("mavlink", "zenoh")
+#: The largest noise a mission may set: a plain GNSS receiver's fix is off by 1-3 m, a
+#: measured link quality (in [0, 1]) by a few hundredths; ten times that blinds detection.
+MAX_GNSS_NOISE_M = 10.0
+MAX_QUALITY_NOISE = 0.25
 _NAME = re.compile(r"^[a-z][a-z0-9_]*[a-z_]$|^[a-z]$")
 
 
@@ -197,8 +201,8 @@ class _Reader:
         rho1 = self.number(t, "rho1_m", where, minimum=0.0)
         rho2 = self.number(t, "rho2_m", where, positive=True)
         alpha = self.number(t, "alpha", where)
-        if alpha < 0:
-            raise self.fail(f"{where}.alpha", f"must be >= 0, got {alpha}")
+        if alpha <= 0:  # 0 is a step: a quality then says nothing of the range
+            raise self.fail(f"{where}.alpha", f"must be > 0, got {alpha}")
         if rho1 >= rho2:
             raise self.fail(f"{where}.rho1_m", f"must be < rho2_m ({rho1} >= {rho2})")
         return LinkParams(rho1, rho2, alpha)
@@ -253,7 +257,7 @@ def _team(r: _Reader, doc: Any, i: int) -> TeamConfig:
         positions_enu_m=tuple(points),
         max_speed_m_s=r.number(t, "max_speed_m_s", where, default=2.0, positive=True),
         max_accel_m_s2=r.number(t, "max_accel_m_s2", where, default=2.0, positive=True),
-        gnss_noise_m=r.number(t, "gnss_noise_m", where, default=0.02, minimum=0.0),
+        gnss_noise_m=_at_most(r, t, "gnss_noise_m", where, MAX_GNSS_NOISE_M, default=0.02),
     )
 
 
@@ -347,10 +351,17 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
         raise r.fail("attacks", "expected [[attacks]] tables")
     attacks = tuple(_attack(r, a, i, vehicles, game.updates) for i, a in enumerate(raw_attacks))
     rd = r.table(doc.get("radio", {}), "radio", {"quality_noise"}, set())
-    noise = r.number(rd, "quality_noise", "radio", default=0.02, minimum=0.0)
-    if noise > 1.0:
-        raise r.fail("radio.quality_noise", f"must be <= 1 (qualities are in [0, 1]), got {noise}")
+    noise = _at_most(r, rd, "quality_noise", "radio", MAX_QUALITY_NOISE, default=0.02)
     return Mission(doc["name"], origin, links, game, teams, attacks, source, RadioConfig(noise))
+
+
+def _at_most(r: _Reader, doc: dict, key: str, where: str, most: float, default: float) -> float:
+    """A noise level in [0, ``most``]: above it the detectors cannot tell a lie from noise."""
+    value = r.number(doc, key, where, default=default, minimum=0.0)
+    if value > most:
+        raise r.fail(f"{where}.{key}", f"must be <= {most:g} (above it no detector can tell a "
+                     f"lie from the noise), got {value}")
+    return value
 
 
 def _check_schedule(r: _Reader, teams: tuple[TeamConfig, ...]) -> None:

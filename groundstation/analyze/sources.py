@@ -67,6 +67,8 @@ def parse_links(specs: Sequence[str]) -> LinkModel:
                                "cross_team=RHO1,RHO2,ALPHA")
         try:
             r1, r2, a = (float(x) for x in values.split(","))
+            if not a > 0:  # 0 is a step: a quality then says nothing of the range
+                raise ValueError(f"ALPHA must be > 0, got {a}")
             laws[name] = LinkParams(r1, r2, a)
         except ValueError as exc:
             raise AnalyzeError(f"--links: {spec!r}: {exc}") from None

@@ -222,6 +222,7 @@ def test_damaged_logs_are_read_up_to_the_damage(attacked, tmp_path):
     (["README.md"], "README.md: not a run folder, .tlog or .mcap file"),
     (["missions"], "missions: no .tlog or drill.mcap in this folder"),
     (["x.tlog", "--links", "same_team=3,1,5"], "--links"),
+    (["x.tlog", "--links", "same_team=1,3,0"], "ALPHA must be > 0, got 0.0"),
     (["x.tlog", "--origin", "91,0,0"], "--origin out of range"),
     (["x.tlog", "--rate", "0"], "--rate must be a finite number in (0, 100] (Hz)"),
 ])

@@ -49,8 +49,22 @@ def test_rho1_not_below_rho2():
     bad(CASE.replace("rho1_m = 1.0", "rho1_m = 3.0", 1), "links.same_team.rho1_m", "< rho2_m")
 
 
-def test_negative_alpha():
-    bad(CASE.replace("alpha = 5.0", "alpha = -5.0"), "links.same_team.alpha", ">= 0")
+@pytest.mark.parametrize("alpha", ["-5.0", "0.0"])  # 0: a step law, a quality tells no range
+def test_alpha_not_positive(alpha):
+    bad(CASE.replace("alpha = 5.0", f"alpha = {alpha}"), "links.same_team.alpha", "> 0")
+
+
+@pytest.mark.parametrize("text, key", [
+    ("[radio]\nquality_noise = 0.3\n", "radio.quality_noise"),
+    ("[radio]\nquality_noise = 1e200\n", "radio.quality_noise"),
+])
+def test_a_radio_noise_that_blinds_detection_is_refused(text, key):
+    bad(CASE + "\n" + text, key, "<= 0.25")
+
+
+def test_a_gnss_noise_that_blinds_detection_is_refused():
+    bad(CASE.replace("[[teams]]\nname = \"ugv\"", "[[teams]]\nname = \"ugv\"\ngnss_noise_m = 11.0", 1),
+        "gnss_noise_m", "<= 10")
 
 
 def test_robots_too_close():
