@@ -52,6 +52,7 @@ class _Vehicle:
         self.rate_sent_s = 0.0
         self.empty = 0  # empty datagrams (nothing to parse or record)
         self.peer_moves = 0  # times the vehicle's verified frames came from a new address
+        self.unsigned_ignored = 0  # unsigned frames (HEARTBEATs) a signing team did not apply
 
 
 class MavlinkTeamLink:
@@ -178,6 +179,11 @@ class MavlinkTeamLink:
 
     def _on_message(self, v: _Vehicle, r: mc.Received) -> None:
         if r.system_id != v.system_id:  # another system on this UAV's socket: not ours
+            return
+        if self.key is not None and not r.signed:
+            # signing on: an unsigned frame (a HEARTBEAT the codec lets through, as PX4 does)
+            # never touches liveness, mode or armed state: anyone can send one
+            v.unsigned_ignored += 1
             return
         with self._lock:
             if self._telemetry.feed(r) is None:

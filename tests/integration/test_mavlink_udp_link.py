@@ -113,3 +113,50 @@ def wait_for(get, timeout_s: float = 10.0):
         assert time.monotonic() < deadline, f"nothing within {timeout_s} s"
         time.sleep(0.02)
     return got
+
+
+def test_a_signing_team_applies_no_unsigned_heartbeat():
+    """With signing on, an unsigned HEARTBEAT of a team's system id (anyone can send one)
+    neither keeps the vehicle alive nor changes its armed state or mode."""
+    from groundstation.drill.supervise import free_udp_ports
+    from groundstation.protocol import mavlink_codec as mc
+    from groundstation.transport.c2 import C2Spec, GeoOrigin, open_team_link
+
+    key, unix_s, mono = bytes(range(32)), 1.8e9, [500.0]
+    base = free_udp_ports(1)
+    spec = C2Spec(team="uav", transport="mavlink", vehicle_ids=("uav1",),
+                  mission_vehicle_ids=("uav1", "ugv1"), origin=GeoOrigin(47.4, 8.5, 488.0),
+                  address=f"udpin://127.0.0.1:{base}", signing_key=key, clock=lambda: mono[0],
+                  unix=lambda: unix_s)
+    link = open_team_link("pymavlink", spec)
+    link.start()
+
+    def heartbeat(codec: mc.MavlinkCodec, armed: bool) -> bytes:
+        return codec.encode(codec.build(
+            "HEARTBEAT", type=2, autopilot=12, system_status=3, mavlink_version=3,
+            base_mode=(mc.C.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+            | mc.C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            custom_mode=mc.px4_custom_mode("OFFBOARD") if armed else 0), unix_s - 5)
+
+    try:
+        with UdpLink(f"udpout://127.0.0.1:{base}") as uav:
+            vehicle = mc.MavlinkCodec(1, 1, key=key, timestamp=mc.signing_timestamp(unix_s - 5))
+            uav.send(vehicle.encode(mc.local_position_ned(1000, (1.0, 2.0, 3.0), (0, 0, 0)),
+                                    unix_s - 5) + heartbeat(vehicle, armed=False))
+            before = wait_for(lambda: link.tracks().get("uav1"))
+            assert not before.armed and before.received_s == 500.0
+            mono[0] = 530.0  # 30 s later, from someone without the key
+            stranger = mc.MavlinkCodec(1, 1)
+            unsigned_position = stranger.encode(
+                mc.local_position_ned(2000, (9.0, 9.0, 3.0), (0, 0, 0)), unix_s)
+            uav.send(heartbeat(stranger, armed=True) + unsigned_position)
+            # the codec refuses the unsigned position after the heartbeat before it: once it
+            # has, both were read
+            codec = link._v["uav1"].codec  # noqa: SLF001 - the test reads the link's counters
+            wait_for(lambda: codec.counters.rejected_unsigned >= 1)
+            after = link.tracks()["uav1"]
+            assert not after.armed and after.mode == before.mode
+            assert after.received_s == 500.0  # not kept alive by the stranger
+            assert after.position_enu_m == before.position_enu_m
+    finally:
+        link.close()
