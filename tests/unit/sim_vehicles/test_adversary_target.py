@@ -116,7 +116,7 @@ def test_radio_quality_noise_key():
     assert mission(DUMBBELL).radio.quality_noise == 0.02
     assert mission(DUMBBELL, "[radio]\nquality_noise = 0.0").radio.quality_noise == 0.0
     for bad, why in [("-0.1", "must be >= 0"), ('"x"', "expected a finite number"),
-                     ("2.0", "must be <= 1")]:
+                     ("2.0", "must be <= 0.25")]:
         with pytest.raises(MissionError, match=f"t.toml: radio.quality_noise: {why}"):
             mission(DUMBBELL, f"[radio]\nquality_noise = {bad}")
     with pytest.raises(MissionError, match="radio.gain: unknown key"):
