@@ -28,8 +28,10 @@ from groundstation.protocol.payload import encode
 READY_TIMEOUT_S = 60.0
 READY_TIMEOUT_S_PER_ROBOT = 0.1
 #: Wall seconds from "every child ready" to mission time 0: each child hears the clock and
-#: adopts it (a planner at once, a simulator at its next tick, tens of milliseconds).
-CLOCK_MARGIN_S = 1.0
+#: adopts it (a planner at once, a simulator at its next tick, tens of milliseconds), and the
+#: planners' setpoint streams run long enough for a vehicle to accept OFFBOARD before the
+#: game (with 1 s at speedup 3 and 20% C2 loss, a UAV refused it for over 2 s).
+CLOCK_MARGIN_S = 1.5
 #: Wall seconds between two publications of the clock (a restarted planner waits at most this).
 CLOCK_PERIOD_S = 0.2
 
