@@ -196,6 +196,21 @@ def test_the_drag_spoof_shows_as_the_victim_disagreeing_with_its_radios(attacked
 
 
 @pytest.mark.xdist_group("drills")
+def record_start_after(tlog: bytes, offset: int) -> int:
+    """Where the first .tlog record at or after ``offset`` starts: records are an 8-byte
+    timestamp and a MAVLink frame (v2: 0xFD, payload length, incompat flags (1: signed, 13
+    bytes more), 12 bytes of header and checksum; v1: 0xFE, length, 8 bytes)."""
+    at = 0
+    while at < offset:
+        magic, length = tlog[at + 8], tlog[at + 9]
+        if magic == 0xFD:
+            at += 8 + 12 + length + (13 if tlog[at + 10] & 1 else 0)
+        else:
+            assert magic == 0xFE, (at, magic)
+            at += 8 + 8 + length
+    return at
+
+
 def test_damaged_logs_are_read_up_to_the_damage(attacked, tmp_path):
     run = tmp_path / "run"
     run.mkdir()
@@ -203,7 +218,8 @@ def test_damaged_logs_are_read_up_to_the_damage(attacked, tmp_path):
     (run / "results.json").write_bytes((src / "results.json").read_bytes())
     (run / "uav").mkdir()
     tlog = (src / "uav" / "uav1.tlog").read_bytes()
-    (run / "uav" / "uav1.tlog").write_bytes(tlog[: len(tlog) * 2 // 3 + 5])  # cut in a record
+    cut = record_start_after(tlog, len(tlog) * 2 // 3) + 8 + 5  # 5 bytes into a MAVLink frame
+    (run / "uav" / "uav1.tlog").write_bytes(tlog[:cut])  # cut in a record
     mcap = bytearray((src / "drill.mcap").read_bytes())
     mid = len(mcap) // 2
     mcap[mid:mid + 64] = bytes(64)  # 64 bytes zeroed in the middle
