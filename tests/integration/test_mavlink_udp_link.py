@@ -95,8 +95,12 @@ def test_team_link_taps_every_datagram_both_ways_and_keeps_to_its_clocks():
             assert ("uav1", "rx", position + hb) in tapped
             mono[0] += 2.0  # a second passes on the link's clock: its GCS heartbeat is due
             sent = wait_for(lambda: uav.receive())
-            tx = [d for v, direction, d in tapped if direction == "tx"]
-            assert sent and all(d in tx for d in sent)  # the tap saw exactly what was sent
+
+            def tx() -> list[bytes]:
+                return [d for v, direction, d in list(tapped) if direction == "tx"]
+
+            # the link taps a frame once it is sent: it may reach the vehicle first
+            wait_for(lambda: all(d in tx() for d in sent))  # the tap saw exactly what was sent
             [r, *_] = vehicle.parse(sent[0])
             assert r.name == "HEARTBEAT" and r.system_id == 255 and r.signed
             stamp = int.from_bytes(sent[0][-12:-6], "little")  # signature: link, stamp, sig
