@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundstation.attack_kinds import by_alert, effect_of
-from groundstation.model.faults import Faults
+from groundstation.model.faults import Faults, union
 from groundstation.model.spec import GameSpec
 from groundstation.protocol.payload import PayloadError
 from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord, decode_picture, speaks_for
@@ -89,21 +89,25 @@ def assemble(spec: GameSpec, observed: Mapping[str, Observed], fade_weight: floa
     return View(x, Faults(cut_links=cut, removed=removed), tuple(unknown))
 
 
-def removed_by_alerts(alerts: Iterable[Alert], spec: GameSpec) -> set[str]:
-    """Vehicles an alert in force takes off the network (the alert of an attack kind whose
-    effect removes its target, flooding today): the latest alert of each team about each
-    target (``alerts`` oldest first) was raised, not cleared."""
+def alerted(alerts: Iterable[Alert], spec: GameSpec) -> Faults:
+    """What the alerts in force say is done to the network, each by its attack kind's effect
+    (a spoofed vehicle frozen, a flooded one removed, a jammed link cut): the latest alert of
+    each team about each target (``alerts`` oldest first) was raised, not cleared."""
     latest: dict[tuple[str, str, tuple[str, ...]], bool] = {}
     for a in alerts:
         latest[(a.team, a.alert_kind, tuple(a.targets))] = a.active
     ids = spec.vehicle_ids
-    out: set[str] = set()
+    found = []
     for (_, alert, targets), on in latest.items():
         play = by_alert(alert)
         if on and play is not None and all(v in ids for v in targets):
-            gone = effect_of(play.kind, [ids.index(v) for v in targets]).removed
-            out |= {ids[i] for i in gone}
-    return out
+            found.append(effect_of(play.kind, [ids.index(v) for v in targets]))
+    return union(found)
+
+
+def removed_by_alerts(alerts: Iterable[Alert], spec: GameSpec) -> set[str]:
+    """Vehicles an alert in force takes off the network (flooding today; :func:`alerted`)."""
+    return {spec.vehicle_ids[i] for i in alerted(alerts, spec).removed}
 
 
 class PictureFeed:

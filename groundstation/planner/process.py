@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from groundstation.believed import Observed, PictureFeed
+from groundstation.believed import Observed, PictureFeed, alerted
 from groundstation.mission import Mission
 from groundstation.model.game import planner_for
 from groundstation.model.silence_detection import silent_weight
@@ -226,7 +226,10 @@ class PlannerProcess:
         links), clear what is gone, and freeze spoofed own vehicles. Returns the findings
         in force, for :func:`~groundstation.planner.defence.defend`."""
         started, began = self.cpu(), self.wall()
-        raised, cleared = self.watch.scan(obs, self.wall() * self.clock.speedup, k)
+        ids = self.spec.vehicle_ids  # other teams' spoofed vehicles: a lie's links are no cue
+        lying = {ids[i] for i in alerted(self.picture.alert_log(), self.spec).frozen}
+        judged = {v: o for v, o in obs.items() if v in self.own or v not in lying}
+        raised, cleared = self.watch.scan(judged, self.wall() * self.clock.speedup, k)
         self.scan_wall_s = self.cpu() - started
         self.scan_took_s = self.wall() - began
         findings = self.watch.active

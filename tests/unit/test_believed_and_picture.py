@@ -143,3 +143,24 @@ def test_the_feed_trusts_the_key_not_the_body():
     tracks, seen = feed.snapshot()
     assert set(tracks) == {"uav1"} and set(seen) == {"uav"}
     assert feed.refused == 6 and feed.dropped == 0 and feed.alert_log() == []
+
+
+def test_the_alerts_in_force_are_their_kinds_effects(mission):
+    """A raised spoofing alert freezes its vehicle, a flooding one removes its, a jamming one
+    cuts its link; a later clear of the same alert by the same team lifts it."""
+    from groundstation.believed import alerted, removed_by_alerts
+    from groundstation.model.faults import Faults
+
+    ids = mission.vehicle_ids
+
+    def alert(team, kind, targets, active, k):
+        return picture.Alert(team, float(k), k, kind, tuple(targets), active, {}, "")
+
+    log = [alert("ugv", "spoofing", ["ugv3"], True, 4), alert("ugv", "flooding", ["ugv2"], True, 5),
+           alert("uav", "jamming", ["uav1", "ugv4"], True, 5), alert("ugv", "spoofing", ["uav9"], True, 5)]
+    want = Faults(frozen=[ids.index("ugv3")], cut_links=[(ids.index("uav1"), ids.index("ugv4"))],
+                  removed=[ids.index("ugv2")])
+    assert alerted(log, mission) == want  # uav9 is no vehicle of the mission: ignored
+    assert removed_by_alerts(log, mission) == {"ugv2"}
+    log.append(alert("ugv", "spoofing", ["ugv3"], False, 7))
+    assert alerted(log, mission).frozen == ()
