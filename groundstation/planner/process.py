@@ -209,8 +209,7 @@ class PlannerProcess:
             self._problem(p)
 
     def _problem(self, p: str) -> None:
-        """Log a problem once; one whose text only counts up (``dropped 12 ...``) again at
-        most every :data:`PROBLEM_REPEAT_S` wall seconds (a flood is not a flood of lines)."""
+        """Log a problem once; a count-only change again at most every PROBLEM_REPEAT_S."""
         if p in self.reported:
             return
         self.reported.add(p)
@@ -221,10 +220,9 @@ class PlannerProcess:
 
     # -- detection ------------------------------------------------------------------
     def detect(self, k: int, obs: dict[str, Observed]) -> list[Finding]:
-        """Scan the observed network (:class:`~groundstation.planner.defence.Watch`: alerts raised
-        now are for update ``k``); alert what is newly confirmed on this team's vehicles (or
-        links), clear what is gone, and freeze spoofed own vehicles. Returns the findings
-        in force, for :func:`~groundstation.planner.defence.defend`."""
+        """Scan the observed network (defence.Watch; alerts raised now are for update ``k``):
+        alert what is newly confirmed on this team's vehicles or links, clear what is gone,
+        freeze spoofed own vehicles. Returns the findings in force, for defence.defend."""
         started, began = self.cpu(), self.wall()
         ids = self.spec.vehicle_ids  # other teams' spoofed vehicles: a lie's links are no cue
         lying = {ids[i] for i in alerted(self.picture.alert_log(), self.spec).frozen}
@@ -323,8 +321,7 @@ class PlannerProcess:
         return self.clock.wall_at(k * slot) - time.time() < 1.5 * took
 
     def scan_inline(self) -> bool:
-        """Whether a slot scans its own snapshot (:data:`INLINE_SCAN_MAX_S`): yes until a
-        scan was timed, and while scans are that cheap; else the streamer's scans serve."""
+        """Whether a slot scans its own snapshot: while scans cost <= INLINE_SCAN_MAX_S."""
         return self.scan_wall_s is None or self.scan_wall_s <= INLINE_SCAN_MAX_S
 
     def _wait_until(self, mission_t_s: float) -> bool:
