@@ -22,7 +22,8 @@ KEY = setpoint_key("ugv", "ugv1")
 
 def one_round(security_dir: str | None) -> tuple[float, float, float]:
     """(open s, open + first link s, median put->sample latency s) for one session pair."""
-    sec = (lambda role: zenoh_config_for(role, security_dir)) if security_dir else (lambda r: None)
+    sec = ((lambda role: zenoh_config_for(role, f"{security_dir}/{role}")) if security_dir
+           else (lambda r: None))
     t0 = time.perf_counter()
     a = open_session(security=sec("ugv-sim"))
     t_open = time.perf_counter() - t0

@@ -19,7 +19,8 @@ EPILOG = """examples:
   groundstation simulate missions/paper_attacks_persistent.toml --attack all
   groundstation analyze runs/demo   (after make demo: lambda_2 over time, events, report.md)
   groundstation study --size 6+6 --missions 200 --seed 1 --out runs/study   (docs/study.md)
-  groundstation keys init runs/keys   (then --security runs/keys on every process: docs/security.md)
+  groundstation keys init runs/keys   (then --security runs/keys/<role>, its own bundle, on each
+                                       process, or --security runs/keys on a drill: docs/security.md)
 """
 
 
@@ -119,10 +120,14 @@ def _plan_parser(sub) -> None:
 def _security_flag(s: argparse.ArgumentParser, drill: bool = False) -> None:
     """--security DIR (every process) and, on the drill, --insecure."""
     s.add_argument("--security", type=Path, default=None, metavar="DIR",
-                   help="Zenoh over mutual TLS with this role's certificate from DIR (groundstation "
-                        "keys init DIR) and access control by role (docs/security.md)"
-                   + ("; default: a new DIR in the run folder" if drill else
-                      "; without it: plain TCP, unauthenticated (a warning is printed)"))
+                   help=("the folder of groundstation keys init DIR: each child is given its own "
+                         "role's bundle DIR/<role> only; default: a new folder in the run folder, "
+                         "whose CA key is never written" if drill else
+                         "this process's credential bundle DIR/<role> of groundstation keys init "
+                         "DIR: Zenoh over mutual TLS with the role's certificate and access "
+                         "control by role; a bundle holding the CA key or another role's key is "
+                         "refused; without it: plain TCP, unauthenticated (a warning is printed)")
+                   + " (docs/security.md)")
     if drill:
         s.add_argument("--insecure", action="store_true",
                        help="plain TCP Zenoh, unauthenticated and unencrypted (quick experiments)")

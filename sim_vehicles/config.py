@@ -11,7 +11,7 @@ from groundstation.mission import Mission, load_mission
 from groundstation.protocol import logs
 from groundstation.protocol.clock import check_speedup
 from groundstation.protocol.flags import check
-from groundstation.security import SecurityError, check_security_dir
+from groundstation.security import SecurityError, check_bundle
 from groundstation.transport.zenoh_link import MODES
 from sim_vehicles.vehicle import SETPOINT_TIMEOUT_S
 
@@ -102,7 +102,7 @@ class SimConfig:
             raise SimConfigError("--t0-wall and --t0-from-drill exclude each other")
         if self.security_dir is not None:
             try:
-                check_security_dir(self.security_dir, (self.role,))
+                check_bundle(self.security_dir, self.role)
             except SecurityError as exc:
                 raise SimConfigError(f"--security: {exc}") from None
 
@@ -153,10 +153,12 @@ def add_common_flags(p: argparse.ArgumentParser, *, team_help: str = "",
                         "a free port, printed at start-up)")
     p.add_argument("--zenoh-mode", choices=MODES, default="peer",
                    help="peer (default, no router) or client of a zenohd router in --zenoh-connect")
-    p.add_argument("--security", type=Path, default=None, metavar="DIR",
-                   help="Zenoh over mutual TLS with this role's certificate from DIR "
-                        "(groundstation keys init DIR) and access control by role; without it: "
-                        "plain TCP, unauthenticated (a warning is printed)")
+    p.add_argument("--security", type=Path, default=None, metavar="BUNDLE",
+                   help="this process's credential bundle DIR/<role> of groundstation keys init "
+                        "DIR (uav-sim, ugv-sim or adversary): Zenoh over mutual TLS with the "
+                        "role's certificate and access control by role; a bundle holding the CA "
+                        "key or another role's key is refused; without it: plain TCP, "
+                        "unauthenticated (a warning is printed)")
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the GNSS noise, the link quality noise and the C2 loss "
                         "(default 0)")

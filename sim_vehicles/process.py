@@ -16,7 +16,7 @@ import numpy as np
 
 from groundstation.mission import Mission
 from groundstation.protocol.clock import PENDING_T0_LEAD_S, MissionClock
-from groundstation.security import SecurityError, session_security
+from groundstation.security import Scope, SecurityError, session_security
 from groundstation.transport.zenoh_link import ZenohLinkError, listen_locators, open_session
 from sim_vehicles.bus import PhysicsBus
 from sim_vehicles.config import SimConfig
@@ -192,7 +192,7 @@ class SimProcess:
         c = self.config
         try:
             said: list[str] = []  # a warning goes after the start-up lines others wait for
-            sec = session_security(c.role, c.security_dir, said.append)
+            sec = session_security(c.role, c.security_dir, said.append, Scope.of(c.mission.teams))
             self.session = open_session(c.zenoh_listen or None, c.zenoh_connect or None, c.zenoh_mode, sec)
             self.bus = PhysicsBus(self.session, self.vehicles, c.mission.links, self.clock,
                                   quality_noise=c.mission.radio.quality_noise,

@@ -13,6 +13,7 @@ from groundstation.drill.security import DrillSecurity
 from groundstation.drill.supervise import Child, free_udp_ports
 from groundstation.mission import Mission
 from groundstation.protocol import keys
+from groundstation.security.acl import TRANSPORT_ROLES
 
 #: The children's environment: one BLAS thread each. Five processes share the host's cores
 #: and most of them hold the GIL in other threads; a multi-threaded OpenBLAS spins on cores
@@ -20,8 +21,8 @@ from groundstation.protocol import keys
 CHILD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 #: The security role of each child by its team's transport (the role the process takes:
 #: sim_vehicles' SimConfig.ROLES, the planner's by its team), the first segment of its ready key.
-SIM_ROLE = {"mavlink": "uav-sim", "zenoh": "ugv-sim"}
-PLANNER_ROLE = {"mavlink": "uav-planner", "zenoh": "ugv-planner"}
+PLANNER_ROLE = {t: roles[0] for t, roles in TRANSPORT_ROLES.items()}
+SIM_ROLE = {t: roles[1] for t, roles in TRANSPORT_ROLES.items()}
 ADVERSARY_ROLE = "adversary"
 
 
@@ -37,11 +38,13 @@ def exe(name: str) -> str:
     return str(here) if here.exists() else (shutil.which(name) or name)
 
 
-def common_args(cfg: DrillConfig, hub: str, security: DrillSecurity | None = None) -> list[str]:
+def common_args(cfg: DrillConfig, hub: str, role: str,
+                security: DrillSecurity | None = None) -> list[str]:
     """The flags every child of a drill gets: the clock (the drill's, once every child is
-    ready: ``--t0-from-drill``), the hub, ``--security DIR``, the drill's ``--log-level``."""
+    ready: ``--t0-from-drill``), the hub, its own bundle ``--security DIR/<role>``, the
+    drill's ``--log-level``."""
     return ["--speedup", str(cfg.speedup), "--t0-from-drill", "--zenoh-connect", hub,
-            *(security.child_args if security is not None else []),
+            *(security.child_args(role) if security is not None else []),
             "--log-level", cfg.log_level]
 
 
@@ -50,38 +53,46 @@ def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, upda
     """The drill's processes: one simulator per team and one planner per team, each with
     its ready key.
 
-    With ``security`` (a folder) every child gets ``--security DIR`` and the MAVLink team
-    signs with the folder's ``uav.key``; without it the drill writes a fresh key into ``out``.
+    With ``security`` (a folder of bundles) every child gets its own role's bundle
+    ``--security DIR/<role>`` and the MAVLink team signs with the ``uav.key`` of its bundle;
+    without it the drill writes a fresh key into ``out``.
     """
-    common = common_args(cfg, hub, security)
+    def common(transport: str, planner: bool) -> list[str]:
+        role = (PLANNER_ROLE if planner else SIM_ROLE)[transport]
+        return common_args(cfg, hub, role, security)
+
     logs = out / "logs"
     children = []
-    key_args: list[str] = []
     seeds = {t.name: ["--seed", str(cfg.seed * len(mission.teams) + i)]
              for i, t in enumerate(mission.teams)}  # seed 0: the uav sim's stream is 0
     for team in mission.teams:
         if team.transport != "mavlink":
             continue
         base = free_udp_ports(len(team.positions_enu_m))
+        key_args: dict[str, list[str]] = {}  # by role: the key of its own bundle
         if cfg.signing and cfg.c2 == "pymavlink":
-            key = security.team_key if security is not None else None
-            if key is None:
-                key = out / f"{team.name}.key"
-                key.write_text(secrets.token_hex(32) + "\n")
-                os.chmod(key, 0o600)
-            key_args = ["--signing-key", str(key)]
-        else:
-            key_args = []
+            for role in TRANSPORT_ROLES[team.transport]:
+                key = security.team_key(role) if security is not None else None
+                if key is None:
+                    key = out / f"{team.name}.key"
+                    if not key.exists():
+                        fd = os.open(key, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+                        with os.fdopen(fd, "w") as f:
+                            f.write(secrets.token_hex(32) + "\n")
+                key_args[role] = ["--signing-key", str(key)]
         sim = [exe("sim-vehicles"), "uav", str(mission.source), "--team", team.name,
-               "--gcs", f"udpout://127.0.0.1:{base}", *(key_args or ["--no-signing"]),
-               *seeds[team.name], *common]
+               "--gcs", f"udpout://127.0.0.1:{base}",
+               *key_args.get(SIM_ROLE[team.transport], ["--no-signing"]),
+               *seeds[team.name], *common(team.transport, planner=False)]
         if cfg.c2_loss:
             sim += ["--c2-loss", str(cfg.c2_loss)]
         children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log",
                               ready_key=keys.ready_key(SIM_ROLE[team.transport], team.name)))
         plan = [exe("groundstation"), "plan", str(mission.source), "--team", team.name,
-                "--c2", cfg.c2, "--mavlink-gcs", f"udpin://127.0.0.1:{base}", *key_args,
-                "--out", str(out / team.name), "--updates", str(updates), *common]
+                "--c2", cfg.c2, "--mavlink-gcs", f"udpin://127.0.0.1:{base}",
+                *key_args.get(PLANNER_ROLE[team.transport], []),
+                "--out", str(out / team.name), "--updates", str(updates),
+                *common(team.transport, planner=True)]
         for url in cfg.mavlink_out:
             plan += ["--mavlink-out", url]
         children.append(Child(f"{team.name}-planner", plan, logs / f"{team.name}-planner.log",
@@ -91,13 +102,14 @@ def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, upda
         if team.transport != "zenoh":
             continue
         sim = [exe("sim-vehicles"), "ugv", str(mission.source), "--team", team.name,
-               *seeds[team.name], *common]
+               *seeds[team.name], *common(team.transport, planner=False)]
         if cfg.c2_loss:
             sim += ["--c2-loss", str(cfg.c2_loss)]
         children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log",
                               ready_key=keys.ready_key(SIM_ROLE[team.transport], team.name)))
         plan = [exe("groundstation"), "plan", str(mission.source), "--team", team.name,
-                "--out", str(out / team.name), "--updates", str(updates), *common]
+                "--out", str(out / team.name), "--updates", str(updates),
+                *common(team.transport, planner=True)]
         children.append(Child(f"{team.name}-planner", plan, logs / f"{team.name}-planner.log",
                               restartable=cfg.restart_planners, finishes=True,
                               ready_key=keys.ready_key(PLANNER_ROLE[team.transport], team.name)))

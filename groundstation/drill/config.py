@@ -81,10 +81,10 @@ class DrillConfig:
         if self.insecure and self.security_dir is not None:
             raise DrillConfigError("--security and --insecure exclude each other")
         if self.security_dir is not None:
-            from groundstation.security import SecurityError, check_security_dir
+            from groundstation.security import SecurityError, check_keys_dir
 
             try:
-                check_security_dir(self.security_dir)
+                check_keys_dir(self.security_dir)
             except SecurityError as exc:
                 raise DrillConfigError(f"--security: {exc}") from None
 

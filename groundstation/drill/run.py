@@ -89,7 +89,7 @@ class Drill:
         security = drill_security(cfg.security_dir, cfg.insecure, self.out)
         self.security_dir = security.dir
         hub = security.hub(free_tcp_port())
-        session = open_session([hub], None, security=security.session())
+        session = open_session([hub], None, security=security.session(m))
         board = Scoreboard(m)
         subs = [subscribe(session, keys.sim_channel(keys.TRUTH), board.on_truth),
                 subscribe(session, keys.ALL_PICTURE, board.picture.on_sample),
@@ -109,7 +109,7 @@ class Drill:
         self.event = lambda text, t_s: (event(text, t_s), scene.log(  # type: ignore[method-assign]
             f"[t {t_s:7.1f} s] {text}", "error" if "exited with code" in text else "warning"))
         children = build_children(m, cfg, self.out, hub, updates, security)
-        adversaries = adversary_children(m, _exe, common_args(cfg, hub, security),
+        adversaries = adversary_children(m, _exe, common_args(cfg, hub, ADVERSARY_ROLE, security),
                                          self.out / "logs", self.cfg.spoof_strategy)
         for c in adversaries:
             c.ready_key = keys.ready_key(ADVERSARY_ROLE, c.name)  # its --name

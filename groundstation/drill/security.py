@@ -1,13 +1,17 @@
-"""The drill's security: which folder, the hub's endpoint, the flags each child is given."""
+"""The drill's security: which folder, the hub's endpoint, the bundle each child is given."""
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from groundstation.security import session_security
-from groundstation.security.keys import init_security_dir
+from groundstation.mission import Mission
+from groundstation.security import KeysDir, Scope, session_security
+from groundstation.security.keys import TEAM_KEY, init_security_dir
+
+log = logging.getLogger(__name__)
 
 #: The security folder a drill creates in its run folder when no ``--security`` is given.
 RUN_SUBDIR = "security"
@@ -15,7 +19,8 @@ RUN_SUBDIR = "security"
 
 @dataclass(frozen=True)
 class DrillSecurity:
-    """A drill's security folder (None: ``--insecure``) and what follows from it."""
+    """A drill's ``keys init`` folder (None: ``--insecure``) and what follows from it: each
+    child is given its own role's bundle ``DIR/<role>`` only."""
 
     dir: Path | None
 
@@ -23,27 +28,31 @@ class DrillSecurity:
         """The drill's own listen endpoint, which every child connects to."""
         return f"{'tls' if self.dir is not None else 'tcp'}/127.0.0.1:{port}"
 
-    @property
-    def child_args(self) -> list[str]:
-        """``--security DIR`` for every child (none when insecure)."""
-        return ["--security", str(self.dir)] if self.dir is not None else []
+    def child_args(self, role: str) -> list[str]:
+        """``--security DIR/<role>`` for a child of ``role`` (none when insecure)."""
+        return ["--security", str(KeysDir(self.dir).bundle(role))] if self.dir is not None else []
 
-    @property
-    def team_key(self) -> Path | None:
-        """The MAVLink team key of the folder (None when insecure: the drill writes one)."""
-        return self.dir / "uav.key" if self.dir is not None else None
+    def team_key(self, role: str) -> Path | None:
+        """The MAVLink team key in ``role``'s bundle (None when insecure: the drill writes one)."""
+        return KeysDir(self.dir).bundle(role) / TEAM_KEY if self.dir is not None else None
 
-    def session(self) -> dict[str, Any] | None:
-        """The ``security=`` of the drill's own session (role ``drill``); warns when insecure."""
-        return session_security("drill", self.dir)
+    def session(self, mission: Mission) -> dict[str, Any] | None:
+        """The ``security=`` of the drill's own session (role ``drill``, its bundle), in the
+        mission's scope; warns when insecure."""
+        bundle = KeysDir(self.dir).bundle("drill") if self.dir is not None else None
+        return session_security("drill", bundle, scope=Scope.of(mission.teams))
 
 
 def drill_security(security_dir: Path | None, insecure: bool, out: Path) -> DrillSecurity:
-    """``--insecure``: none; ``--security DIR``: that folder (checked when the config was);
-    else ``keys init`` into ``out/security`` (reused when a previous run left it valid)."""
+    """``--insecure``: none; ``--security DIR``: that ``keys init`` folder (checked when the
+    config was); else a folder of bundles in ``out/security`` whose CA key is never written
+    (reused when a previous run left it valid)."""
     if insecure:
         return DrillSecurity(None)
     if security_dir is not None:
+        if KeysDir(security_dir).has_ca_key:
+            log.warning("%s holds the CA key (ca/ca.key): no process of a drill needs it; keep "
+                        "it offline", security_dir / "ca")
         return DrillSecurity(security_dir.resolve())
-    d, _ = init_security_dir(out / RUN_SUBDIR)
+    d, _ = init_security_dir(out / RUN_SUBDIR, keep_ca=False)
     return DrillSecurity(d.path.resolve())

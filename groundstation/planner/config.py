@@ -109,10 +109,6 @@ class PlanConfig:
                 object.__setattr__(self, "foxglove", parse_host_port(self.foxglove))
             except ValueError as exc:
                 raise PlanConfigError(str(exc)) from None
-        if self.security_dir is not None:
-            from groundstation.security import check_security_dir
-
-            check_security_dir(self.security_dir, ())  # the role's files: once the team is known
         object.__setattr__(self, "zenoh_connect", tuple(self.zenoh_connect))
         object.__setattr__(self, "zenoh_listen", tuple(self.zenoh_listen))
 

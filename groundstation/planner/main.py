@@ -13,7 +13,7 @@ from groundstation.planner.config import PlanConfig, PlanConfigError
 from groundstation.planner.process import PlannerProcess
 from groundstation.protocol.clock import PENDING_T0_LEAD_S, MissionClock
 from groundstation.recording import TlogTap
-from groundstation.security import session_security
+from groundstation.security import Scope, session_security
 from groundstation.transport.c2 import C2Spec, GeoOrigin, Tap, open_team_link, resolve_kind
 from groundstation.transport.drill_link import DrillLink
 from groundstation.transport.zenoh_link import open_session
@@ -46,7 +46,8 @@ def run(cfg: PlanConfig) -> int:
                               f"{team.name} runs {kind.name})")
     role = "uav-planner" if team.transport == "mavlink" else "ugv-planner"
     warnings: list[str] = []  # said after the start line, which callers wait for
-    security = session_security(role, cfg.security_dir, warnings.append)  # bad folder: exit 2
+    security = session_security(role, cfg.security_dir, warnings.append,  # bad bundle: exit 2
+                                Scope.of(mission.teams))
     # started by a drill: mission time 0 far ahead until the drill's clock is adopted
     clock = MissionClock(cfg.speedup, time.time() + PENDING_T0_LEAD_S
                          if cfg.t0_from_drill else cfg.t0_wall)

@@ -1,9 +1,14 @@
-"""`groundstation keys init DIR`: the MAVLink team key, a small CA and one certificate per role.
+"""`groundstation keys init DIR`: a small CA and one credential bundle per process role.
 
-Everything a secured drill needs, in one folder with owner-only permissions (0700 folder,
-0600 files). Certificates are X.509 with EC P-256 keys made by the ``cryptography``
-package; Zenoh's TLS links (rustls) verify them against ``ca.pem`` and read the role from
-the certificate's common name (Zenoh access control ``cert_common_names``).
+``DIR/ca/`` holds the CA (``ca.pem``, ``ca.key``): no process is ever given it. ``DIR/<role>/``
+is the bundle a process of that role is given (``--security DIR/<role>``): the CA
+certificate, the role's certificate and private key and, for the two roles that speak
+MAVLink (``uav-planner``, ``uav-sim``), the UAV team's signing key ``uav.key``. Folders are
+0700 from their creation and files 0600. Certificates are X.509 with EC P-256 keys made by
+the ``cryptography`` package; Zenoh's TLS links (rustls) verify them against ``ca.pem`` and
+read the role from the certificate's common name (Zenoh access control
+``cert_common_names``). A bundle holding the CA key or a private key of another role is
+refused: a process holds its own credential only.
 """
 
 from __future__ import annotations
@@ -31,9 +36,11 @@ log = logging.getLogger(__name__)
 ROLES = ("uav-planner", "ugv-planner", "uav-sim", "ugv-sim", "adversary", "drill")
 #: The MAVLink 2 signing key of the UAV team (64 hex characters), as the drill wrote it.
 TEAM_KEY = "uav.key"
-#: The roles that need the team key (a laptop with only UGV roles may leave it out).
-KEY_ROLES = ("uav-planner", "uav-sim", "drill")
+#: The roles whose bundle holds the team key: the two ends of the UAV team's MAVLink.
+KEY_ROLES = ("uav-planner", "uav-sim")
 CA_CERT, CA_KEY = "ca.pem", "ca.key"
+#: The folder of ``keys init DIR`` that holds the CA (kept offline: no process needs it).
+CA_DIR = "ca"
 #: Validity of the CA and of every role certificate from ``keys init``.
 VALID_DAYS = 365
 #: A certificate expiring sooner than this is not reused: ``keys init`` refuses the folder.
@@ -55,10 +62,10 @@ def key_file(role: str) -> str:
     return f"{role}.key"
 
 
-def expected_files() -> tuple[str, ...]:
-    """Every file ``keys init`` writes, in the order it writes them."""
-    return (TEAM_KEY, CA_CERT, CA_KEY,
-            *(f for r in ROLES for f in (cert_file(r), key_file(r))))
+def bundle_files(role: str) -> tuple[str, ...]:
+    """The files of ``role``'s bundle (``DIR/<role>/``)."""
+    return (CA_CERT, cert_file(role), key_file(role),
+            *((TEAM_KEY,) if role in KEY_ROLES else ()))
 
 
 def check_role(role: str) -> str:
@@ -69,24 +76,49 @@ def check_role(role: str) -> str:
 
 
 @dataclass(frozen=True)
-class SecurityDir:
-    """A checked security folder: where each of its files is."""
+class Bundle:
+    """A checked credential bundle of one role: where each of its files is."""
 
     path: Path
+    role: str
 
     @property
     def ca_cert(self) -> Path:
         return self.path / CA_CERT
 
     @property
-    def team_key(self) -> Path:
-        return self.path / TEAM_KEY
+    def cert(self) -> Path:
+        return self.path / cert_file(self.role)
 
-    def cert(self, role: str) -> Path:
-        return self.path / cert_file(check_role(role))
+    @property
+    def key(self) -> Path:
+        return self.path / key_file(self.role)
 
-    def key(self, role: str) -> Path:
-        return self.path / key_file(check_role(role))
+    @property
+    def team_key(self) -> Path | None:
+        """The MAVLink team key (None: this role is not given it)."""
+        return self.path / TEAM_KEY if self.role in KEY_ROLES else None
+
+
+@dataclass(frozen=True)
+class KeysDir:
+    """A checked folder of ``keys init``: one bundle per role (and maybe the CA)."""
+
+    path: Path
+
+    def bundle(self, role: str) -> Path:
+        """``DIR/<role>``: what a process of ``role`` is given."""
+        return self.path / check_role(role)
+
+    @property
+    def has_ca_key(self) -> bool:
+        return (self.path / CA_DIR / CA_KEY).exists()
+
+
+def _private_dir(path: Path) -> None:
+    """Create ``path`` with mode 0700 before anything is written into it."""
+    path.mkdir(mode=0o700)
+    os.chmod(path, 0o700)  # the umask may have taken bits away, never added
 
 
 def _write_private(path: Path, data: bytes) -> None:
@@ -190,80 +222,124 @@ def _same_public_key(a: ec.EllipticCurvePublicKey, b: ec.EllipticCurvePublicKey)
     return a.public_bytes(*fmt) == b.public_bytes(*fmt)
 
 
-def check_security_dir(path: str | Path, roles: tuple[str, ...] = ROLES) -> SecurityDir:
-    """Check a security folder written by :func:`init_security_dir`.
+def _foreign_secrets(d: Path, role: str) -> list[str]:
+    """The files of bundle ``d`` that ``role`` must not hold: the CA key, another role's
+    private key, the team key outside :data:`KEY_ROLES`, any other PEM private key."""
+    own = {key_file(role), *((TEAM_KEY,) if role in KEY_ROLES else ())}
+    found = []
+    for f in sorted(d.iterdir()):
+        if f.name in own or not f.is_file():
+            continue
+        if f.name in (CA_KEY, TEAM_KEY) or f.suffix == ".key":
+            found.append(f.name)
+        elif b"PRIVATE KEY-----" in f.read_bytes()[:1 << 16]:
+            found.append(f.name)
+    return found
+
+
+def check_bundle(path: str | Path, role: str) -> Bundle:
+    """Check the credential bundle ``--security DIR/<role>`` of a process of ``role``.
 
     Parameters
     ----------
     path : str or Path
-        The folder (``--security DIR``).
-    roles : tuple of str
-        The roles whose certificate and key must be there (a laptop given only its own
-        roles' files passes for those roles).
+        The bundle folder written by :func:`init_security_dir` (``DIR/<role>``).
+    role : str
+        The role of the process that is given it.
 
     Returns
     -------
-    SecurityDir
-        The folder, checked: owner-only permissions (0700 folder, 0600 files), the team
-        key of 64 hex characters (when a role of :data:`KEY_ROLES` is asked for, or when
-        present), the CA and each role's certificate (CN = role, signed by the CA, valid
-        for at least a day) with its matching private key.
+    Bundle
+        The bundle, checked: owner-only permissions (0700 folder, 0600 files), the CA
+        certificate, the role's certificate (CN = role, signed by the CA, valid for at
+        least a day) with its matching private key, and the team key of 64 hex characters
+        for a role of :data:`KEY_ROLES`.
 
     Raises
     ------
     SecurityError
-        One line naming the file and what is wrong.
+        One line naming the file and what is wrong; also when the folder holds what the
+        role must not: the CA key, another role's private key, the team key of a role that
+        does not speak MAVLink, or when it is a whole ``keys init`` folder.
     """
     d = Path(path)
+    check_role(role)
     if not d.is_dir():
-        raise SecurityError(f"security folder {d} does not exist (groundstation keys init {d})")
-    _check_mode(d, 0o700, "the security folder")
-    team_key = any(r in KEY_ROLES for r in roles) or (d / TEAM_KEY).exists()
-    wanted = [*([TEAM_KEY] if team_key else []), CA_CERT,
-              *(f for r in roles for f in (cert_file(r), key_file(r)))]
-    missing = [f for f in wanted if not (d / f).is_file()]
+        raise SecurityError(f"security bundle {d} does not exist (groundstation keys init "
+                            f"DIR, then --security DIR/{role})")
+    if (d / CA_DIR).is_dir() or (d / role).is_dir():
+        raise SecurityError(f"{d} is a whole keys folder, not a bundle: give this process "
+                            f"its own bundle, --security {d / role}")
+    _check_mode(d, 0o700, "the security bundle")
+    foreign = _foreign_secrets(d, role)
+    if foreign:
+        raise SecurityError(f"security bundle {d} holds {', '.join(foreign)}, which a "
+                            f"{role} process must not be given (only {role}.key"
+                            f"{' and uav.key' if role in KEY_ROLES else ''}): refused")
+    missing = [f for f in bundle_files(role) if not (d / f).is_file()]
     if missing:
-        raise SecurityError(f"security folder {d} is missing {', '.join(missing)} "
+        raise SecurityError(f"security bundle {d} is missing {', '.join(missing)} "
                             f"(groundstation keys init on a new folder)")
-    for f in wanted + ([CA_KEY] if (d / CA_KEY).exists() else []):
+    for f in bundle_files(role):
         _check_mode(d / f, 0o600, "the file")
-    try:
-        if team_key:
+    if role in KEY_ROLES:
+        try:
             load_signing_key(d / TEAM_KEY)
-    except SigningKeyError as exc:
-        raise SecurityError(str(exc)) from None
+        except SigningKeyError as exc:
+            raise SecurityError(str(exc)) from None
     now = dt.datetime.now(dt.UTC)
     ca = _load_cert(d / CA_CERT)
     _check_cert(d / CA_CERT, ca, CA_NAME, now)
-    ca_public = ca.public_key()
-    assert isinstance(ca_public, ec.EllipticCurvePublicKey)
-    for role in roles:
-        cert = _load_cert(d / cert_file(role))
-        _check_cert(d / cert_file(role), cert, role, now)
-        try:
-            cert.verify_directly_issued_by(ca)
-        except (ValueError, TypeError, InvalidSignature):
-            raise SecurityError(f"{d / cert_file(role)}: not signed by {d / CA_CERT}") from None
-        public = cert.public_key()
-        key = _load_key(d / key_file(role))
-        if not isinstance(public, ec.EllipticCurvePublicKey) or not _same_public_key(
-                public, key.public_key()):
-            raise SecurityError(f"{d / key_file(role)}: does not match {d / cert_file(role)}")
-    return SecurityDir(d)
+    cert = _load_cert(d / cert_file(role))
+    _check_cert(d / cert_file(role), cert, role, now)
+    try:
+        cert.verify_directly_issued_by(ca)
+    except (ValueError, TypeError, InvalidSignature):
+        raise SecurityError(f"{d / cert_file(role)}: not signed by {d / CA_CERT}") from None
+    public = cert.public_key()
+    key = _load_key(d / key_file(role))
+    if not isinstance(public, ec.EllipticCurvePublicKey) or not _same_public_key(
+            public, key.public_key()):
+        raise SecurityError(f"{d / key_file(role)}: does not match {d / cert_file(role)}")
+    return Bundle(d, role)
 
 
-def init_security_dir(path: str | Path) -> tuple[SecurityDir, bool]:
-    """``groundstation keys init DIR``: write the team key, the CA and a certificate per role.
+def check_keys_dir(path: str | Path, roles: tuple[str, ...] = ROLES) -> KeysDir:
+    """Check a folder of ``keys init``: 0700, and the bundle of each of ``roles``
+    (:func:`check_bundle`), all certified by the same CA. :class:`SecurityError` otherwise."""
+    d = Path(path)
+    if not d.is_dir():
+        raise SecurityError(f"security folder {d} does not exist (groundstation keys init {d})")
+    if (d / CA_CERT).exists() and not (d / CA_DIR).exists():
+        raise SecurityError(f"{d} is a credential bundle or an old flat folder, not a keys "
+                            f"folder: run groundstation keys init on a new folder")
+    _check_mode(d, 0o700, "the security folder")
+    if (d / CA_DIR).exists():
+        _check_mode(d / CA_DIR, 0o700, "the CA folder")
+        for f in (CA_CERT, CA_KEY):
+            if (d / CA_DIR / f).exists():
+                _check_mode(d / CA_DIR / f, 0o600, "the file")
+    cas = {check_bundle(d / r, r).ca_cert.read_bytes() for r in roles}
+    if len(cas) > 1:
+        raise SecurityError(f"security folder {d}: its bundles hold different CA certificates")
+    return KeysDir(d)
+
+
+def init_security_dir(path: str | Path, keep_ca: bool = True) -> tuple[KeysDir, bool]:
+    """``groundstation keys init DIR``: a CA and one credential bundle per role.
 
     Parameters
     ----------
     path : str or Path
-        The folder; created with mode 0700 when absent. An existing folder with every file
-        valid (:func:`check_security_dir`) is reused unchanged; an empty one is filled.
+        The folder; created with mode 0700 when absent. An existing folder whose bundles
+        are all valid (:func:`check_keys_dir`) is reused unchanged; an empty one is filled.
+    keep_ca : bool
+        Write the CA (``ca.pem``, ``ca.key``) into ``DIR/ca/`` to mint more later. False
+        (a drill's own folder): the CA key is never written anywhere.
 
     Returns
     -------
-    (SecurityDir, bool)
+    (KeysDir, bool)
         The checked folder and whether anything was written (False: reused).
 
     Raises
@@ -276,19 +352,27 @@ def init_security_dir(path: str | Path) -> tuple[SecurityDir, bool]:
     if d.exists() and not d.is_dir():
         raise SecurityError(f"{d} exists and is not a folder")
     if d.is_dir() and any(d.iterdir()):
-        return check_security_dir(d), False
+        return check_keys_dir(d), False
     if d.is_dir():
         _check_mode(d, 0o700, "the security folder")
     else:
-        d.mkdir(parents=True, mode=0o700)
-        os.chmod(d, 0o700)
+        d.parent.mkdir(parents=True, exist_ok=True)
+        _private_dir(d)
     now = dt.datetime.now(dt.UTC)
-    _write_private(d / TEAM_KEY, (secrets.token_hex(32) + "\n").encode("ascii"))
+    team_key = (secrets.token_hex(32) + "\n").encode("ascii")
     ca_key, ca_cert = _ca(now)
-    _write_private(d / CA_CERT, ca_cert.public_bytes(serialization.Encoding.PEM))
-    _write_private(d / CA_KEY, _pem_key(ca_key))
+    ca_pem = ca_cert.public_bytes(serialization.Encoding.PEM)
+    if keep_ca:
+        _private_dir(d / CA_DIR)
+        _write_private(d / CA_DIR / CA_CERT, ca_pem)
+        _write_private(d / CA_DIR / CA_KEY, _pem_key(ca_key))
     for role in ROLES:
+        b = d / role
+        _private_dir(b)
         key, cert = _leaf(role, ca_key, ca_cert, now)
-        _write_private(d / cert_file(role), cert.public_bytes(serialization.Encoding.PEM))
-        _write_private(d / key_file(role), _pem_key(key))
-    return check_security_dir(d), True
+        _write_private(b / CA_CERT, ca_pem)
+        _write_private(b / cert_file(role), cert.public_bytes(serialization.Encoding.PEM))
+        _write_private(b / key_file(role), _pem_key(key))
+        if role in KEY_ROLES:
+            _write_private(b / TEAM_KEY, team_key)
+    return check_keys_dir(d), True

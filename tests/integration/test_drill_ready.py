@@ -42,8 +42,9 @@ def secured(tmp_path):
     opened = []
 
     def open_(role: str):
-        s = (open_session([hub], None, security=zenoh_config_for(role, sec)) if role == "drill"
-             else open_session(None, [hub], security=zenoh_config_for(role, sec)))
+        s = (open_session([hub], None, security=zenoh_config_for(role, sec / role))
+             if role == "drill" else
+             open_session(None, [hub], security=zenoh_config_for(role, sec / role)))
         opened.append(s)
         return s
 

@@ -56,6 +56,51 @@ def test_bad_key_file_content(tmp_path):
     assert p.returncode == 2 and "64 hex characters" in p.stderr and "Traceback" not in p.stderr
 
 
+SIM = str(Path(sys.executable).parent / "sim-vehicles")
+
+
+@pytest.fixture(scope="module")
+def keys_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("keys") / "keys"
+    assert run("keys", "init", str(d)).returncode == 0
+    return d
+
+
+def _steal(bundle: Path, src: Path) -> None:
+    fd = os.open(bundle / src.name, os.O_WRONLY | os.O_CREAT, 0o600)
+    with os.fdopen(fd, "wb") as f:
+        f.write(src.read_bytes())
+
+
+@pytest.mark.parametrize("who", ["plan-ugv", "ugv-sim", "spoofer"])
+@pytest.mark.parametrize("given", ["whole folder", "ca.key", "another role's key",
+                                   "another role's bundle"])
+def test_a_process_refuses_a_bundle_that_is_not_only_its_own(keys_dir, tmp_path, who, given):
+    """Each process holds its own credential only: handed more (or another's), it refuses in
+    one line, exit 2, before opening anything."""
+    role = {"plan-ugv": "ugv-planner", "ugv-sim": "ugv-sim", "spoofer": "adversary"}[who]
+    bundle = tmp_path / role
+    bundle.mkdir(mode=0o700)
+    for f in (keys_dir / role).iterdir():
+        _steal(bundle, f)
+    if given == "whole folder":
+        bundle = keys_dir
+    elif given == "ca.key":
+        _steal(bundle, keys_dir / "ca" / "ca.key")
+    elif given == "another role's key":
+        _steal(bundle, keys_dir / "uav-planner" / "uav-planner.key")
+    else:
+        bundle = keys_dir / "uav-sim"
+    argv = {"plan-ugv": [GS, "plan", CASE, "--team", "ugv"],
+            "ugv-sim": [SIM, "ugv", CASE], "spoofer": [SIM, "spoofer", CASE]}[who]
+    p = subprocess.run([*argv, "--security", str(bundle), "--updates", "1"][
+        : None if who == "plan-ugv" else -2], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2, (p.stdout, p.stderr)
+    lines = [ln for ln in p.stderr.strip().splitlines() if ln]
+    assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
+    assert str(bundle) in lines[0] or "bundle" in lines[0], lines[0]
+
+
 def test_planner_after_the_game_ended_says_so(tmp_path):
     p = run("plan", CASE, "--team", "ugv", "--updates", "2", "--t0-wall", str(time.time() - 100))
     assert p.returncode == 1

@@ -19,11 +19,12 @@ from mcap.reader import make_reader
 from proc_helpers import wait_until
 from test_ugv_sim import CASE_STUDY, UGV, States
 
+from groundstation.mission import load_mission
 from groundstation.protocol.payload import decode, encode
 from groundstation.protocol.picture import PictureTrack
 from groundstation.protocol.sim import Jam
 from groundstation.protocol.swarm import Command, Setpoint, VehicleState
-from groundstation.security import init_security_dir, zenoh_config_for
+from groundstation.security import Scope, init_security_dir, zenoh_config_for
 from groundstation.transport.zenoh_link import open_session
 
 pytestmark = [pytest.mark.integration, pytest.mark.drill]  # simulators and drills
@@ -37,6 +38,8 @@ EXPOSURE_S = 3.0
 #: team's GNSS noise (2 cm per horizontal axis), 8 sigma of its 2-D norm (P ~ 1e-14); a
 #: robot that obeyed one setpoint would be on its way across the 2 m.
 HOLD_M = 8 * UGV.gnss_noise_m
+#: The case study's teams and vehicles, which narrow every session's access control.
+SCOPE = Scope.of(load_mission(CASE_STUDY).teams)
 
 
 @pytest.fixture(scope="module")
@@ -52,8 +55,8 @@ def sessions():
     opened = []
 
     def open_(locators, role=None, security=None, listen=None):
-        s = open_session(listen, locators,
-                         security=security if role is None else zenoh_config_for(role, sec_dir))
+        s = open_session(listen, locators, security=security if role is None
+                         else zenoh_config_for(role, sec_dir / role, SCOPE))
         opened.append(s)
         return s
 
@@ -112,7 +115,7 @@ def intruders_command_while_the_planner_speaks(intruders, planner, states: State
 
 
 def started(start_sim, sec):
-    sim = start_sim("ugv", CASE_STUDY, "--speedup", "5", "--security", str(sec))
+    sim = start_sim("ugv", CASE_STUDY, "--speedup", "5", "--security", str(sec / "ugv-sim"))
     assert all(loc.startswith("tls/") for loc in sim.locators), sim.locators
     return sim
 
@@ -124,7 +127,7 @@ def test_a_session_without_credentials_cannot_connect_command_or_read(start_sim,
     states = States(watcher).wait(lambda s: "ugv1" in s.latest, what="ugv1 state")
     planner = open_(sim.locators, "ugv-planner")  # publishes the picture the intruders want
     plain = open_([loc.replace("tls/", "tcp/") for loc in sim.locators])  # plain TCP
-    ca = str((sec / "ca.pem").resolve())
+    ca = str((sec / "drill" / "ca.pem").resolve())
     no_cert = open_(sim.locators, listen=["tcp/127.0.0.1:0"],  # TLS, CA known, no certificate
                     security={"transport/link/tls": {"root_ca_certificate": ca,
                                                      "verify_name_on_connect": False}})
@@ -201,17 +204,26 @@ def test_a_secured_drill_runs_over_tls_by_default(calm_drill):
     assert code == 0, text
     assert "--insecure" not in text
     sec = out / "security"
-    assert {p.name for p in sec.iterdir()} >= {"ca.pem", "uav.key", "ugv-sim.pem", "drill.key"}
+    # one bundle per role; the drill's own folder never holds the CA key anywhere
+    assert {p.name for p in sec.iterdir()} == {"uav-planner", "ugv-planner", "uav-sim",
+                                               "ugv-sim", "adversary", "drill"}
+    assert not [p for p in sec.rglob("*") if p.name == "ca.key"]
     assert oct(sec.stat().st_mode & 0o777) == "0o700"
     procs = json.loads((out / "processes.json").read_text())
+    # in the case study the teams are named uav and ugv, so each child's name is its role
     assert {p["name"] for p in procs} == {"uav-sim", "uav-planner", "ugv-sim", "ugv-planner"}
     for p in procs:
-        argv = p["argv"]
+        argv, role = p["argv"], p["name"]
         hub = argv[argv.index("--zenoh-connect") + 1]
         assert hub.startswith("tls/127.0.0.1:"), argv
-        assert Path(argv[argv.index("--security") + 1]) == sec.resolve()
-        if p["name"].startswith("uav"):  # MAVLink signed with the folder's team key
-            assert Path(argv[argv.index("--signing-key") + 1]) == (sec / "uav.key").resolve()
+        bundle = Path(argv[argv.index("--security") + 1])
+        assert bundle == (sec / role).resolve(), argv  # its own bundle, not the folder
+        private = {f.name for f in bundle.iterdir() if f.suffix == ".key"}
+        assert private == {f"{role}.key", *({"uav.key"} if role.startswith("uav") else ())}
+        if role.startswith("uav"):  # MAVLink signed with the team key of its own bundle
+            assert Path(argv[argv.index("--signing-key") + 1]) == bundle / "uav.key"
+        else:
+            assert "--signing-key" not in argv
     assert not (out / "uav.key").exists()
     doc = json.loads((out / "results.json").read_text())
     assert doc["verdict"] == "ok", doc["verdict_reasons"]
@@ -235,7 +247,10 @@ def test_the_jammer_still_floods_through_sim_with_security_on(attacked_drills):
         ATTACK_START, ATTACK_START + ATTACK_DURATION - 1), row
     procs = {p["name"]: p["argv"] for p in json.loads((out / "processes.json").read_text())}
     (jammer,) = [a for n, a in procs.items() if "jammer" in n]
-    assert "--security" in jammer and jammer[jammer.index("--zenoh-connect") + 1].startswith("tls/")
+    assert jammer[jammer.index("--zenoh-connect") + 1].startswith("tls/")
+    bundle = Path(jammer[jammer.index("--security") + 1])
+    assert bundle.name == "adversary"  # the adversary is handed its own bundle only
+    assert {f.name for f in bundle.iterdir() if f.suffix == ".key"} == {"adversary.key"}
     assert "--insecure" not in jammer
     target = row["target"]
     team = target.rstrip("0123456789")

@@ -77,7 +77,7 @@ def test_every_command_takes_the_flag_and_the_drill_passes_it_on():
         args = module.parser().parse_args([str(CASE), *extra, "--log-level", "debug"])
         assert args.log_level == "debug"
     cfg = DrillConfig(mission_path=CASE, log_level="DEBUG")
-    assert common_args(cfg, "tcp/127.0.0.1:7447")[-2:] == ["--log-level", "debug"]
+    assert common_args(cfg, "tcp/127.0.0.1:7447", "adversary")[-2:] == ["--log-level", "debug"]
 
 
 def test_only_the_projects_loggers_follow_the_level():

@@ -12,11 +12,14 @@ from __future__ import annotations
 import pytest
 import zenoh
 
-from groundstation.security import SecurityError, init_security_dir, zenoh_config_for
+from groundstation.mission import load_mission
+from groundstation.security import Scope, SecurityError, init_security_dir, zenoh_config_for
 from groundstation.transport.zenoh_link import zenoh_config
 
 ROLES = ("uav-planner", "ugv-planner", "uav-sim", "ugv-sim", "adversary", "drill")
 PLANNERS_AND_DRILL = {"uav-planner", "ugv-planner", "drill"}
+#: The case study: team uav (MAVLink, uav1..uav6) and team ugv (Zenoh, ugv1..ugv6).
+MISSION = "missions/paper_case_study.toml"
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +31,14 @@ def sec(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def acl(sec):
-    return zenoh_config_for("ugv-sim", sec)["access_control"]
+    scope = Scope.of(load_mission(MISSION).teams)
+    return zenoh_config_for("ugv-sim", sec / "ugv-sim", scope)["access_control"]
+
+
+@pytest.fixture(scope="module")
+def acl_any(sec):
+    """No mission known (the configuration files ``keys init`` writes for other tools)."""
+    return zenoh_config_for("ugv-sim", sec / "ugv-sim")["access_control"]
 
 
 def allowed(acl: dict, cn: str, flow: str, message: str, key: str) -> bool:
@@ -71,18 +81,43 @@ def test_only_the_ugv_simulator_may_put_state_and_declare_liveliness(acl):
     assert who(acl, "egress", "liveliness_token", "swarm/ugv/ugv3") == {"ugv-planner", "drill"}
 
 
-@pytest.mark.parametrize("key", ["picture/ugv/plan", "picture/uav/track/uav1",
-                                 "picture/uav/alert"])
-def test_only_planners_and_the_drill_put_or_read_the_picture(acl, key):
-    assert who(acl, "ingress", "put", key) == PLANNERS_AND_DRILL
+@pytest.mark.parametrize(("key", "owner"), [
+    ("picture/ugv/plan", "ugv-planner"), ("picture/ugv/track/ugv2", "ugv-planner"),
+    ("picture/uav/track/uav1", "uav-planner"), ("picture/uav/alert", "uav-planner")])
+def test_each_planner_puts_only_its_own_teams_picture_and_planners_and_the_drill_read_it(
+        acl, key, owner):
+    assert who(acl, "ingress", "put", key) == {owner}
     assert who(acl, "egress", "put", key) == PLANNERS_AND_DRILL  # samples sent to them only
     assert who(acl, "ingress", "declare_subscriber", key) == PLANNERS_AND_DRILL
 
 
-def test_the_adversary_reaches_sim_only(acl):
-    for key in ("sim/jam/jammer1", "sim/gnss/uav4", "sim/adversary/spoofer1"):
+def test_the_ugv_planner_commands_only_its_own_team(acl):
+    assert who(acl, "ingress", "put", "swarm/uav/uav1/setpoint") == set()
+    assert who(acl, "ingress", "put", "swarm/ugv/ugv1/setpoint") == {"ugv-planner"}
+
+
+@pytest.mark.parametrize("vehicle", ["uav1", "uav6", "ugv1", "ugv6"])
+def test_only_the_simulator_hosting_a_vehicle_puts_its_truth_and_beacon(acl, vehicle):
+    host = "uav-sim" if vehicle.startswith("uav") else "ugv-sim"
+    for channel in ("truth", "beacon"):
+        assert who(acl, "ingress", "put", f"sim/{channel}/{vehicle}") == {host}
+    for channel in ("gnss", "jam"):  # the simulators do not emit the adversary's signals
+        assert who(acl, "ingress", "put", f"sim/{channel}/{vehicle}") == {"adversary"}
+
+
+def test_without_a_mission_roles_are_still_apart(acl_any):
+    assert who(acl_any, "ingress", "put", "sim/truth/anything") == {"uav-sim", "ugv-sim"}
+    assert who(acl_any, "ingress", "put", "picture/any/plan") == {"uav-planner", "ugv-planner"}
+    assert who(acl_any, "ingress", "put", "swarm/any/x/setpoint") == {"ugv-planner"}
+    assert who(acl_any, "ingress", "put", "sim/gnss/x") == {"adversary"}
+
+
+def test_the_adversary_emits_signals_and_never_rewrites_nature(acl):
+    for key in ("sim/jam/jammer1", "sim/jam/a/b", "sim/gnss/uav4", "sim/adversary/spoofer1"):
         assert allowed(acl, "adversary", "ingress", "put", key)
         assert allowed(acl, "adversary", "egress", "put", key)
+    for key in ("sim/truth/uav1", "sim/beacon/ugv3", "sim/other/x"):
+        assert not allowed(acl, "adversary", "ingress", "put", key), key
     assert allowed(acl, "adversary", "ingress", "declare_subscriber", "sim/truth/*")
     for key in ("swarm/ugv/ugv1/setpoint", "swarm/ugv/ugv1/state", "picture/uav/plan",
                 "other/thing"):
@@ -108,26 +143,26 @@ def test_a_certificate_of_another_name_gets_nothing(acl):
 
 @pytest.mark.parametrize("role", ROLES)
 def test_tls_section_uses_the_roles_certificate_with_mutual_tls(sec, role):
-    tls = zenoh_config_for(role, sec)["transport/link/tls"]
+    tls = zenoh_config_for(role, sec / role)["transport/link/tls"]
     assert tls["enable_mtls"] is True
-    assert tls["root_ca_certificate"] == str((sec / "ca.pem").resolve())
+    assert tls["root_ca_certificate"] == str((sec / role / "ca.pem").resolve())
     for side in ("listen", "connect"):
-        assert tls[f"{side}_certificate"] == str((sec / f"{role}.pem").resolve())
-        assert tls[f"{side}_private_key"] == str((sec / f"{role}.key").resolve())
+        assert tls[f"{side}_certificate"] == str((sec / role / f"{role}.pem").resolve())
+        assert tls[f"{side}_private_key"] == str((sec / role / f"{role}.key").resolve())
 
 
 def test_zenoh_accepts_the_config_and_listens_on_tls_by_default(sec):
-    cfg = zenoh_config(security=zenoh_config_for("drill", sec))
+    cfg = zenoh_config(security=zenoh_config_for("drill", sec / "drill"))
     assert "tls/127.0.0.1:0" in cfg.get_json("listen/endpoints")
     assert '"deny"' in cfg.get_json("access_control/default_permission")
-    user = zenoh_config(["tcp/127.0.0.1:7447"], security=zenoh_config_for("drill", sec))
+    user = zenoh_config(["tcp/127.0.0.1:7447"], security=zenoh_config_for("drill", sec / "drill"))
     assert "tcp/127.0.0.1:7447" in user.get_json("listen/endpoints")  # the user's scheme kept
     assert "tcp/127.0.0.1:0" in zenoh_config().get_json("listen/endpoints")
 
 
 def test_an_unknown_role_is_one_line(sec):
     with pytest.raises(SecurityError, match="unknown security role 'pilot'"):
-        zenoh_config_for("pilot", sec)
+        zenoh_config_for("pilot", sec / "drill")
 
 
 CHILDREN = ("uav-planner", "ugv-planner", "uav-sim", "ugv-sim", "adversary")
