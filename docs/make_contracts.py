@@ -186,13 +186,18 @@ fixed once every process announced itself ready), `ready_s` (wall seconds from l
 each process was ready), `c2`, `signing`, `c2_loss`, `seed` (of the simulators' noise),
 `spoof_strategy` (hold or drag), `processes` (restarts and exits), `failures`, `events`,
 `interrupted`, `dropped_payloads` (malformed), `refused_payloads` (picture payloads whose
-body claims another key, team or vehicle than their key), and `verdict` (`ok`, `degraded` or
-`failed`) with `verdict_reasons` (one line each, failures first). `failed`: interrupted,
-fewer updates played than asked, a team whose planner never planned (then `converged_at` is
-null: no game was played), a process that exited for good. `degraded`: updates without a
-plan, a planner not ready at mission time 0, a restarted planner, plans on a stale picture,
-vehicles a planner lost, problems a planner reported (its `PROBLEM:` lines). The drill's
-last line states the verdict; it exits 0 only for `ok` (1 otherwise, 130 when interrupted).
+body claims another key, team or vehicle than their key), `security` (every security
+counter by process: `drill` with `refused_payloads` and `dropped_payloads`, and each child
+that reports counters), and `verdict` (`ok`, `degraded` or `failed`) with `verdict_reasons`
+(one line each, failures first). `failed`: interrupted, fewer updates played than asked, a
+team whose planner never planned (then `converged_at` is null: no game was played), a
+process that exited for good. `degraded`: updates without a plan, a planner not ready at
+mission time 0, a restarted planner, plans on a stale picture, vehicles a planner lost,
+problems a planner reported (its `PROBLEM:` lines), TRUE and BELIEVED lambda_2 apart at
+the end (the median relative difference of the last 3 updates beyond 3 `noise_floor`s), an
+alert on a robot no attack was on (a false alarm: an honest robot blamed), any non-zero
+counter of `security`. The drill's last line states the verdict; it exits 0 only for `ok`
+(1 otherwise, 130 when interrupted).
 
 A drill under attack (`--attack`, or the mission's `[[attacks]]`) fills `attack` and
 `attacks` per update from what the adversary processes report on `sim/adversary/*`
@@ -208,7 +213,8 @@ simulate does. It adds at the top:
   `predicted` (`drop`, `final`, `lambda2`: simulate's game with the same attack, target and
   window, its lambda_2 at updates 0..n, dashed in `fig3_attacks.png`);
 - `alerts[]`: every alert of the planners (`t_s`, `update`, `team`, `kind`, `target`,
-  `active`: raised or cleared, `evidence`, `text`);
+  `active`: raised or cleared, `evidence`, `text`, `false_alarm`: raised on no attack in
+  force);
 - `false_alarms`: raised alerts that match no attack in force (kind and target, within
   its window plus 2 updates).
 """

@@ -184,7 +184,15 @@ def score_attacks(doc: dict, played: Sequence[AttackResolution], alerts: Sequenc
     return {"attacks": rows, "false_alarms": len(false),
             "alerts": [{"t_s": x.t_s, "update": x.k, "team": x.team, "kind": str(x.kind),
                         "target": list(x.targets), "active": x.active, "evidence": dict(x.evidence),
-                        "text": x.text} for x in alerts]}
+                        "text": x.text, "false_alarm": any(x is f for f in false)}
+                       for x in alerts]}
+
+
+def blamed_lines(score: dict) -> list[str]:
+    """One line per false alarm of :func:`score_attacks`: who was blamed for what, by whom."""
+    return [f"the {a['team']} planner blamed {', '.join(a['target'])} ({a['kind']}, update "
+            f"{a['update']}) with no such attack on {'it' if len(a['target']) == 1 else 'them'}"
+            for a in score["alerts"] if a.get("false_alarm")]
 
 
 def _drop_and_final(lam: Sequence[float], lam0: float, start: int, last: int) -> dict:

@@ -13,7 +13,13 @@ from rich.console import Console
 from rich.live import Live
 from rich.table import Table
 
-from groundstation.drill.adversaries import adversary_children, predict, resolutions, score_attacks
+from groundstation.drill.adversaries import (
+    adversary_children,
+    blamed_lines,
+    predict,
+    resolutions,
+    score_attacks,
+)
 from groundstation.drill.blas import one_blas_thread
 from groundstation.drill.children import (
     ADVERSARY_ROLE,
@@ -33,9 +39,9 @@ from groundstation.drill.ready import (
     wait_ready,
 )
 from groundstation.drill.score import Scoreboard, drill_document, missing_plans
-from groundstation.drill.security import drill_security
+from groundstation.drill.security import drill_security, security_events
 from groundstation.drill.supervise import Child, free_tcp_port, stop_all
-from groundstation.drill.verdict import FAILED, Verdict, drill_verdict
+from groundstation.drill.verdict import FAILED, Verdict, belief_divergence, drill_verdict
 from groundstation.foxglove.hook import SceneFeed
 from groundstation.mission import Mission, load_mission
 from groundstation.model.game import planner_for, team_optimum
@@ -275,17 +281,18 @@ class Drill:
         if missing:
             failures.append(f"updates {', '.join(map(str, missing))} got no plan "
                             f"({UpdateStatus.NO_PLAN}): {len(missing)} of {len(samples)} not played")
-        verdict = self._verdict(spec, samples, plans, exits, children, updates)
         optimum = None
         if samples and self.cfg.team_optimal and not failures and not m.attacks:
             optimum = team_optimum(planner_for(spec), spec, np.array(samples[-1]["positions"]))
         doc = drill_document(m, samples, lam0, spec.start_m, plans, extra, optimum)
-        doc["verdict"], doc["verdict_reasons"] = verdict.verdict, list(verdict.reasons)
-        if any("never planned" in r for r in verdict.reasons):
-            doc["converged_at"] = doc["converged_at_strict"] = None  # no game was played
         _, played = resolutions(spec.attacks, [s["attacks"] for s in samples])
         predicted, reference = predict(spec, doc, played) if played else ({}, None)
         doc.update(score_attacks(doc, played, board.picture.alert_log(), predicted, reference))
+        doc["security"] = security_events(board, children)
+        verdict = self._verdict(spec, samples, plans, exits, children, updates, doc)
+        doc["verdict"], doc["verdict_reasons"] = verdict.verdict, list(verdict.reasons)
+        if any("never planned" in r for r in verdict.reasons):
+            doc["converged_at"] = doc["converged_at_strict"] = None  # no game was played
         write_results(self.out / "results.json", doc)
         if samples:
             plots.configuration_figure(doc, m.links, self.out / "fig2a_configuration.png")
@@ -305,9 +312,10 @@ class Drill:
         return verdict.exit_code
 
     def _verdict(self, spec, samples: list[dict], plans: dict, exits: list[str],
-                 children: list[Child], updates: int) -> Verdict:
+                 children: list[Child], updates: int, doc: dict) -> Verdict:
         """The drill's verdict (:func:`~groundstation.drill.verdict.drill_verdict`) from its
-        samples, the plan records, the processes and the planners' PROBLEM lines."""
+        samples, the plan records, the processes and the planners' PROBLEM lines, and from
+        ``doc``: TRUE against BELIEVED, false alarms, security events."""
         played = [s["k"] for s in samples]
         slots: dict[str, list[int]] = {t.name: [] for t in self.mission.teams}
         for k in played:
@@ -331,7 +339,11 @@ class Drill:
         return drill_verdict(
             updates=updates, played=played, slots=slots, planned=planned, exits=exits,
             late=self.late, restarts={c.name: c.restarts for c in children}, stale=stale,
-            lost=lost, problems=problems, interrupted=self.stop.is_set())
+            lost=lost, problems=problems, interrupted=self.stop.is_set(),
+            diverged=belief_divergence(doc.get("lambda2_truth") or [],
+                                       doc.get("lambda2_believed") or [],
+                                       doc.get("noise_floor") or 0.0),
+            blamed=blamed_lines(doc), security=doc["security"])
 
 
 def run(cfg: DrillConfig) -> int:

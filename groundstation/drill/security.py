@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import logging
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -56,3 +58,24 @@ def drill_security(security_dir: Path | None, insecure: bool, out: Path) -> Dril
         return DrillSecurity(security_dir.resolve())
     d, _ = init_security_dir(out / RUN_SUBDIR, keep_ca=False)
     return DrillSecurity(d.path.resolve())
+
+
+def security_events(board: Any, children: Iterable[Any]) -> dict[str, dict[str, int]]:
+    """Every security counter of a drill, by process: the drill's own (payloads it refused
+    because their key and body disagree, and malformed ones it dropped) and what each child
+    reported in the JSON file at its ``report`` path (``{"security": {name: count}}``)."""
+    events = {"drill": {"refused_payloads": int(board.picture.refused),
+                        "dropped_payloads": int(board.dropped + board.picture.dropped
+                                                + board.adversary.dropped)}}
+    for c in children:
+        path = getattr(c, "report", None)
+        if path is None or not Path(path).is_file():
+            continue
+        try:
+            counts = json.loads(Path(path).read_text()).get("security", {})
+        except (OSError, ValueError, AttributeError) as exc:
+            log.warning("%s: unreadable report %s: %s", c.name, path, exc)
+            continue
+        events[c.name] = {str(k): int(v) for k, v in counts.items()
+                          if isinstance(v, (int, float)) and not isinstance(v, bool)}
+    return events

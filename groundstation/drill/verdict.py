@@ -3,16 +3,27 @@
 A drill that did not do what it was started for never says it worked: a team that never
 planned, a process that died for good, an interrupted or cut-short run are ``failed``;
 updates without a plan, a planner not ready at mission time 0, a restarted planner, stale
-pictures, vehicles a planner lost and problems a planner reported are ``degraded``. Both
-exit 1; only ``ok`` exits 0.
+pictures, vehicles a planner lost and problems a planner reported are ``degraded``. So is a
+drill whose planners believed another network than the true one at the end, one in which a
+planner blamed an honest robot, and one in which any process counted a security event (a
+refused frame or payload, an implausible value): an attack that got past the defence, or
+was refused, is never an ``ok``. Both exit 1; only ``ok`` exits 0.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 OK, DEGRADED, FAILED = "ok", "degraded", "failed"
+#: TRUE and BELIEVED lambda_2 of a settled drill may differ by this many noise floors (the
+#: relative spread of lambda_2 that the GNSS noise alone makes): calm drills of the case
+#: study end within 1.3 floors (median of their last 3 updates, 7 runs), a team dragged by a
+#: spoofer the planners did not see ended 119% apart.
+DIVERGENCE_FLOORS = 3.0
+#: The last updates whose median divergence is judged (one update may still be moving).
+SETTLED_UPDATES = 3
 
 
 @dataclass(frozen=True)
@@ -47,6 +58,42 @@ def _ranges(ks: Iterable[int]) -> str:
     return ", ".join(out)
 
 
+def belief_divergence(truth: Sequence[float], believed: Sequence[float | None],
+                      noise_floor: float) -> str | None:
+    """A reason when the planners' BELIEVED lambda_2 and the TRUE one disagree at the end.
+
+    The median relative difference over the last :data:`SETTLED_UPDATES` updates that have
+    both is judged against :data:`DIVERGENCE_FLOORS` times ``noise_floor``; None when they
+    agree (or nothing was believed).
+    """
+    pairs = [(t, b) for t, b in zip(truth, believed, strict=False)
+             if b is not None and t is not None and math.isfinite(b) and math.isfinite(t)]
+    last = pairs[-SETTLED_UPDATES:]
+    if not last:
+        return None
+    apart = sorted(abs(t - b) / max(abs(t), 1e-12) for t, b in last)
+    median = apart[len(apart) // 2] if len(apart) % 2 else sum(apart[len(apart) // 2 - 1:
+                                                                    len(apart) // 2 + 1]) / 2
+    bound = DIVERGENCE_FLOORS * noise_floor
+    if median <= bound:
+        return None
+    t, b = last[-1]
+    return (f"TRUE and BELIEVED lambda_2 disagree at the end: believed {b:.4f}, true {t:.4f} "
+            f"({median:.1%} apart over the last {len(last)} updates, beyond "
+            f"{DIVERGENCE_FLOORS:g} noise floors = {bound:.1%})")
+
+
+def security_reasons(events: Mapping[str, Mapping[str, int]]) -> list[str]:
+    """One line per process that counted security events (non-zero counters only)."""
+    lines = []
+    for name, counts in sorted(events.items()):
+        seen = [(k, n) for k, n in sorted(counts.items()) if n]
+        if seen:
+            lines.append(f"security events at {name}: "
+                         + ", ".join(f"{k.replace('_', ' ')} {n}" for k, n in seen))
+    return lines
+
+
 def drill_verdict(
     *,
     updates: int,
@@ -60,6 +107,9 @@ def drill_verdict(
     lost: Mapping[str, Sequence[str]] | None = None,
     problems: Mapping[str, Sequence[str]] | None = None,
     interrupted: bool = False,
+    diverged: str | None = None,
+    blamed: Sequence[str] = (),
+    security: Mapping[str, Mapping[str, int]] | None = None,
 ) -> Verdict:
     """Judge a drill from what it recorded.
 
@@ -87,6 +137,12 @@ def drill_verdict(
         Per process, the problems it reported (its ``PROBLEM:`` lines).
     interrupted : bool
         The drill was stopped by a signal.
+    diverged : str, optional
+        :func:`belief_divergence`'s reason, when TRUE and BELIEVED disagree at the end.
+    blamed : sequence of str
+        One line per alert raised on a robot no attack was on (a false alarm).
+    security : mapping of str to mapping of str to int, optional
+        Per process, its security counters (:func:`security_reasons`).
 
     Returns
     -------
@@ -121,5 +177,9 @@ def drill_verdict(
         if lines:
             more = f" (+{len(lines) - 1} more)" if len(lines) > 1 else ""
             degraded.append(f"{name} reported: {lines[0]}{more}")
+    if diverged:
+        degraded.append(diverged)
+    degraded.extend(blamed)
+    degraded.extend(security_reasons(security or {}))
     verdict = FAILED if failed else DEGRADED if degraded else OK
     return Verdict(verdict, tuple(failed + degraded))

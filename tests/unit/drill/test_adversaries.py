@@ -6,6 +6,7 @@ from groundstation.drill.adversaries import (
     AdversaryLog,
     adversary_argv,
     adversary_children,
+    blamed_lines,
     resolutions,
     score_attacks,
 )
@@ -119,6 +120,10 @@ def test_score_names_drop_detection_and_false_alarms_from_the_record():
     assert row["final_fraction"] == 3.0 / 3.2 and row["predicted"] == {"drop": 1.6, "final": 3.1}
     assert score["false_alarms"] == 2
     assert [x["update"] for x in score["alerts"]] == [4, 7, 8, 2, 6]
+    assert [x["false_alarm"] for x in score["alerts"]] == [False, False, False, True, True]
+    assert blamed_lines(score) == [
+        "the uav planner blamed ugv2 (flooding, update 2) with no such attack on it",
+        "the uav planner blamed uav1 (spoofing, update 6) with no such attack on it"]
 
 
 def test_the_prediction_is_simulates_game_of_the_attack_updates_0_to_n():

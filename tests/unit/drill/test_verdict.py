@@ -1,6 +1,6 @@
 """A drill's verdict from what it recorded: ok, degraded, failed, and the exit code."""
 
-from groundstation.drill.verdict import drill_verdict
+from groundstation.drill.verdict import DEGRADED, OK, belief_divergence, drill_verdict
 
 SLOTS = {"uav": [1, 3, 5], "ugv": [2, 4, 6]}
 ALL = {"uav": [1, 3, 5], "ugv": [2, 4, 6]}
@@ -52,3 +52,43 @@ def test_every_degradation_is_a_reason_and_failures_come_first():
 def test_an_interrupted_drill_is_failed():
     v = judge(interrupted=True)
     assert v.verdict == "failed" and v.reasons[0] == "interrupted"
+
+
+FLOOR = 0.01  # a relative noise floor of lambda_2, as a case-study drill measures it
+
+
+def test_a_settled_belief_within_the_noise_agrees():
+    truth = [1.0, 3.0, 5.0, 5.70, 5.72, 5.73]
+    believed = [1.2, 2.6, 5.3, 5.78, 5.70, 5.74]  # moving early on; at the end within 1.4%
+    assert belief_divergence(truth, believed, FLOOR) is None
+
+
+def test_a_belief_far_from_the_truth_at_the_end_degrades_the_drill():
+    truth = [1.0, 1.2, 0.9, 0.5, 0.2, 0.14]
+    believed = [1.0, 1.3, 1.4, 1.5, 1.6, 1.6]  # a lie the planners believed
+    why = belief_divergence(truth, believed, FLOOR)
+    assert why is not None and "believed 1.6000, true 0.1400" in why, why
+    v = judge(diverged=why)
+    assert v.verdict == DEGRADED and v.reasons == (why,)
+
+
+def test_one_unsettled_update_at_the_end_is_not_a_divergence():
+    # the median of the last three: one update still moving does not flip the verdict
+    assert belief_divergence([5.7, 5.7, 5.7], [5.7, 5.71, 5.0], FLOOR) is None
+    assert belief_divergence([5.7, 5.7, 5.7], [5.7, 5.0, 5.0], FLOOR) is not None
+
+
+def test_updates_without_a_belief_are_skipped():
+    assert belief_divergence([5.7, 5.7], [None, None], FLOOR) is None
+    assert belief_divergence([5.7, 5.7, 2.0], [5.7, 5.7, None], FLOOR) is None
+
+
+def test_an_honest_robot_blamed_and_every_security_event_are_reasons():
+    v = judge(blamed=["the ugv planner blamed ugv3 (spoofing, update 7)"],
+                      security={"drill": {"refused_payloads": 2, "dropped_payloads": 0},
+                                "uav-sim": {"unsigned": 0}, "uav-planner": {"reflected": 1}})
+    assert v.verdict == DEGRADED
+    assert v.reasons == ("the ugv planner blamed ugv3 (spoofing, update 7)",
+                         "security events at drill: refused payloads 2",
+                         "security events at uav-planner: reflected 1")
+    assert judge(security={"drill": {"refused_payloads": 0}}).verdict == OK
