@@ -14,6 +14,12 @@ FIX_3D = 3
 FIX_RTK_FIXED = 6
 #: Receivers with noise at or below this (m, 1-sigma per axis) report RTK fixed.
 RTK_NOISE_M = 0.1
+#: MAVLink GPS_SPOOFING_STATE / GPS_JAMMING_STATE values a receiver reports.
+STATE_OK, STATE_DETECTED = 1, 3
+#: A counterfeit this much stronger than the sky (dB) shows as a jump of the carrier-to-noise
+#: ratio, which receivers with spoofing detection flag (u-blox UBX-SEC-SIG "spoofing
+#: indicated"); one within the margin, matched to the sky's power, passes unflagged.
+SPOOF_POWER_MARGIN_DB = 6.0
 
 
 @dataclass(frozen=True)
@@ -37,7 +43,11 @@ class GnssFix:
     (receivers with ``noise_m <= RTK_NOISE_M``, the mission default 0.02 m).
     ``source`` names the signal the receiver is locked on: ``"sky"`` or a
     counterfeit's source; the vehicle itself cannot tell (telemetry must not
-    carry it), only the simulator and its tests can.
+    carry it), only the simulator and its tests can. ``spoofing_state`` and
+    ``jamming_state`` are what the receiver itself reports (MAVLink
+    GPS_SPOOFING_STATE / GPS_JAMMING_STATE: 1 OK, 3 detected): spoofing is detected
+    only when the counterfeit is more than :data:`SPOOF_POWER_MARGIN_DB` stronger than
+    the sky; the adversary jams radio links, not GNSS, so jamming stays OK.
     """
 
     position_enu_m: tuple[float, float, float]
@@ -45,6 +55,8 @@ class GnssFix:
     satellites: int
     hdop: float
     source: str
+    spoofing_state: int = STATE_OK
+    jamming_state: int = STATE_OK
 
 
 @dataclass(frozen=True)
@@ -104,5 +116,8 @@ class GnssReceiver:
         locked = self.locked_signal(true_position_enu_m, counterfeit)
         claimed = np.asarray(locked.position_enu_m, dtype=float)
         noisy = claimed + rng.normal(0.0, self.noise_m, 3) if self.noise_m > 0 else claimed
+        flagged = (locked.source != SKY
+                   and locked.power_dbm > self.sky_power_dbm + SPOOF_POWER_MARGIN_DB)
         return GnssFix(tuple(float(c) for c in noisy), self.fix_type, self.satellites,
-                       self.hdop, locked.source)
+                       self.hdop, locked.source,
+                       spoofing_state=STATE_DETECTED if flagged else STATE_OK)

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from groundstation.protocol.vocab import Mode
+from sim_vehicles.estimator import Estimator, EstimatorParams, EstimatorStatus
 from sim_vehicles.gnss import SKY, GnssFix, GnssReceiver, GnssSignal
 from sim_vehicles.kinematics import KinematicLimits, position_controller, step
 
@@ -29,7 +30,8 @@ class SimVehicle:
     ``vehicle_id``, ``team``, ``limits``, ``receiver``, ``ground`` (UGV: z = 0),
     ``position_enu_m`` / ``velocity_enu_m_s`` (TRUTH, (3,) arrays),
     ``fix`` (latest :class:`GnssFix`), ``nav_position_enu_m`` (what the vehicle
-    believes, = the fix), ``home_enu_m``, ``setpoint_enu_m``, ``armed``,
+    believes: its :class:`~sim_vehicles.estimator.Estimator`'s position when it has one,
+    else the fix), ``estimator`` (or None), ``home_enu_m``, ``setpoint_enu_m``, ``armed``,
     ``mode`` (:class:`Mode`), ``last_setpoint_t_s`` (None before the first),
     ``hold_enu_m`` (target in HOLD), ``failsafes`` (number of offboard-loss events).
 
@@ -44,7 +46,8 @@ class SimVehicle:
     def __init__(self, vehicle_id: str, team: str, position_enu_m: Sequence[float],
                  limits: KinematicLimits, receiver: GnssReceiver, *, ground: bool = False,
                  setpoint_timeout_s: float = SETPOINT_TIMEOUT_S,
-                 takeoff_alt_m: float | None = None) -> None:
+                 takeoff_alt_m: float | None = None,
+                 estimator: EstimatorParams | None = None) -> None:
         self.vehicle_id = vehicle_id
         self.team = team
         self.limits = limits
@@ -66,14 +69,23 @@ class SimVehicle:
         self.mode = Mode.HOLD
         self.last_setpoint_t_s: float | None = None
         self.failsafes = 0
+        self.estimator = (Estimator(start, estimator, ground=ground) if estimator is not None
+                          else None)
 
     @property
     def nav_position_enu_m(self) -> np.ndarray:
-        """(3,) navigation estimate: the latest GNSS fix (z = 0 on the ground)."""
+        """(3,) navigation estimate: the estimator's, else the latest GNSS fix (z = 0 on
+        the ground)."""
+        if self.estimator is not None:
+            return self.estimator.position_enu_m.copy()
         p = np.array(self.fix.position_enu_m, dtype=float)
         if self.ground:
             p[2] = 0.0
         return p
+
+    def estimator_status(self) -> EstimatorStatus | None:
+        """The estimator's report on its GNSS aiding (None: navigating on the raw fix)."""
+        return self.estimator.status() if self.estimator is not None else None
 
     def _flatten(self, p: np.ndarray) -> np.ndarray:
         p = np.array(p, dtype=float).reshape(3)
@@ -174,8 +186,11 @@ class SimVehicle:
         Applies the offboard-loss failsafe at ``t_s``, drives the navigation
         estimate toward :meth:`target_enu_m` (armed only), integrates the
         truth, then takes a new GNSS fix of the new truth (``counterfeit``:
-        the signals a spoofer puts on this vehicle's antenna now).
+        the signals a spoofer puts on this vehicle's antenna now). With an
+        estimator, the truth's acceleration plus accelerometer noise is dead-reckoned
+        and the fix fused through its gate.
         """
+        before = self.velocity_enu_m_s.copy()
         if self.mode == Mode.OFFBOARD and not self.setpoint_fresh(t_s):
             self.failsafes += 1
             self.hold()
@@ -194,6 +209,11 @@ class SimVehicle:
             self.position_enu_m[2] = 0.0
             self.velocity_enu_m_s[2] = 0.0
         self.fix = self.receiver.measure(self.position_enu_m, t_s, rng, counterfeit)
+        if self.estimator is not None and dt_s > 0:
+            noise = self.estimator.params.accel_noise_m_s2
+            accel = (self.velocity_enu_m_s - before) / dt_s + rng.normal(0.0, noise, 3)
+            self.estimator.predict(accel, dt_s)
+            self.estimator.fuse(np.array(self.fix.position_enu_m), self.receiver.noise_m, dt_s)
         self._finish_manoeuvre()
 
     def _finish_manoeuvre(self) -> None:
