@@ -17,10 +17,11 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 OK, DEGRADED, FAILED = "ok", "degraded", "failed"
-#: TRUE and BELIEVED lambda_2 of a settled drill may differ by this many noise floors (the
-#: relative spread of lambda_2 that the GNSS noise alone makes): calm drills of the case
-#: study end within 1.3 floors (median of their last 3 updates, 7 runs), a team dragged by a
-#: spoofer the planners did not see ended 119% apart.
+#: TRUE and BELIEVED lambda_2 may differ by this many noise floors (the relative spread of
+#: lambda_2 that the GNSS noise alone makes), plus how much TRUE moved over the update (a
+#: plan is believed when it is made, the truth sampled at the update's end): calm drills of
+#: the case study end within 1.3 floors (median of their last 3 updates, 7 runs), a team
+#: dragged by a spoofer the planners did not see ended 119% apart.
 DIVERGENCE_FLOORS = 3.0
 #: The last updates whose median divergence is judged (one update may still be moving).
 SETTLED_UPDATES = 3
@@ -62,25 +63,30 @@ def belief_divergence(truth: Sequence[float], believed: Sequence[float | None],
                       noise_floor: float) -> str | None:
     """A reason when the planners' BELIEVED lambda_2 and the TRUE one disagree at the end.
 
-    The median relative difference over the last :data:`SETTLED_UPDATES` updates that have
-    both is judged against :data:`DIVERGENCE_FLOORS` times ``noise_floor``; None when they
-    agree (or nothing was believed).
+    Over the last :data:`SETTLED_UPDATES` updates that have both, the relative difference
+    beyond its allowance (:data:`DIVERGENCE_FLOORS` times ``noise_floor`` plus TRUE's
+    relative change since the update before) is judged by its median; None when they agree
+    (or nothing was believed).
     """
-    pairs = [(t, b) for t, b in zip(truth, believed, strict=False)
-             if b is not None and t is not None and math.isfinite(b) and math.isfinite(t)]
-    last = pairs[-SETTLED_UPDATES:]
+    rows = []
+    for k, (t, b) in enumerate(zip(truth, believed, strict=False)):
+        if b is None or t is None or not (math.isfinite(b) and math.isfinite(t)):
+            continue
+        scale = max(abs(t), 1e-12)
+        moved = abs(t - truth[k - 1]) / scale if k > 0 and truth[k - 1] is not None else 0.0
+        rows.append((t, b, abs(t - b) / scale, DIVERGENCE_FLOORS * noise_floor + moved))
+    last = rows[-SETTLED_UPDATES:]
     if not last:
         return None
-    apart = sorted(abs(t - b) / max(abs(t), 1e-12) for t, b in last)
-    median = apart[len(apart) // 2] if len(apart) % 2 else sum(apart[len(apart) // 2 - 1:
-                                                                    len(apart) // 2 + 1]) / 2
-    bound = DIVERGENCE_FLOORS * noise_floor
-    if median <= bound:
+    excess = sorted(apart - allowed for _, _, apart, allowed in last)
+    mid = len(excess) // 2
+    median = excess[mid] if len(excess) % 2 else (excess[mid - 1] + excess[mid]) / 2
+    if median <= 0:
         return None
-    t, b = last[-1]
+    t, b, apart, allowed = last[-1]
     return (f"TRUE and BELIEVED lambda_2 disagree at the end: believed {b:.4f}, true {t:.4f} "
-            f"({median:.1%} apart over the last {len(last)} updates, beyond "
-            f"{DIVERGENCE_FLOORS:g} noise floors = {bound:.1%})")
+            f"({apart:.1%} apart, {allowed:.1%} allowed: {DIVERGENCE_FLOORS:g} noise floors "
+            f"and TRUE's move over the update)")
 
 
 def security_reasons(events: Mapping[str, Mapping[str, int]]) -> list[str]:

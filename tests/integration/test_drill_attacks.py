@@ -162,8 +162,17 @@ def test_a_drag_spoof_is_caught_and_its_victim_frozen(attacked):
     start = 3
     d = attacked("gps", start, 0, "--spoof-strategy", "drag")  # 0: until the drill ends
     code, out = d.wait()
-    assert code == 0, out
     doc = d.results()
+    # the body is dragged on to the end while its team plans it where the radios put it at
+    # the alert: when the planners' network is far from the true one (beyond 50%, far past
+    # any noise), the verdict says so; else it is ok
+    t, b = doc["lambda2_truth"][-1], doc["lambda2_believed"][-1]
+    if abs(t - b) / t > 0.5:
+        assert code == 1 and doc["verdict"] == "degraded", out
+        assert any(r.startswith("TRUE and BELIEVED lambda_2 disagree")
+                   for r in doc["verdict_reasons"]), doc["verdict_reasons"]
+    else:
+        assert code == 0, out
     row = played(doc, start, 0)
     victim = row["target"]
     assert doc["spoof_strategy"] == "drag"
