@@ -27,7 +27,8 @@ __all__ = ["C", "MavlinkCodec", "Received", "CodecCounters", "SigningKeyError",
 UNSIGNED_ALLOWED = frozenset({C.MAVLINK_MSG_ID_HEARTBEAT, C.MAVLINK_MSG_ID_RADIO_STATUS})
 #: MAVLink signing timestamps count 10 microsecond units since 2015-01-01T00:00:00Z.
 SIGNING_EPOCH_UNIX_S = 1420070400
-#: A new signed stream may lag our own timestamp by at most one minute (MAVLink spec).
+#: A new signed stream may lag our own timestamp by at most one minute (MAVLink spec); it
+#: must also be newer than the last timestamp accepted from any stream (see ``_verify``).
 _NEW_STREAM_LAG = 60 * 100_000
 _SIG_LEN = C.MAVLINK_SIGNATURE_BLOCK_LEN
 
@@ -88,13 +89,17 @@ class CodecCounters:
     accepted: int = 0
     malformed: int = 0
     unknown: int = 0
-    rejected_unsigned: int = 0
-    rejected_bad_signature: int = 0
-    skipped: int = 0  # frames of ids nobody here reads (``wanted``): neither decoded nor checked
+    rejected_unsigned: int = 0  # unsigned frames a signing endpoint refused (wanted or not)
+    rejected_bad_signature: int = 0  # the signature does not verify with our key
+    rejected_replayed: int = 0  # a verified stamp at or below its stream's last accepted one
+    rejected_stale_stream: int = 0  # a new stream not newer than what was accepted before
+    skipped: int = 0  # signed (or unsigned-allowed) frames of ids nobody here reads (``wanted``)
 
     @property
     def rejected(self) -> int:
-        return self.rejected_unsigned + self.rejected_bad_signature
+        """Every refused frame: unsigned, badly signed, replayed, stale new stream."""
+        return (self.rejected_unsigned + self.rejected_bad_signature + self.rejected_replayed
+                + self.rejected_stale_stream)
 
 
 class MavlinkCodec:
@@ -112,15 +117,19 @@ class MavlinkCodec:
     timestamp : int
         Initial signing timestamp (see :func:`signing_timestamp`); it only grows.
     wanted : iterable of int, optional
-        Message ids the caller reads. Frames of other ids are counted in
-        ``counters.skipped`` by their header alone: no decode, no signature check (a
-        ground station's receive path at 10,000 frames a second). None: every frame.
+        Message ids the caller reads. Frames of other ids are counted by their header
+        alone: no decode, no signature check (a ground station's receive path at 10,000
+        frames a second): in ``counters.skipped``, or in ``counters.rejected_unsigned``
+        when a signing endpoint sees the header's signed flag unset. None: every frame.
+    accepted_timestamp : int
+        The last signing timestamp accepted before (a restarted vehicle's persisted
+        :attr:`accepted_timestamp`): every new stream must be newer.
     """
 
     def __init__(self, system_id: int, component_id: int, *, key: bytes | None = None,
                  link_id: int = 0, timestamp: int = 0,
                  unsigned_allowed: Iterable[int] = UNSIGNED_ALLOWED,
-                 wanted: Iterable[int] | None = None) -> None:
+                 wanted: Iterable[int] | None = None, accepted_timestamp: int = 0) -> None:
         if key is not None and len(key) != 32:
             raise SigningKeyError(f"signing key must be 32 bytes, got {len(key)}")
         self.key = key
@@ -130,16 +139,23 @@ class MavlinkCodec:
         if key is not None:
             self._tx.signing.secret_key = key
             self._tx.signing.link_id = link_id & 0xFF
-            self._tx.signing.timestamp = timestamp
+            self._tx.signing.timestamp = max(timestamp, accepted_timestamp)
             self._tx.signing.sign_outgoing = True
         self._rx = C.MAVLink(None)
         self._rx.robust_parsing = True
         self._streams: dict[tuple[int, int, int], int] = {}
+        self._accepted_max = max(0, int(accepted_timestamp))
         self.wanted = None if wanted is None else frozenset(wanted)
 
     @property
     def system_id(self) -> int:
         return self._tx.srcSystem
+
+    @property
+    def accepted_timestamp(self) -> int:
+        """The newest signing timestamp accepted from any stream (or given at start): what a
+        vehicle persists so that, restarted, it refuses replays of what it heard before."""
+        return self._accepted_max
 
     @staticmethod
     def build(name: str, **fields: Any) -> Any:
@@ -193,12 +209,15 @@ class MavlinkCodec:
             return data
         kept = []
         for f in frames:
-            if f[0] == 0xFD and (f[7] | f[8] << 8 | f[9] << 16) not in self.wanted:
-                self.counters.skipped += 1
-            elif f[0] == 0xFE and f[5] not in self.wanted:
-                self.counters.skipped += 1
-            else:
+            v2 = f[0] == 0xFD
+            msg_id = (f[7] | f[8] << 8 | f[9] << 16) if v2 else f[5]
+            if msg_id in self.wanted:
                 kept.append(f)
+            elif (self.key is not None and not (v2 and f[2] & C.MAVLINK_IFLAG_SIGNED)
+                  and msg_id not in self.unsigned_allowed):
+                self.counters.rejected_unsigned += 1  # the header says it all: no crypto
+            else:
+                self.counters.skipped += 1
         return b"".join(kept)
 
     def _accept(self, m: Any) -> Received | None:
@@ -212,8 +231,9 @@ class MavlinkCodec:
         signed = bool(hdr.incompat_flags & C.MAVLINK_IFLAG_SIGNED)
         if self.key is not None:
             if signed:
-                if not self._verify(bytes(m.get_msgbuf()), hdr.srcSystem, hdr.srcComponent):
-                    self.counters.rejected_bad_signature += 1
+                refusal = self._verify(bytes(m.get_msgbuf()), hdr.srcSystem, hdr.srcComponent)
+                if refusal is not None:
+                    setattr(self.counters, refusal, getattr(self.counters, refusal) + 1)
                     return None
             elif m.get_msgId() not in self.unsigned_allowed:
                 self.counters.rejected_unsigned += 1
@@ -221,25 +241,35 @@ class MavlinkCodec:
         self.counters.accepted += 1
         return Received(m, hdr.srcSystem, hdr.srcComponent, signed and self.key is not None)
 
-    def _verify(self, buf: bytes, system_id: int, component_id: int) -> bool:
-        """Check a signed frame's signature, then its timestamp (replay protection)."""
+    def _verify(self, buf: bytes, system_id: int, component_id: int) -> str | None:
+        """Check a signed frame's signature, then its timestamp (replay protection); None
+        when it verifies, else the name of the counter of its refusal.
+
+        A known (link id, system, component) stream must carry a stamp above its last
+        accepted one. A new stream (one this endpoint has not accepted since it started:
+        a new client, or any after a restart) must be newer than every stamp accepted from
+        any stream (:attr:`accepted_timestamp`), and lag our own stamp by at most a minute:
+        frames recorded off the air cannot be replayed as a stream of their own.
+        """
         if len(buf) < _SIG_LEN + 12:
-            return False
+            return "rejected_bad_signature"
         digest = hashlib.sha256(self.key + buf[:-6]).digest()[:6]
-        if digest != buf[-6:]:
-            return False  # checked first, so a forged frame cannot poison the stream's stamp
+        if digest != buf[-6:]:  # checked first: a forged frame cannot poison the stamps
+            return "rejected_bad_signature"
         link_id = buf[-_SIG_LEN]
         lo, hi = struct.unpack("<IH", buf[-12:-6])
         stamp = lo + (hi << 32)
         key = (link_id, system_id, component_id)
         last = self._streams.get(key)
         if last is not None and stamp <= last:
-            return False
-        if last is None and stamp + _NEW_STREAM_LAG < self._tx.signing.timestamp:
-            return False
+            return "rejected_replayed"
+        if last is None and (stamp <= self._accepted_max
+                             or stamp + _NEW_STREAM_LAG < self._tx.signing.timestamp):
+            return "rejected_stale_stream"
         self._streams[key] = stamp
+        self._accepted_max = max(self._accepted_max, stamp)
         self._tx.signing.timestamp = max(self._tx.signing.timestamp, stamp)
-        return True
+        return None
 
 
 # --- frames: mission ENU (x east, y north, z up) <-> MAVLink local NED ---------------------

@@ -6,9 +6,12 @@ to every forward unchanged (signature included), so a ground station there sees 
 team, one system id per vehicle, as PX4 SITL presents a fleet. Frames a forward sends back
 (a GCS's heartbeats, commands, parameter requests) are relayed to the UAV their
 ``target_system`` names (every UAV for target 0 or a message without a target) only when
-they carry a MAVLink 2 signature that verifies with the team key; the relayed frame keeps
-its bytes (the vehicle checks signature and timestamp itself). Everything else is dropped
-and counted. With no team key nothing is relayed back: a forward is watch-only.
+they carry a MAVLink 2 signature that verifies with the team key and come from a ground
+station's system id: a frame whose header names one of the team's vehicles as its source
+is the team's own traffic reflected (a GCS echoing what it was sent, a loop of forwards),
+refused before any other check however it is signed. The relayed frame keeps its bytes
+(the vehicle checks signature and timestamp itself). Everything else is dropped and
+counted. With no team key nothing is relayed back: a forward is watch-only.
 
 No thread of its own: the owner calls :meth:`MavlinkForward.relay_out` and
 :meth:`MavlinkForward.receive` from its receive loop, registering :attr:`MavlinkForward.ports`
@@ -41,7 +44,10 @@ class ForwardCounters:
     ``relayed_out``: UAV datagrams handed to the network for this forward;
     ``relayed_back``: signed frames handed to a UAV (a target-0 frame counts once per UAV);
     ``refused_unsigned``: frames back without a signature (every frame of an unsigned team);
-    ``refused_bad_signature``: signed frames whose signature or timestamp does not verify;
+    ``refused_reflected``: frames whose source system id is one of the team's vehicles;
+    ``refused_bad_signature``: signed frames whose signature does not verify;
+    ``refused_replayed``: verified frames whose timestamp is a replay (at or below the
+    last of its stream, or a new stream not newer than every stamp accepted before);
     ``malformed``: bytes that are no whole frame of the common dialect (or a bad checksum);
     ``unrouted``: verified frames for a system that is not in the team or not heard yet;
     ``unreachable``: ICMP port unreachable reports (nobody listening at the forward);
@@ -51,7 +57,9 @@ class ForwardCounters:
     relayed_out: int = 0
     relayed_back: int = 0
     refused_unsigned: int = 0
+    refused_reflected: int = 0
     refused_bad_signature: int = 0
+    refused_replayed: int = 0
     malformed: int = 0
     unrouted: int = 0
     unreachable: int = 0
@@ -60,6 +68,10 @@ class ForwardCounters:
     def line(self) -> str:
         """``relayed_out=N relayed_back=N ...`` in field order."""
         return " ".join(f"{f.name}={getattr(self, f.name)}" for f in fields(self))
+
+    def as_dict(self) -> dict[str, int]:
+        """``{counter: N}`` in field order (what the planner's security file holds)."""
+        return {f.name: int(getattr(self, f.name)) for f in fields(self)}
 
 
 class ForwardPort:
@@ -118,6 +130,11 @@ class ForwardPort:
 
     def close(self) -> None:
         self._sock.close()
+
+
+def frame_source(frame: bytes) -> int:
+    """The source system id in a MAVLink frame's header (v2 byte 5, v1 byte 3)."""
+    return frame[5] if frame[0] == 0xFD else frame[3]
 
 
 def frame_target(message: object) -> int:
@@ -180,13 +197,21 @@ class MavlinkForward:
 
     def _judge(self, port: ForwardPort, frame: bytes) -> None:
         c, n = port.codec.counters, port.counters
+        if frame_source(frame) in self.system_ids:
+            # a vehicle's own frame coming back: refused by its header, before the codec, so
+            # that its stamps (the vehicle's own stream) never become the forward's
+            n.refused_reflected += 1
+            return
         unsigned, bad = c.rejected_unsigned, c.rejected_bad_signature
+        replayed = c.rejected_replayed + c.rejected_stale_stream
         got = port.codec.parse(frame)
         if not got:
             if c.rejected_unsigned > unsigned:
                 n.refused_unsigned += 1
             elif c.rejected_bad_signature > bad:
                 n.refused_bad_signature += 1
+            elif c.rejected_replayed + c.rejected_stale_stream > replayed:
+                n.refused_replayed += 1
             else:  # a bad checksum, an id outside the common dialect
                 n.malformed += 1
             return
@@ -200,6 +225,10 @@ class MavlinkForward:
                 n.relayed_back += 1
             else:
                 n.unrouted += 1
+
+    def counts(self) -> list[dict[str, object]]:
+        """``[{"url": URL, counter: N, ...}]``, one per forward, in ``--mavlink-out`` order."""
+        return [{"url": p.url} | p.counters.as_dict() for p in self.ports]
 
     def summary(self, team: str) -> list[str]:
         """One line per forward: ``<team> planner: forward URL: relayed_out=N ...``."""

@@ -104,9 +104,10 @@ def test_signing_rejects_replay_and_forged_stamp_does_not_poison_stream():
     frame = command(gcs)
     assert len(uav.parse(frame)) == 1
     assert uav.parse(frame) == []  # same timestamp again: replay
-    assert uav.counters.rejected_bad_signature == 1
+    assert uav.counters.rejected_replayed == 1 and uav.counters.rejected_bad_signature == 0
     forger = mc.MavlinkCodec(255, 190, key=OTHER_KEY, timestamp=mc.signing_timestamp(NOW + 1e6))
     assert uav.parse(command(forger)) == []
+    assert uav.counters.rejected_bad_signature == 1
     assert len(uav.parse(command(gcs))) == 1  # the genuine stream still goes through
 
 
@@ -114,7 +115,7 @@ def test_signing_rejects_a_stale_new_stream():
     uav = mc.MavlinkCodec(1, 1, key=KEY, timestamp=mc.signing_timestamp(NOW))
     old = mc.MavlinkCodec(255, 190, key=KEY, timestamp=mc.signing_timestamp(NOW - 3600))
     assert uav.parse(command(old, now=None)) == []
-    assert uav.counters.rejected_bad_signature == 1
+    assert uav.counters.rejected_stale_stream == 1 and uav.counters.rejected == 1
     fresh = mc.MavlinkCodec(255, 190, key=KEY, timestamp=mc.signing_timestamp(NOW - 10))
     assert len(uav.parse(command(fresh, now=None))) == 1
 
@@ -311,17 +312,51 @@ def signature_of(frame: bytes) -> tuple[int, int]:
 def test_signing_streams_are_kept_per_link_system_and_component():
     uav = mc.MavlinkCodec(1, 1, key=KEY, timestamp=T_NOW)
     assert len(uav.parse(signed_by_pymavlink(0, T_NOW + 100))) == 1
-    # a lower stamp on another (link id, system, component) is a new stream, not a replay
-    for link_id, sysid, compid in ((1, 255, 190), (0, 254, 190), (0, 255, 191)):
-        assert len(uav.parse(signed_by_pymavlink(link_id, T_NOW + 50, sysid, compid))) == 1
-    assert uav.counters.rejected_bad_signature == 0
+    # another (link id, system, component) is a new stream, accepted when newer than every
+    # stamp accepted so far; its stamps then count on their own
+    for k, (link_id, sysid, compid) in enumerate(((1, 255, 190), (0, 254, 190), (0, 255, 191))):
+        assert len(uav.parse(signed_by_pymavlink(link_id, T_NOW + 200 + k, sysid, compid))) == 1
+    assert uav.counters.rejected == 0
     # within one stream a stamp at or below the last accepted one is a replay
     assert uav.parse(signed_by_pymavlink(0, T_NOW + 100)) == []
     assert uav.parse(signed_by_pymavlink(0, T_NOW + 99)) == []
-    assert uav.parse(signed_by_pymavlink(1, T_NOW + 50)) == []
-    assert uav.counters.rejected_bad_signature == 3
+    assert uav.parse(signed_by_pymavlink(1, T_NOW + 200)) == []
+    assert uav.counters.rejected_replayed == 3 and uav.counters.rejected == 3
+    # a known stream may go on below another stream's stamps: only its own must grow
     assert len(uav.parse(signed_by_pymavlink(0, T_NOW + 101))) == 1
-    assert len(uav.parse(signed_by_pymavlink(1, T_NOW + 51))) == 1
+    assert len(uav.parse(signed_by_pymavlink(1, T_NOW + 201))) == 1
+
+
+def test_a_new_stream_must_be_newer_than_any_stamp_accepted_before():
+    uav = mc.MavlinkCodec(1, 1, key=KEY, timestamp=T_NOW)
+    assert len(uav.parse(signed_by_pymavlink(0, T_NOW + 500))) == 1
+    # frames of another stream recorded off the air 4 ms earlier: within the spec's minute of
+    # lag, yet older than what this link has accepted, so no stream of their own
+    for link_id, sysid, compid in ((3, 255, 190), (0, 250, 190), (0, 255, 1)):
+        assert uav.parse(signed_by_pymavlink(link_id, T_NOW + 100, sysid, compid)) == []
+        assert uav.parse(signed_by_pymavlink(link_id, T_NOW + 500, sysid, compid)) == []
+    assert uav.counters.rejected_stale_stream == 6 and uav.counters.rejected == 6
+    assert uav.accepted_timestamp == T_NOW + 500
+    assert len(uav.parse(signed_by_pymavlink(3, T_NOW + 501))) == 1
+    assert uav.accepted_timestamp == T_NOW + 501
+
+
+def test_a_restarted_endpoint_given_its_last_accepted_stamp_refuses_replays():
+    heard = [signed_by_pymavlink(0, T_NOW + k) for k in (10, 20, 30)]
+    before = mc.MavlinkCodec(1, 1, key=KEY, timestamp=T_NOW)
+    assert [len(before.parse(f)) for f in heard] == [1, 1, 1]
+    saved = before.accepted_timestamp
+    # restarted: a fresh endpoint knows no stream, so each replay would open one
+    naive = mc.MavlinkCodec(1, 1, key=KEY, timestamp=T_NOW)
+    assert len(naive.parse(heard[0])) == 1
+    restarted = mc.MavlinkCodec(1, 1, key=KEY, timestamp=T_NOW, accepted_timestamp=saved)
+    assert [restarted.parse(f) for f in heard] == [[], [], []]
+    assert restarted.counters.rejected_stale_stream == 3
+    # the ground station goes on with the wall clock: newer, accepted
+    assert len(restarted.parse(signed_by_pymavlink(0, T_NOW + 100_000))) == 1
+    # and a restarted endpoint's own stamps never start below what it had accepted
+    fresh = mc.MavlinkCodec(1, 1, key=KEY, timestamp=T_NOW, accepted_timestamp=saved)
+    assert signature_of(fresh.encode(mc.gcs_heartbeat()))[1] >= saved > T_NOW
 
 
 def test_outgoing_signing_timestamps_never_go_backwards():

@@ -52,3 +52,19 @@ def test_without_wanted_every_frame_is_read():
     rx = mc.MavlinkCodec(255, 190, key=KEY)
     assert len(rx.parse(b"".join(_frames(_vehicle())))) == 3
     assert rx.counters.skipped == 0
+
+
+def test_unsigned_frames_of_unread_ids_are_counted_as_refused_by_a_signing_endpoint():
+    rx = mc.MavlinkCodec(255, 190, key=KEY, wanted=WANTED)
+    plain = _vehicle(None)  # nobody's key: every frame unsigned
+    gpi = plain.encode(C.MAVLink_global_position_int_message(1, 2, 3, 4, 5, 0, 0, 0, 0), UNIX_S)
+    sys_status = plain.encode(C.MAVLink_sys_status_message(0, 0, 0, 0, 0, -1, -1, 0, 0, 0, 0,
+                                                           0, 0), UNIX_S)
+    got = rx.parse(b"".join(_frames(plain) + [gpi, sys_status]))
+    assert [r.name for r in got] == ["HEARTBEAT"] and not got[0].signed  # allowed unsigned
+    # ATTITUDE, GLOBAL_POSITION_INT, SYS_STATUS unread yet refused; LOCAL_POSITION_NED read
+    # and refused
+    assert rx.counters.rejected_unsigned == 4 and rx.counters.skipped == 0
+    unkeyed = mc.MavlinkCodec(255, 190, wanted=WANTED)  # no signing: simply not read
+    unkeyed.parse(b"".join(_frames(plain) + [gpi, sys_status]))
+    assert unkeyed.counters.rejected_unsigned == 0 and unkeyed.counters.skipped == 3

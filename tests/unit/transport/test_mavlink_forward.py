@@ -58,17 +58,20 @@ class Rig:
         self.delivered.append((system_id, frame))
         return True
 
+    def judged(self) -> int:
+        """Frames back the forward has decided on (relayed, refused, malformed, unrouted)."""
+        c = self.port.counters.as_dict()
+        return sum(n for name, n in c.items()
+                   if name not in ("relayed_out", "unreachable", "send_errors"))
+
     def send_back(self, datagram: bytes) -> None:
         """The GCS answers the forward's address, then the forward reads until it counted it."""
-        c = self.port.counters
-        before = c.relayed_back + c.refused_unsigned + c.refused_bad_signature + c.malformed \
-            + c.unrouted
+        before = self.judged()
         self.gcs.sendto(datagram, self.port.local_address)
         deadline = time.monotonic() + 2.0
         while time.monotonic() < deadline:
             self.fwd.poll()
-            if (c.relayed_back + c.refused_unsigned + c.refused_bad_signature + c.malformed
-                    + c.unrouted) > before:
+            if self.judged() > before:
                 return
             time.sleep(0.005)
 
@@ -152,7 +155,49 @@ def test_bad_signatures_and_replays_are_refused(rig):
     r.send_back(good)
     r.send_back(good)  # the same timestamp again: a replay
     assert r.delivered == [(1, good)]
-    assert r.port.counters.refused_bad_signature == 3
+    assert r.port.counters.refused_bad_signature == 2
+    assert r.port.counters.refused_replayed == 1
+
+
+def test_a_new_gcs_stream_older_than_what_was_accepted_is_a_replay(rig):
+    r = rig()
+    early = packer(KEY, system_id=250)  # a client's stream, stamped now
+    recorded = disarm(early, 1)  # captured off the air, never delivered
+    late = packer(KEY)
+    late.signing.timestamp = early.signing.timestamp + 100  # 1 ms later
+    fresh = disarm(late, 1)
+    r.send_back(fresh)
+    r.send_back(recorded)  # a stream of its own, but older than the one accepted
+    assert r.delivered == [(1, fresh)]
+    assert r.port.counters.refused_replayed == 1 and r.port.counters.refused_bad_signature == 0
+
+
+@pytest.mark.parametrize("source", TEAM)
+def test_the_teams_own_frames_reflected_are_refused_even_when_signed(rig, source):
+    r = rig()
+    hb = C.MAVLink_heartbeat_message(C.MAV_TYPE_QUADROTOR, C.MAV_AUTOPILOT_PX4, 0, 0, 4, 3)
+    mav = packer(KEY, system_id=source)  # exactly what a UAV of the team signs and sends
+    r.send_back(bytes(hb.pack(mav)))  # its telemetry echoed back
+    r.send_back(disarm(mav, 1))  # a command claiming to come from a vehicle
+    r.send_back(disarm(packer(None, system_id=source), 0))  # unsigned as well
+    assert r.delivered == []
+    c = r.port.counters
+    assert c.refused_reflected == 3 and c.relayed_back == c.refused_unsigned == 0
+    assert c.refused_bad_signature == c.refused_replayed == 0
+    frame = disarm(packer(KEY), 1)  # the ground station's own command still goes through
+    r.send_back(frame)
+    assert r.delivered == [(1, frame)]
+
+
+def test_reflected_frames_do_not_move_the_forwards_stamps(rig):
+    r = rig()
+    gcs = packer(KEY)
+    ahead = packer(KEY, system_id=2)
+    ahead.signing.timestamp = gcs.signing.timestamp + 30 * 100_000  # a vehicle 30 s ahead
+    r.send_back(disarm(ahead, 1))
+    frame = disarm(gcs, 1)  # a new GCS stream stamped now: newer than all that was accepted
+    r.send_back(frame)
+    assert r.delivered == [(1, frame)] and r.port.counters.refused_reflected == 1
 
 
 def test_malformed_bytes_are_counted(rig):
@@ -236,5 +281,5 @@ def test_the_team_link_relays_both_ways_taps_and_reports(capsys):
         gcs.close()
     lines = [ln for ln in capsys.readouterr().out.splitlines() if "forward" in ln]
     assert lines == [f"uav planner: forward {url}: relayed_out=1 relayed_back=1 "
-                     "refused_unsigned=2 refused_bad_signature=0 malformed=0 unrouted=0 "
-                     "unreachable=0 send_errors=0"]
+                     "refused_unsigned=2 refused_reflected=0 refused_bad_signature=0 "
+                     "refused_replayed=0 malformed=0 unrouted=0 unreachable=0 send_errors=0"]
