@@ -131,8 +131,34 @@ class MavlinkTeamLink:
                     f"{self.team} planner: {v.vehicle_id} rx accepted={c.accepted} "
                     f"malformed={c.malformed} unknown={c.unknown} rejected_unsigned="
                     f"{c.rejected_unsigned} rejected_bad_signature={c.rejected_bad_signature} "
-                    f"empty={v.empty} peer_moves={v.peer_moves}")
+                    f"rejected_replayed={c.rejected_replayed} rejected_stale_stream="
+                    f"{c.rejected_stale_stream} empty={v.empty} peer_moves={v.peer_moves}")
         return lines
+
+    def security_counts(self) -> dict[str, object]:
+        """What the link refused, for the planner's security file.
+
+        Returns
+        -------
+        dict
+            ``{"signing": bool, "vehicles": {vehicle: {counter: N}}, "forwards": [...]}``:
+            per UAV socket ``accepted``, ``unsigned`` (frames refused unsigned),
+            ``unsigned_ignored`` (unsigned HEARTBEATs let through by the codec, applied to
+            nothing), ``bad_signature``, ``replayed``, ``stale_stream``, ``malformed``,
+            ``unknown``, ``empty``, ``peer_moves``; per ``--mavlink-out`` its URL and
+            :class:`~groundstation.transport.mavlink_forward.ForwardCounters`.
+        """
+        vehicles = {}
+        for v in self._v.values():
+            c = v.codec.counters
+            vehicles[v.vehicle_id] = {
+                "accepted": c.accepted, "unsigned": c.rejected_unsigned,
+                "unsigned_ignored": v.unsigned_ignored, "bad_signature": c.rejected_bad_signature,
+                "replayed": c.rejected_replayed, "stale_stream": c.rejected_stale_stream,
+                "malformed": c.malformed, "unknown": c.unknown, "empty": v.empty,
+                "peer_moves": v.peer_moves}
+        forwards = self._forward.counts() if self._forward is not None else []
+        return {"signing": self.key is not None, "vehicles": vehicles, "forwards": forwards}
 
     # -- receiving --------------------------------------------------------------------
     def _run(self) -> None:
