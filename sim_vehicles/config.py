@@ -54,6 +54,7 @@ class SimConfig:
     ``duration_s``: stop at this mission time (None: run until SIGINT/SIGTERM).
     ``t0_from_drill``: mission time 0 comes from the drill's clock (``drill/clock``), and
     the process announces itself ready on ``drill/ready/<role>/<ready_name>``.
+    ``report``: the JSON file of the process's counters (:meth:`SimProcess.write_report`).
     """
 
     #: The team transport this kind of process hosts ("mavlink", "zenoh"; "": no vehicles).
@@ -74,6 +75,7 @@ class SimConfig:
     duration_s: float | None = None
     security_dir: Path | None = None  # groundstation keys init DIR; None: plain TCP (warned)
     t0_from_drill: bool = False
+    report: Path | None = None  # --report FILE; None: no counters file
 
     role = property(lambda self: self.ROLES[self.TRANSPORT])  # uav-sim, ugv-sim or adversary
 
@@ -100,6 +102,8 @@ class SimConfig:
             check_finite(flag, value, optional=flag in ("--t0-wall", "--duration"))
         if self.t0_from_drill and self.t0_wall is not None:
             raise SimConfigError("--t0-wall and --t0-from-drill exclude each other")
+        if self.report is not None and not Path(self.report).parent.is_dir():
+            raise SimConfigError(f"--report {self.report}: no folder {Path(self.report).parent}")
         if self.security_dir is not None:
             try:
                 check_security_dir(self.security_dir, (self.role,))
@@ -109,7 +113,8 @@ class SimConfig:
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> Self:
         """The config of parsed flags (see :func:`add_common_flags`); loads the mission."""
-        return cls(**{"security_dir": args.security} | cls.kwargs_from_args(args))
+        shared = {"security_dir": args.security, "report": getattr(args, "report", None)}
+        return cls(**shared | cls.kwargs_from_args(args))
 
     @classmethod
     def kwargs_from_args(cls, args: argparse.Namespace) -> dict[str, Any]:
@@ -168,3 +173,7 @@ def add_common_flags(p: argparse.ArgumentParser, *, team_help: str = "",
                        "setpoints before HOLD (PX4 COM_OF_LOSS_T; default %(default)s)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop at this mission time (default: run until SIGINT/SIGTERM)")
+    p.add_argument("--report", type=Path, default=None, metavar="FILE",
+                   help='keep FILE up to date with the process\'s counters, {"security": '
+                        '{counter: N}}: rewritten atomically at most once a second and at '
+                        "exit (default: none)")

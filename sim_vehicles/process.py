@@ -9,6 +9,7 @@ import signal
 import sys
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, ClassVar
 
@@ -24,6 +25,7 @@ from sim_vehicles.drill_start import DrillStart
 from sim_vehicles.gnss import GnssReceiver
 from sim_vehicles.kinematics import KinematicLimits
 from sim_vehicles.radio import drop
+from sim_vehicles.report import JsonFile
 from sim_vehicles.vehicle import SETPOINT_TIMEOUT_S, SimVehicle
 
 #: Mission seconds of the longest physics sub-step, and the most sub-steps per tick.
@@ -114,6 +116,8 @@ class SimProcess:
         self.vehicles = self.build_vehicles()
         self.session: Any = None
         self.bus: PhysicsBus | None = None
+        self._counts: Counter[str] = Counter()
+        self._report = JsonFile(config.report) if config.report is not None else None
 
     # --- hooks ---------------------------------------------------------------------------
 
@@ -159,6 +163,24 @@ class SimProcess:
 
     def c2_losses(self) -> Iterable[C2Loss]:
         return (self.c2,)
+
+    def security_counts(self) -> dict[str, int]:
+        """The ``security`` counters of the report (default: what :meth:`count` counted;
+        subclasses add their own)."""
+        return dict(self._counts)
+
+    # --- the report ------------------------------------------------------------------------
+
+    def count(self, name: str, n: int = 1) -> None:
+        """Add ``n`` to the report's ``security`` counter ``name`` (refusals, drops)."""
+        self._counts[name] += n
+
+    def write_report(self, force: bool = False) -> None:
+        """Write ``{"security": {counter: N}}`` to ``--report`` (at most once a second unless
+        ``force``: at exit); nothing without the flag."""
+        if self._report is not None and (force or self._report.due()):
+            self._report.write({"security": {k: int(v) for k, v in
+                                             sorted(self.security_counts().items())}}, force)
 
     def ready(self) -> bool:
         """Whether the process is ready for the drill, checked after each tick (default: its
@@ -208,6 +230,7 @@ class SimProcess:
             t_s = self.loop()
         finally:
             self.close_c2()
+            self.write_report(force=True)
             if self.drill is not None:
                 self.drill.close()
             if self.bus is not None:
@@ -241,6 +264,7 @@ class SimProcess:
             self.step(t_prev, t)
             self.bus.publish(t)
             self.on_tick(t, now)
+            self.write_report()
             if self.drill is not None:
                 self.drill.announce()
             t_prev = t

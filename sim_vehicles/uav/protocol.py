@@ -19,6 +19,7 @@ from sim_vehicles.kinematics import POSITION_GAIN_1_S
 from sim_vehicles.uav import ftp as uav_ftp
 from sim_vehicles.uav import params as up
 from sim_vehicles.uav import telemetry as ut
+from sim_vehicles.uav.sources import CommandSources
 from sim_vehicles.vehicle import Mode, SimVehicle
 
 #: Default stream rates, wall-clock Hz, by message id (changeable by MAV_CMD_SET_MESSAGE_INTERVAL).
@@ -61,6 +62,7 @@ class EndpointCounters:
     failsafes_reported: int = 0
     tables_deferred: int = 0  # neighbour tables due but over the frame budget
     ftp_requests: int = 0  # MAVLink FTP commands answered (NAK UnknownCommand: no files)
+    foreign_sysid: int = 0  # commands for us from a system that is no ground station (sources.py)
     unsupported_ids: Counter[int] = field(default_factory=Counter)
 
 
@@ -79,7 +81,8 @@ class UavEndpoint:
     seconds, like the GCS's own clock); ``t_s`` is the mission time the vehicle lives
     in, also the clock of the offboard-loss timeout (COM_OF_LOSS_T, mission seconds).
     ``unix_offset_s`` turns ``wall_s`` into Unix seconds for signing timestamps
-    (``time.time() - time.monotonic()``).
+    (``time.time() - time.monotonic()``). ``sources`` says which systems may command
+    (default: any but this vehicle's own id and 0).
     """
 
     vehicle: SimVehicle
@@ -92,8 +95,11 @@ class UavEndpoint:
     trace: Callable[[str], None] | None = None
     rates_hz: Mapping[int, float] = field(default_factory=lambda: dict(DEFAULT_RATES_HZ))
     counters: EndpointCounters = field(default_factory=EndpointCounters)
+    sources: CommandSources | None = None
 
     def __post_init__(self) -> None:
+        if self.sources is None:
+            self.sources = CommandSources.of((self.system_id,))
         self.streams = {mid: _Stream(1.0 / hz if hz > 0 else None)
                         for mid, hz in self.rates_hz.items()}
         self._yaw_rad = 0.0
@@ -136,6 +142,9 @@ class UavEndpoint:
     def _dispatch(self, r: mc.Received, wall_s: float, t_s: float, out: list[Any]) -> None:
         m = r.message
         name = r.name
+        if not self.sources.allows(name, r.system_id) and self._for_me(m):
+            self.counters.foreign_sysid += 1  # a vehicle's id: reflected or impersonated
+            return
         if self.trace is not None and name not in ("SET_POSITION_TARGET_LOCAL_NED", "HEARTBEAT"):
             self.trace(f"{self.vehicle.vehicle_id} <- {r.system_id}/{r.component_id}: {m}")
         if name in ("COMMAND_LONG", "COMMAND_INT") and self._for_me(m):

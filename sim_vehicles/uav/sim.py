@@ -4,6 +4,12 @@ UAV k (1-based) is MAVLink system k, component 1. With ``--gcs udpout://HOST:POR
 sends to HOST:PORT + (k - 1), like PX4 SITL multi-vehicle (14540, 14541, ...); with
 ``udpin://HOST:PORT`` it listens on PORT + (k - 1); a comma-separated list gives every
 vehicle's address explicitly.
+
+Commands are taken from ground stations only (:mod:`sim_vehicles.uav.sources`,
+``--gcs-sysid``). With ``--signing-state FILE`` each vehicle's newest accepted signing
+timestamp is kept in FILE (as PX4 keeps it across reboots) and read at start, so that a
+restarted simulator refuses frames recorded before. ``--report FILE`` holds the team's
+refusal counters (:meth:`UavSim.security_counts`).
 """
 
 from __future__ import annotations
@@ -12,8 +18,9 @@ import argparse
 import logging
 import selectors
 import time
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from groundstation.protocol.mavlink_codec import MavlinkCodec, load_signing_key, signing_timestamp
@@ -26,7 +33,9 @@ from groundstation.transport.mavlink_link import (
 )
 from sim_vehicles.config import SimArgumentParser, SimConfig, SimConfigError, add_common_flags
 from sim_vehicles.process import C2Loss, SimProcess, main_for
+from sim_vehicles.report import JsonFile, read_json
 from sim_vehicles.uav.protocol import UavEndpoint
+from sim_vehicles.uav.sources import CommandSources, parse_sysids
 
 PROG = "sim-vehicles uav"
 log = logging.getLogger(__name__)
@@ -46,6 +55,23 @@ def vehicle_addresses(spec: str, count: int) -> tuple[UdpAddress, ...]:
     return tuple(addrs)
 
 
+def load_signing_state(path: Path) -> dict[str, int]:
+    """``{vehicle: last accepted signing timestamp}`` of a ``--signing-state`` file ({} when
+    there is none yet); SimConfigError for a file that is not such a document."""
+    try:
+        doc = read_json(path)
+    except ValueError as exc:
+        raise SimConfigError(f"--signing-state {exc}") from None
+    if doc is None:
+        return {}
+    stamps = doc.get("signing_timestamps") if isinstance(doc, dict) else None
+    if not isinstance(stamps, dict) or not all(
+            isinstance(k, str) and type(v) is int and v >= 0 for k, v in stamps.items()):
+        raise SimConfigError(f"--signing-state {path}: expected "
+                             '{"signing_timestamps": {vehicle: integer >= 0}}')
+    return dict(stamps)
+
+
 @dataclass(frozen=True, kw_only=True)
 class UavSimConfig(SimConfig):
     """The UAV simulator's settings: the shared ones plus one GCS address per UAV and signing."""
@@ -55,6 +81,9 @@ class UavSimConfig(SimConfig):
     gcs: tuple[UdpAddress, ...]  # one per vehicle
     signing_key: bytes | None
     trace: bool = False
+    gcs_sysids: frozenset[int] | None = None  # --gcs-sysid; None: any id but the vehicles'
+    signing_state: Path | None = None  # --signing-state FILE
+    signing_stamps: Mapping[str, int] = field(default_factory=dict)  # read from it at start
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -66,13 +95,22 @@ class UavSimConfig(SimConfig):
             raise SimConfigError(f"--gcs: {len(self.gcs)} addresses for {n} vehicles")
         if self.signing_key is not None and len(self.signing_key) != 32:
             raise SimConfigError("--signing-key: the key must be 32 bytes")
+        if self.gcs_sysids is not None and set(self.gcs_sysids) & set(range(1, n + 1)):
+            raise SimConfigError(f"--gcs-sysid: ids 1..{n} are the team's vehicles")
+        if self.signing_state is not None and not Path(self.signing_state).parent.is_dir():
+            raise SimConfigError(f"--signing-state {self.signing_state}: no folder "
+                                 f"{Path(self.signing_state).parent}")
 
     @classmethod
     def kwargs_from_args(cls, args: argparse.Namespace) -> dict[str, Any]:
         kw = super().kwargs_from_args(args)
         n = len(kw["mission"].team(kw["team"]).positions_enu_m)
         key = None if args.no_signing else load_signing_key(args.signing_key)
-        return kw | dict(gcs=vehicle_addresses(args.gcs, n), signing_key=key, trace=args.trace)
+        sysids = None if args.gcs_sysid is None else parse_sysids(args.gcs_sysid)
+        state = args.signing_state
+        return kw | dict(gcs=vehicle_addresses(args.gcs, n), signing_key=key, trace=args.trace,
+                         gcs_sysids=sysids, signing_state=state,
+                         signing_stamps=load_signing_state(state) if state else {})
 
 
 def parser() -> argparse.ArgumentParser:
@@ -93,6 +131,13 @@ def parser() -> argparse.ArgumentParser:
                            "reject unsigned or badly signed commands and setpoints")
     sign.add_argument("--no-signing", action="store_true",
                       help="accept unsigned MAVLink (stock MAVSDK cannot sign)")
+    p.add_argument("--gcs-sysid", metavar="IDS", default=None,
+                   help="comma-separated MAVLink system ids allowed to command the vehicles, "
+                        "e.g. 255,245 (default: any id but the team's vehicles 1..n and 0)")
+    p.add_argument("--signing-state", type=Path, default=None, metavar="FILE",
+                   help="keep each vehicle's newest accepted signing timestamp in FILE (read "
+                        "at start, rewritten at most once a second and at exit), so that a "
+                        "restarted simulator refuses replays (default: none)")
     p.add_argument("--trace", action="store_true",
                    help="log every accepted message but setpoints and heartbeats (info)")
     return p
@@ -110,6 +155,8 @@ class UavSim(SimProcess):
         self.links: list[UdpLink] = []
         self.endpoints: list[tuple[UdpLink, UavEndpoint, C2Loss]] = []
         self.selector = selectors.DefaultSelector()
+        self._state = JsonFile(config.signing_state) if config.signing_state else None
+        self._saved: dict[str, int] = dict(config.signing_stamps)
 
     @property
     def tick_wall_s(self) -> float:
@@ -119,14 +166,16 @@ class UavSim(SimProcess):
         c = self.config
         ids = list(self.vehicles)
         unix_offset = time.time() - time.monotonic()
+        sources = CommandSources.of(range(1, len(ids) + 1), c.gcs_sysids)
         for k, (vid, addr) in enumerate(zip(ids, c.gcs, strict=True), start=1):
             link = UdpLink(addr)
             self.links.append(link)
             codec = MavlinkCodec(k, 1, key=c.signing_key, link_id=k & 0xFF,
-                                 timestamp=signing_timestamp(time.time()))
+                                 timestamp=signing_timestamp(time.time()),
+                                 accepted_timestamp=c.signing_stamps.get(vid, 0))
             ep = UavEndpoint(self.vehicles[vid], k, codec, c.mission.origin, c.mission.vehicle_ids,
                              phase=(k - 1) / len(ids), unix_offset_s=unix_offset,
-                             trace=_trace if c.trace else None)
+                             trace=_trace if c.trace else None, sources=sources)
             entry = (link, ep, C2Loss(c.c2_loss, self.c2_rng))
             self.endpoints.append(entry)
             self.selector.register(link, selectors.EVENT_READ, entry)
@@ -135,6 +184,38 @@ class UavSim(SimProcess):
         for link in self.links:
             link.close()
         self.selector.close()
+        self.save_signing_state(force=True)
+
+    def save_signing_state(self, force: bool = False) -> None:
+        """Write each vehicle's newest accepted signing timestamp to ``--signing-state`` when
+        one moved (at most once a second unless ``force``)."""
+        if self._state is None or not (force or self._state.due()):
+            return
+        stamps = dict(self._saved) | {ep.vehicle.vehicle_id: ep.codec.accepted_timestamp
+                                      for _, ep, _ in self.endpoints}
+        if stamps != self._saved or (force and not self._state.writes):
+            if self._state.write({"signing_timestamps": stamps}, force):
+                self._saved = stamps
+
+    def security_counts(self) -> dict[str, int]:
+        """The team's refusals, summed over its vehicles: ``unsigned``, ``bad_signature``,
+        ``replayed`` (a stamp at or below its stream's last), ``stale_stream`` (a new stream
+        not newer than what was accepted: a replay after a restart, or of another stream),
+        ``foreign_sysid`` (commands from a vehicle's system id), ``malformed`` (bad frames and
+        ids outside the dialect), plus what :meth:`count` counted."""
+        out = dict.fromkeys(("unsigned", "bad_signature", "replayed", "stale_stream",
+                             "foreign_sysid", "malformed"), 0)
+        for _, ep, _ in self.endpoints:
+            c = ep.codec.counters
+            out["unsigned"] += c.rejected_unsigned
+            out["bad_signature"] += c.rejected_bad_signature
+            out["replayed"] += c.rejected_replayed
+            out["stale_stream"] += c.rejected_stale_stream
+            out["foreign_sysid"] += ep.counters.foreign_sysid
+            out["malformed"] += c.malformed + c.unknown
+        for name, n in super().security_counts().items():
+            out[name] = out.get(name, 0) + n
+        return out
 
     def wait_c2(self, timeout_wall_s: float) -> None:
         for key, _ in self.selector.select(timeout=timeout_wall_s):
@@ -153,6 +234,7 @@ class UavSim(SimProcess):
             frames = ep.telemetry(wall_s, t_s, lambda vid=vid: bus.neighbours(vid, t_s))
             for datagram in _batch(c2.keep_out(frames)):
                 link.send(datagram)
+        self.save_signing_state()
 
     def banner(self) -> str:
         c = self.config
@@ -170,7 +252,9 @@ class UavSim(SimProcess):
             lines.append(
                 f"{PROG}: {ep.vehicle.vehicle_id} accepted={c.accepted} "
                 f"rejected_unsigned={c.rejected_unsigned} rejected_bad_signature="
-                f"{c.rejected_bad_signature} malformed={c.malformed} unknown={c.unknown} "
+                f"{c.rejected_bad_signature} rejected_replayed={c.rejected_replayed} "
+                f"rejected_stale_stream={c.rejected_stale_stream} foreign_sysid="
+                f"{e.foreign_sysid} malformed={c.malformed} unknown={c.unknown} "
                 f"commands={e.commands} unsupported={e.unsupported} setpoints={e.setpoints} "
                 f"bad_setpoints={e.bad_setpoints} ftp_requests={e.ftp_requests} "
                 f"failsafes={ep.vehicle.failsafes} "
