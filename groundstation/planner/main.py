@@ -11,6 +11,7 @@ from dataclasses import replace
 from groundstation.mission import Mission, TeamConfig, load_mission
 from groundstation.planner.config import PlanConfig, PlanConfigError
 from groundstation.planner.process import PlannerProcess
+from groundstation.planner.security_counts import write_security_counts
 from groundstation.protocol.clock import PENDING_T0_LEAD_S, MissionClock
 from groundstation.recording import TlogTap
 from groundstation.security import session_security
@@ -93,6 +94,7 @@ def run(cfg: PlanConfig) -> int:
             drill.close()
         if link is not None:
             link.close()
+            write_security_counts(cfg.out_dir, team.name, link)
         if session is not None:
             session.close()
         if tlogs is not None:

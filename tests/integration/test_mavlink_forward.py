@@ -1,10 +1,13 @@
 """`groundstation plan --team uav --mavlink-out` against `sim-vehicles uav`, both real processes
 on loopback, with a pymavlink ground station on the forward: it sees the whole team, its
 unsigned command is refused by the planner, its commands signed with the team key reach
-the vehicles and their answers come back through the forward."""
+the vehicles and their answers come back through the forward; the team's own frames sent
+back (reflected) are refused however they are signed, and every counter is in the
+planner's security file."""
 
 from __future__ import annotations
 
+import json
 import signal
 import time
 from pathlib import Path
@@ -94,14 +97,35 @@ def test_a_forward_watches_the_team_and_only_signed_commands_reach_it(tmp_path: 
         assert acks(gcs, request, SYSTEMS, 5) == dict.fromkeys(
             SYSTEMS, mavutil.mavlink.MAV_RESULT_ACCEPTED)
 
+        # the team's own traffic sent back: uav1's signed heartbeat echoed as it came, and
+        # a disarm signed with the team key under uav3's system id
+        echo = heartbeats(gcs, lambda hb: 1 in hb, 10)[1].get_msgbuf()
+        gcs.write(bytes(echo))
+        impostor = mavutil.mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
+        impostor.signing.secret_key, impostor.signing.sign_outgoing = KEY_1, True
+        impostor.signing.link_id = 3
+        impostor.signing.timestamp = int((time.time() - 1420070400) * 100_000)
+        disarm = mavutil.mavlink.MAVLink_command_long_message(
+            3, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 21196, 0, 0, 0, 0, 0)
+        gcs.write(bytes(disarm.pack(impostor)))
+
         planner.proc.send_signal(signal.SIGTERM)
         assert planner.wait(30) == 130, planner.output()
         c = forward_counters(planner.output(), url)
         assert c["refused_unsigned"] >= 1 and c["relayed_back"] >= 1 + len(UAVS), c
         assert c["relayed_out"] > 0 and c["refused_bad_signature"] == 0, c
+        assert c["refused_reflected"] == 2, c
+        doc = json.loads((out / "security_uav.json").read_text())
+        assert doc["team"] == "uav" and doc["security"]["signing"] is True
+        assert doc["security"]["forwards"] == [{"url": url} | c]
+        assert sorted(doc["security"]["vehicles"]) == sorted(UAVS)
+        assert all(v["accepted"] > 0 and v["bad_signature"] == v["unsigned"] == 0
+                   for v in doc["security"]["vehicles"].values()), doc
         sim_counters = exit_counters(sim)
-        # the unsigned disarm never reached uav1 (the planner's own frames are all signed)
+        # the unsigned disarm never reached uav1 (the planner's own frames are all signed),
+        # nor did the reflected frames reach any vehicle
         assert sim_counters["uav1"]["rejected_unsigned"] == 0, sim_counters
+        assert all(v["foreign_sysid"] == 0 for v in sim_counters.values()), sim_counters
     finally:
         planner.kill()
         gcs.close()
