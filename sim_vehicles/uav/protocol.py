@@ -370,8 +370,8 @@ class UavEndpoint:
         if rejected != self._rejected_seen:
             self._rejected_seen = rejected
             self._pending.extend(self._statustext(
-                C.MAV_SEVERITY_WARNING, f"signing: {rejected} unsigned or badly signed frames "
-                                        "rejected"))
+                C.MAV_SEVERITY_WARNING, f"signing: {rejected} unsigned, badly signed or "
+                                        "replayed frames rejected"))
 
     def _message(self, mid: int, t_s: float, neighbours: Mapping[str, float]) -> list[Any]:
         return ut.message(mid, self.vehicle, self.system_id, t_s, self.origin, self._yaw_rad,
