@@ -12,6 +12,7 @@ from groundstation.drill.config import DrillConfig
 from groundstation.drill.security import DrillSecurity
 from groundstation.drill.supervise import Child, free_udp_ports
 from groundstation.mission import Mission
+from groundstation.planner.security_counts import security_path
 from groundstation.protocol import keys
 from groundstation.security.acl import TRANSPORT_ROLES
 
@@ -24,6 +25,11 @@ CHILD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 PLANNER_ROLE = {t: roles[0] for t, roles in TRANSPORT_ROLES.items()}
 SIM_ROLE = {t: roles[1] for t, roles in TRANSPORT_ROLES.items()}
 ADVERSARY_ROLE = "adversary"
+
+
+def report_path(out: Path, name: str) -> Path:
+    """Where child ``name`` of a drill in ``out`` counts its security events (``--report``)."""
+    return out / "logs" / f"{name}.security.json"
 
 
 def child_env() -> dict[str, str]:
@@ -86,8 +92,12 @@ def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, upda
                *seeds[team.name], *common(team.transport, planner=False)]
         if cfg.c2_loss:
             sim += ["--c2-loss", str(cfg.c2_loss)]
+        sim += ["--report", str(report_path(out, f"{team.name}-sim"))]
+        if cfg.signing and cfg.c2 == "pymavlink":  # a restarted UAV accepts no replay
+            sim += ["--signing-state", str(out / "logs" / f"{team.name}-sim.signing.json")]
         children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log",
-                              ready_key=keys.ready_key(SIM_ROLE[team.transport], team.name)))
+                              ready_key=keys.ready_key(SIM_ROLE[team.transport], team.name),
+                              report=report_path(out, f"{team.name}-sim")))
         plan = [exe("groundstation"), "plan", str(mission.source), "--team", team.name,
                 "--c2", cfg.c2, "--mavlink-gcs", f"udpin://127.0.0.1:{base}",
                 *key_args.get(PLANNER_ROLE[team.transport], []),
@@ -97,16 +107,19 @@ def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, upda
             plan += ["--mavlink-out", url]
         children.append(Child(f"{team.name}-planner", plan, logs / f"{team.name}-planner.log",
                               restartable=cfg.restart_planners, finishes=True,
-                              ready_key=keys.ready_key(PLANNER_ROLE[team.transport], team.name)))
+                              ready_key=keys.ready_key(PLANNER_ROLE[team.transport], team.name),
+                              report=security_path(out / team.name, team.name)))
     for team in mission.teams:
         if team.transport != "zenoh":
             continue
         sim = [exe("sim-vehicles"), "ugv", str(mission.source), "--team", team.name,
-               *seeds[team.name], *common(team.transport, planner=False)]
+               *seeds[team.name], *common(team.transport, planner=False),
+               "--report", str(report_path(out, f"{team.name}-sim"))]
         if cfg.c2_loss:
             sim += ["--c2-loss", str(cfg.c2_loss)]
         children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log",
-                              ready_key=keys.ready_key(SIM_ROLE[team.transport], team.name)))
+                              ready_key=keys.ready_key(SIM_ROLE[team.transport], team.name),
+                              report=report_path(out, f"{team.name}-sim")))
         plan = [exe("groundstation"), "plan", str(mission.source), "--team", team.name,
                 "--out", str(out / team.name), "--updates", str(updates),
                 *common(team.transport, planner=True)]

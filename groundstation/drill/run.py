@@ -26,6 +26,7 @@ from groundstation.drill.children import (
     build_children,
     child_env,
     common_args,
+    report_path,
 )
 from groundstation.drill.children import exe as _exe
 from groundstation.drill.config import DrillConfig
@@ -119,6 +120,8 @@ class Drill:
                                          self.out / "logs", self.cfg.spoof_strategy)
         for c in adversaries:
             c.ready_key = keys.ready_key(ADVERSARY_ROLE, c.name)  # its --name
+            c.report = report_path(self.out, c.name)
+            c.argv += ["--report", str(c.report)]
         children += adversaries
         old = {s: signal.signal(s, lambda *_: self.stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
         samples: list[dict] = []

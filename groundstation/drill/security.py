@@ -60,10 +60,36 @@ def drill_security(security_dir: Path | None, insecure: bool, out: Path) -> Dril
     return DrillSecurity(d.path.resolve())
 
 
+#: The counters of a UAV planner's security file that are security events, per vehicle
+#: link and per forward (the others count traffic: accepted, relayed, unreachable...).
+PLANNER_VEHICLE_EVENTS = ("unsigned", "bad_signature", "replayed", "stale_stream", "malformed")
+PLANNER_FORWARD_EVENTS = ("refused_unsigned", "refused_reflected", "refused_bad_signature",
+                          "refused_replayed", "malformed")
+
+
+def _counts(doc: Any) -> dict[str, int]:
+    """The security events of one child's report: a simulator's or adversary's flat
+    ``{"security": {name: count}}``, or a planner's per vehicle and per forward."""
+    sec = doc.get("security", {}) if isinstance(doc, dict) else {}
+    if not isinstance(sec, dict):
+        return {}
+    out: dict[str, int] = {}
+    if "vehicles" in sec or "forwards" in sec:
+        for counts in (sec.get("vehicles") or {}).values():
+            for k in PLANNER_VEHICLE_EVENTS:
+                out[k] = out.get(k, 0) + int(counts.get(k, 0))
+        for fwd in sec.get("forwards") or []:
+            for k in PLANNER_FORWARD_EVENTS:
+                out[f"forward_{k}"] = out.get(f"forward_{k}", 0) + int(fwd.get(k, 0))
+        return out
+    return {str(k): int(v) for k, v in sec.items()
+            if isinstance(v, int | float) and not isinstance(v, bool)}
+
+
 def security_events(board: Any, children: Iterable[Any]) -> dict[str, dict[str, int]]:
     """Every security counter of a drill, by process: the drill's own (payloads it refused
     because their key and body disagree, and malformed ones it dropped) and what each child
-    reported in the JSON file at its ``report`` path (``{"security": {name: count}}``)."""
+    reported in the JSON file at its ``report`` path (:func:`_counts`)."""
     events = {"drill": {"refused_payloads": int(board.picture.refused),
                         "dropped_payloads": int(board.dropped + board.picture.dropped
                                                 + board.adversary.dropped)}}
@@ -72,10 +98,7 @@ def security_events(board: Any, children: Iterable[Any]) -> dict[str, dict[str, 
         if path is None or not Path(path).is_file():
             continue
         try:
-            counts = json.loads(Path(path).read_text()).get("security", {})
-        except (OSError, ValueError, AttributeError) as exc:
+            events[c.name] = _counts(json.loads(Path(path).read_text()))
+        except (OSError, ValueError, AttributeError, TypeError) as exc:
             log.warning("%s: unreadable report %s: %s", c.name, path, exc)
-            continue
-        events[c.name] = {str(k): int(v) for k, v in counts.items()
-                          if isinstance(v, (int, float)) and not isinstance(v, bool)}
     return events

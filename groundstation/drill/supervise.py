@@ -79,6 +79,7 @@ class Child:
     done: bool = False  # exited by itself with code 0 (a planner after its last update)
     finishes: bool = False  # may exit 0 on its own: a planner, an adversary after its window
     ready_key: str | None = None  # its liveliness token once ready (drill/ready/<role>/<name>)
+    report: Path | None = None  # the JSON file where it counts its security events
 
     def start(self, env: dict | None = None) -> None:
         self.log.parent.mkdir(parents=True, exist_ok=True)
