@@ -14,8 +14,9 @@ import numpy as np
 from groundstation.attack_kinds import by_alert, effect_of
 from groundstation.model.faults import Faults, union
 from groundstation.model.spec import GameSpec
+from groundstation.protocol.checks import WORLD, Box, Refusals, check
 from groundstation.protocol.payload import PayloadError
-from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord, decode_picture, speaks_for
+from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord, decode_picture
 
 #: Alerts a :class:`PictureFeed` keeps (the oldest are dropped first).
 MAX_ALERTS = 512
@@ -113,8 +114,11 @@ def removed_by_alerts(alerts: Iterable[Alert], spec: GameSpec) -> set[str]:
 class PictureFeed:
     """The common picture as heard on ``picture/**``: each vehicle's latest track with the
     (injected) wall time it arrived, each plan record by (team, k); malformed samples are
-    dropped and counted, and so are well-formed ones whose body is not what their key may
-    carry (:func:`~groundstation.protocol.picture.speaks_for`: another team's or vehicle's).
+    dropped and counted (``dropped``), and so are well-formed ones whose body is not what their
+    key may carry (:func:`~groundstation.protocol.picture.speaks_for`: another team's or
+    vehicle's) or says what no vehicle can (a position outside ``box``, a negative age:
+    :func:`~groundstation.protocol.checks.check`), counted in ``refused``; ``refusals`` (a
+    :class:`~groundstation.protocol.checks.Refusals`, a Counter) counts both by reason.
     Thread-safe: Zenoh callbacks feed :meth:`on_sample`.
 
     ``ignore_team``: a planner ignores its own team's picture (it has the telemetry).
@@ -122,24 +126,29 @@ class PictureFeed:
     """
 
     def __init__(self, wall: Callable[[], float] = time.monotonic,
-                 ignore_team: str | None = None, max_alerts: int = MAX_ALERTS) -> None:
-        self.wall, self.ignore_team = wall, ignore_team
+                 ignore_team: str | None = None, max_alerts: int = MAX_ALERTS,
+                 box: Box = WORLD) -> None:
+        self.wall, self.ignore_team, self.box = wall, ignore_team, box
         self.lock = threading.Lock()
         self.tracks: dict[str, tuple[PictureTrack, float]] = {}
         self.plans: dict[tuple[str, int], PlanRecord] = {}
         self.alerts: deque[Alert] = deque(maxlen=max_alerts)
         self.team_seen: dict[str, float] = {}
         self.dropped = 0  # malformed
-        self.refused = 0  # well formed, but not what their key may carry (speaks_for)
+        self.refused = 0  # well formed, but not what their key may carry, or implausible
+        self.refusals = Refusals("picture feed")
 
     def on_sample(self, key: str, payload: bytes) -> None:
         try:
             msg = decode_picture(payload)
-        except PayloadError:
+        except PayloadError as exc:
+            self.refusals.refuse(key, "picture malformed", str(exc))
             with self.lock:
                 self.dropped += 1
             return
-        if not speaks_for(key, msg):  # a body that claims another key, team or vehicle
+        why = check(key, msg, self.box)  # a body that claims another key, team or vehicle, or
+        if why is not None:  # a value no vehicle can have
+            self.refusals.refuse(key, why)
             with self.lock:
                 self.refused += 1
             return
@@ -154,6 +163,10 @@ class PictureFeed:
                 self.alerts.append(msg)
             else:
                 self.plans[(msg.team, msg.k)] = msg
+
+    def problems(self) -> list[str]:
+        """One line per reason payloads were refused (:meth:`Refusals.lines`)."""
+        return self.refusals.lines()
 
     def snapshot(self) -> tuple[dict[str, tuple[PictureTrack, float]], dict[str, float]]:
         """Copies of the tracks (with arrival times) and of the latest arrival per team."""

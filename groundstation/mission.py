@@ -21,6 +21,7 @@ from groundstation.model.spec import (
     GameSpec,
     Limits,
 )
+from groundstation.protocol.checks import SPEED_FACTOR, Box
 
 ATTACK_KINDS = tuple(AttackKind)
 TRANSPORTS = ("mavlink", "zenoh")
@@ -131,6 +132,11 @@ class Mission:
             if t.name == name:
                 return t
         raise MissionError(f"{self.source}: teams: no team named {name!r}")
+
+    def box(self) -> Box:
+        """Where a payload may put a vehicle of this mission (:func:`groundstation.protocol.checks.check`)."""
+        return Box.around(self.positions_enu_m, reach_m=self.game.max_step_m * self.game.updates,
+                          max_speed_m_s=SPEED_FACTOR * max(t.max_speed_m_s for t in self.teams))
 
     def with_attacks(self, attacks: tuple[AttackSpec, ...]) -> Mission:
         return replace(self, attacks=tuple(attacks))

@@ -25,6 +25,7 @@ import zenoh
 
 from groundstation.model.links import LinkModel, weight
 from groundstation.protocol import keys
+from groundstation.protocol.checks import WORLD, Box, Refusals, check
 from groundstation.protocol.clock import MissionClock
 from groundstation.protocol.payload import PayloadError, decode, encode
 from groundstation.protocol.sim import Beacon, GnssSpoof, Jam, Truth
@@ -32,6 +33,15 @@ from groundstation.transport.zenoh_link import subscribe
 from sim_vehicles.gnss import GnssSignal
 from sim_vehicles.radio import JamState, NeighbourTable, measured_quality
 from sim_vehicles.vehicle import SimVehicle, vec3
+
+
+class Refused(PayloadError):
+    """A well-formed sample the bus does not believe; ``reason`` says why (its counter key)."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
 
 #: Upper bound of queued, unprocessed bus samples; beyond it samples are dropped (counted).
 INBOX_MAX = 20000
@@ -60,6 +70,9 @@ class PhysicsBus:
         the mission's ``radio.quality_noise``); 0: the model's exact quality.
     rng : numpy.random.Generator, optional
         Seeded source of that noise (default: seed 0).
+    box : Box, optional
+        Where a beacon or GNSS signal may put a vehicle (``Mission.box()``; default: the
+        hosted vehicles' positions grown by :data:`~groundstation.protocol.checks.MARGIN_M`).
 
     A bus hosting no vehicles (an adversary process) subscribes to nothing and
     publishes nothing.
@@ -69,14 +82,19 @@ class PhysicsBus:
     beacons when due); read ``bus.neighbours(id, t_s)`` for telemetry and pass
     ``bus.counterfeit_for(id, t_s)`` to ``SimVehicle.tick``. Counters:
     ``bus.dropped`` (malformed or overflowing samples, total) and
-    ``bus.dropped_by_kind`` (a Counter). ``bus.jam`` is the JamState in force.
+    ``bus.dropped_by_kind`` (a Counter by channel); of those, ``bus.refusals`` (a
+    :class:`~groundstation.protocol.checks.Refusals`, a Counter by reason) counts each
+    sample refused and why: malformed, a body that disagrees with its key
+    (:func:`~groundstation.protocol.checks.check`), an implausible value, a beacon that
+    speaks for a vehicle this process hosts. ``bus.jam`` is the JamState in force.
     Call ``bus.close()`` before closing the session.
     """
 
     def __init__(self, session: zenoh.Session, vehicles: Mapping[str, SimVehicle],
                  links: LinkModel, clock: MissionClock, *, beacon_rate_hz: float = 5.0,
                  truth_rate_hz: float = 10.0, neighbour_window_s: float = 1.0,
-                 quality_noise: float = 0.0, rng: np.random.Generator | None = None) -> None:
+                 quality_noise: float = 0.0, rng: np.random.Generator | None = None,
+                 box: Box | None = None) -> None:
         if not (beacon_rate_hz > 0 and truth_rate_hz > 0):
             raise ValueError("beacon_rate_hz and truth_rate_hz must be > 0")
         if not quality_noise >= 0:
@@ -95,6 +113,9 @@ class PhysicsBus:
         self.dropped = 0
         self.dropped_by_kind: Counter[str] = Counter()
         self.received = 0
+        self.refusals = Refusals("physics bus")
+        self.box = box if box is not None else WORLD if not self.vehicles else Box.around(
+            [v.position_enu_m for v in self.vehicles.values()], max_speed_m_s=WORLD.max_speed_m_s)
         self._ids = list(self.vehicles)
         self._teams = np.array([self.vehicles[v].team for v in self._ids])
         self._spoof: dict[str, dict[str, tuple[GnssSignal, float | None]]] = {
@@ -136,7 +157,9 @@ class PhysicsBus:
             try:
                 self._apply(kind, key, payload, t_s, rx_pos)
                 n += 1
-            except PayloadError:
+            except PayloadError as exc:
+                self.refusals.refuse(key, getattr(exc, "reason", f"{kind or '?'} malformed"),
+                                     str(exc))
                 with self._lock:
                     self.dropped += 1
                     self.dropped_by_kind[kind] += 1
@@ -146,28 +169,31 @@ class PhysicsBus:
     def _apply(self, kind: str, key: str, payload: bytes, t_s: float,
                rx_pos: list[np.ndarray]) -> None:
         if kind == keys.BEACON:
-            b = decode(Beacon, payload)
-            if key != keys.beacon_key(b.vehicle_id):
-                raise PayloadError(f"beacon of {b.vehicle_id!r} on key {key!r}")
+            b = self._checked(key, decode(Beacon, payload))
             if b.vehicle_id in self.vehicles:
-                raise PayloadError(f"remote beacon claims {b.vehicle_id!r}, hosted here")
+                raise Refused("beacon.vehicle_id hosted here")
             if not rx_pos:  # nothing moves during a poll: 500 beacons a second, one read
                 rx_pos.append(self._positions())
             self._hear(b.vehicle_id, b.team, np.array(b.position_enu_m), t_s, rx_pos[0])
         elif kind == keys.JAM:
-            j = decode(Jam, payload)
+            j = self._checked(key, decode(Jam, payload))
             for a, b in j.links:
                 self.jam.jam_link(a, b, j.until_t_s)
             for node in j.nodes:
                 self.jam.flood(node, j.until_t_s)
         elif kind == keys.GNSS:
-            g = decode(GnssSpoof, payload)
-            if key != keys.gnss_key(g.vehicle_id):
-                raise PayloadError(f"GNSS signal for {g.vehicle_id!r} on key {key!r}")
+            g = self._checked(key, decode(GnssSpoof, payload))
             signal = GnssSignal(g.source, g.power_dbm, g.position_enu_m)
             self._spoof[g.vehicle_id][g.source] = (signal, g.until_t_s)
         else:
-            raise PayloadError(f"unexpected key {key!r}")
+            raise Refused(f"unexpected channel {kind[:20]!r}")
+
+    def _checked(self, key: str, msg):
+        """``msg`` if :func:`~groundstation.protocol.checks.check` believes it, else Refused."""
+        why = check(key, msg, self.box)
+        if why is not None:
+            raise Refused(why)
+        return msg
 
     def _positions(self) -> np.ndarray:
         return np.array([self.vehicles[v].position_enu_m for v in self._ids], dtype=float)

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from groundstation.protocol import keys
+from groundstation.protocol.checks import Refusals, check
 from groundstation.protocol.geodesy import enu_to_geodetic
 from groundstation.protocol.payload import PayloadError, decode, encode
 from groundstation.protocol.swarm import Command, Setpoint, VehicleState
@@ -59,7 +60,14 @@ def command(vehicle: SimVehicle, kind: CommandKind, t_s: float) -> bool:
 
 
 class UgvSim(SimProcess):
-    """The UGV team: telemetry, setpoints, commands and liveliness on ``swarm/<team>/**``."""
+    """The UGV team: telemetry, setpoints, commands and liveliness on ``swarm/<team>/**``.
+
+    Counters: ``dropped`` (a Counter by channel) the C2 samples not applied, ``refusals``
+    (a :class:`~groundstation.protocol.checks.Refusals`, a Counter by reason) why each was
+    refused: malformed, or not believed by :func:`~groundstation.protocol.checks.check`
+    (a setpoint outside the mission's box: the robot keeps its last setpoint); the physics
+    bus's are ``bus.refusals``.
+    """
 
     PROG = PROG
     GROUND = True
@@ -68,6 +76,8 @@ class UgvSim(SimProcess):
         super().__init__(config)
         self.config: UgvConfig = config
         self.dropped: Counter[str] = Counter()
+        self.refusals = Refusals(f"{PROG} {config.team}")
+        self.box = config.mission.box()
         self.ignored = 0
         self.states_sent = 0
         self._next_state_t = -float("inf")
@@ -81,7 +91,7 @@ class UgvSim(SimProcess):
         return 1.0 / (self.config.rate_hz * self.config.speedup)
 
     def bus_options(self) -> dict[str, Any]:
-        return {"beacon_rate_hz": self.config.beacon_rate_hz}
+        return {"beacon_rate_hz": self.config.beacon_rate_hz, "box": self.box}
 
     def open_c2(self) -> None:
         s, team = self.session, self.config.team
@@ -126,13 +136,20 @@ class UgvSim(SimProcess):
             if not self.c2.keep_in():
                 continue
             try:
-                if kind == keys.SETPOINT:
-                    vehicle.set_setpoint(decode(Setpoint, payload).position_enu_m, t_s)
-                else:
-                    command(vehicle, CommandKind(decode(Command, payload).command), t_s)
-            except PayloadError:
+                msg = decode(Setpoint if kind == keys.SETPOINT else Command, payload)
+                why = check(key, msg, self.box)
+            except PayloadError as exc:
+                msg, why, detail = None, f"{kind} malformed", str(exc)
+            else:
+                detail = why or ""
+            if why is not None:
+                self.refusals.refuse(key, why, detail)
                 with self._lock:
                     self.dropped[kind] += 1
+            elif isinstance(msg, Setpoint):
+                vehicle.set_setpoint(msg.position_enu_m, t_s)
+            else:
+                command(vehicle, CommandKind(msg.command), t_s)
 
     def state(self, vehicle: SimVehicle, t_s: float) -> VehicleState:
         assert self.bus is not None
@@ -162,7 +179,10 @@ class UgvSim(SimProcess):
         detail = ", ".join(f"{k} {n}" for k, n in sorted(by_kind.items())) or "none"
         return [f"sent {self.states_sent} states",
                 f"dropped {self.dropped_total} malformed payloads ({detail})",
-                f"ignored {self.ignored} for unknown vehicles"]
+                f"ignored {self.ignored} for unknown vehicles",
+                *(f"refused {n}: {why}" for why, n in sorted(
+                    (self.refusals.copy() + (self.bus.refusals.copy() if self.bus else Counter()))
+                    .items()))]
 
 
 def parser() -> argparse.ArgumentParser:

@@ -33,7 +33,7 @@ def c2_spec(mission: Mission, team: TeamConfig, cfg: PlanConfig, clock: MissionC
                   origin=GeoOrigin(o.lat_deg, o.lon_deg, o.alt_m), address=cfg.mavlink_gcs,
                   signing_key=key if team.transport == "mavlink" else None,
                   mission_now_s=clock.now_s, speedup=clock.speedup, tap=tap,
-                  forward=cfg.mavlink_out)
+                  forward=cfg.mavlink_out, box=mission.box())
 
 
 def run(cfg: PlanConfig) -> int:

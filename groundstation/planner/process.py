@@ -86,7 +86,7 @@ class PlannerProcess:
         self.watch = Watch(self.spec, self.detector, self.quality_noise, self.clock.speedup)
         self.targets: dict[str, tuple[float, float, float]] = {}
         self.lock = threading.Lock()
-        self.picture = PictureFeed(wall, ignore_team=cfg.team)
+        self.picture = PictureFeed(wall, ignore_team=cfg.team, box=mission.box())
         self.stop = threading.Event()
         self.reported: set[str] = set()
         self.bounds, self.implausible = Bounds.of(mission, cfg.team), 0  # tracks refused/cleaned
@@ -205,7 +205,7 @@ class PlannerProcess:
             self.stop.wait(period_wall)
 
     def _report_problems(self) -> None:
-        for p in self.link.problems():
+        for p in self.link.problems() + self.picture.problems():  # refused picture payloads too
             self._problem(p)
 
     def _problem(self, p: str) -> None:

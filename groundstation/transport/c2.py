@@ -9,6 +9,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from groundstation.protocol.checks import Box
 from groundstation.protocol.clock import check_speedup
 from groundstation.transport.team_link import TeamLink
 
@@ -49,6 +50,8 @@ class C2Spec:
     receives every raw datagram the link receives ("rx") or sends ("tx"), for recorders.
     ``forward`` are ``udpout://HOST:PORT`` ground stations a MAVLink link relays every
     vehicle's telemetry to (commands back only when signed with ``signing_key``).
+    ``box`` where telemetry may put a vehicle (``Mission.box()``; None: anywhere near the
+    origin, :data:`~groundstation.protocol.checks.WORLD`).
     """
 
     team: str
@@ -64,6 +67,7 @@ class C2Spec:
     speedup: float = 1.0
     tap: Tap | None = None
     forward: tuple[str, ...] = ()
+    box: Box | None = None
 
     def __post_init__(self) -> None:
         if not self.team:

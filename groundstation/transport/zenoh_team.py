@@ -10,6 +10,7 @@ from collections.abc import Callable, Sequence
 import zenoh
 
 from groundstation.protocol import keys
+from groundstation.protocol.checks import WORLD, Box, Refusals, check
 from groundstation.protocol.payload import PayloadError, decode, encode
 from groundstation.protocol.swarm import Command, Setpoint, VehicleState
 from groundstation.protocol.vocab import CommandKind, Vec3
@@ -49,12 +50,20 @@ class ZenohTeamLink:
         Mission seconds stamped as ``t_s`` on setpoints and commands (receivers judge
         freshness on their own receipt time, never on it); None: seconds since
         :meth:`start` on ``clock``.
+    box : Box
+        Where a state may put a vehicle (``Mission.box()``; default
+        :data:`~groundstation.protocol.checks.WORLD`).
+
+    A state that is malformed, speaks for another vehicle or team than its key, or says
+    what no vehicle can (:func:`~groundstation.protocol.checks.check`) is dropped: counted
+    per vehicle in :meth:`problems` and by reason in ``refusals`` (a
+    :class:`~groundstation.protocol.checks.Refusals`, a Counter), logged once per kind.
     """
 
     def __init__(self, session: zenoh.Session, team: str, vehicles: Sequence[str],
                  clock: Callable[[], float] = time.monotonic, *,
                  mission_now_s: Callable[[], float] | None = None,
-                 liveliness_grace_s: float = LIVELINESS_GRACE_S) -> None:
+                 liveliness_grace_s: float = LIVELINESS_GRACE_S, box: Box = WORLD) -> None:
         if not team or "/" in team or any(c in team for c in "*$#?"):
             raise ValueError(f"team {team!r} is not a single key segment")
         self.session = session
@@ -63,6 +72,8 @@ class ZenohTeamLink:
         self._clock = clock
         self._mission_now_s = mission_now_s
         self._grace_s = float(liveliness_grace_s)
+        self.box = box
+        self.refusals = Refusals(f"{team} team link")
         self._lock = threading.Lock()
         self._tracks: dict[str, Track] = {}
         self._last_setpoint: dict[str, Vec3] = {}
@@ -85,7 +96,7 @@ class ZenohTeamLink:
         if session is None:
             raise C2Error(f"--c2 zenoh: team {spec.team} needs an open Zenoh session")
         return cls(session, spec.team, spec.vehicle_ids, spec.clock,
-                   mission_now_s=spec.mission_now_s)
+                   mission_now_s=spec.mission_now_s, box=spec.box or WORLD)
 
     # --- lifecycle ----------------------------------------------------------------------
 
@@ -141,12 +152,14 @@ class ZenohTeamLink:
             return
         try:
             s = decode(VehicleState, payload)
-            if s.vehicle_id != vid or s.team != self.team:
-                raise PayloadError(f"state on {key} claims {s.team}/{s.vehicle_id}")
+            why = detail = check(key, s, self.box)
         except PayloadError as exc:
+            why, detail = "state malformed", str(exc)
+        if why is not None:
+            self.refusals.refuse(key, why, detail or why)
             with self._lock:
                 self._dropped[vid] += 1
-                self._last_error[vid] = str(exc)
+                self._last_error[vid] = detail or why
             return
         extra = {"t_s": s.t_s, "lat_deg": s.lat_deg, "lon_deg": s.lon_deg, "alt_m": s.alt_m,
                  "fix_type": float(s.fix_type), "satellites": float(s.satellites),
@@ -257,6 +270,7 @@ class ZenohTeamLink:
             for who, n in sorted(self._dropped.items()):
                 out.append(f"{who}: dropped {n} malformed state payload(s); last: "
                            f"{self._last_error.get(who, '?')}")
+            out += self.refusals.lines()
             for key, n in sorted(self._ignored.items()):
                 out.append(f"{key}: ignored {n} state(s) of a vehicle not in team "
                            f"{self.team!r} {list(self.vehicles)}")
