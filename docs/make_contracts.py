@@ -12,7 +12,7 @@ import sys
 from enum import StrEnum
 
 from groundstation.drill.ready import CLOCK_MARGIN_S, CLOCK_PERIOD_S
-from groundstation.protocol import all_payloads, keys
+from groundstation.protocol import all_payloads, checks, keys
 from groundstation.protocol.payload import VERSION, FieldType, Spec
 from groundstation.protocol.vocab import AdversaryAction, AlertKind, CommandKind, Mode
 
@@ -186,7 +186,8 @@ fixed once every process announced itself ready), `ready_s` (wall seconds from l
 each process was ready), `c2`, `signing`, `c2_loss`, `seed` (of the simulators' noise),
 `spoof_strategy` (hold or drag), `processes` (restarts and exits), `failures`, `events`,
 `interrupted`, `dropped_payloads` (malformed), `refused_payloads` (picture payloads whose
-body claims another key, team or vehicle than their key), and `verdict` (`ok`, `degraded` or
+body claims another key, team or vehicle than their key, or a value no vehicle can have:
+`groundstation.protocol.checks`), and `verdict` (`ok`, `degraded` or
 `failed`) with `verdict_reasons` (one line each, failures first). `failed`: interrupted,
 fewer updates played than asked, a team whose planner never planned (then `converged_at` is
 null: no game was played), a process that exited for good. `degraded`: updates without a
@@ -302,7 +303,29 @@ def payloads_section() -> str:
              "means a new version. Vectors are ENU metres (m/s for velocities) about the "
              "mission origin. `groundstation.protocol.payload.json_schema(kind)` gives the "
              "JSON Schema (2020-12) that MCAP records.\n")
-    return intro + "\n" + "\n".join(_payload(s) for s in specs)
+    return intro + "\n" + believed_section() + "\n" + "\n".join(_payload(s) for s in specs)
+
+
+def believed_section() -> str:
+    """What a receiver checks of a payload that decodes (groundstation.protocol.checks)."""
+    lo, hi = checks.POWER_DBM
+    return (
+        "What decodes is believed only when `groundstation.protocol.checks.check(key, payload, "
+        "box)` returns None: the body agrees with its key (the vehicle and team of "
+        "`sim/truth|beacon|gnss/<vehicle>`, `swarm/<team>/<vehicle>/state` and "
+        "`picture/<team>/track/<vehicle>`, the team of a plan or alert, the source of an "
+        "adversary report; a vehicle id is its team's name and a 1-based index), and its "
+        "values are plausible: positions inside the mission's box (its start positions grown by "
+        f"`max_step_m` x `updates` and {checks.MARGIN_M:g} m; a receiver without a mission "
+        "uses 100 km about the origin), speeds at most "
+        f"{checks.SPEED_FACTOR:g} x the fastest team's `max_speed_m_s`, link qualities in "
+        f"[0, 1], GNSS power in [{lo:g}, {hi:g}] dBm, mission times within "
+        f"+-{checks.MAX_T_S:g} s, ages and durations not negative. Otherwise it returns one "
+        "short line naming the field (never its value). Every Zenoh reader (the physics bus, "
+        "the UGV simulator's setpoints and commands, the UGV team link, the picture feed) "
+        "drops what is refused, counts it by reason in its `refusals` (a Counter) and logs "
+        "the first of each (key, reason) at WARNING, then a line when a reason's count reaches "
+        "10, 100, 1000, ... A physics bus also refuses a remote beacon of a vehicle it hosts.\n")
 
 
 def vocabularies_section() -> str:

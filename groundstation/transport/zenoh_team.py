@@ -252,8 +252,9 @@ class ZenohTeamLink:
 
     def problems(self) -> list[str]:
         """Plain-language problems seen so far: liveliness tokens gone (or never seen
-        after the grace time), malformed telemetry dropped, telemetry of strangers,
-        failed publications."""
+        after the grace time), telemetry dropped (malformed or refused by
+        :func:`~groundstation.protocol.checks.check`: the latest reason), telemetry of
+        strangers, failed publications."""
         now = self._clock()
         with self._lock:
             out = []
@@ -270,7 +271,6 @@ class ZenohTeamLink:
             for who, n in sorted(self._dropped.items()):
                 out.append(f"{who}: dropped {n} malformed state payload(s); last: "
                            f"{self._last_error.get(who, '?')}")
-            out += self.refusals.lines()
             for key, n in sorted(self._ignored.items()):
                 out.append(f"{key}: ignored {n} state(s) of a vehicle not in team "
                            f"{self.team!r} {list(self.vehicles)}")

@@ -50,10 +50,11 @@ def test_a_forged_state_is_refused_and_an_honest_one_kept(link, what, key, data,
     lk, session = link
     assert session.deliver(key, data) == 1
     assert lk.tracks() == {} and lk.refusals == {reason: 1}
-    problems = lk.problems()
-    assert f"ugv team link: refused 1 payload(s): {reason}" in problems
     vid = keys.parse_vehicle_key(key)[1]
-    assert any(p.startswith(f"{vid}: dropped 1 malformed state payload(s)") for p in problems)
+    [problem] = lk.problems()  # the planner says it (the link's problems are its PROBLEM lines)
+    assert problem.startswith(f"{vid}: dropped 1 malformed state payload(s); last: ")
+    if reason != "state malformed":
+        assert problem.endswith(f"last: {reason}")
     session.deliver(KEY, encode(STATE))
     track = lk.tracks()["ugv1"]
     assert track.position_enu_m == STATE.position_enu_m and track.received_s == 7.0
