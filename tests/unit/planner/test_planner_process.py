@@ -276,3 +276,35 @@ def test_a_stale_picture_of_the_other_team_is_reported_and_play_goes_on(planner,
     assert "picture of ugv stale, playing on with the last one" in said[-1]
     for p in pubs.values():
         p.undeclare()
+
+
+def test_a_forged_picture_is_refused_counted_and_said_among_the_problems(planner, sessions,
+                                                                        caplog):
+    """Tracks 20 km beyond this mission's field (believable near some other origin, not here)
+    or on another vehicle's key never reach the planner's view; its problems say why; the
+    honest track beside them is heard."""
+    proc, link, wall, said = planner()
+    _, other = sessions
+    for v in ("uav1", "uav2"):
+        link.hear(v, START[v], wall.now)
+    far = (20_000.0, 0.0, 0.0)
+
+    def track(v: str, p) -> bytes:
+        return encode(PictureTrack("ugv", v, 1.0, p, {}, "offboard", True, True, 0.1))
+
+    def forge_and_tell_until_heard():
+        other.put(keys.track_key("ugv", "ugv1"), track("ugv1", far))
+        other.put(keys.track_key("ugv", "ugv1"), track("ugv2", START["ugv2"]))  # ugv2 on ugv1's key
+        other.put(keys.track_key("ugv", "ugv2"), track("ugv2", START["ugv2"]))  # honest
+        obs = proc.observe()[0]
+        return "ugv2" in obs and proc.picture.refused >= 2 and obs
+
+    obs = wait_until(forge_and_tell_until_heard, 20, "the honest ugv2 track")
+    assert "ugv1" not in obs and obs["ugv2"].position_enu_m == pytest.approx(START["ugv2"])
+    assert set(proc.picture.refusals) == {"track.position_enu_m outside the mission box",
+                                          "track.team or vehicle_id disagrees with the key"}
+    with caplog.at_level("WARNING"):
+        proc._report_problems()
+    problems = [r.getMessage() for r in caplog.records if "PROBLEM" in r.getMessage()]
+    assert any("picture feed: refused" in p and "outside the mission box" in p for p in problems)
+    assert any("disagrees with the key" in p for p in problems)
