@@ -27,8 +27,9 @@ from groundstation.model.attacks import TargetShape
 from groundstation.model.faults import Faults
 from groundstation.model.silence_detection import silent_weight
 from groundstation.protocol import keys
+from groundstation.protocol.checks import Refusals, check
 from groundstation.protocol.payload import PayloadError, decode
-from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord, speaks_for
+from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord
 from groundstation.protocol.sim import AdversaryReport, Truth
 
 #: Links whose weight is at most this are not drawn.
@@ -75,6 +76,8 @@ class SceneModel:
         self.adversary_seen: dict[str, float] = {}  # source -> wall time of its last report
         self.plans: dict[str, PlanRecord] = {}
         self.malformed: Counter[str] = Counter()
+        self.box = mission.box()
+        self.refusals = Refusals("foxglove scene")
         self.logs_dropped = 0
         self._logs: list[LogLine] = []
         self._t_s = 0.0
@@ -83,9 +86,10 @@ class SceneModel:
     def feed(self, key: str, payload: bytes) -> None:
         """Take one Zenoh sample (any key; the ones the scene does not show are ignored).
 
-        Malformed payloads, picture payloads that are not what their key may carry
-        (:func:`~groundstation.protocol.picture.speaks_for`) and vehicles outside the
-        mission are counted in :attr:`malformed`, never raised.
+        Malformed payloads, payloads that are not what their key may carry or say what no
+        vehicle of the mission can (:func:`~groundstation.protocol.checks.check`; by reason
+        in :attr:`refusals`) and vehicles outside the mission are counted in
+        :attr:`malformed` by key space, never raised.
         """
         parts = key.split("/")
         kind: Any = None
@@ -103,10 +107,12 @@ class SceneModel:
             return
         try:
             msg = decode(kind, payload)
-        except PayloadError:
-            msg = None
-        if msg is None or (parts[0] == keys.PICTURE and not speaks_for(key, msg)):
-            with self.lock:  # malformed, or a body that is not what its key may carry
+            why = detail = check(key, msg, self.box)
+        except PayloadError as exc:
+            why, detail = f"{kind.KIND} malformed", str(exc)
+        if why is not None:  # malformed, a body that is not what its key may carry, a lie
+            self.refusals.refuse(key, why, detail or why)
+            with self.lock:
                 self.malformed[parts[0]] += 1
             return
         with self.lock:

@@ -267,3 +267,21 @@ def test_schema_check_catches_a_bad_message(tmp_path):
                            "json", b'{"t_s": "late"}', T_NS)
     with pytest.raises(AssertionError, match="lambda2"):
         validate_mcap(path)
+
+
+def test_a_truth_or_track_that_lies_is_refused_and_the_honest_one_shown():
+    """The scene draws what the key names, where a vehicle of the mission can be: a truth
+    1e200 m away, a truth on another vehicle's key and a track 50 km off are refused (counted
+    by reason); an honest truth afterwards is drawn."""
+    s = SceneModel(MISSION)
+    s.feed("sim/truth/uav1", encode(Truth("uav1", "uav", 1.0, (1e200, 0.0, 3.0), (0, 0, 0))))
+    s.feed("sim/truth/uav1", encode(Truth("uav2", "uav", 1.0, (0.0, 0.0, 3.0), (0, 0, 0))))
+    s.feed("picture/uav/track/uav1", encode(PictureTrack(
+        "uav", "uav1", 1.0, (50_000.0, 0, 3), {}, Mode.HOLD, True, True, 0.0)))
+    assert s.truth == {} and s.tracks == {}
+    assert s.malformed == {"sim": 2, "picture": 1}
+    assert s.refusals == {"truth.position_enu_m outside the mission box": 1,
+                          "truth.vehicle_id disagrees with the key": 1,
+                          "track.position_enu_m outside the mission box": 1}
+    s.feed("sim/truth/uav1", encode(Truth("uav1", "uav", 2.0, (0.5, 0.0, 3.0), (0, 0, 0))))
+    assert s.truth["uav1"].position_enu_m == (0.5, 0.0, 3.0)
