@@ -10,9 +10,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from groundstation.protocol import keys
-from groundstation.protocol.checks import Refusals, check
+from groundstation.protocol.checks import Refusals, screened
 from groundstation.protocol.geodesy import enu_to_geodetic
-from groundstation.protocol.payload import PayloadError, decode, encode
+from groundstation.protocol.payload import encode
 from groundstation.protocol.swarm import Command, Setpoint, VehicleState
 from groundstation.protocol.vocab import CommandKind, Mode
 from groundstation.transport.zenoh_link import subscribe
@@ -135,13 +135,8 @@ class UgvSim(SimProcess):
                 continue
             if not self.c2.keep_in():
                 continue
-            try:
-                msg = decode(Setpoint if kind == keys.SETPOINT else Command, payload)
-                why = check(key, msg, self.box)
-            except PayloadError as exc:
-                msg, why, detail = None, f"{kind} malformed", str(exc)
-            else:
-                detail = why or ""
+            msg, why, detail = screened(Setpoint if kind == keys.SETPOINT else Command, key,
+                                        payload, self.box)
             if why is not None:
                 self.refusals.refuse(key, why, detail)
                 with self._lock:

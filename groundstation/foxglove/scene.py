@@ -27,8 +27,7 @@ from groundstation.model.attacks import TargetShape
 from groundstation.model.faults import Faults
 from groundstation.model.silence_detection import silent_weight
 from groundstation.protocol import keys
-from groundstation.protocol.checks import Refusals, check
-from groundstation.protocol.payload import PayloadError, decode
+from groundstation.protocol.checks import Refusals, screened
 from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord
 from groundstation.protocol.sim import AdversaryReport, Truth
 
@@ -105,13 +104,9 @@ class SceneModel:
             kind = AdversaryReport
         if kind is None:
             return
-        try:
-            msg = decode(kind, payload)
-            why = detail = check(key, msg, self.box)
-        except PayloadError as exc:
-            why, detail = f"{kind.KIND} malformed", str(exc)
+        msg, why, detail = screened(kind, key, payload, self.box)
         if why is not None:  # malformed, a body that is not what its key may carry, a lie
-            self.refusals.refuse(key, why, detail or why)
+            self.refusals.refuse(key, why, detail)
             with self.lock:
                 self.malformed[parts[0]] += 1
             return

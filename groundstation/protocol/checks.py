@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from groundstation.protocol import keys
+from groundstation.protocol.payload import PayloadError, decode, decode_any
 from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord, speaks_for
 from groundstation.protocol.sim import AdversaryReport, Beacon, GnssSpoof, Jam, Truth
 from groundstation.protocol.swarm import Command, Setpoint, VehicleState
@@ -259,6 +260,28 @@ def check(key: str, msg: Any, box: Box = WORLD) -> str | None:
     if tests is None:
         return f"unexpected payload {type(msg).__name__}"
     return _first(tests)
+
+
+def screened(kind: type | tuple[type, ...], key: str, data: bytes | bytearray | memoryview,
+             box: Box = WORLD) -> tuple[Any, str | None, str]:
+    """Decode ``data`` (one payload class ``kind``, or any of a tuple of them) from ``key`` and
+    :func:`check` it: what a reader needs in one call.
+
+    Returns
+    -------
+    (payload, None, "")
+        When it decodes and is believed.
+    (None, reason, detail)
+        Otherwise: ``reason`` a short line for a counter (``"<kind> malformed"`` when it does
+        not decode), ``detail`` the codec's message (or the reason again), for a log line.
+    """
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    try:
+        msg = decode(kinds[0], data) if len(kinds) == 1 else decode_any(data, kinds)
+    except PayloadError as exc:
+        return None, f"{'/'.join(k.KIND for k in kinds)} malformed", str(exc)
+    why = check(key, msg, box)
+    return (msg, None, "") if why is None else (None, why, why)
 
 
 class Refusals(Counter):

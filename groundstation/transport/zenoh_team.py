@@ -10,8 +10,8 @@ from collections.abc import Callable, Sequence
 import zenoh
 
 from groundstation.protocol import keys
-from groundstation.protocol.checks import WORLD, Box, Refusals, check
-from groundstation.protocol.payload import PayloadError, decode, encode
+from groundstation.protocol.checks import WORLD, Box, Refusals, screened
+from groundstation.protocol.payload import encode
 from groundstation.protocol.swarm import Command, Setpoint, VehicleState
 from groundstation.protocol.vocab import CommandKind, Vec3
 from groundstation.transport.c2 import C2Error, C2Spec, register_link
@@ -150,16 +150,12 @@ class ZenohTeamLink:
             with self._lock:
                 self._ignored[key] += 1
             return
-        try:
-            s = decode(VehicleState, payload)
-            why = detail = check(key, s, self.box)
-        except PayloadError as exc:
-            why, detail = "state malformed", str(exc)
+        s, why, detail = screened(VehicleState, key, payload, self.box)
         if why is not None:
-            self.refusals.refuse(key, why, detail or why)
+            self.refusals.refuse(key, why, detail)
             with self._lock:
                 self._dropped[vid] += 1
-                self._last_error[vid] = detail or why
+                self._last_error[vid] = detail
             return
         extra = {"t_s": s.t_s, "lat_deg": s.lat_deg, "lon_deg": s.lon_deg, "alt_m": s.alt_m,
                  "fix_type": float(s.fix_type), "satellites": float(s.satellites),

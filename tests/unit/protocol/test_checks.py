@@ -193,3 +193,19 @@ def test_refusals_count_by_reason_and_log_each_kind_once_then_summaries(caplog):
     assert r.lines() == ["probe: refused 121 payload(s): beacon.position_enu_m outside the "
                          "mission box", "probe: refused 1 payload(s): beacon malformed"]
     assert type(r.copy()) is not Refusals and r.copy() == r
+
+
+def test_screened_decodes_and_checks_in_one_call():
+    from groundstation.protocol.checks import screened
+    from groundstation.protocol.payload import encode
+
+    beacon = Beacon("uav1", "uav", 1.0, (0.0, 0.0, 3.0))
+    key = keys.beacon_key("uav1")
+    assert screened(Beacon, key, encode(beacon), BOX) == (beacon, None, "")
+    msg, why, detail = screened(Beacon, key, forged(beacon, "position_enu_m", float("nan"), 0))
+    assert (msg, why) == (None, "beacon malformed") and "finite" in detail
+    assert screened(Beacon, keys.beacon_key("uav2"), encode(beacon)) == (
+        None, "beacon.vehicle_id disagrees with the key", "beacon.vehicle_id disagrees with the key")
+    kinds = (PictureTrack, PlanRecord, Alert)
+    assert screened(kinds, keys.track_key("uav", "uav1"), encode(TRACK), BOX) == (TRACK, None, "")
+    assert screened(kinds, keys.plan_key("ugv"), b"[]")[1] == "track/plan/alert malformed"
