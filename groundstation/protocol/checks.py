@@ -118,7 +118,7 @@ def _opt_time(x: Any) -> bool:
 def of_team(vehicle_id: str, team: str) -> bool:
     """Whether ``vehicle_id`` is a vehicle of ``team``: the team's name and a 1-based index."""
     number = vehicle_id[len(team):]
-    return (bool(team) and vehicle_id.startswith(team) and number.isdigit()
+    return (bool(team) and vehicle_id.startswith(team) and number.isascii() and number.isdigit()
             and not number.startswith("0"))
 
 
