@@ -18,7 +18,7 @@ class VehicleState:
     ``fix_type`` MAVLink GPS_FIX_TYPE (3 = 3D, 6 = RTK fixed), ``neighbours``
     the radios it heard recently ``{vehicle_id: link quality in [0, 1]}``,
     ``mode`` one of hold/offboard/takeoff/land/landed, ``dropped`` the number
-    of malformed payloads its simulator has dropped so far.
+    of payloads its simulator has dropped so far (malformed or refused).
     """
 
     vehicle_id: str
