@@ -25,7 +25,7 @@ import zenoh
 
 from groundstation.model.links import LinkModel, weight
 from groundstation.protocol import keys
-from groundstation.protocol.checks import WORLD, Box, Refusals, check
+from groundstation.protocol.checks import WORLD, Box, Motion, Refusals, check
 from groundstation.protocol.clock import MissionClock
 from groundstation.protocol.payload import PayloadError, decode, encode
 from groundstation.protocol.sim import Beacon, GnssSpoof, Jam, Truth
@@ -86,7 +86,9 @@ class PhysicsBus:
     :class:`~groundstation.protocol.checks.Refusals`, a Counter by reason) counts each
     sample refused and why: malformed, a body that disagrees with its key
     (:func:`~groundstation.protocol.checks.check`), an implausible value, a beacon that
-    speaks for a vehicle this process hosts. ``bus.jam`` is the JamState in force.
+    speaks for a vehicle this process hosts or whose claimed position moved faster than
+    ``box.max_speed_m_s`` allows since the previous one
+    (:class:`~groundstation.protocol.checks.Motion`). ``bus.jam`` is the JamState in force.
     Call ``bus.close()`` before closing the session.
     """
 
@@ -116,6 +118,7 @@ class PhysicsBus:
         self.refusals = Refusals("physics bus")
         self.box = box if box is not None else WORLD if not self.vehicles else Box.around(
             [v.position_enu_m for v in self.vehicles.values()], max_speed_m_s=WORLD.max_speed_m_s)
+        self._motion = Motion(self.box.max_speed_m_s)  # each remote radio's last claim
         self._ids = list(self.vehicles)
         self._teams = np.array([self.vehicles[v].team for v in self._ids])
         self._spoof: dict[str, dict[str, tuple[GnssSignal, float | None]]] = {
@@ -172,6 +175,8 @@ class PhysicsBus:
             b = self._checked(key, decode(Beacon, payload))
             if b.vehicle_id in self.vehicles:
                 raise Refused("beacon.vehicle_id hosted here")
+            if self._motion.moved(key, b.t_s, t_s, b.position_enu_m):
+                raise Refused("beacon.position_enu_m moved faster than a vehicle can")
             if not rx_pos:  # nothing moves during a poll: 500 beacons a second, one read
                 rx_pos.append(self._positions())
             self._hear(b.vehicle_id, b.team, np.array(b.position_enu_m), t_s, rx_pos[0])
@@ -259,6 +264,7 @@ class PhysicsBus:
         self._next_beacon_t += jump_s
         for table in self.tables.values():
             table.rebase(jump_s)
+        self._motion.rebase(jump_s)
 
     def close(self) -> None:
         """Undeclare the bus's subscribers and publishers (the session stays open)."""

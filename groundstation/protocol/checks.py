@@ -262,6 +262,45 @@ def check(key: str, msg: Any, box: Box = WORLD) -> str | None:
     return _first(tests)
 
 
+class Motion:
+    """The position each key last claimed and was believed for, to refuse a claim that moves
+    faster than physics (a lie interleaved with the honest sender's stream on its key).
+
+    ``max_speed_m_s`` the fastest believable speed (``Box.max_speed_m_s``). A claim may move
+    ``max_speed_m_s`` x dt + ``slack_m`` from the last believed one, dt the sender's time step
+    but at most ``lag_s`` more than the receiver's (a sender cannot buy room by stamping times
+    ahead). A last believed claim older than ``forget_s`` (receiver's mission s) is forgotten:
+    a vehicle restarted elsewhere is refused for that long, then followed. Keeps at most
+    ``max_keys`` keys.
+    """
+
+    def __init__(self, max_speed_m_s: float, *, slack_m: float = 1.0, lag_s: float = 1.0,
+                 forget_s: float = 2.0, max_keys: int = 10_000) -> None:
+        self.max_speed_m_s, self.slack_m, self.lag_s = max_speed_m_s, slack_m, lag_s
+        self.forget_s, self.max_keys = forget_s, max_keys
+        self._last: dict[str, tuple[float, float, tuple[float, ...]]] = {}
+
+    def rebase(self, jump_s: float) -> None:
+        """The receiver's mission clock jumped by ``jump_s``: shift the receipt times kept."""
+        self._last = {k: (s, r + jump_s, p) for k, (s, r, p) in self._last.items()}
+
+    def moved(self, key: str, sent_t_s: float, received_t_s: float,
+              position_enu_m: Iterable[float]) -> bool:
+        """Whether the claim of ``position_enu_m`` on ``key`` (sent at ``sent_t_s``, received
+        at ``received_t_s``, mission s) moved faster than physics since the last believed one
+        (False: it is now the last believed one)."""
+        p = tuple(float(c) for c in position_enu_m)
+        last = self._last.get(key)
+        if last is not None and received_t_s - last[1] <= self.forget_s:
+            dt = max(0.0, min(sent_t_s - last[0], received_t_s - last[1] + self.lag_s))
+            if math.dist(p, last[2]) > self.max_speed_m_s * dt + self.slack_m:
+                return True
+        elif last is None and len(self._last) >= self.max_keys:
+            self._last.clear()
+        self._last[key] = (sent_t_s, received_t_s, p)
+        return False
+
+
 def screened(kind: type | tuple[type, ...], key: str, data: bytes | bytearray | memoryview,
              box: Box = WORLD) -> tuple[Any, str | None, str]:
     """Decode ``data`` (one payload class ``kind``, or any of a tuple of them) from ``key`` and

@@ -209,3 +209,20 @@ def test_screened_decodes_and_checks_in_one_call():
     kinds = (PictureTrack, PlanRecord, Alert)
     assert screened(kinds, keys.track_key("uav", "uav1"), encode(TRACK), BOX) == (TRACK, None, "")
     assert screened(kinds, keys.plan_key("ugv"), b"[]")[1] == "track/plan/alert malformed"
+
+
+def test_motion_refuses_a_claim_that_jumps_and_follows_the_honest_stream():
+    from groundstation.protocol.checks import Motion
+
+    m = Motion(2.0)  # 2 m/s, 1 m of slack
+    assert not m.moved("k", 0.0, 0.0, (0.0, 0.0, 0.0))
+    assert not m.moved("k", 1.0, 1.0, (2.9, 0.0, 0.0))  # 2.9 m in 1 s: within 2 x 1 + 1
+    assert m.moved("k", 1.2, 1.2, (30.0, 0.0, 0.0))  # a lie 27 m away, 0.2 s later
+    assert not m.moved("k", 1.4, 1.4, (3.0, 0.0, 0.0))  # the honest stream goes on believed
+    assert m.moved("k", 100.0, 1.6, (30.0, 0.0, 0.0))  # stamped 98 s ahead: no extra room
+    assert not m.moved("j", 5.0, 9.0, (0.0, 0.0, 0.0))
+    assert not m.moved("j", 5.8, 9.0, (2.5, 0.0, 0.0))  # 4 beacons late, in one batch: 0.8 s
+    assert m.moved("j", 6.0, 9.1, (20.0, 0.0, 0.0))
+    assert not m.moved("j", 6.2, 11.2, (20.0, 0.0, 0.0))  # 2.2 s later: a restarted sender
+    m.rebase(-1000.0)  # the receiver adopted an earlier mission clock: nothing forgotten
+    assert m.moved("j", 6.4, -988.6, (40.0, 0.0, 0.0))

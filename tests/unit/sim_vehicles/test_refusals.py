@@ -4,6 +4,7 @@ working: the next honest sample is applied. Real payload codec, in-memory sessio
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,7 @@ import pytest
 from forged import NUMBERS, FakeSession, forged
 
 from groundstation.mission import load_mission
-from groundstation.model.links import weight_matrix
+from groundstation.model.links import weight, weight_matrix
 from groundstation.protocol import keys
 from groundstation.protocol.clock import MissionClock
 from groundstation.protocol.payload import encode
@@ -160,3 +161,24 @@ def test_a_forged_command_is_refused_and_an_honest_one_obeyed(sim):
     sim.session.deliver(key, encode(Command("arm", 1.0)))
     sim.handle_c2(1.0)
     assert robot.armed and robot.mode != Mode.OFFBOARD and sim.refusals.total() == 2
+
+
+def test_a_lie_that_jumps_between_honest_beacons_is_refused_and_the_honest_stream_heard(bus):
+    """A forger interleaves beacons on uav1's key that put it 2.5 m behind a UGV that hears it,
+    more than a vehicle moves in 0.2 s (max speed x 0.2 s + 1 m) from where it truly is: each
+    is refused as moving faster than a vehicle can (believed, it would change what the UGV
+    hears), and the honest beacons around them keep uav1 heard at its true quality."""
+    b, session = bus
+    q = W[IDS.index(RX), IDS.index(TX)]
+    u, r = np.array(HONEST.position_enu_m), START[IDS.index(RX)]
+    lie = tuple(float(c) for c in r + 2.5 * (r - u) / np.linalg.norm(r - u))
+    assert np.linalg.norm(np.subtract(lie, u)) > b.box.max_speed_m_s * 0.2 + 1.0
+    assert 0 < float(weight(2.5, MISSION.links.cross_team)) != pytest.approx(q, abs=0.01)
+    for i in range(4):
+        t = 1.0 + 0.4 * i
+        session.deliver(keys.beacon_key(TX), encode(replace(HONEST, t_s=t)))
+        assert b.poll(t) == 1 and b.neighbours(RX, t)[TX] == pytest.approx(q, rel=1e-9)
+        session.deliver(keys.beacon_key(TX), encode(replace(HONEST, t_s=t + 0.2,
+                                                            position_enu_m=lie)))
+        assert b.poll(t + 0.2) == 0 and b.neighbours(RX, t + 0.2)[TX] == pytest.approx(q, rel=1e-9)
+    assert b.refusals == {"beacon.position_enu_m moved faster than a vehicle can": 4}
