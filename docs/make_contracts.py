@@ -325,7 +325,9 @@ def believed_section() -> str:
         "the UGV simulator's setpoints and commands, the UGV team link, the picture feed) "
         "drops what is refused, counts it by reason in its `refusals` (a Counter) and logs "
         "the first of each (key, reason) at WARNING, then a line when a reason's count reaches "
-        "10, 100, 1000, ... A physics bus also refuses a remote beacon of a vehicle it hosts.\n")
+        "10, 100, 1000, ... A physics bus also refuses a remote beacon of a vehicle it hosts, "
+        "and one whose position moved faster than that speed (plus 1 m) since the last "
+        "believed beacon on its key (`checks.Motion`; forgotten after 2 s).\n")
 
 
 def vocabularies_section() -> str:

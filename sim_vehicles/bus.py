@@ -71,8 +71,10 @@ class PhysicsBus:
     rng : numpy.random.Generator, optional
         Seeded source of that noise (default: seed 0).
     box : Box, optional
-        Where a beacon or GNSS signal may put a vehicle (``Mission.box()``; default: the
-        hosted vehicles' positions grown by :data:`~groundstation.protocol.checks.MARGIN_M`).
+        Where a beacon or GNSS signal may put a vehicle and how fast a beacon may move
+        (``Mission.box()``; default: the hosted vehicles' positions grown by
+        :data:`~groundstation.protocol.checks.MARGIN_M`, the speed of
+        :data:`~groundstation.protocol.checks.WORLD`).
 
     A bus hosting no vehicles (an adversary process) subscribes to nothing and
     publishes nothing.
