@@ -195,7 +195,8 @@ team whose planner never planned (then `converged_at` is null: no game was playe
 process that exited for good. `degraded`: updates without a plan, a planner not ready at
 mission time 0, a restarted planner, plans on a stale picture, vehicles a planner lost,
 problems a planner reported (its `PROBLEM:` lines), TRUE and BELIEVED lambda_2 apart at
-the end (the median relative difference of the last 3 updates beyond 3 `noise_floor`s), an
+the end (over the last 3 updates, the median of their relative difference beyond 3
+`noise_floor`s plus TRUE's own relative change over the update), an
 alert on a robot no attack was on (a false alarm: an honest robot blamed), any non-zero
 counter of `security`. The drill's last line states the verdict; it exits 0 only for `ok`
 (1 otherwise, 130 when interrupted).

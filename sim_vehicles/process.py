@@ -165,9 +165,14 @@ class SimProcess:
         return (self.c2,)
 
     def security_counts(self) -> dict[str, int]:
-        """The ``security`` counters of the report (default: what :meth:`count` counted;
+        """The ``security`` counters of the report: what :meth:`count` counted and, by
+        reason, the payloads the process and its physics bus refused (``refused <reason>``;
         subclasses add their own)."""
-        return dict(self._counts)
+        out = dict(self._counts)
+        for source in (getattr(self, "refusals", None), getattr(self.bus, "refusals", None)):
+            for reason, n in (source or {}).items():
+                out[f"refused {reason}"] = out.get(f"refused {reason}", 0) + int(n)
+        return out
 
     # --- the report ------------------------------------------------------------------------
 

@@ -19,7 +19,7 @@ from groundstation.model.silence_detection import silent_weight
 from groundstation.model.spec import GameSpec
 from groundstation.model.vocab import UpdateStatus
 from groundstation.protocol import picture
-from groundstation.protocol.payload import PayloadError, decode
+from groundstation.protocol.checks import Refusals, screened
 from groundstation.protocol.sim import Truth
 from groundstation.results.document import TruthBelief, results_dict
 
@@ -39,12 +39,16 @@ class Scoreboard:
         self.spec = self.mission.game_spec()
         self.picture = PictureFeed(self.wall)
         self.adversary = AdversaryLog(self.spec.vehicle_ids, self.stale_s, self.wall)
+        self.box = self.mission.box()
+        self.refused = Refusals("drill scorer")  # well-formed truth it does not believe
 
     def on_truth(self, key: str, payload: bytes) -> None:
-        try:
-            t = decode(Truth, payload)
-        except PayloadError:
-            self.dropped += 1
+        t, why, detail = screened(Truth, key, payload, self.box)
+        if t is None:
+            if why == f"{Truth.KIND} malformed":
+                self.dropped += 1
+            else:  # a truth whose body is not its key's, or that no vehicle can have
+                self.refused.refuse(key, why, detail)
             return
         with self.lock:
             self.truth[t.vehicle_id] = (np.array(t.position_enu_m), self.wall())

@@ -87,10 +87,12 @@ def _counts(doc: Any) -> dict[str, int]:
 
 
 def security_events(board: Any, children: Iterable[Any]) -> dict[str, dict[str, int]]:
-    """Every security counter of a drill, by process: the drill's own (payloads it refused
-    because their key and body disagree, and malformed ones it dropped) and what each child
+    """Every security counter of a drill, by process: the drill's own (picture and truth
+    payloads it refused because their key and body disagree or their values are implausible,
+    and malformed ones it dropped) and what each child
     reported in the JSON file at its ``report`` path (:func:`_counts`)."""
-    events = {"drill": {"refused_payloads": int(board.picture.refused),
+    events = {"drill": {"refused_payloads": int(board.picture.refused)
+                        + int(sum(board.refused.values())),
                         "dropped_payloads": int(board.dropped + board.picture.dropped
                                                 + board.adversary.dropped)}}
     for c in children:
