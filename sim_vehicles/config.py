@@ -71,6 +71,7 @@ class SimConfig:
     zenoh_mode: str = "peer"
     seed: int = 0
     c2_loss: float = 0.0
+    estimator: bool = False  # navigate on an EKF2-like estimator instead of the raw fix
     setpoint_timeout_s: float = SETPOINT_TIMEOUT_S
     duration_s: float | None = None
     security_dir: Path | None = None  # groundstation keys init DIR; None: plain TCP (warned)
@@ -124,7 +125,8 @@ class SimConfig:
                     speedup=args.speedup, t0_wall=args.t0_wall, t0_from_drill=args.t0_from_drill,
                     zenoh_connect=tuple(args.zenoh_connect), zenoh_listen=tuple(args.zenoh_listen),
                     zenoh_mode=args.zenoh_mode, seed=args.seed, c2_loss=args.c2_loss,
-                    setpoint_timeout_s=args.setpoint_timeout, duration_s=args.duration)
+                    setpoint_timeout_s=args.setpoint_timeout, duration_s=args.duration,
+                    estimator=getattr(args, "estimator", False))
 
 
 class SimArgumentParser(argparse.ArgumentParser):
@@ -170,6 +172,11 @@ def add_common_flags(p: argparse.ArgumentParser, *, team_help: str = "",
     logs.add_flag(p)  # read by sim_vehicles.cli, which sets logging up before parsing
     if vehicles:
         p.add_argument("--c2-loss", type=float, default=0.0, metavar="P", help=c2_loss_help)
+        p.add_argument("--estimator", action="store_true",
+                       help="each vehicle navigates on an estimator as PX4's EKF2 does: dead "
+                            "reckoning with GNSS fused through a 5-sigma innovation gate, reset "
+                            "to GNSS after 7 s of rejection; reported in ESTIMATOR_STATUS "
+                            "(UAV) (default: on the raw fix)")
         p.add_argument("--setpoint-timeout", type=float, default=SETPOINT_TIMEOUT_S,
                        metavar="S", help="offboard-loss timeout: MISSION seconds without "
                        "setpoints before HOLD (PX4 COM_OF_LOSS_T; default %(default)s)")

@@ -22,6 +22,7 @@ from groundstation.transport.zenoh_link import ZenohLinkError, listen_locators, 
 from sim_vehicles.bus import PhysicsBus
 from sim_vehicles.config import SimConfig
 from sim_vehicles.drill_start import DrillStart
+from sim_vehicles.estimator import EstimatorParams
 from sim_vehicles.gnss import GnssReceiver
 from sim_vehicles.kinematics import KinematicLimits
 from sim_vehicles.radio import drop
@@ -35,18 +36,21 @@ log = logging.getLogger(__name__)
 
 
 def build_vehicles(mission: Mission, team: str, *, ground: bool,
-                   setpoint_timeout_s: float = SETPOINT_TIMEOUT_S) -> dict[str, SimVehicle]:
+                   setpoint_timeout_s: float = SETPOINT_TIMEOUT_S,
+                   estimator: bool = False) -> dict[str, SimVehicle]:
     """The team's vehicles at their mission start positions (``ground``: on z = 0).
 
     ``setpoint_timeout_s`` is the offboard-loss timeout in mission seconds; a UAV's
-    takeoff altitude is the middle of the team's altitude band.
+    takeoff altitude is the middle of the team's altitude band; ``estimator``: each
+    navigates on an :class:`~sim_vehicles.estimator.Estimator` (EKF2's defaults).
     """
     t = mission.team(team)
     limits = KinematicLimits(t.max_speed_m_s, t.max_accel_m_s2)
     takeoff_alt_m = sum(t.altitude_m) / 2
     return {vid: SimVehicle(vid, t.name, pos, limits, GnssReceiver(noise_m=t.gnss_noise_m),
                             ground=ground, setpoint_timeout_s=setpoint_timeout_s,
-                            takeoff_alt_m=takeoff_alt_m)
+                            takeoff_alt_m=takeoff_alt_m,
+                            estimator=EstimatorParams() if estimator else None)
             for vid, pos in zip(t.vehicle_ids, t.positions_enu_m, strict=True)}
 
 
@@ -125,7 +129,8 @@ class SimProcess:
         """The hosted vehicles (default: the config's team; an adversary hosts none)."""
         c = self.config
         return build_vehicles(c.mission, c.team, ground=self.GROUND,
-                              setpoint_timeout_s=c.setpoint_timeout_s)
+                              setpoint_timeout_s=c.setpoint_timeout_s,
+                              estimator=getattr(c, "estimator", False))
 
     @property
     def tick_wall_s(self) -> float:

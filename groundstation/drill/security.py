@@ -11,6 +11,7 @@ from typing import Any
 
 from groundstation.mission import Mission
 from groundstation.security import KeysDir, Scope, session_security
+from groundstation.security.config import write_role_configs
 from groundstation.security.keys import TEAM_KEY, init_security_dir
 
 log = logging.getLogger(__name__)
@@ -57,6 +58,7 @@ def drill_security(security_dir: Path | None, insecure: bool, out: Path) -> Dril
                         "it offline", security_dir / "ca")
         return DrillSecurity(security_dir.resolve())
     d, _ = init_security_dir(out / RUN_SUBDIR, keep_ca=False)
+    write_role_configs(d.path)  # zenoh-<role>.json5 in each bundle, for tools other than ours
     return DrillSecurity(d.path.resolve())
 
 

@@ -33,6 +33,7 @@ DEFAULT_RATES_HZ: Mapping[int, float] = {
     C.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     C.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
     C.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 2.0,  # the neighbour table
+    C.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 1.0,  # only with --estimator
 }
 #: Neighbour-table frames (NAMED_VALUE_FLOAT, count included) a UAV sends per MISSION second at
 #: most: a table of n entries (n + 1 frames) waits (n + 1) / budget mission seconds for the next.

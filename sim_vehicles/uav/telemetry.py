@@ -11,6 +11,7 @@ import numpy as np
 from groundstation.protocol import mavlink_codec as mc
 from groundstation.protocol import mavlink_neighbours as nb
 from groundstation.protocol.mavlink_codec import C
+from sim_vehicles import gnss
 from sim_vehicles.vehicle import Mode, SimVehicle
 
 #: SYS_STATUS sensors present and enabled: what the simulator models. The IMU, compass and
@@ -53,6 +54,27 @@ def sensors_health(v: SimVehicle) -> int:
     if v.fix.fix_type < 3:
         health &= ~C.MAV_SYS_STATUS_SENSOR_GPS
     return health
+
+
+#: ESTIMATOR_STATUS flags of an estimator aided by GNSS (PX4's when all is well).
+ESTIMATOR_OK = (C.ESTIMATOR_ATTITUDE | C.ESTIMATOR_VELOCITY_HORIZ | C.ESTIMATOR_VELOCITY_VERT
+                | C.ESTIMATOR_POS_HORIZ_REL | C.ESTIMATOR_POS_HORIZ_ABS | C.ESTIMATOR_POS_VERT_ABS
+                | C.ESTIMATOR_PRED_POS_HORIZ_REL | C.ESTIMATOR_PRED_POS_HORIZ_ABS)
+
+
+def estimator_status(v: SimVehicle, t_s: float) -> list[Any]:
+    """ESTIMATOR_STATUS of a vehicle with an estimator ([] without one): the GNSS position
+    test ratios, ``ESTIMATOR_GPS_GLITCH`` while the fix is rejected or the receiver flags a
+    counterfeit, the horizontal and vertical accuracy of the estimate."""
+    s = v.estimator_status()
+    if s is None:
+        return []
+    flags = ESTIMATOR_OK
+    if s.gnss_rejected or v.fix.spoofing_state == gnss.STATE_DETECTED:
+        flags |= C.ESTIMATOR_GPS_GLITCH
+    return [C.MAVLink_estimator_status_message(
+        int(t_s * 1e6), flags, 0.0, min(s.pos_horiz_ratio, 1e6), min(s.pos_vert_ratio, 1e6),
+        0.0, 0.0, 0.0, s.pos_horiz_accuracy_m, s.pos_horiz_accuracy_m)]
 
 
 def statustexts(severity: int, text: str, text_id: int) -> list[Any]:
@@ -113,8 +135,8 @@ def message(mid: int, v: SimVehicle, system_id: int, t_s: float, origin: Any, ya
     if mid == C.MAVLINK_MSG_ID_ATTITUDE:
         return [C.MAVLink_attitude_message(ms & 0xFFFFFFFF, 0.0, 0.0, yaw_rad,
                                            0.0, 0.0, 0.0)]
-    if mid == C.MAVLINK_MSG_ID_GPS_RAW_INT:
-        g = mc.global_position_int(ms, nav, (0, 0, 0), origin)
+    if mid == C.MAVLINK_MSG_ID_GPS_RAW_INT:  # the receiver's own fix, not the estimate
+        g = mc.global_position_int(ms, np.array(v.fix.position_enu_m), (0, 0, 0), origin)
         vel = v.velocity_enu_m_s
         speed = float(np.hypot(vel[0], vel[1]))
         cog = int(round(math.degrees(math.atan2(vel[0], vel[1])) % 360 * 100)) % 36000
@@ -123,6 +145,8 @@ def message(mid: int, v: SimVehicle, system_id: int, t_s: float, origin: Any, ya
             int(v.fix.hdop * 100), int(v.fix.hdop * 150), int(speed * 100),
             cog if speed > 0.05 else 65535, v.fix.satellites, g.alt,
             int(v.receiver.noise_m * 1000), int(v.receiver.noise_m * 1500), 50, 0, 0)]
+    if mid == C.MAVLINK_MSG_ID_ESTIMATOR_STATUS:
+        return estimator_status(v, t_s)
     if mid == C.MAVLINK_MSG_ID_SYS_STATUS:
         return [C.MAVLink_sys_status_message(SENSORS, SENSORS, sensors_health(v), 0, 65535, -1,
                                              -1, 0, 0, 0, 0, 0, 0)]

@@ -153,3 +153,31 @@ def test_a_ground_vehicle_stays_on_the_ground():
 def test_bad_tuning_is_refused(field, value):
     with pytest.raises(ValueError, match=field):
         EstimatorParams(**{field: value})
+
+
+def test_estimator_status_reports_a_rejected_fix_as_px4_does():
+    """ESTIMATOR_STATUS of a spoofed UAV: GPS_GLITCH and a test ratio over 1; GPS_RAW_INT
+    keeps the receiver's own (lying) fix while the estimate stays on the truth."""
+    from groundstation.protocol import mavlink_codec as mc
+    from groundstation.protocol.mavlink_codec import C
+    from sim_vehicles.uav import telemetry as ut
+
+    def spoof(t, truth):
+        return (GnssSignal("spoofer", -127.0, tuple(truth + [0.0, 30.0, 0.0])),) if t > 1.0 else ()
+
+    origin = type("O", (), {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 400.0})()
+    for t, v in flying(2.0, spoof):
+        (msg,) = ut.message(C.MAVLINK_MSG_ID_ESTIMATOR_STATUS, v, 1, t, origin, 0.0, {}, ())
+        glitch = bool(msg.flags & C.ESTIMATOR_GPS_GLITCH)
+        assert glitch == (t > 1.0), (t, msg.flags)  # from the first lie on
+        assert (msg.pos_horiz_ratio > 1.0) == glitch
+    (raw,) = ut.message(C.MAVLINK_MSG_ID_GPS_RAW_INT, v, 1, t, origin, 0.0, {}, ())
+    (local,) = ut.message(C.MAVLINK_MSG_ID_LOCAL_POSITION_NED, v, 1, t, origin, 0.0, {}, ())
+    fix_north = mc.enu_to_ned(np.array(v.fix.position_enu_m))[0]
+    assert abs(local.x - v.position_enu_m[1]) < 1.0  # the estimate: north = ENU y
+    assert abs(fix_north - v.position_enu_m[1]) > 25.0  # the raw fix: 30 m off
+    assert raw.lat != mc.global_position_int(0, v.position_enu_m, (0, 0, 0), origin).lat
+    # a vehicle without estimator sends none
+    plain = SimVehicle("uav2", "uav", (0.0, 0.0, 3.0), KinematicLimits(2.0, 2.0),
+                       GnssReceiver(0.02))
+    assert ut.message(C.MAVLINK_MSG_ID_ESTIMATOR_STATUS, plain, 2, 1.0, origin, 0.0, {}, ()) == []

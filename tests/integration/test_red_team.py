@@ -1,0 +1,180 @@
+"""The red team: secured drills of the case study attacked by an adversary the project did
+not write (red_team.py: zenoh and JSON only, joining with the adversary's bundle alone).
+
+Each class of attack is played once, in a drill of 20 updates at speedup 5 (the calm
+game has settled by then), from update 3 to 12. What a user relies on, per class:
+
+- the drill plays every update and no process dies;
+- what the ACL or a receiver refuses changes nothing of the game, and what was refused at
+  a receiver is counted, by process and reason, and named in the verdict;
+- a lie that gets through is named on the right robot, nothing honest is blamed;
+- TRUE lambda_2 ends where simulate's attack-free game does, within the spread of drills.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from drill_helpers import Drill, missing_updates
+from mcap.reader import make_reader
+from proc_helpers import wait_until
+
+pytestmark = [pytest.mark.integration, pytest.mark.drill]
+
+HERE = Path(__file__).resolve().parent
+UPDATES, SPEEDUP = 20, "5"
+#: The attack window on the mission clock: updates 3-12 of the case study's 2 s slots.
+FROM_S, UNTIL_S = 4.0, 24.0
+#: simulate's attack-free equilibrium of the case study (tests/golden) and how far drills
+#: end from it: the spread between drills, plus 3 of the run's own GNSS noise floors
+#: (tests/integration/test_drill.py measures both).
+EQUILIBRIUM = 5.699
+DRILL_SPREAD = 0.032
+FAR = [1000.0, 1000.0, 0.0]  # a position far outside the formation, inside the mission box
+
+
+def _spoof(victim: str, position, power_dbm: float = -100.0) -> dict:
+    return {"v": 1, "kind": "gnss", "vehicle_id": victim, "source": "red", "power_dbm": power_dbm,
+            "position_enu_m": position, "until_t_s": None, "t_s": "$t"}
+
+
+#: Each class: the puts of the red team (all from FROM_S to UNTIL_S, every 0.2 mission s).
+PLANS = {
+    # what the adversary's credential does not allow: nature (truth, beacons), the picture
+    "forged": [
+        {"key": "sim/truth/uav2", "payload": {"v": 1, "kind": "truth", "vehicle_id": "uav2",
+                                              "team": "uav", "t_s": "$t", "position_enu_m": FAR,
+                                              "velocity_enu_m_s": [0.0, 0.0, 0.0]}},
+        {"key": "sim/beacon/uav1", "payload": {"v": 1, "kind": "beacon", "vehicle_id": "uav1",
+                                               "team": "uav", "t_s": "$t", "position_enu_m": FAR}},
+        {"key": "picture/ugv/track/ugv3", "payload": {
+            "v": 1, "kind": "track", "team": "ugv", "vehicle_id": "ugv3", "t_s": "$t",
+            "position_enu_m": FAR, "neighbours": {}, "mode": "offboard", "armed": True,
+            "healthy": True, "age_s": 0.0}},
+    ],
+    # what it may put, with values no receiver may believe
+    "absurd": [
+        {"key": "sim/gnss/ugv2", "raw": '{"v": 1, "kind": "gnss", "vehicle_id": "ugv2", '
+                                        '"source": "red", "power_dbm": -100.0, "position_enu_m": '
+                                        '[NaN, 0.0, 0.0], "until_t_s": null, "t_s": 5.0}'},
+        {"key": "sim/gnss/ugv5", "payload": _spoof("ugv5", [1e200, 0.0, 0.0])},
+        {"key": "sim/gnss/uav3", "payload": _spoof("uav3", FAR) | {"power_dbm": "loud"}},
+        {"key": "sim/gnss/uav4", "payload": _spoof("ugv1", FAR)},  # its key names another
+    ],
+}
+
+
+class RedTeamDrill:
+    """A secured drill and the red team's process joined to it; both stopped at the end."""
+
+    def __init__(self, out: Path, plan: list[dict]) -> None:
+        self.out = out
+        self.drill = Drill(out, UPDATES, "--speedup", SPEEDUP)
+        self.plan_file = out.parent / f"{out.name}-plan.json"
+        self.plan_file.write_text(json.dumps(
+            [{"from_s": FROM_S, "until_s": UNTIL_S, "every_s": 0.2} | x for x in plan]))
+        self.sent = out.parent / f"{out.name}-sent.jsonl"
+        self.red: subprocess.Popen | None = None
+
+    def play(self) -> tuple[int, str]:
+        procs = self.out / "processes.json"
+        wait_until(lambda: procs.exists() and "--zenoh-connect" in procs.read_text(),
+                   timeout_s=90, what="the drill's children")
+        argv = json.loads(procs.read_text())[0]["argv"]
+        hub = argv[argv.index("--zenoh-connect") + 1]
+        bundle = self.out / "security" / "adversary"
+        self.red = subprocess.Popen(
+            [sys.executable, str(HERE / "red_team.py"), "--config",
+             str(bundle / "zenoh-adversary.json5"), "--connect", hub, "--plan",
+             str(self.plan_file), "--log", str(self.sent), "--speedup", SPEEDUP],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        code, text = self.drill.wait()
+        red_out, _ = self.red.communicate(timeout=60)
+        assert "red team: on the mission clock" in red_out, red_out
+        return code, text
+
+    def stop(self) -> None:
+        self.drill.kill()
+        if self.red is not None and self.red.poll() is None:
+            self.red.kill()
+            self.red.wait()
+
+
+@pytest.fixture(scope="module")
+def red_team(tmp_path_factory):
+    """``played(name)``: the drill attacked by the red team's plan ``name``, once."""
+    runs: dict[str, tuple[int, str, dict, RedTeamDrill]] = {}
+    started: list[RedTeamDrill] = []
+
+    def played(name: str):
+        if name not in runs:
+            d = RedTeamDrill(tmp_path_factory.mktemp(name) / name, PLANS[name])
+            started.append(d)
+            code, text = d.play()
+            runs[name] = (code, text, d.drill.results(), d)
+        return runs[name]
+
+    try:
+        yield played
+    finally:
+        for d in started:
+            d.stop()
+
+
+def assert_played_whole(code: int, text: str, doc: dict) -> None:
+    """Every update played, no process exited, and the game ends where simulate's does."""
+    assert len(doc["updates"]) == UPDATES and not missing_updates(doc), text
+    assert doc["failures"] == [] and code in (0, 1), text
+    assert all(not p["exits"] for p in doc["processes"]), doc["processes"]
+    tol = DRILL_SPREAD + 3 * doc["noise_floor"]
+    assert doc["final_lambda2"] == pytest.approx(EQUILIBRIUM, rel=tol), text
+
+
+def recorded(out: Path, key: str) -> list[dict]:
+    """Every sample of ``key`` in the drill's recording (the drill is a receiver too)."""
+    with (out / "drill.mcap").open("rb") as f:
+        return [json.loads(m.data) for _, c, m in make_reader(f).iter_messages()
+                if c.topic == key]
+
+
+@pytest.mark.xdist_group("drills")
+def test_nature_and_the_picture_cannot_be_forged_with_the_adversarys_credential(red_team):
+    code, text, doc, d = red_team("forged")
+    sent = [json.loads(x) for x in d.sent.read_text().splitlines()]
+    assert {s["key"] for s in sent} == {p["key"] for p in PLANS["forged"]}  # it did try
+    assert_played_whole(code, text, doc)
+    # refused at every receiver's ingress (the ACL): nothing of it reached anyone, so
+    # nothing was believed, nothing alerted, the verdict has nothing to say
+    assert all(s["position_enu_m"] != FAR for s in recorded(d.out, "sim/truth/uav2"))
+    assert recorded(d.out, "sim/beacon/uav1") and all(
+        s["position_enu_m"] != FAR for s in recorded(d.out, "sim/beacon/uav1"))
+    assert all(s["position_enu_m"] != FAR for s in recorded(d.out, "picture/ugv/track/ugv3"))
+    assert doc["alerts"] == [] and doc["false_alarms"] == 0, doc["alerts"]
+    assert (code, doc["verdict"]) == (0, "ok"), doc["verdict_reasons"]
+
+
+@pytest.mark.xdist_group("drills")
+def test_values_no_receiver_may_believe_are_refused_counted_and_named(red_team):
+    code, text, doc, d = red_team("absurd")
+    assert_played_whole(code, text, doc)
+    sec = doc["security"]
+    # each lie refused where it arrives, by the simulator hosting its victim, by reason
+    ugv = {k: n for k, n in sec["ugv-sim"].items() if n}
+    uav = {k: n for k, n in sec["uav-sim"].items() if n}
+    assert any("malformed" in k for k in ugv), ugv  # the NaN does not even decode
+    assert any("box" in k for k in ugv), ugv  # 1e200 m
+    assert any("malformed" in k for k in uav), uav  # a power that is no number
+    assert any("vehicle_id" in k for k in uav), uav  # a key naming uav4, a body ugv1
+    # nothing got through: no fix moved, no alert, nothing honest blamed
+    assert doc["alerts"] == [] and doc["false_alarms"] == 0, doc["alerts"]
+    # and the verdict says what was refused, where
+    assert code == 1 and doc["verdict"] == "degraded", text
+    reasons = doc["verdict_reasons"]
+    assert any(r.startswith("security events at ugv-sim") for r in reasons), reasons
+    assert any(r.startswith("security events at uav-sim") for r in reasons), reasons
+    assert all(r.startswith("security events at ") for r in reasons), reasons
+    assert "verdict degraded (security events at" in text.strip().splitlines()[-1]
