@@ -96,7 +96,8 @@ def security_reasons(events: Mapping[str, Mapping[str, int]]) -> list[str]:
         seen = [(k, n) for k, n in sorted(counts.items()) if n]
         if seen:
             lines.append(f"security events at {name}: "
-                         + ", ".join(f"{k.replace('_', ' ')} {n}" for k, n in seen))
+                         + ", ".join(f"{k if ' ' in k else k.replace('_', ' ')} {n}"
+                                     for k, n in seen))
     return lines
 
 

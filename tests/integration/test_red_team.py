@@ -65,6 +65,8 @@ PLANS = {
         {"key": "sim/gnss/uav3", "payload": _spoof("uav3", FAR) | {"power_dbm": "loud"}},
         {"key": "sim/gnss/uav4", "payload": _spoof("ugv1", FAR)},  # its key names another
     ],
+    # a lie every receiver must take (finite, in the field, on its own key): a fix 1.4 km away
+    "jump": [{"key": "sim/gnss/ugv3", "payload": _spoof("ugv3", FAR)}],
 }
 
 
