@@ -42,10 +42,8 @@ def _spoof(victim: str, position, power_dbm: float = -100.0) -> dict:
             "position_enu_m": position, "until_t_s": None, "t_s": "$t"}
 
 
-#: Each class: the puts of the red team (all from FROM_S to UNTIL_S, every 0.2 mission s).
-PLANS = {
-    # what the adversary's credential does not allow: nature (truth, beacons), the picture
-    "forged": [
+#: What the adversary's credential does not allow: nature (truth, beacons), the picture.
+FORGED = [
         {"key": "sim/truth/uav2", "payload": {"v": 1, "kind": "truth", "vehicle_id": "uav2",
                                               "team": "uav", "t_s": "$t", "position_enu_m": FAR,
                                               "velocity_enu_m_s": [0.0, 0.0, 0.0]}},
@@ -55,16 +53,20 @@ PLANS = {
             "v": 1, "kind": "track", "team": "ugv", "vehicle_id": "ugv3", "t_s": "$t",
             "position_enu_m": FAR, "neighbours": {}, "mode": "offboard", "armed": True,
             "healthy": True, "age_s": 0.0}},
-    ],
-    # what it may put, with values no receiver may believe
-    "absurd": [
+]
+#: What it may put, with values no receiver may believe.
+ABSURD = [
         {"key": "sim/gnss/ugv2", "raw": '{"v": 1, "kind": "gnss", "vehicle_id": "ugv2", '
                                         '"source": "red", "power_dbm": -100.0, "position_enu_m": '
                                         '[NaN, 0.0, 0.0], "until_t_s": null, "t_s": 5.0}'},
         {"key": "sim/gnss/ugv5", "payload": _spoof("ugv5", [1e200, 0.0, 0.0])},
         {"key": "sim/gnss/uav3", "payload": _spoof("uav3", FAR) | {"power_dbm": "loud"}},
         {"key": "sim/gnss/uav4", "payload": _spoof("ugv1", FAR)},  # its key names another
-    ],
+]
+#: Each drill: the puts of the red team (all from FROM_S to UNTIL_S, every 0.2 mission s).
+#: Classes that leave each other's victims alone share a drill.
+PLANS = {
+    "boundary": FORGED + ABSURD,
     # a lie every receiver must take (finite, in the field, on its own key): a fix 1.4 km away
     "jump": [{"key": "sim/gnss/ugv3", "payload": _spoof("ugv3", FAR)}],
 }
@@ -145,23 +147,25 @@ def recorded(out: Path, key: str) -> list[dict]:
 
 @pytest.mark.xdist_group("drills")
 def test_nature_and_the_picture_cannot_be_forged_with_the_adversarys_credential(red_team):
-    code, text, doc, d = red_team("forged")
+    code, text, doc, d = red_team("boundary")
     sent = [json.loads(x) for x in d.sent.read_text().splitlines()]
-    assert {s["key"] for s in sent} == {p["key"] for p in PLANS["forged"]}  # it did try
+    assert {s["key"] for s in sent} == {p["key"] for p in PLANS["boundary"]}  # it did try
     assert_played_whole(code, text, doc)
     # refused at every receiver's ingress (the ACL): nothing of it reached anyone, so
-    # nothing was believed, nothing alerted, the verdict has nothing to say
+    # nothing was believed, nothing alerted, no process counted it
     assert all(s["position_enu_m"] != FAR for s in recorded(d.out, "sim/truth/uav2"))
     assert recorded(d.out, "sim/beacon/uav1") and all(
         s["position_enu_m"] != FAR for s in recorded(d.out, "sim/beacon/uav1"))
     assert all(s["position_enu_m"] != FAR for s in recorded(d.out, "picture/ugv/track/ugv3"))
     assert doc["alerts"] == [] and doc["false_alarms"] == 0, doc["alerts"]
-    assert (code, doc["verdict"]) == (0, "ok"), doc["verdict_reasons"]
+    assert doc["security"]["drill"] == {"refused_payloads": 0, "dropped_payloads": 0}
+    assert not any("truth" in k or "beacon" in k or "track" in k
+                   for counts in doc["security"].values() for k, n in counts.items() if n)
 
 
 @pytest.mark.xdist_group("drills")
 def test_values_no_receiver_may_believe_are_refused_counted_and_named(red_team):
-    code, text, doc, d = red_team("absurd")
+    code, text, doc, d = red_team("boundary")
     assert_played_whole(code, text, doc)
     sec = doc["security"]
     # each lie refused where it arrives, by the simulator hosting its victim, by reason
