@@ -12,7 +12,10 @@ bundle holds for tools other than the project's). Usage::
 "from_s": T0, "until_s": T1, "every_s": DT}`` on the mission clock, which the process
 reads from the ``t_s`` of the TRUE positions it hears on ``sim/truth/*`` (the
 adversary role may read the physics bus). A payload's ``"$t"`` values are replaced by the
-mission time of the put. It prints ``red team: on the mission clock`` once it hears a
+mission time of the put, and ``{"$truth+": [VEHICLE, [vx, vy, vz], T0, [jx, jy, jz], P]}``
+by the vehicle's newest TRUE position plus the velocity times the mission time since T0
+(a drag), plus, when given, the jump ``j`` every other ``P`` mission seconds (a jitter).
+It prints ``red team: on the mission clock`` once it hears a
 TRUE position, ``red team: done`` when every put's window has passed, and logs each put.
 """
 
@@ -27,13 +30,20 @@ import time
 import zenoh
 
 
-def _fill(value, t_s: float):
+def _fill(value, t_s: float, truth: dict):
     if value == "$t":
         return t_s
+    if isinstance(value, dict) and "$truth+" in value:
+        vehicle, velocity, t0_s, *jitter = value["$truth+"]
+        base = truth[vehicle]
+        out = [b + v * max(t_s - t0_s, 0.0) for b, v in zip(base, velocity, strict=True)]
+        if jitter and int(max(t_s - t0_s, 0.0) / jitter[1]) % 2:
+            out = [o + j for o, j in zip(out, jitter[0], strict=True)]
+        return out
     if isinstance(value, dict):
-        return {k: _fill(v, t_s) for k, v in value.items()}
+        return {k: _fill(v, t_s, truth) for k, v in value.items()}
     if isinstance(value, list):
-        return [_fill(v, t_s) for v in value]
+        return [_fill(v, t_s, truth) for v in value]
     return value
 
 
@@ -51,15 +61,19 @@ def main(argv: list[str] | None = None) -> int:
     cfg.insert_json5("connect/endpoints", json.dumps(a.connect))
     session = zenoh.open(cfg)
     clock: dict[str, float] = {}
+    truth: dict[str, list[float]] = {}
     lock = threading.Lock()
 
     def on_truth(sample) -> None:
         try:
-            t_s = float(json.loads(bytes(sample.payload.to_bytes()))["t_s"])
+            body = json.loads(bytes(sample.payload.to_bytes()))
+            t_s, where = float(body["t_s"]), [float(c) for c in body["position_enu_m"]]
+            vehicle = str(body["vehicle_id"])
         except (ValueError, KeyError, TypeError):
             return
         with lock:  # mission time = the newest t_s heard, carried on by the wall clock
             clock["t_s"], clock["wall"] = t_s, time.monotonic()
+            truth[vehicle] = where
 
     sub = session.declare_subscriber("sim/truth/*", on_truth)
     deadline = time.monotonic() + a.timeout_s
@@ -84,8 +98,9 @@ def main(argv: list[str] | None = None) -> int:
                     if not due:
                         continue
                     last[i] = now_s
-                    body = (x["raw"] if "raw" in x else
-                            json.dumps(_fill(x["payload"], now_s), allow_nan=True))
+                    with lock:
+                        body = (x["raw"] if "raw" in x else
+                                json.dumps(_fill(x["payload"], now_s, truth), allow_nan=True))
                     session.put(x["key"], body.encode())
                     log.write(json.dumps({"t_s": now_s, "key": x["key"], "body": body}) + "\n")
                     log.flush()
