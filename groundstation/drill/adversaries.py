@@ -110,6 +110,18 @@ class AdversaryLog:
             out.append((row.kind, (idx[0], idx[1]) if row.target is TargetShape.LINK else idx[0]))
         return sorted(out, key=str)
 
+    def reported(self) -> set[InForce]:
+        """Every (kind, target) an adversary reported at some time (a link's pair sorted)."""
+        with self.lock:
+            latest = [r for r, _ in self.latest.values()]
+        out: set[InForce] = set()
+        for r in latest:
+            idx = [self.index[v] for v in r.targets if v in self.index]
+            row = by_action(r.action)
+            if row is not None and len(idx) == row.target.size:
+                out.add((row.kind, tuple(sorted(idx)) if row.target is TargetShape.LINK else idx[0]))
+        return out
+
     @staticmethod
     def faults(in_force: Sequence[InForce]) -> Faults:
         """What the attacks in force do to the network, as simulate counts them."""

@@ -100,7 +100,9 @@ class Drill:
         board = Scoreboard(m)
         subs = [subscribe(session, keys.sim_channel(keys.TRUTH), board.on_truth),
                 subscribe(session, keys.ALL_PICTURE, board.picture.on_sample),
-                subscribe(session, keys.sim_channel(keys.ADVERSARY), board.adversary.on_sample)]
+                subscribe(session, keys.sim_channel(keys.ADVERSARY), board.adversary.on_sample),
+                subscribe(session, keys.sim_channel(keys.GNSS), board.signals.on_gnss),
+                subscribe(session, keys.sim_channel(keys.JAM), board.signals.on_jam)]
         ready = ReadyBoard(session)
         # drill.mcap records the Zenoh traffic once the children are on the drill's clock
         recorder = McapRecorder(self.out / "drill.mcap", None)

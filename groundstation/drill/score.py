@@ -11,6 +11,7 @@ import numpy as np
 
 from groundstation.believed import Observed, PictureFeed, assemble, removed_by_alerts
 from groundstation.drill.adversaries import AdversaryLog, resolutions
+from groundstation.drill.signals import SignalLog
 from groundstation.mission import Mission
 from groundstation.model.faults import Faults
 from groundstation.model.game import GameResult, UpdateRecord
@@ -40,6 +41,7 @@ class Scoreboard:
         self.picture = PictureFeed(self.wall)
         self.adversary = AdversaryLog(self.spec.vehicle_ids, self.stale_s, self.wall)
         self.box = self.mission.box()
+        self.signals = SignalLog(self.spec.vehicle_ids, self.box)
         self.refused = Refusals("drill scorer")  # well-formed truth it does not believe
 
     def on_truth(self, key: str, payload: bytes) -> None:
@@ -82,6 +84,8 @@ class Scoreboard:
         x, gone = self.truth_state()
         mid = (k - 0.5) * self.mission.game.slot_s if t_s is None else t_s
         in_force = self.adversary.in_force(mid)
+        reported = self.adversary.reported()  # what no adversary reported, the bus tells
+        in_force += [a for a in self.signals.in_force(mid) if a not in reported]
         damage = AdversaryLog.faults(in_force) | Faults(removed=gone)
         return {"k": k, "positions": x.tolist(),
                 "lambda2_truth": self.spec.lambda2(x, damage),

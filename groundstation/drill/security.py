@@ -93,10 +93,12 @@ def security_events(board: Any, children: Iterable[Any]) -> dict[str, dict[str, 
     payloads it refused because their key and body disagree or their values are implausible,
     and malformed ones it dropped) and what each child
     reported in the JSON file at its ``report`` path (:func:`_counts`)."""
-    events = {"drill": {"refused_payloads": int(board.picture.refused)
-                        + int(sum(board.refused.values())),
+    events = {"drill": {"refused_payloads": int(board.picture.refused),
                         "dropped_payloads": int(board.dropped + board.picture.dropped
                                                 + board.adversary.dropped)}}
+    for refusals in (board.refused, board.signals.refused):  # truth and signals, by reason
+        for reason, n in refusals.items():
+            events["drill"][f"refused {reason}"] = events["drill"].get(f"refused {reason}", 0) + n
     for c in children:
         path = getattr(c, "report", None)
         if path is None or not Path(path).is_file():

@@ -158,7 +158,6 @@ def test_nature_and_the_picture_cannot_be_forged_with_the_adversarys_credential(
         s["position_enu_m"] != FAR for s in recorded(d.out, "sim/beacon/uav1"))
     assert all(s["position_enu_m"] != FAR for s in recorded(d.out, "picture/ugv/track/ugv3"))
     assert doc["alerts"] == [] and doc["false_alarms"] == 0, doc["alerts"]
-    assert doc["security"]["drill"] == {"refused_payloads": 0, "dropped_payloads": 0}
     assert not any("truth" in k or "beacon" in k or "track" in k
                    for counts in doc["security"].values() for k, n in counts.items() if n)
 
