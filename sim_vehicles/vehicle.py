@@ -15,6 +15,11 @@ from sim_vehicles.kinematics import KinematicLimits, position_controller, step
 SETPOINT_TIMEOUT_S = 1.0
 #: Distance (m) at which takeoff/land count as done.
 ARRIVAL_M = 0.05
+#: A navigation estimate that moves this much farther in one tick than the vehicle can
+#: (m) was reset (a GNSS jump, an estimator reset): a target held in the estimate's frame
+#: moves with it, as PX4's position controller applies the estimator's reset deltas
+#: (vehicle_local_position.delta_xy): the body stays where it is.
+NAV_RESET_M = 1.0
 
 
 def vec3(a: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
@@ -69,6 +74,7 @@ class SimVehicle:
         self.mode = Mode.HOLD
         self.last_setpoint_t_s: float | None = None
         self.failsafes = 0
+        self.nav_resets = 0  # jumps of the navigation estimate the held target followed
         self.estimator = (Estimator(start, estimator, ground=ground) if estimator is not None
                           else None)
 
@@ -191,6 +197,7 @@ class SimVehicle:
         and the fix fused through its gate.
         """
         before = self.velocity_enu_m_s.copy()
+        nav_before = self.nav_position_enu_m
         if self.mode == Mode.OFFBOARD and not self.setpoint_fresh(t_s):
             self.failsafes += 1
             self.hold()
@@ -214,7 +221,17 @@ class SimVehicle:
             accel = (self.velocity_enu_m_s - before) / dt_s + rng.normal(0.0, noise, 3)
             self.estimator.predict(accel, dt_s)
             self.estimator.fuse(np.array(self.fix.position_enu_m), self.receiver.noise_m, dt_s)
+        self._follow_reset(nav_before, dt_s)
         self._finish_manoeuvre()
+
+    def _follow_reset(self, nav_before: np.ndarray, dt_s: float) -> None:
+        """A held target follows a jump of the navigation estimate (:data:`NAV_RESET_M`)."""
+        jump = self.nav_position_enu_m - nav_before
+        if float(np.linalg.norm(jump)) <= self.limits.max_speed_m_s * max(dt_s, 0.0) + NAV_RESET_M:
+            return
+        self.nav_resets += 1
+        if self.mode in (Mode.HOLD, Mode.TAKEOFF, Mode.LAND, Mode.LANDED):
+            self.hold_enu_m = self._flatten(self.hold_enu_m + jump)
 
     def _finish_manoeuvre(self) -> None:
         if self.mode not in (Mode.TAKEOFF, Mode.LAND):

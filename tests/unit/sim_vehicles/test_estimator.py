@@ -181,3 +181,26 @@ def test_estimator_status_reports_a_rejected_fix_as_px4_does():
     plain = SimVehicle("uav2", "uav", (0.0, 0.0, 3.0), KinematicLimits(2.0, 2.0),
                        GnssReceiver(0.02))
     assert ut.message(C.MAVLINK_MSG_ID_ESTIMATOR_STATUS, plain, 2, 1.0, origin, 0.0, {}, ()) == []
+
+
+@pytest.mark.parametrize("estimator", [None, PARAMS])
+def test_a_held_target_follows_a_jump_of_the_navigation_estimate(estimator):
+    """A fix that jumps 100 m and back (or an estimator reset) moves the held target with
+    it, as PX4 applies its estimator's reset deltas: the body stays where it holds."""
+    rng = np.random.default_rng(3)
+    v = SimVehicle("ugv1", "ugv", (5.0, 5.0, 0.0), KinematicLimits(1.0, 1.0), GnssReceiver(0.02),
+                   ground=True, estimator=estimator)
+    v.arm()
+    v.hold()
+    far = (GnssSignal("spoofer", -100.0, (105.0, 5.0, 0.0)),)
+    t, worst_sd = 0.0, 0.0
+    for lie in [()] * 20 + [far] * 200 + [()] * 200:  # 1 s honest, 10 s lying, 10 s honest
+        t += DT_S
+        v.tick(t, DT_S, rng, lie)
+        # it holds within the fixes' noise; dead reckoning (while the estimator rejects the
+        # lie) drifts within 5 sigma of the accuracy it claims
+        if estimator is not None:
+            worst_sd = max(worst_sd, v.estimator_status().pos_horiz_accuracy_m)
+        drift = 5.0 * worst_sd  # what dead reckoning drifted at worst stays in the body
+        assert np.linalg.norm(v.position_enu_m - [5.0, 5.0, 0.0]) < 0.5 + drift, (t, v.position_enu_m)
+    assert v.nav_resets >= 2  # there and back (an estimator first rejects, then resets to it)
