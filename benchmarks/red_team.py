@@ -23,6 +23,8 @@ sys.path.insert(0, str(ROOT / "tests" / "integration"))
 
 from test_red_team import FROM_S, PLANS, RedTeamDrill  # noqa: E402  (the same plans as the suite)
 
+from groundstation.protocol import keys  # noqa: E402
+
 START_UPDATE = 3  # FROM_S = 4 mission s: the middle of update 3's 2 s slot is its first
 
 
@@ -31,7 +33,7 @@ def _drag(victim: str, velocity_m_s: list[float], jitter_m: list[float] | None =
     """A counterfeit that follows the victim's TRUE position plus a growing offset (and a
     jump every other second), 3 dB over the sky: a receiver's power check misses it."""
     spec = [victim, velocity_m_s, FROM_S] + ([jitter_m, 1.0] if jitter_m else [])
-    return {"key": f"sim/gnss/{victim}", "payload": {
+    return {"key": keys.gnss_key(victim), "payload": {
         "v": 1, "kind": "gnss", "vehicle_id": victim, "source": "red", "power_dbm": power_dbm,
         "position_enu_m": {"$truth+": spec}, "until_t_s": None, "t_s": "$t"}}
 
@@ -46,7 +48,8 @@ CLASSES = {
 
 
 def victims(plan: list[dict]) -> set[str]:
-    return {x["key"].rsplit("/", 1)[1] for x in plan if x["key"].startswith("sim/gnss/")}
+    return {name for x in plan if (channel_name := keys.parse_sim_key(x["key"]))
+            for channel, name in [channel_name] if channel == keys.GNSS}
 
 
 def run(name: str, plan: list[dict], root: Path) -> dict:

@@ -168,6 +168,10 @@ def _drill_parser(sub) -> None:
                    help="what a GPS spoofer claims: hold (the victim's planned point: it stays "
                         "put, the paper's frozen robot; default) or drag (the truth plus a "
                         "growing offset: the victim is dragged away); docs/adversary.md")
+    s.add_argument("--insider", action="store_true",
+                   help="hand the adversaries the insider's bundle instead of the adversary's: "
+                        "they also read the plan records, so hold keeps the victim where its "
+                        "plans put it (the paper's adversary); docs/security.md")
     _live_flags(s, "the drill (TRUE and BELIEVED)")
     _security_flag(s, drill=True)
     s.add_argument("--no-restart", action="store_true", help="do not restart a crashed planner")

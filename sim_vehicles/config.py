@@ -78,7 +78,10 @@ class SimConfig:
     t0_from_drill: bool = False
     report: Path | None = None  # --report FILE; None: no counters file
 
-    role = property(lambda self: self.ROLES[self.TRANSPORT])  # uav-sim, ugv-sim or adversary
+    #: An adversary that is handed the insider's bundle (``--insider``): it reads the plans.
+    insider: bool = False
+    role = property(lambda self: "insider" if self.insider and not self.TRANSPORT
+                    else self.ROLES[self.TRANSPORT])  # uav-sim, ugv-sim, adversary, insider
 
     @property
     def ready_name(self) -> str:
@@ -126,7 +129,8 @@ class SimConfig:
                     zenoh_connect=tuple(args.zenoh_connect), zenoh_listen=tuple(args.zenoh_listen),
                     zenoh_mode=args.zenoh_mode, seed=args.seed, c2_loss=args.c2_loss,
                     setpoint_timeout_s=args.setpoint_timeout, duration_s=args.duration,
-                    estimator=getattr(args, "estimator", False))
+                    estimator=getattr(args, "estimator", False),
+                    insider=getattr(args, "insider", False))
 
 
 class SimArgumentParser(argparse.ArgumentParser):
@@ -180,6 +184,11 @@ def add_common_flags(p: argparse.ArgumentParser, *, team_help: str = "",
         p.add_argument("--setpoint-timeout", type=float, default=SETPOINT_TIMEOUT_S,
                        metavar="S", help="offboard-loss timeout: MISSION seconds without "
                        "setpoints before HOLD (PX4 COM_OF_LOSS_T; default %(default)s)")
+    if not vehicles:
+        p.add_argument("--insider", action="store_true",
+                       help="present the insider's certificate (--security DIR/insider): an "
+                            "adversary who also reads the plan records picture/*/plan, as the "
+                            "paper's does (default: the adversary's, who reads sim/** only)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop at this mission time (default: run until SIGINT/SIGTERM)")
     p.add_argument("--report", type=Path, default=None, metavar="FILE",

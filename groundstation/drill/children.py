@@ -25,6 +25,7 @@ CHILD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 PLANNER_ROLE = {t: roles[0] for t, roles in TRANSPORT_ROLES.items()}
 SIM_ROLE = {t: roles[1] for t, roles in TRANSPORT_ROLES.items()}
 ADVERSARY_ROLE = "adversary"
+INSIDER_ROLE = "insider"  # an adversary who reads the plans too (--insider)
 
 
 def report_path(out: Path, name: str) -> Path:

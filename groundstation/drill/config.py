@@ -41,6 +41,7 @@ class DrillConfig:
     attack_duration: int = 2  # 0: until the end
     seed: int = 0  # of the simulators' noise (GNSS, radio, C2 loss): one stream per simulator
     spoof_strategy: str = "hold"  # or "drag": what a GPS spoofer's counterfeit claims
+    insider: bool = False  # --insider: the adversaries get the insider's bundle (read plans)
     mavlink_out: tuple[str, ...] = ()  # passed to the MAVLink team's planner
     foxglove: tuple[str, int] | str | None = None  # the drill's live Foxglove view
     security_dir: Path | None = None  # --security DIR; None: keys init into <run>/security
@@ -80,6 +81,9 @@ class DrillConfig:
 
         if self.insecure and self.security_dir is not None:
             raise DrillConfigError("--security and --insecure exclude each other")
+        if self.insecure and self.insider:
+            raise DrillConfigError("--insider needs security (an insecure drill has no roles: "
+                                   "every process reads everything)")
         if self.security_dir is not None:
             from groundstation.security import SecurityError, check_keys_dir
 
@@ -98,7 +102,7 @@ class DrillConfig:
                    c2_loss=args.c2_loss, restart_planners=not args.no_restart,
                    team_optimal=not args.no_team_optimal, attack=args.attack,
                    attack_start=args.attack_start, attack_duration=args.attack_duration,
-                   seed=args.seed, spoof_strategy=args.spoof_strategy,
+                   seed=args.seed, spoof_strategy=args.spoof_strategy, insider=args.insider,
                    mavlink_out=tuple(args.mavlink_out), foxglove=args.foxglove,
                    security_dir=args.security, insecure=args.insecure,
                    log_level=getattr(args, "log_level", DEFAULT_LOG_LEVEL))

@@ -23,6 +23,7 @@ from groundstation.drill.adversaries import (
 from groundstation.drill.blas import one_blas_thread
 from groundstation.drill.children import (
     ADVERSARY_ROLE,
+    INSIDER_ROLE,
     build_children,
     child_env,
     common_args,
@@ -118,10 +119,12 @@ class Drill:
         self.event = lambda text, t_s: (event(text, t_s), scene.log(  # type: ignore[method-assign]
             f"[t {t_s:7.1f} s] {text}", "error" if "exited with code" in text else "warning"))
         children = build_children(m, cfg, self.out, hub, updates, security)
-        adversaries = adversary_children(m, _exe, common_args(cfg, hub, ADVERSARY_ROLE, security),
+        role = INSIDER_ROLE if cfg.insider else ADVERSARY_ROLE
+        adversaries = adversary_children(m, _exe, [*common_args(cfg, hub, role, security),
+                                                   *(["--insider"] if cfg.insider else [])],
                                          self.out / "logs", self.cfg.spoof_strategy)
         for c in adversaries:
-            c.ready_key = keys.ready_key(ADVERSARY_ROLE, c.name)  # its --name
+            c.ready_key = keys.ready_key(role, c.name)  # its --name
             c.report = report_path(self.out, c.name)
             c.argv += ["--report", str(c.report)]
         children += adversaries

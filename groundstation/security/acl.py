@@ -89,7 +89,9 @@ def puts(role: str, scope: Scope = ANY) -> tuple[str, ...]:
     A planner publishes its own team's C2 and picture; a simulator its own vehicles'
     state, truth and beacons; the adversary emits signals (``sim/gnss``, ``sim/jam``) and
     reports what it did (``sim/adversary``), it never rewrites nature (truth, beacons);
-    the drill publishes the mission clock only.
+    the drill publishes the mission clock only. The ``insider`` is an adversary who also
+    reads the plan records (the paper's, whose spoof holds a robot where its plans put it):
+    a drill hands its bundle only when asked to (``--insider``).
     """
     teams, hosted = scope.team_names(role), scope.vehicle_ids(role)
     if role == "ugv-planner":
@@ -100,7 +102,7 @@ def puts(role: str, scope: Scope = ANY) -> tuple[str, ...]:
     if role in ("ugv-sim", "uav-sim"):
         state = tuple(keys.team_channel(t, keys.STATE) for t in teams) if role == "ugv-sim" else ()
         return (*state, *(keys.sim_key(c, v) for c in (keys.TRUTH, keys.BEACON) for v in hosted))
-    if role == "adversary":
+    if role in ("adversary", "insider"):
         return (keys.sim_channel(keys.GNSS), keys.sim_channel(keys.JAM),
                 keys.sim_channel(keys.ADVERSARY))
     if role == "drill":
@@ -120,6 +122,8 @@ def reads(role: str, scope: Scope = ANY) -> tuple[str, ...]:
                 _SIM, _CLOCK)
     if role in ("uav-sim", "adversary"):
         return (_SIM, _CLOCK)
+    if role == "insider":  # the paper's adversary, who reads the plans (an explicit option)
+        return (_SIM, keys.plan_key("*"), _CLOCK)
     if role == "drill":
         return (f"{keys.SWARM}/**", _PICTURE, _SIM)
     return ()
@@ -133,7 +137,7 @@ def tokens(role: str, scope: Scope = ANY) -> tuple[str, ...]:
 #: Who may see the vehicles' liveliness tokens.
 TOKEN_READERS = ("ugv-planner", "drill")
 #: The children a drill starts (each declares its own ready token), and who sees those.
-READY_DECLARERS = ("ugv-planner", "uav-planner", "ugv-sim", "uav-sim", "adversary")
+READY_DECLARERS = ("ugv-planner", "uav-planner", "ugv-sim", "uav-sim", "adversary", "insider")
 READY_READERS = ("drill",)
 _TOKENS = keys.team_vehicles("*")
 

@@ -33,7 +33,7 @@ from groundstation.protocol.mavlink_codec import SigningKeyError, load_signing_k
 log = logging.getLogger(__name__)
 
 #: The process roles, one certificate each (common name = the role).
-ROLES = ("uav-planner", "ugv-planner", "uav-sim", "ugv-sim", "adversary", "drill")
+ROLES = ("uav-planner", "ugv-planner", "uav-sim", "ugv-sim", "adversary", "insider", "drill")
 #: The MAVLink 2 signing key of the UAV team (64 hex characters), as the drill wrote it.
 TEAM_KEY = "uav.key"
 #: The roles whose bundle holds the team key: the two ends of the UAV team's MAVLink.

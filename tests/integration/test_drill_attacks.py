@@ -103,11 +103,12 @@ def test_a_hold_spoof_freezes_its_victim_and_is_caught_from_the_radios(attacked)
     # the jump's settling (SPEED_WINDOW_S) and the confirmation (CONFIRM_S + lag): a race
     # it lost in two of three idle runs
     start, duration = 3, 5
-    # --insecure: the paper's frozen robot needs a spoofer that eavesdrops the victim's plans
-    # on picture/**; a secured drill (the default) denies the adversary role that, and hold
+    # --insider: the paper's frozen robot needs a spoofer that reads the victim's plans on
+    # picture/*/plan; a secured drill hands the adversary role none of the picture, and hold
     # falls back to the capture point, which the planner's next plan drives the body away
-    # from (docs/adversary.md, docs/security.md): the attack degrades, as it should
-    d = attacked("gps", start, duration, "--insecure")
+    # from (docs/adversary.md, docs/security.md). The insider's bundle reads the plans, in a
+    # drill secured all the same
+    d = attacked("gps", start, duration, "--insider")
     code, out = d.wait()
     assert code == 0, out
     doc = d.results()

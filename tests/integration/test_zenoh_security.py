@@ -206,7 +206,7 @@ def test_a_secured_drill_runs_over_tls_by_default(calm_drill):
     sec = out / "security"
     # one bundle per role; the drill's own folder never holds the CA key anywhere
     assert {p.name for p in sec.iterdir()} == {"uav-planner", "ugv-planner", "uav-sim",
-                                               "ugv-sim", "adversary", "drill"}
+                                               "ugv-sim", "adversary", "insider", "drill"}
     assert not [p for p in sec.rglob("*") if p.name == "ca.key"]
     assert oct(sec.stat().st_mode & 0o777) == "0o700"
     procs = json.loads((out / "processes.json").read_text())

@@ -16,7 +16,7 @@ from groundstation.mission import load_mission
 from groundstation.security import Scope, SecurityError, init_security_dir, zenoh_config_for
 from groundstation.transport.zenoh_link import zenoh_config
 
-ROLES = ("uav-planner", "ugv-planner", "uav-sim", "ugv-sim", "adversary", "drill")
+ROLES = ("uav-planner", "ugv-planner", "uav-sim", "ugv-sim", "adversary", "insider", "drill")
 PLANNERS_AND_DRILL = {"uav-planner", "ugv-planner", "drill"}
 #: The case study: team uav (MAVLink, uav1..uav6) and team ugv (Zenoh, ugv1..ugv6).
 MISSION = "missions/paper_case_study.toml"
@@ -86,9 +86,10 @@ def test_only_the_ugv_simulator_may_put_state_and_declare_liveliness(acl):
     ("picture/uav/track/uav1", "uav-planner"), ("picture/uav/alert", "uav-planner")])
 def test_each_planner_puts_only_its_own_teams_picture_and_planners_and_the_drill_read_it(
         acl, key, owner):
+    readers = PLANNERS_AND_DRILL | ({"insider"} if key.endswith("/plan") else set())
     assert who(acl, "ingress", "put", key) == {owner}
-    assert who(acl, "egress", "put", key) == PLANNERS_AND_DRILL  # samples sent to them only
-    assert who(acl, "ingress", "declare_subscriber", key) == PLANNERS_AND_DRILL
+    assert who(acl, "egress", "put", key) == readers  # samples sent to them only
+    assert who(acl, "ingress", "declare_subscriber", key) == readers
 
 
 def test_the_ugv_planner_commands_only_its_own_team(acl):
@@ -102,14 +103,14 @@ def test_only_the_simulator_hosting_a_vehicle_puts_its_truth_and_beacon(acl, veh
     for channel in ("truth", "beacon"):
         assert who(acl, "ingress", "put", f"sim/{channel}/{vehicle}") == {host}
     for channel in ("gnss", "jam"):  # the simulators do not emit the adversary's signals
-        assert who(acl, "ingress", "put", f"sim/{channel}/{vehicle}") == {"adversary"}
+        assert who(acl, "ingress", "put", f"sim/{channel}/{vehicle}") == {"adversary", "insider"}
 
 
 def test_without_a_mission_roles_are_still_apart(acl_any):
     assert who(acl_any, "ingress", "put", "sim/truth/anything") == {"uav-sim", "ugv-sim"}
     assert who(acl_any, "ingress", "put", "picture/any/plan") == {"uav-planner", "ugv-planner"}
     assert who(acl_any, "ingress", "put", "swarm/any/x/setpoint") == {"ugv-planner"}
-    assert who(acl_any, "ingress", "put", "sim/gnss/x") == {"adversary"}
+    assert who(acl_any, "ingress", "put", "sim/gnss/x") == {"adversary", "insider"}
 
 
 def test_the_adversary_emits_signals_and_never_rewrites_nature(acl):
@@ -165,7 +166,16 @@ def test_an_unknown_role_is_one_line(sec):
         zenoh_config_for("pilot", sec / "drill")
 
 
-CHILDREN = ("uav-planner", "ugv-planner", "uav-sim", "ugv-sim", "adversary")
+CHILDREN = ("uav-planner", "ugv-planner", "uav-sim", "ugv-sim", "adversary", "insider")
+
+
+def test_only_the_insider_reads_the_plans_and_it_puts_what_the_adversary_puts(acl):
+    assert who(acl, "egress", "put", "picture/uav/plan") == PLANNERS_AND_DRILL | {"insider"}
+    for key in ("picture/uav/track/uav1", "picture/ugv/alert"):  # the rest of the picture: no
+        assert who(acl, "egress", "put", key) == PLANNERS_AND_DRILL
+    for key in ("sim/gnss/uav4", "sim/jam/j", "sim/truth/uav1", "picture/uav/plan"):
+        assert allowed(acl, "insider", "ingress", "put", key) == allowed(
+            acl, "adversary", "ingress", "put", key), key
 
 
 def test_only_the_drill_publishes_the_clock_and_every_child_reads_it(acl):

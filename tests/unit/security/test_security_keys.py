@@ -18,7 +18,7 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from groundstation.security import SecurityError, check_bundle, check_keys_dir, init_security_dir
 
-ROLES = ("uav-planner", "ugv-planner", "uav-sim", "ugv-sim", "adversary", "drill")
+ROLES = ("uav-planner", "ugv-planner", "uav-sim", "ugv-sim", "adversary", "insider", "drill")
 #: What each role's bundle holds, written out here (not read from the code under test): the
 #: CA certificate, its own certificate and key, and the MAVLink team key for the two roles
 #: that sign MAVLink.
