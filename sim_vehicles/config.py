@@ -117,7 +117,8 @@ class SimConfig:
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> Self:
         """The config of parsed flags (see :func:`add_common_flags`); loads the mission."""
-        shared = {"security_dir": args.security, "report": getattr(args, "report", None)}
+        shared = {"security_dir": args.security, "report": getattr(args, "report", None),
+                  "insider": getattr(args, "insider", False)}
         return cls(**shared | cls.kwargs_from_args(args))
 
     @classmethod
@@ -129,8 +130,7 @@ class SimConfig:
                     zenoh_connect=tuple(args.zenoh_connect), zenoh_listen=tuple(args.zenoh_listen),
                     zenoh_mode=args.zenoh_mode, seed=args.seed, c2_loss=args.c2_loss,
                     setpoint_timeout_s=args.setpoint_timeout, duration_s=args.duration,
-                    estimator=getattr(args, "estimator", False),
-                    insider=getattr(args, "insider", False))
+                    estimator=getattr(args, "estimator", False))
 
 
 class SimArgumentParser(argparse.ArgumentParser):
