@@ -41,6 +41,7 @@ def run(*args: str) -> subprocess.CompletedProcess:
     (["plan", CASE, "--team", "uav", "--c2", "zenoh"], "--c2 zenoh does not fit team uav"),
     (["drill", CASE, "--speedup", "-1"], "--speedup"),
     (["drill", CASE, "--c2-loss", "1.5"], "--c2-loss"),
+    (["drill", CASE, "--insecure", "--insider"], "--insider needs security"),
 ])
 def test_bad_input_is_one_line_exit_2(args, needle):
     p = run(*args)
