@@ -40,7 +40,7 @@ class Bounds:
                    frozenset(mission.vehicle_ids))
 
 
-def _finite(values) -> bool:
+def finite(values) -> bool:
     """Every value a finite real number (a string or a bool is none)."""
     return all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
                and math.isfinite(v) for v in values)
@@ -51,34 +51,20 @@ def screen(track: Track, bounds: Bounds) -> tuple[Track | None, str | None]:
     (the vehicle then counts as not heard); ``(cleaned, why)`` when only entries of its
     neighbour table are not (a quality outside [0, 1] or of an unknown vehicle), dropped."""
     p, v = tuple(track.position_enu_m), tuple(track.velocity_enu_m_s)
-    if len(p) != 3 or not _finite(p):
+    if len(p) != 3 or not finite(p):
         return None, f"position {p} is not finite"
     if any(c < lo or c > hi for c, lo, hi in zip(p, bounds.low_m, bounds.high_m, strict=True)):
         return None, (f"position ({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m lies outside the "
                       f"mission's box")
-    if len(v) != 3 or not _finite(v):
+    if len(v) != 3 or not finite(v):
         return None, f"velocity {v} is not finite"
     speed = math.hypot(*v)
     if speed > bounds.max_speed_m_s:
         return None, f"speed {speed:.4g} m/s exceeds {bounds.max_speed_m_s:g} m/s"
     table: Mapping[str, float] = track.neighbours
     bad = sorted(k for k, q in table.items() if k not in bounds.vehicles or k == track.vehicle_id
-                 or not _finite((q,)) or not 0.0 <= q <= 1.0)
+                 or not finite((q,)) or not 0.0 <= q <= 1.0)
     if not bad:
         return track, None
     kept = {k: float(q) for k, q in table.items() if k not in bad}
     return replace(track, neighbours=kept), f"neighbour entries {', '.join(bad)} dropped"
-
-
-def screen_all(tracks: Mapping[str, Track], bounds: Bounds) -> tuple[dict[str, Track], list[str]]:
-    """Every track :func:`screen` ed: the believable ones (cleaned), and one line per refusal
-    naming the vehicle and why."""
-    out, refused = {}, []
-    for v, tr in tracks.items():
-        kept, why = screen(tr, bounds)
-        if why is not None:
-            refused.append(f"{v}: implausible telemetry {'ignored' if kept is None else 'cleaned'}: "
-                           f"{why}")
-        if kept is not None:
-            out[v] = kept
-    return out, refused

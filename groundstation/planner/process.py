@@ -20,7 +20,8 @@ from groundstation.model.game import planner_for
 from groundstation.model.silence_detection import silent_weight
 from groundstation.planner.config import PlanConfig
 from groundstation.planner.defence import Watch, defend, detect_attacks, frozen_at
-from groundstation.planner.plausible import Bounds, screen_all
+from groundstation.planner.plausible import Bounds
+from groundstation.planner.untrusted import Untrusted
 from groundstation.protocol import keys, picture
 from groundstation.protocol.clock import MissionClock
 from groundstation.protocol.payload import encode
@@ -49,8 +50,8 @@ SCAN_HZ = 4.0
 SCAN_MAX_WALL_HZ = 20.0
 SCAN_MAX_SHARE = 0.25
 #: A slot's plan scans its own snapshot only while a scan is this cheap (CPU s; 6 + 6: 1.3 ms,
-#: 25 + 25: 3.5 ms); a dearer one would be most of the plan's latency (100 + 100: 50-350 ms of
-#: wall time on full cores): the plan defends against the streamer's latest scan instead.
+#: 25 + 25: 3.5 ms); a dearer one (100 + 100: 50-350 ms of wall time) defends against the
+#: streamer's latest scan instead.
 INLINE_SCAN_MAX_S = 0.01
 #: A problem whose text only counts up is said again at most this often (wall s).
 PROBLEM_REPEAT_S = 10.0
@@ -89,7 +90,8 @@ class PlannerProcess:
         self.picture = PictureFeed(wall, ignore_team=cfg.team, box=mission.box())
         self.stop = threading.Event()
         self.reported: set[str] = set()
-        self.bounds, self.implausible = Bounds.of(mission, cfg.team), 0  # tracks refused/cleaned
+        self.implausible = 0  # tracks refused or cleaned; a fix that is no position: untrusted
+        self.untrusted = Untrusted(Bounds.of(mission, cfg.team))
         self._problem_said: dict[str, float] = {}  # problem text, digits masked -> wall s
         self.records: list[dict] = []
         self.history: dict[str, deque] = {v: deque() for v in self.own}
@@ -105,11 +107,10 @@ class PlannerProcess:
 
     # -- inputs ---------------------------------------------------------------------
     def _own_tracks(self) -> dict[str, Track]:
-        """The link's believable tracks (planner.plausible); each refusal counted, said once."""
-        tracks, refused = screen_all(self.link.tracks(), self.bounds)
+        """The link's believable tracks (planner.untrusted); each refusal counted, said once."""
+        tracks, refused = self.untrusted.screen(self.link.tracks(), self.clock.now_s())
         self.implausible += len(refused)
-        for why in refused:
-            self._problem(why)
+        list(map(self._problem, refused))
         return tracks
 
     def _alive(self, tr: Track | None) -> bool:
@@ -230,11 +231,11 @@ class PlannerProcess:
         raised, cleared = self.watch.scan(judged, self.wall() * self.clock.speedup, k)
         self.scan_wall_s = self.cpu() - started
         self.scan_took_s = self.wall() - began
-        findings = self.watch.active
-        own = set(self.own)
+        new, gone = self.untrusted.changes(self.clock.now_s())
+        findings, own = self.watch.active + self.untrusted.in_force(), set(self.own)
         mine = [f for f in findings if set(f.targets) & own]
-        raised = [f for f in raised if set(f.targets) & own]
-        cleared = [f for f in cleared if set(f.targets) & own]
+        raised = [f for f in raised if set(f.targets) & own] + new
+        cleared = [f for f in cleared if set(f.targets) & own] + gone
         with self.lock:
             self.spoofed = {f.targets[0]: frozen_at(f, obs[f.targets[0]].position_enu_m)
                             for f in mine if f.kind is AlertKind.SPOOFING and f.targets[0] in obs}
@@ -265,7 +266,8 @@ class PlannerProcess:
         t_snap = self.wall()
         obs, lost, stale, _ = self.observe()
         t_obs = self.wall()
-        findings = self.detect(k, obs) if self.scan_inline() else list(self.watch.active)
+        findings = (self.detect(k, obs) if self.scan_inline()
+                    else self.watch.active + self.untrusted.in_force())
         view = defend(self.spec, obs, findings, silent_weight(self.quality_noise))
         movers = [i for i, v in enumerate(self.mission.vehicle_ids) if v in self.own]
         before = self.spec.lambda2(view.positions_m, view.faults)
@@ -335,10 +337,8 @@ class PlannerProcess:
         self.planner.best_response(self.mission.positions_enu_m, movers)
 
     def join_drill(self) -> None:
-        """Announce readiness to the drill once every own vehicle was heard (the SDP is
-        compiled by then), wait for the drill's clock and adopt it. A restarted planner
-        hears the clock the drill repeats and plays on it without waiting for its vehicles.
-        Returns when the clock is adopted or the planner is stopped."""
+        """Announce readiness once every own vehicle was heard (the SDP is compiled by then),
+        then adopt the drill's clock (a restarted planner: at once, the drill repeats it)."""
         assert self.drill is not None
         team = self.cfg.team
         self.say(f"{team} planner: solver compiled, waiting for its vehicles and the drill's clock")

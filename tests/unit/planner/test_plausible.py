@@ -5,7 +5,9 @@ import math
 
 import pytest
 
-from groundstation.planner.plausible import MARGIN_M, SPEED_FACTOR, Bounds, screen, screen_all
+from groundstation.planner.alerts import CLEAR_S
+from groundstation.planner.plausible import MARGIN_M, SPEED_FACTOR, Bounds, screen
+from groundstation.planner.untrusted import Untrusted
 from groundstation.protocol.payload import encode
 from groundstation.protocol.picture import PictureTrack
 from groundstation.transport.team_link import Track
@@ -73,7 +75,7 @@ def test_what_is_kept_can_always_be_published():
     quality of 1.5 or a NaN fix would make encode raise in the planner's streamer)."""
     tracks = {"uav1": track(neighbours={"uav2": 0.8, "ugv1": 1.5}),
               "uav2": track(position=(math.nan, 0.0, 3.0))}
-    kept, refused = screen_all(tracks, BOUNDS)
+    kept, refused = Untrusted(BOUNDS).screen(tracks, 0.0)  # never believable: dropped
     assert set(kept) == {"uav1"} and len(refused) == 2
     assert refused[0].startswith("uav1: implausible telemetry cleaned: ")
     assert refused[1].startswith("uav2: implausible telemetry ignored: ")
@@ -97,3 +99,35 @@ def test_a_planner_counts_a_vehicle_with_a_nan_fix_as_not_heard_and_says_so(plan
     link.hear("uav2", START["uav2"], 100.5)  # a believable fix again: heard again
     _, lost, _, _ = proc.observe()
     assert lost == [] and proc.implausible == 1
+
+
+def test_a_vehicle_whose_fix_becomes_no_position_stands_in_frozen_and_is_named(planner):  # noqa: F811
+    """A fix 1 km away (a counterfeit far off): the vehicle is not dropped (it still holds
+    where it was, its radio still hears): it stays at its last believable fix with the
+    table it reports now, gets no setpoints, and a spoofing alert names it once; believed
+    again, the alert is cleared CLEAR_S later."""
+    proc, link, wall, said = planner()
+    link.hear("uav1", START["uav1"], 100.0)
+    link.hear("uav2", START["uav2"], 100.0)
+    proc.observe()
+    link.hear("uav2", (1000.0, 1000.0, 3.0), 100.5)  # outside the two-by-two's box
+    obs, lost, _, tracks = proc.observe()
+    assert lost == [] and obs["uav2"].position_enu_m == pytest.approx(START["uav2"])
+    assert obs["uav2"].neighbours == link.heard["uav2"].neighbours  # what it hears now
+    proc.detect(2, obs)
+    proc.detect(2, obs)  # raised once
+    alerts = [ln for ln in said if "ALERT raised spoofing uav2" in ln]
+    assert len(alerts) == 1, said
+    assert "uav2" in proc.spoofed and proc.spoofed["uav2"] == pytest.approx(START["uav2"])
+    link.setpoints.clear()
+    proc._stream_once(1.0, tracks, lost)
+    assert "uav2" not in {v for v, _ in link.setpoints}  # frozen: no setpoints
+    # believed again: cleared once it has been for CLEAR_S
+    link.hear("uav2", START["uav2"], 101.0)
+    proc.observe()
+    proc.detect(3, proc.observe()[0])
+    assert not [ln for ln in said if "ALERT cleared spoofing uav2" in ln]
+    proc.clock._wall.now += CLEAR_S + 0.1  # the mission clock runs on the fixture's unix Wall
+    proc.observe()
+    proc.detect(4, proc.observe()[0])
+    assert len([ln for ln in said if "ALERT cleared spoofing uav2" in ln]) == 1, said

@@ -1,0 +1,79 @@
+"""Own vehicles whose fix no vehicle can have: named as spoofed, planned where they last were
+(no I/O).
+
+A fix outside the mission's box or not finite (:mod:`groundstation.planner.plausible`) is
+no position at all: a receiver captured by a counterfeit far away, or a broken one. The
+vehicle itself is still there, and its radio still hears its neighbours. So instead of
+dropping it from the plan (its neighbours would plan as if it had gone, while it holds
+where it is, in the true network), the planner keeps it at its last believable fix, with
+the neighbour table it reports now, frozen (no setpoints: it falls to HOLD and holds),
+and raises a spoofing alert naming it, cleared once its fixes have been believable again
+for ``CLEAR_S``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from groundstation.planner.alerts import CLEAR_S, Finding
+from groundstation.planner.plausible import Bounds, finite, screen
+from groundstation.protocol.vocab import AlertKind
+from groundstation.transport.team_link import Track
+
+
+class Untrusted:
+    """The last believable track of each own vehicle, and which ones lie now."""
+
+    def __init__(self, bounds: Bounds) -> None:
+        self.bounds = bounds
+        self.last: dict[str, Track] = {}
+        self.lying: dict[str, str] = {}  # vehicle -> why its fix is no position
+        self.believed_since: dict[str, float] = {}  # mission s a lying vehicle was believed again
+        self.alerted: set[str] = set()
+
+    def screen(self, tracks: dict[str, Track], t_s: float) -> tuple[dict[str, Track], list[str]]:
+        """Each track screened; a vehicle whose fix is no position stands in at its last
+        believable fix (with its current neighbour table and mode). Returns the tracks
+        and one line per refusal."""
+        out, refused = {}, []
+        for v, tr in tracks.items():
+            kept, why = screen(tr, self.bounds)
+            if why is not None:
+                refused.append(f"{v}: implausible telemetry {'ignored' if kept is None else 'cleaned'}: "
+                               f"{why}")
+            if kept is not None:
+                out[v] = kept
+                self.last[v] = kept
+                if v in self.lying:
+                    self.believed_since.setdefault(v, t_s)
+                continue
+            if v in self.last and "position" in (why or ""):
+                self.lying[v] = why or ""
+                self.believed_since.pop(v, None)
+                table = {k: float(q) for k, q in tr.neighbours.items()
+                         if k in self.bounds.vehicles and finite((q,)) and 0.0 <= q <= 1.0}
+                out[v] = replace(self.last[v], neighbours=table, mode=tr.mode, armed=tr.armed,
+                                 received_s=tr.received_s, velocity_enu_m_s=(0.0, 0.0, 0.0))
+        return out, refused
+
+    def in_force(self) -> list[Finding]:
+        """A spoofing finding per lying vehicle, frozen at its last believable fix."""
+        return [self._finding(v) for v in self.lying]
+
+    def changes(self, t_s: float) -> tuple[list[Finding], list[Finding]]:
+        """(to raise, to clear) now: each lying vehicle once, cleared once it has been
+        believed again for :data:`CLEAR_S`; each returned once."""
+        cleared = [v for v, since in self.believed_since.items() if t_s - since >= CLEAR_S]
+        gone = [self._finding(v) for v in cleared]
+        for v in cleared:
+            del self.lying[v], self.believed_since[v]
+            self.alerted.discard(v)
+        new = [f for f in self.in_force() if f.targets[0] not in self.alerted]
+        self.alerted |= {f.targets[0] for f in new}
+        return new, gone
+
+    def _finding(self, v: str) -> Finding:
+        where = self.last[v].position_enu_m
+        return Finding(AlertKind.SPOOFING, (v,), {"implausible": 1.0},
+                       f"{v}'s fix is no position ({self.lying.get(v, 'believable again')}): "
+                       f"frozen at its last believable fix", tuple(where), 0.0)
