@@ -6,10 +6,11 @@ still travel on ``sim/gnss/<id>`` (a counterfeit GNSS signal on a vehicle's ante
 simulator. :class:`SignalLog` keeps the newest signal of each source and says which
 attacks they amount to at a mission time, the way the simulators apply them:
 
-- a counterfeit stronger than the sky's signal captures the receiver (``spoofing``) from its
-  ``t_s`` until ``until_t_s`` (None: until its source replaces it);
-- a jam order is in force from its ``t_s`` until ``until_t_s``: each of its links is a
-  ``jam``, each of its nodes a ``dos``.
+- a counterfeit stronger than the sky's signal captures the receiver (``spoofing``) from
+  the ``t_s`` of the first of its source's signals that found the receiver free, while each
+  next one renews it, until ``until_t_s`` (None: until its source replaces it);
+- a jam order is in force the same way: each of its links is a ``jam``, each of its nodes
+  a ``dos``.
 
 Only what passes the receivers' checks (:func:`groundstation.protocol.checks.screened`)
 counts: what a simulator refuses attacks nobody.
@@ -31,6 +32,20 @@ SKY_POWER_DBM = -130.0
 InForce = tuple[AttackKind, int | tuple[int, int]]
 
 
+def _captures(g: GnssSpoof) -> bool:
+    return g.power_dbm > SKY_POWER_DBM
+
+
+def _since(prev, t_s: float, effective) -> float:
+    """When the signal renewed at ``t_s`` began: ``prev``'s start while ``prev`` was still
+    in force at ``t_s``, else ``t_s``."""
+    if prev is None:
+        return t_s
+    msg, since = prev
+    live = effective(msg) and (msg.until_t_s is None or t_s < msg.until_t_s)
+    return since if live else t_s
+
+
 class SignalLog:
     """The newest counterfeit GNSS signal per (source, vehicle) and jam order per jammer."""
 
@@ -38,8 +53,8 @@ class SignalLog:
         self.index = {v: i for i, v in enumerate(vehicle_ids)}
         self.box = box
         self.lock = threading.Lock()
-        self.gnss: dict[tuple[str, str], GnssSpoof] = {}
-        self.jams: dict[str, Jam] = {}
+        self.gnss: dict[tuple[str, str], tuple[GnssSpoof, float]] = {}  # newest, since
+        self.jams: dict[str, tuple[Jam, float]] = {}
         self.refused = Refusals("drill signal log")
 
     def on_gnss(self, key: str, payload: bytes) -> None:
@@ -48,7 +63,8 @@ class SignalLog:
             self.refused.refuse(key, why, detail)
             return
         with self.lock:
-            self.gnss[(msg.source, msg.vehicle_id)] = msg
+            key_ = (msg.source, msg.vehicle_id)
+            self.gnss[key_] = (msg, _since(self.gnss.get(key_), msg.t_s, _captures))
 
     def on_jam(self, key: str, payload: bytes) -> None:
         msg, why, detail = screened(Jam, key, payload, self.box)
@@ -56,7 +72,7 @@ class SignalLog:
             self.refused.refuse(key, why, detail)
             return
         with self.lock:
-            self.jams[key] = msg
+            self.jams[key] = (msg, _since(self.jams.get(key), msg.t_s, lambda j: True))
 
     def in_force(self, t_s: float) -> list[InForce]:
         """(kind, target index or index pair) of every attack the bus carries at ``t_s``."""
@@ -66,11 +82,11 @@ class SignalLog:
         out: set[InForce] = set()
         with self.lock:
             spoofs, jams = list(self.gnss.values()), list(self.jams.values())
-        for g in spoofs:
-            if g.power_dbm > SKY_POWER_DBM and live(g.t_s, g.until_t_s) and g.vehicle_id in self.index:
+        for g, since in spoofs:
+            if _captures(g) and live(since, g.until_t_s) and g.vehicle_id in self.index:
                 out.add((AttackKind.GPS, self.index[g.vehicle_id]))
-        for j in jams:
-            if not live(j.t_s, j.until_t_s):
+        for j, since in jams:
+            if not live(since, j.until_t_s):
                 continue
             for a, b in j.links:
                 if a in self.index and b in self.index:

@@ -231,11 +231,11 @@ class PlannerProcess:
         raised, cleared = self.watch.scan(judged, self.wall() * self.clock.speedup, k)
         self.scan_wall_s = self.cpu() - started
         self.scan_took_s = self.wall() - began
-        new, gone = self.untrusted.changes(self.clock.now_s())
-        findings, own = self.watch.active + self.untrusted.in_force(), set(self.own)
+        own = set(self.own)
+        findings, raised, cleared = self.untrusted.merged(
+            self.watch.active, [f for f in raised if set(f.targets) & own],
+            [f for f in cleared if set(f.targets) & own], self.clock.now_s())
         mine = [f for f in findings if set(f.targets) & own]
-        raised = [f for f in raised if set(f.targets) & own] + new
-        cleared = [f for f in cleared if set(f.targets) & own] + gone
         with self.lock:
             self.spoofed = {f.targets[0]: frozen_at(f, obs[f.targets[0]].position_enu_m)
                             for f in mine if f.kind is AlertKind.SPOOFING and f.targets[0] in obs}

@@ -30,6 +30,7 @@ class Untrusted:
         self.lying: dict[str, str] = {}  # vehicle -> why its fix is no position
         self.believed_since: dict[str, float] = {}  # mission s a lying vehicle was believed again
         self.alerted: set[str] = set()
+        self.published: set = set()  # (kind, targets) alerted by either and not cleared
 
     def screen(self, tracks: dict[str, Track], t_s: float) -> tuple[dict[str, Track], list[str]]:
         """Each track screened; a vehicle whose fix is no position stands in at its last
@@ -71,6 +72,23 @@ class Untrusted:
         new = [f for f in self.in_force() if f.targets[0] not in self.alerted]
         self.alerted |= {f.targets[0] for f in new}
         return new, gone
+
+    def merged(self, active: list[Finding], raised: list[Finding], cleared: list[Finding],
+               t_s: float) -> tuple[list[Finding], list[Finding], list[Finding]]:
+        """The Watch's (findings in force, raised, cleared) with these: one alert per
+        (kind, targets) whoever found it, the Watch's finding preferred (its radio estimate
+        is where the vehicle is; the last believable fix is where it was)."""
+        new, gone = self.changes(t_s)
+        keys = {f.key for f in active}
+        held = [f for f in self.in_force() if f.key not in keys]
+        held_keys = {f.key for f in self.in_force()}
+        raised = [f for f in raised if f.key not in held_keys or f.key not in self.published]
+        raised += [f for f in new if f.key not in keys and f.key not in self.published]
+        cleared = [f for f in cleared if f.key not in held_keys]
+        cleared += [f for f in gone if f.key not in keys]
+        self.published |= {f.key for f in raised}
+        self.published -= {f.key for f in cleared}
+        return active + held, raised, cleared
 
     def _finding(self, v: str) -> Finding:
         where = self.last[v].position_enu_m

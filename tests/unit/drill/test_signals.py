@@ -43,3 +43,13 @@ def test_what_a_receiver_would_refuse_attacks_nobody_and_is_counted():
     s.on_gnss("sim/gnss/uav3", b'{"v": 1, "kind": "gnss", "power_dbm": NaN}')
     assert s.in_force(2.0) == []
     assert sum(s.refused.values()) == 3
+
+
+def test_a_renewed_counterfeit_is_in_force_from_its_first_signal():
+    """A spoofer that renews its signal every 0.2 s captured the receiver from its first."""
+    s = log()
+    for k in range(10):
+        t = 4.0 + 0.2 * k
+        s.on_gnss("sim/gnss/ugv3", encode(GnssSpoof("ugv3", "red", -100.0, (1.0, 2.0, 0.0), None, t)))
+    assert s.in_force(4.5) == [(AttackKind.GPS, IDS.index("ugv3"))]
+    assert s.in_force(3.9) == []
