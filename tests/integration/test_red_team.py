@@ -183,3 +183,23 @@ def test_values_no_receiver_may_believe_are_refused_counted_and_named(red_team):
     assert any(r.startswith("security events at uav-sim") for r in reasons), reasons
     assert all(r.startswith("security events at ") for r in reasons), reasons
     assert "verdict degraded (security events at" in text.strip().splitlines()[-1]
+
+
+@pytest.mark.xdist_group("drills")
+def test_a_fix_that_is_no_position_is_named_and_its_robot_planned_where_it_holds(red_team):
+    """A counterfeit 1.4 km away captures ugv3 from update 3 to the end. Its planner names it
+    within one update, plans it frozen (not gone: it holds where it is, its radio still
+    hears), and the game ends where the attack-free one does; the drill scores the attack
+    from the bus itself, though the red team reports nothing."""
+    code, text, doc, d = red_team("jump")
+    assert_played_whole(code, text, doc)
+    (row,) = doc["attacks"]  # found on sim/gnss/ugv3 by the drill: no report of it
+    assert (row["kind"], row["target"], row["start_update"]) == ("gps", "ugv3", 3), row
+    assert row["detected_as"] == "spoofing" and 3 <= row["detected_update"] <= 4, doc["alerts"]
+    raised = [a for a in doc["alerts"] if a["active"]]
+    assert raised and all(a["target"] == ["ugv3"] for a in raised), raised
+    assert doc["false_alarms"] == 0
+    # the verdict: degraded for what the planner refused, not for a belief gone astray
+    assert code == 1 and doc["verdict"] == "degraded", text
+    assert all("ugv3: implausible telemetry" in r for r in doc["verdict_reasons"]), doc[
+        "verdict_reasons"]
