@@ -14,14 +14,17 @@ game has settled by then), from update 3 to 12. What a user relies on, per class
 from __future__ import annotations
 
 import json
+import socket
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
 from drill_helpers import Drill, missing_updates
 from mcap.reader import make_reader
 from proc_helpers import wait_until
+from pymavlink.dialects.v20 import common as mavlink2
 
 pytestmark = [pytest.mark.integration, pytest.mark.drill]
 
@@ -72,12 +75,51 @@ PLANS = {
 }
 
 
-class RedTeamDrill:
-    """A secured drill and the red team's process joined to it; both stopped at the end."""
+class HostileGcs:
+    """A ground station on the planner's ``--mavlink-out`` that sends back what a forward
+    must refuse: each of the team's frames it receives, reflected as it came (signed with
+    the team key, from a vehicle's system id), and an unsigned COMMAND_LONG of its own."""
 
-    def __init__(self, out: Path, plan: list[dict]) -> None:
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.2)
+        self.port = self.sock.getsockname()[1]
+        self.sent = {"reflected": 0, "unsigned": 0}
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        gcs = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        command = gcs.command_long_encode(1, 1, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                          0, 0, 0, 0, 0, 0, 0).pack(gcs)  # disarm uav1
+        while not self.stop.is_set():
+            try:
+                frame, forward = self.sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            if self.sent["reflected"] < 50:
+                self.sock.sendto(frame, forward)
+                self.sock.sendto(command, forward)
+                self.sent["reflected"] += 1
+                self.sent["unsigned"] += 1
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join()
+        self.sock.close()
+
+
+class RedTeamDrill:
+    """A secured drill and the red team's process joined to it; both stopped at the end.
+    ``gcs``: a :class:`HostileGcs` on the UAV planner's ``--mavlink-out``."""
+
+    def __init__(self, out: Path, plan: list[dict], gcs: bool = False) -> None:
         self.out = out
-        self.drill = Drill(out, UPDATES, "--speedup", SPEEDUP)
+        self.gcs = HostileGcs() if gcs else None
+        extra = ["--mavlink-out", f"udpout://127.0.0.1:{self.gcs.port}"] if gcs else []
+        self.drill = Drill(out, UPDATES, "--speedup", SPEEDUP, *extra)
         self.plan_file = out.parent / f"{out.name}-plan.json"
         self.plan_file.write_text(json.dumps(
             [{"from_s": FROM_S, "until_s": UNTIL_S, "every_s": 0.2} | x for x in plan]))
@@ -103,6 +145,8 @@ class RedTeamDrill:
 
     def stop(self) -> None:
         self.drill.kill()
+        if self.gcs is not None:
+            self.gcs.close()
         if self.red is not None and self.red.poll() is None:
             self.red.kill()
             self.red.wait()
@@ -116,7 +160,8 @@ def red_team(tmp_path_factory):
 
     def played(name: str):
         if name not in runs:
-            d = RedTeamDrill(tmp_path_factory.mktemp(name) / name, PLANS[name])
+            d = RedTeamDrill(tmp_path_factory.mktemp(name) / name, PLANS[name],
+                             gcs=name == "boundary")
             started.append(d)
             code, text = d.play()
             runs[name] = (code, text, d.drill.results(), d)
@@ -181,6 +226,12 @@ def test_values_no_receiver_may_believe_are_refused_counted_and_named(red_team):
     reasons = doc["verdict_reasons"]
     assert any(r.startswith("security events at ugv-sim") for r in reasons), reasons
     assert any(r.startswith("security events at uav-sim") for r in reasons), reasons
+    # a ground station on the UAV planner's forward sent back reflected and unsigned frames:
+    # refused, counted by the planner, named in the verdict
+    assert d.gcs.sent["reflected"] > 0, "the forward sent nothing to the ground station"
+    uav = sec["uav-planner"]
+    assert uav["forward_refused_reflected"] > 0 and uav["forward_refused_unsigned"] > 0, uav
+    assert any(r.startswith("security events at uav-planner") for r in reasons), reasons
     assert all(r.startswith("security events at ") for r in reasons), reasons
     assert "verdict degraded (security events at" in text.strip().splitlines()[-1]
 
