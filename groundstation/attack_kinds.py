@@ -52,6 +52,14 @@ PLAYS: dict[AttackKind, AttackPlay] = {p.kind: p for p in (
                AdversaryAction.FLOOD_NODE, AlertKind.FLOODING, "FLOODED", "tab:red"),
 )}
 
+#: What a GPS spoofer's counterfeit claims (``sim-vehicles spoofer --strategy``).
+SPOOF_STRATEGIES: tuple[str, ...] = ("hold", "drag")
+#: A drill's ``--spoof-strategy`` ``team-<strategy>``: the strategy played on every vehicle of
+#: the victim's team with one common counterfeit (``sim-vehicles spoofer --victim team:NAME``).
+TEAM_SPOOF = "team-"
+DRILL_SPOOF_STRATEGIES: tuple[str, ...] = (*SPOOF_STRATEGIES,
+                                           *(TEAM_SPOOF + s for s in SPOOF_STRATEGIES))
+
 #: The attack kinds, in table order (the study's and the CLI's choices).
 KINDS: tuple[str, ...] = tuple(str(k) for k in PLAYS)
 

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from groundstation.attack_kinds import KINDS
+from groundstation.attack_kinds import DRILL_SPOOF_STRATEGIES, KINDS
 from groundstation.protocol import logs
 from groundstation.transport.c2 import link_kinds
 
@@ -159,10 +159,12 @@ def _drill_parser(sub) -> None:
     s.add_argument("--seed", type=int, default=0,
                    help="seed of the simulators' GNSS, radio and C2-loss noise; each simulator "
                         "draws its own stream from it (default 0)")
-    s.add_argument("--spoof-strategy", choices=("hold", "drag"), default="hold",
+    s.add_argument("--spoof-strategy", choices=DRILL_SPOOF_STRATEGIES, default="hold",
                    help="what a GPS spoofer claims: hold (the victim's planned point: it stays "
                         "put, the paper's frozen robot; default) or drag (the truth plus a "
-                        "growing offset: the victim is dragged away); docs/adversary.md")
+                        "growing offset: the victim is dragged away); team-hold, team-drag: "
+                        "the same on every vehicle of the victim's team, one common "
+                        "counterfeit; docs/adversary.md")
     _live_flags(s, "the drill (TRUE and BELIEVED)")
     _security_flag(s, drill=True)
     s.add_argument("--no-restart", action="store_true", help="do not restart a crashed planner")

@@ -8,7 +8,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from groundstation.attack_kinds import by_action, by_alert, play_of
+from groundstation.attack_kinds import TEAM_SPOOF, by_action, by_alert, play_of
 from groundstation.drill.supervise import Child
 from groundstation.mission import Mission
 from groundstation.model.attacks import AttackKind, TargetShape, attack_model
@@ -36,11 +36,18 @@ def adversary_argv(attack: AttackSpec, mission: Mission, exe: Callable[[str], st
     """The command line of the process that plays ``attack`` (it keeps the attack's window
     on the shared mission clock itself: started with the drill, it waits); ``name`` is its
     source name on the bus (``sim/adversary/<name>``), distinct per attack; a spoofer plays
-    ``spoof_strategy`` (hold or drag)."""
+    ``spoof_strategy`` (hold or drag; ``team-hold``, ``team-drag``: on every vehicle of the
+    target's team, ``--victim team:NAME``, or of the worst victim's, ``team:worst``)."""
     row = play_of(attack.kind)
+    target = target_arg(attack, mission.vehicle_ids)
+    team = row.strategy_flag is not None and spoof_strategy.startswith(TEAM_SPOOF)
+    if team:
+        spoof_strategy = spoof_strategy[len(TEAM_SPOOF):]
+        named = target != WORST and mission.team_of[mission.vehicle_ids.index(target)]
+        target = f"team:{named or WORST}"
     argv = [exe("sim-vehicles"), row.adversary, str(mission.source),
             *(("--name", name) if name else ()), *row.adversary_flags, row.target_flag,
-            target_arg(attack, mission.vehicle_ids), "--start-update", str(attack.start_update)]
+            target, "--start-update", str(attack.start_update)]
     if attack.duration_updates is not None:
         argv += ["--duration-updates", str(attack.duration_updates)]
     if row.strategy_flag is not None:
@@ -92,7 +99,8 @@ class AdversaryLog:
 
     def in_force(self, t_s: float) -> list[InForce]:
         """(kind, target index or index pair) of every attack in force at mission time ``t_s``
-        (the drill asks at the middle of each update slot, where no boundary is near)."""
+        (the drill asks at the middle of each update slot, where no boundary is near); an
+        adversary attacking several vehicles at once (a team's spoof) attacks each."""
         now = self.wall()
         with self.lock:
             latest = list(self.latest.values())
@@ -105,9 +113,12 @@ class AdversaryLog:
                 continue
             idx = [self.index[v] for v in r.targets if v in self.index]
             row = by_action(r.action)
-            if row is None or len(idx) != row.target.size:
+            if row is None or len(idx) != len(r.targets):
                 continue
-            out.append((row.kind, (idx[0], idx[1]) if row.target is TargetShape.LINK else idx[0]))
+            if row.target is TargetShape.LINK and len(idx) == 2:
+                out.append((row.kind, (idx[0], idx[1])))
+            elif row.target is TargetShape.VEHICLE and idx:
+                out += [(row.kind, i) for i in idx]
         return sorted(out, key=str)
 
     @staticmethod

@@ -6,6 +6,7 @@ import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
+from groundstation.attack_kinds import DRILL_SPOOF_STRATEGIES
 from groundstation.planner.config import check_mavlink_out, parse_host_port
 from groundstation.protocol.clock import check_speedup
 from groundstation.protocol.flags import check
@@ -40,7 +41,7 @@ class DrillConfig:
     attack_start: int = 6
     attack_duration: int = 2  # 0: until the end
     seed: int = 0  # of the simulators' noise (GNSS, radio, C2 loss): one stream per simulator
-    spoof_strategy: str = "hold"  # or "drag": what a GPS spoofer's counterfeit claims
+    spoof_strategy: str = "hold"  # drag, team-hold, team-drag: what a GPS spoofer claims
     mavlink_out: tuple[str, ...] = ()  # passed to the MAVLink team's planner
     foxglove: tuple[str, int] | str | None = None  # the drill's live Foxglove view
     security_dir: Path | None = None  # --security DIR; None: keys init into <run>/security
@@ -63,8 +64,9 @@ class DrillConfig:
         except ValueError as exc:
             raise DrillConfigError(str(exc)) from None
         object.__setattr__(self, "log_level", check_level(self.log_level))
-        if self.spoof_strategy not in ("hold", "drag"):
-            raise DrillConfigError(f"--spoof-strategy must be hold or drag, got "
+        if self.spoof_strategy not in DRILL_SPOOF_STRATEGIES:
+            raise DrillConfigError(f"--spoof-strategy must be one of "
+                                   f"{', '.join(DRILL_SPOOF_STRATEGIES)}, got "
                                    f"{self.spoof_strategy!r}")
         if self.c2 not in C2_CLIENTS:
             raise DrillConfigError(f"--c2 must be one of {', '.join(C2_CLIENTS)}, got {self.c2!r}")

@@ -11,6 +11,8 @@ from groundstation.model.attacks import AttackKind, worst_case
 from groundstation.model.links import weight_matrix
 
 WORST = "worst"
+#: ``--victim team:NAME``: every vehicle of team NAME (one common counterfeit offset).
+TEAM_PREFIX = "team:"
 
 
 class TargetError(ValueError):
@@ -73,3 +75,19 @@ def parse_target(flag: str, text: str, mission: Mission, *, link: bool) -> tuple
             raise TargetError(f"{flag}: no vehicle {p!r} in {mission.source} "
                               f"(vehicles: {', '.join(mission.vehicle_ids)})")
     return parts
+
+
+def parse_victims(flag: str, text: str, mission: Mission) -> tuple[str, ...] | None:
+    """Like :func:`parse_target` for one vehicle, plus ``team:NAME``: every vehicle of that
+    team, in mission order (``team:worst``: None, the worst victim's team is chosen at the
+    start); TargetError for a team the mission does not have."""
+    if not text.startswith(TEAM_PREFIX):
+        return parse_target(flag, text, mission, link=False)
+    name = text[len(TEAM_PREFIX):]
+    if name == WORST:
+        return None
+    teams = [t.name for t in mission.teams]
+    if name not in teams:
+        raise TargetError(f"{flag}: no team {name!r} in {mission.source} "
+                          f"(teams: {', '.join(teams)})")
+    return mission.team(name).vehicle_ids
