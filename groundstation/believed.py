@@ -19,17 +19,22 @@ from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord, deco
 
 #: Alerts a :class:`PictureFeed` keeps (the oldest are dropped first).
 MAX_ALERTS = 512
+#: Evidence of a spoofing alert raised for a whole team's common offset (metres): its robots
+#: are planned shifted back, not frozen (:func:`alerted` leaves them be).
+TEAM_OFFSET_EVIDENCE = "team_offset_m"
 
 
 @dataclass(frozen=True)
 class Observed:
     """One vehicle as a planner knows it: where, whom it hears, whether it is alive and how
-    old that is (``age_s``, mission seconds)."""
+    old that is (``age_s``, mission seconds); ``velocity_enu_m_s`` is what the vehicle reports
+    of its motion (its inertial navigation: own vehicles only, None for the picture's)."""
 
     position_enu_m: tuple[float, float, float]
     neighbours: Mapping[str, float]
     alive: bool
     age_s: float = 0.0
+    velocity_enu_m_s: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -92,10 +97,13 @@ def assemble(spec: GameSpec, observed: Mapping[str, Observed], fade_weight: floa
 def alerted(alerts: Iterable[Alert], spec: GameSpec) -> Faults:
     """What the alerts in force say is done to the network, each by its attack kind's effect
     (a spoofed vehicle frozen, a flooded one removed, a jammed link cut): the latest alert of
-    each team about each target (``alerts`` oldest first) was raised, not cleared."""
+    each team about each target (``alerts`` oldest first) was raised, not cleared. A team's
+    common offset (:data:`TEAM_OFFSET_EVIDENCE`) does nothing: its planner publishes its
+    robots shifted back and keeps moving them."""
     latest: dict[tuple[str, str, tuple[str, ...]], bool] = {}
     for a in alerts:
-        latest[(a.team, a.alert_kind, tuple(a.targets))] = a.active
+        team_wide = a.active and TEAM_OFFSET_EVIDENCE in a.evidence
+        latest[(a.team, a.alert_kind, tuple(a.targets))] = a.active and not team_wide
     ids = spec.vehicle_ids
     found = []
     for (_, alert, targets), on in latest.items():

@@ -20,7 +20,9 @@ class Finding:
     the detector's ``evidence`` (finite numbers: they go on the wire) and one line of
     ``text``; a spoofed vehicle carries the position its radio ranges give
     (``estimate_enu_m``) and that estimate's expected error (``estimate_spread_m``, inf
-    with fewer than 3 ranges)."""
+    with fewer than 3 ranges); a robot of a team spoofed as a whole carries the team's common
+    offset instead (``offset_enu_m``: its fixes minus where the cross-team ranges put them),
+    and is planned shifted back, not frozen."""
 
     kind: AlertKind
     targets: tuple[str, ...]
@@ -28,10 +30,12 @@ class Finding:
     text: str = ""
     estimate_enu_m: Vec3 | None = None
     estimate_spread_m: float = float("inf")
+    offset_enu_m: Vec3 | None = None
 
     @property
     def key(self) -> tuple[AlertKind, tuple[str, ...]]:
-        """What is detected, regardless of the numbers: raised once, cleared once."""
+        """What is detected, regardless of the numbers: raised once, cleared once (a robot's
+        own lie and its team's common offset are one spoof of it)."""
         return self.kind, self.targets
 
 

@@ -17,6 +17,7 @@ through its planner), so two rules keep a busy machine from raising false alarms
 from __future__ import annotations
 
 import bisect
+import logging
 import threading
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, replace
@@ -34,8 +35,22 @@ from groundstation.model.silence_detection import (
 )
 from groundstation.model.spec import GameSpec
 from groundstation.model.spoof_detection import MIN_SLOPED_LINKS, detect_spoofing
+from groundstation.model.team_offset import MIN_OFFSET_LINKS
 from groundstation.planner.alerts import CLEAR_S, CONFIRM_S, Confirmer, Finding
+from groundstation.planner.team_spoof import (
+    OwnMotion,
+    TeamVerdict,
+    shifted,
+    team_findings,
+    team_verdict,
+    with_offset,
+)
+from groundstation.planner.team_spoof import (
+    in_fix_frame as in_fix_frame,  # the setpoints' frame, for the planner process
+)
 from groundstation.protocol.vocab import AlertKind, Vec3
+
+log = logging.getLogger(__name__)
 
 #: Mission seconds after which a vehicle's telemetry is too old to judge or to judge by: its
 #: neighbour table no longer matches the others' fixes (a silent simulator is no attack).
@@ -187,11 +202,17 @@ def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[
     alert's row of :data:`groundstation.attack_kinds.PLAYS`, the effect of the model's
     row), on top of :func:`assemble`'s cut of unheard links (``fade_weight`` as there): a
     spoofed vehicle is frozen, a flooded one removed, a jammed link cut. A finding that
-    carries a good radio estimate of its vehicle places it there (:func:`frozen_at`)."""
+    carries a good radio estimate of its vehicle places it there (:func:`frozen_at`); one
+    that carries its team's common offset places it at its fix minus the offset and leaves
+    it free to move (:mod:`groundstation.planner.team_spoof`)."""
     ids = spec.vehicle_ids
-    obs = dict(observed)
+    findings = list(findings)
+    obs = shifted(observed, {f.targets[0]: f.offset_enu_m for f in findings
+                             if f.offset_enu_m is not None})
     found = []
     for f in findings:
+        if f.offset_enu_m is not None:
+            continue
         play = by_alert(f.kind)
         if play is None or not all(v in ids for v in f.targets):
             continue
@@ -292,17 +313,27 @@ class Watch:
         self.motion = Motion(spec.vehicle_ids, PAIR_LAG_S + lag_s,
                              REFRESH_S + REFRESH_WALL_S * speedup, noisy=quality_noise > 0)
         self.book = Confirmer(CONFIRM_S + lag_s, CLEAR_S + lag_s)
+        self.own_motion = OwnMotion()
+        self.team = TeamVerdict({}, None, (0.0, 0.0, 0.0), False, 0.0)  # the latest scan's
         self.lock = threading.Lock()
 
     def scan(self, observed: Mapping[str, Observed], t_s: float,
              k: int) -> tuple[list[Finding], list[Finding]]:
         """Scan the observations at mission time ``t_s`` (alerts raised now are for update
-        ``k``); returns (newly raised, cleared)."""
+        ``k``); returns (newly raised, cleared). A whole team's common offset is fitted first
+        (:mod:`groundstation.planner.team_spoof`) on the calm known pairs; when significant,
+        the detector judges the spoofed team at its fixes minus the offset, so the honest
+        team's robots (whose cross-team links all disagree with the raw fixes) are not blamed."""
         with self.lock:
             known, slack = self.motion.update(observed, t_s)
-            ev = scan(self.spec, observed, known, self.detector, self.quality_noise,
-                      slack_m=slack)
+            self.own_motion.update(observed, t_s)
             ids = self.spec.vehicle_ids
+            team = self._team_scan(observed, known, slack)
+            offsets = {f.targets[0]: f.offset_enu_m for f in team}
+            ev = scan(self.spec, shifted(observed, offsets), known, self.detector,
+                      self.quality_noise, slack_m=slack)
+            ev = replace(ev, findings=[f for f in ev.findings if f.key not in
+                                       {g.key for g in team}] + team)
 
             pair = np.maximum(slack, slack.T)
             either = ev.known | ev.known.T
@@ -316,6 +347,9 @@ class Watch:
                 if len(idx) != len(f.targets) or not set(idx) <= ev.judged:
                     return False
                 i = idx[0]
+                if f.offset_enu_m is not None:  # a team's offset: enough links to fit it
+                    fit = self.team.fits.get(int(self.spec.team_array[i]))
+                    return fit is not None and fit.links >= MIN_OFFSET_LINKS
                 if f.kind is AlertKind.SPOOFING:
                     calm = either[i] & (pair[i] <= JUDGE_SLACK_M)
                     return int(calm.sum()) >= MIN_SLOPED_LINKS
@@ -325,11 +359,33 @@ class Watch:
 
             return self.book.update(ev.findings, t_s, k, judged)
 
+    def _team_scan(self, observed: Mapping[str, Observed], known: np.ndarray,
+                   slack: np.ndarray) -> list[Finding]:
+        """Fit the teams' offsets on the known pairs calm enough to judge a spoof
+        (``JUDGE_SLACK_M``) among fresh, alive vehicles; keep the verdict; its findings."""
+        ids = self.spec.vehicle_ids
+        x = assemble(self.spec, observed).positions_m
+        gone = [i for i, v in enumerate(ids) if v not in observed or not observed[v].alive
+                or observed[v].age_s > FRESH_S]
+        pair = np.maximum(slack, slack.T)
+        usable = np.asarray(known, dtype=bool) & (pair <= JUDGE_SLACK_M)
+        q = np.where(known, quality_matrix(self.spec, observed), 0.0)
+        self.team = team_verdict(self.spec, x, q, usable, gone, self.quality_noise,
+                                 self.own_motion)
+        found = team_findings(self.spec, self.team)
+        if self.team.spoofed is not None:
+            log.debug("team offset: %s", found[0].text if found else "")
+        return found
+
     @property
     def active(self) -> list[Finding]:
-        """The findings in force (raised and not cleared)."""
+        """The findings in force (raised and not cleared); a team's offset as last fitted."""
         with self.lock:
-            return list(self.book.active.values())
+            return [with_offset(f, self.team, self.spec) for f in self.book.active.values()]
+
+    def offsets(self) -> dict[str, tuple[float, float, float]]:
+        """Own and other vehicles planned shifted back: vehicle -> its team's latest offset."""
+        return {f.targets[0]: f.offset_enu_m for f in self.active if f.offset_enu_m is not None}
 
     def raised_for(self, f: Finding, default: int) -> int:
         """The update a cleared ``f`` had been raised for (``default`` if unknown); forgets it."""

@@ -19,7 +19,7 @@ from groundstation.mission import Mission
 from groundstation.model.game import planner_for
 from groundstation.model.silence_detection import silent_weight
 from groundstation.planner.config import PlanConfig
-from groundstation.planner.defence import Watch, defend, detect_attacks, frozen_at
+from groundstation.planner.defence import Watch, defend, detect_attacks, frozen_at, in_fix_frame
 from groundstation.planner.plausible import Bounds, screen_all
 from groundstation.protocol import keys, picture
 from groundstation.protocol.clock import MissionClock
@@ -79,6 +79,7 @@ class PlannerProcess:
         radio = getattr(mission, "radio", None)
         self.quality_noise = float(getattr(radio, "quality_noise", 0.02))
         self.spoofed: dict[str, tuple[float, float, float]] = {}  # own, frozen: radio estimate
+        self.shift: dict[str, tuple[float, float, float]] = {}  # own, team spoofed: its offset
         self.team = mission.team(cfg.team)
         self.own = self.team.vehicle_ids
         self.spec = mission.game_spec()
@@ -143,7 +144,8 @@ class PlannerProcess:
             if not alive:
                 lost.append(v)
             age_s = (self.wall() - tr.received_s) * self.clock.speedup
-            obs[v] = Observed(self._estimate(v, tr), dict(tr.neighbours), alive, age_s)
+            obs[v] = Observed(self._estimate(v, tr), dict(tr.neighbours), alive, age_s,
+                              tuple(tr.velocity_enu_m_s))
         others, seen = self.picture.snapshot()
         stale = [t.name for t in self.mission.teams if t.name != self.cfg.team
                  and self.wall() - seen.get(t.name, -1e9) > self.cfg.stale_s]
@@ -155,16 +157,17 @@ class PlannerProcess:
     # -- outputs --------------------------------------------------------------------
     def _stream_once(self, t_s: float, tracks: dict[str, Track], lost: list[str]) -> None:
         with self.lock:
-            targets, spoofed = dict(self.targets), dict(self.spoofed)
+            targets, spoofed, shift = dict(self.targets), dict(self.spoofed), dict(self.shift)
         for v, target in targets.items():  # a lost or spoofed vehicle gets none
             if v not in lost and v not in spoofed:
-                self.link.send_setpoint(v, target)
+                self.link.send_setpoint(v, in_fix_frame(target, shift.get(v)))
         for v in self.own:
             tr = tracks.get(v)
             if tr is None:
                 continue
             age = (self.wall() - tr.received_s) * self.clock.speedup
-            where = spoofed[v] if v in spoofed else self._estimate(v, tr)
+            where = spoofed[v] if v in spoofed else in_fix_frame(self._estimate(v, tr),
+                                                                  shift.get(v), -1.0)
             msg = picture.PictureTrack(self.cfg.team, v, t_s, where,
                                        dict(tr.neighbours), tr.mode, tr.armed, v not in lost, age)
             self._pub_track[v].put(encode(msg))
@@ -237,7 +240,9 @@ class PlannerProcess:
         cleared = [f for f in cleared if set(f.targets) & own]
         with self.lock:
             self.spoofed = {f.targets[0]: frozen_at(f, obs[f.targets[0]].position_enu_m)
-                            for f in mine if f.kind is AlertKind.SPOOFING and f.targets[0] in obs}
+                            for f in mine if f.kind is AlertKind.SPOOFING and f.targets[0] in obs
+                            and f.offset_enu_m is None}
+            self.shift = {f.targets[0]: f.offset_enu_m for f in mine if f.offset_enu_m}
             for v in self.spoofed:
                 self.targets.pop(v, None)  # no more setpoints until the fix agrees again
         for f, active in [(f, True) for f in raised] + [(f, False) for f in cleared]:
@@ -281,7 +286,7 @@ class PlannerProcess:
         with self.lock:
             self.targets.update(setpoints)
         for v, p in setpoints.items():
-            self.link.send_setpoint(v, p)
+            self.link.send_setpoint(v, in_fix_frame(p, self.shift.get(v)))
         latency_ms = (self.wall() - t_snap) * 1e3
         phases = (f"observe {(t_obs - t_snap) * 1e3:.0f}, view {(t_view - t_obs) * 1e3:.0f}, "
                   f"plan {(t_plan - t_view) * 1e3:.0f}, send {(self.wall() - t_plan) * 1e3:.0f}")

@@ -1,0 +1,185 @@
+"""A whole team's common GNSS offset, from the radio ranges across teams (no I/O).
+
+A counterfeit that reaches every receiver of a team moves each of its fixes by one common
+offset. The team's own ranges stay consistent with its fixes, so robot by robot the lie is
+unobservable (:func:`groundstation.model.spoof_detection.detect_spoofing` blames the robots
+of the *other* team, whose cross-team links all disagree); team by team it is observable: the
+fixes of team A minus those of the others should explain the cross-team link qualities, and a
+common offset of A is one 3-vector fitted to them by weighted least squares. Only the relative
+offset is observable (a common offset of every robot changes no range); which team's fixes
+moved is for the planner to tell from its own vehicles' motion (:mod:`groundstation.planner.defence`).
+Indices are rows of the positions; ``Q[i, j]`` is how well ``i`` hears ``j`` (0: not heard).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from groundstation.model.links import LinkModel, pair_params
+from groundstation.model.spoof_detection import K_SIGMA, _law_ranges, _link_quality
+
+#: Fewer sloped cross-team links do not determine (and check) a 3-vector.
+MIN_OFFSET_LINKS = 6
+#: The fitted offset must remove at least this share of the cross-team links' weighted squared
+#: disagreement: a common offset removes nearly all of it, one liar's links are a few of
+#: many (an offset fitted to them removes about their share and adds disagreement elsewhere).
+EXPLAINED_SHARE = 0.75
+
+
+@dataclass(frozen=True)
+class TeamOffset:
+    """The common offset of team ``team``'s fixes relative to the other teams' fixes.
+
+    ``offset_enu_m``: the fixes of ``team`` minus where the cross-team ranges put them (the
+    other teams' fixes taken as they are), metres; ``spread_m`` its expected error,
+    ``sqrt(trace(cov))`` of the weighted fit, scaled up by the fit's reduced chi-square when
+    that exceeds 1; ``threshold_m`` the offset above which it is a finding (``k_sigma``
+    spreads plus the floor); ``links`` the sloped cross-team links fitted;
+    ``misfit_before`` and ``misfit_after`` the weighted squared disagreement of those links
+    (sum of ``w (d - r)^2``, ``w = 1 / sigma^2``) without and with the offset.
+    """
+
+    team: int
+    offset_enu_m: tuple[float, float, float]
+    spread_m: float
+    threshold_m: float
+    links: int
+    misfit_before: float
+    misfit_after: float
+
+    @property
+    def offset_m(self) -> float:
+        """Length of the offset, metres."""
+        return float(np.linalg.norm(self.offset_enu_m))
+
+    @property
+    def explained(self) -> float:
+        """Share of the disagreement the offset removes (0 when there was none)."""
+        if self.misfit_before <= 0.0:
+            return 0.0
+        return float(1.0 - self.misfit_after / self.misfit_before)
+
+    @property
+    def significant(self) -> bool:
+        """Enough links, an offset above the threshold, and one that explains the ranges."""
+        return (self.links >= MIN_OFFSET_LINKS and self.offset_m > self.threshold_m
+                and self.explained >= EXPLAINED_SHARE)
+
+
+def _cross_ranges(positions_m: np.ndarray, quality: np.ndarray, team_index: np.ndarray,
+                  links: LinkModel, noise: float, team: int, fix_noise_m: float,
+                  k_sigma: float, usable: np.ndarray | None, ignore: Iterable[int]
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Rows ``i`` (in ``team``), ``j`` (not), ranges (m) and weights of the sloped cross links."""
+    x = np.asarray(positions_m, dtype=float)
+    n = x.shape[0]
+    t = np.asarray(team_index)
+    mean_q, count = _link_quality(quality)
+    if mean_q.shape != (n, n):
+        raise ValueError(f"quality must be ({n}, {n}), got {mean_q.shape}")
+    rho1, rho2, alpha = pair_params(t, links)
+    sigma = np.where(count > 0, noise / np.sqrt(np.maximum(count, 1)), 0.0)
+    pick = (t[:, None] == team) & (t[None, :] != team) & (count > 0)
+    if usable is not None:
+        u = np.asarray(usable, dtype=bool)
+        pick &= u | u.T
+    for k in ignore:
+        pick[int(k), :] = pick[:, int(k)] = False
+    i, j = np.nonzero(pick)
+    q, s, r1, r2, a = (m[i, j] for m in (mean_q, sigma, rho1, rho2, alpha))
+    if np.any(a <= 0.0):
+        raise ValueError("a link law with alpha 0 is flat and has no inverse")
+    on = (q + k_sigma * s < 1.0) & (q > np.exp(-a))  # on the law's slope, as detect_spoofing
+    i, j, q, s, r1, r2, a = (v[on] for v in (i, j, q, s, r1, r2, a))
+    ranges = _law_ranges(q, r1, r2, a)
+    sd = s * (r2 - r1) / (a * q)
+    return i, j, ranges, 1.0 / (sd**2 + 2.0 * fix_noise_m**2 + 1e-12)
+
+
+def estimate_team_offset(
+    positions_m: np.ndarray,
+    quality: np.ndarray,
+    team_index: np.ndarray,
+    links: LinkModel,
+    noise: float,
+    team: int,
+    fix_noise_m: float = 0.02,
+    floor_m: float = 0.0,
+    k_sigma: float = K_SIGMA,
+    usable: np.ndarray | None = None,
+    ignore: Iterable[int] = (),
+) -> TeamOffset:
+    """Least-squares common offset of team ``team``'s fixes relative to the other teams'.
+
+    Minimises ``sum w_ij (||x_i - o - x_j|| - r_ij)^2`` over the 3-vector ``o``, for ``i`` in
+    ``team`` and ``j`` not, over the heard cross-team links on the law's slope (as
+    :func:`~groundstation.model.spoof_detection.detect_spoofing` takes them: the mean of both
+    directions, a quality ``k_sigma`` noise sigmas below 1 and above the law's value at rho2),
+    ``r_ij`` the law's range and ``w_ij = 1 / (sd_ij^2 + 2 fix_noise_m^2)``, ``sd_ij`` the
+    range's standard deviation from the quality noise. The offset moves the team as a whole
+    (no rotation: a counterfeit shifts every receiver's solution alike).
+
+    Parameters
+    ----------
+    positions_m : numpy.ndarray
+        (n, 3) reported ENU fixes, metres.
+    quality : numpy.ndarray
+        (n, n) measured qualities, ``Q[i, j]`` heard by ``i`` from ``j``, 0 = not heard.
+    team_index : numpy.ndarray
+        (n,) team label of each robot.
+    links : LinkModel
+        Same-team and cross-team link laws.
+    noise : float
+        Standard deviation of a measured quality.
+    team : int
+        Label of the team whose offset is fitted.
+    fix_noise_m : float
+        GNSS noise per axis of the fixes, metres.
+    floor_m : float
+        Metres added to ``k_sigma`` spreads in the threshold (what the fit's noise model
+        leaves out, e.g. motion between the tables and the fixes).
+    k_sigma : float
+        Width of the slope test and of the threshold, in standard deviations.
+    usable : numpy.ndarray, optional
+        (n, n) bool: pairs that may be used (either direction); default all.
+    ignore : iterable of int
+        Robots neither fitted nor used (e.g. flooded or individually spoofed ones).
+
+    Returns
+    -------
+    TeamOffset
+        With ``links`` below :data:`MIN_OFFSET_LINKS` the offset is zero and the spread
+        infinite (nothing to fit).
+    """
+    x = np.asarray(positions_m, dtype=float)
+    i, j, r, w = _cross_ranges(x, quality, team_index, links, noise, team, fix_noise_m,
+                               k_sigma, usable, ignore)
+    m = int(r.size)
+    base = x[i] - x[j]
+    before = float((w * (np.linalg.norm(base, axis=1) - r) ** 2).sum()) if m else 0.0
+    if m < MIN_OFFSET_LINKS:
+        return TeamOffset(int(team), (0.0, 0.0, 0.0), float("inf"), float("inf"), m, before,
+                          before)
+    sw = np.sqrt(w)
+
+    def residuals(o: np.ndarray) -> np.ndarray:
+        return sw * (np.linalg.norm(base - o[None, :], axis=1) - r)
+
+    sol = least_squares(residuals, np.zeros(3), method="trf", xtol=1e-12, ftol=1e-12,
+                        gtol=1e-12, max_nfev=200)
+    o = sol.x
+    after = float((sol.fun ** 2).sum())
+    d = base - o[None, :]
+    u = d / np.maximum(np.linalg.norm(d, axis=1), 1e-12)[:, None]
+    info = (u * w[:, None]).T @ u
+    if np.linalg.cond(info) > 1e12:
+        spread = float("inf")
+    else:
+        scale = max(1.0, after / max(m - 3, 1))  # ranges less consistent than their noise says
+        spread = float(np.sqrt(scale * np.trace(np.linalg.inv(info))))
+    return TeamOffset(int(team), (float(o[0]), float(o[1]), float(o[2])), spread,
+                      k_sigma * spread + float(floor_m), m, before, after)
