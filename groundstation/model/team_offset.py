@@ -25,9 +25,10 @@ from groundstation.model.spoof_detection import K_SIGMA, _law_ranges, _link_qual
 #: Fewer sloped cross-team links do not determine (and check) a 3-vector.
 MIN_OFFSET_LINKS = 6
 #: The fitted offset must remove at least this share of the cross-team links' weighted squared
-#: disagreement: a common offset removes nearly all of it, one liar's links are a few of
-#: many (an offset fitted to them removes about their share and adds disagreement elsewhere).
-EXPLAINED_SHARE = 0.75
+#: disagreement: a common offset removes nearly all of it (measured: 96-100% under a team's
+#: drag), one liar's links are a few of many (an offset fitted to them removes about their
+#: share and adds disagreement elsewhere), noise about 3 of m links' worth.
+EXPLAINED_SHARE = 0.9
 
 
 @dataclass(frozen=True)
@@ -36,9 +37,10 @@ class TeamOffset:
 
     ``offset_enu_m``: the fixes of ``team`` minus where the cross-team ranges put them (the
     other teams' fixes taken as they are), metres; ``spread_m`` its expected error,
-    ``sqrt(trace(cov))`` of the weighted fit, scaled up by the fit's reduced chi-square when
-    that exceeds 1; ``threshold_m`` the offset above which it is a finding (``k_sigma``
-    spreads plus the floor); ``links`` the sloped cross-team links fitted;
+    ``sqrt(trace(cov))`` of the weighted fit (inf: the links do not pin it down);
+    ``threshold_m`` the offset above which it is a finding: ``k_sigma`` standard deviations
+    of the fit along the offset's direction, ``1 / sqrt(u' (J' W J) u)``, plus the floor;
+    ``links`` the sloped cross-team links fitted;
     ``misfit_before`` and ``misfit_after`` the weighted squared disagreement of those links
     (sum of ``w (d - r)^2``, ``w = 1 / sigma^2``) without and with the offset.
     """
@@ -72,8 +74,8 @@ class TeamOffset:
 
 def _cross_ranges(positions_m: np.ndarray, quality: np.ndarray, team_index: np.ndarray,
                   links: LinkModel, noise: float, team: int, fix_noise_m: float,
-                  k_sigma: float, usable: np.ndarray | None, ignore: Iterable[int]
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                  k_sigma: float, usable: np.ndarray | None, ignore: Iterable[int],
+                  slack_m: np.ndarray | None) -> tuple[np.ndarray, ...]:
     """Rows ``i`` (in ``team``), ``j`` (not), ranges (m) and weights of the sloped cross links."""
     x = np.asarray(positions_m, dtype=float)
     n = x.shape[0]
@@ -93,11 +95,15 @@ def _cross_ranges(positions_m: np.ndarray, quality: np.ndarray, team_index: np.n
     q, s, r1, r2, a = (m[i, j] for m in (mean_q, sigma, rho1, rho2, alpha))
     if np.any(a <= 0.0):
         raise ValueError("a link law with alpha 0 is flat and has no inverse")
-    on = (q + k_sigma * s < 1.0) & (q > np.exp(-a))  # on the law's slope, as detect_spoofing
+    # on the law's slope by k_sigma noise sigmas at both ends: a weaker link is heard only when
+    # its noise lifted it (clipped at 0, an unheard reading is no reading), so its range is short
+    on = (q + k_sigma * s < 1.0) & (q - k_sigma * s > np.exp(-a))
     i, j, q, s, r1, r2, a = (v[on] for v in (i, j, q, s, r1, r2, a))
     ranges = _law_ranges(q, r1, r2, a)
     sd = s * (r2 - r1) / (a * q)
-    return i, j, ranges, 1.0 / (sd**2 + 2.0 * fix_noise_m**2 + 1e-12)
+    slack = np.zeros(i.size) if slack_m is None else np.maximum(
+        np.asarray(slack_m, dtype=float), np.asarray(slack_m, dtype=float).T)[i, j]
+    return i, j, ranges, 1.0 / (sd**2 + 2.0 * fix_noise_m**2 + slack**2 + 1e-12)
 
 
 def estimate_team_offset(
@@ -112,15 +118,19 @@ def estimate_team_offset(
     k_sigma: float = K_SIGMA,
     usable: np.ndarray | None = None,
     ignore: Iterable[int] = (),
+    slack_m: np.ndarray | None = None,
 ) -> TeamOffset:
     """Least-squares common offset of team ``team``'s fixes relative to the other teams'.
 
     Minimises ``sum w_ij (||x_i - o - x_j|| - r_ij)^2`` over the 3-vector ``o``, for ``i`` in
     ``team`` and ``j`` not, over the heard cross-team links on the law's slope (as
     :func:`~groundstation.model.spoof_detection.detect_spoofing` takes them: the mean of both
-    directions, a quality ``k_sigma`` noise sigmas below 1 and above the law's value at rho2),
-    ``r_ij`` the law's range and ``w_ij = 1 / (sd_ij^2 + 2 fix_noise_m^2)``, ``sd_ij`` the
-    range's standard deviation from the quality noise. The offset moves the team as a whole
+    directions, a quality ``k_sigma`` noise sigmas below 1 and above the law's value at rho2,
+    which :func:`~groundstation.model.spoof_detection.detect_spoofing` asks of the quality
+    itself only),
+    ``r_ij`` the law's range and ``w_ij = 1 / (sd_ij^2 + 2 fix_noise_m^2 + slack_ij^2)``,
+    ``sd_ij`` the range's standard deviation from the quality noise and ``slack_ij`` how far
+    the pair may have moved between its table and the fixes. The offset moves the team as a whole
     (no rotation: a counterfeit shifts every receiver's solution alike).
 
     Parameters
@@ -148,6 +158,9 @@ def estimate_team_offset(
         (n, n) bool: pairs that may be used (either direction); default all.
     ignore : iterable of int
         Robots neither fitted nor used (e.g. flooded or individually spoofed ones).
+    slack_m : numpy.ndarray, optional
+        (n, n) metres each pair may have moved since its table (the wider of both
+        directions is taken), default 0.
 
     Returns
     -------
@@ -157,7 +170,7 @@ def estimate_team_offset(
     """
     x = np.asarray(positions_m, dtype=float)
     i, j, r, w = _cross_ranges(x, quality, team_index, links, noise, team, fix_noise_m,
-                               k_sigma, usable, ignore)
+                               k_sigma, usable, ignore, slack_m)
     m = int(r.size)
     base = x[i] - x[j]
     before = float((w * (np.linalg.norm(base, axis=1) - r) ** 2).sum()) if m else 0.0
@@ -177,9 +190,12 @@ def estimate_team_offset(
     u = d / np.maximum(np.linalg.norm(d, axis=1), 1e-12)[:, None]
     info = (u * w[:, None]).T @ u
     if np.linalg.cond(info) > 1e12:
-        spread = float("inf")
-    else:
-        scale = max(1.0, after / max(m - 3, 1))  # ranges less consistent than their noise says
-        spread = float(np.sqrt(scale * np.trace(np.linalg.inv(info))))
+        return TeamOffset(int(team), (float(o[0]), float(o[1]), float(o[2])), float("inf"),
+                          float("inf"), m, before, after)
+    spread = float(np.sqrt(np.trace(np.linalg.inv(info))))
+    # the test is along the offset: a strip of robots ranges poorly along itself, and an
+    # offset across it is measured by every link
+    norm = float(np.linalg.norm(o))
+    along = spread if norm == 0.0 else float(1.0 / np.sqrt((o / norm) @ info @ (o / norm)))
     return TeamOffset(int(team), (float(o[0]), float(o[1]), float(o[2])), spread,
-                      k_sigma * spread + float(floor_m), m, before, after)
+                      k_sigma * along + float(floor_m), m, before, after)

@@ -35,11 +35,12 @@ from groundstation.model.silence_detection import (
 )
 from groundstation.model.spec import GameSpec
 from groundstation.model.spoof_detection import MIN_SLOPED_LINKS, detect_spoofing
-from groundstation.model.team_offset import MIN_OFFSET_LINKS
+from groundstation.model.team_offset import MIN_OFFSET_LINKS, TeamOffset
 from groundstation.planner.alerts import CLEAR_S, CONFIRM_S, Confirmer, Finding
 from groundstation.planner.team_spoof import (
     OwnMotion,
     TeamVerdict,
+    determined,
     shifted,
     team_findings,
     team_verdict,
@@ -315,6 +316,8 @@ class Watch:
         self.book = Confirmer(CONFIRM_S + lag_s, CLEAR_S + lag_s)
         self.own_motion = OwnMotion()
         self.team = TeamVerdict({}, None, (0.0, 0.0, 0.0), False, 0.0)  # the latest scan's
+        self.good: dict[int, tuple[TeamOffset, float]] = {}  # label -> latest determined fit
+        self.t_s = 0.0  # the latest scan's mission time
         self.lock = threading.Lock()
 
     def scan(self, observed: Mapping[str, Observed], t_s: float,
@@ -327,13 +330,17 @@ class Watch:
         with self.lock:
             known, slack = self.motion.update(observed, t_s)
             self.own_motion.update(observed, t_s)
+            self.t_s = t_s
             ids = self.spec.vehicle_ids
             team = self._team_scan(observed, known, slack)
             offsets = {f.targets[0]: f.offset_enu_m for f in team}
+            offsets |= {f.targets[0]: f.offset_enu_m for f in self._active()
+                        if f.offset_enu_m is not None and f.targets[0] not in offsets}
             ev = scan(self.spec, shifted(observed, offsets), known, self.detector,
                       self.quality_noise, slack_m=slack)
-            ev = replace(ev, findings=[f for f in ev.findings if f.key not in
-                                       {g.key for g in team}] + team)
+            # a robot of a team found offset as a whole is that team's spoof, not its own lie
+            ev = replace(ev, findings=[f for f in ev.findings if f.kind is not AlertKind.SPOOFING
+                                       or f.targets[0] not in offsets] + team)
 
             pair = np.maximum(slack, slack.T)
             either = ev.known | ev.known.T
@@ -361,27 +368,40 @@ class Watch:
 
     def _team_scan(self, observed: Mapping[str, Observed], known: np.ndarray,
                    slack: np.ndarray) -> list[Finding]:
-        """Fit the teams' offsets on the known pairs calm enough to judge a spoof
-        (``JUDGE_SLACK_M``) among fresh, alive vehicles; keep the verdict; its findings."""
+        """Fit the teams' offsets on the known pairs among fresh, alive vehicles (a pair
+        weighted down by its slack); keep the verdict; its findings."""
         ids = self.spec.vehicle_ids
         x = assemble(self.spec, observed).positions_m
         gone = [i for i, v in enumerate(ids) if v not in observed or not observed[v].alive
                 or observed[v].age_s > FRESH_S]
-        pair = np.maximum(slack, slack.T)
-        usable = np.asarray(known, dtype=bool) & (pair <= JUDGE_SLACK_M)
+        usable = np.asarray(known, dtype=bool)
         q = np.where(known, quality_matrix(self.spec, observed), 0.0)
-        self.team = team_verdict(self.spec, x, q, usable, gone, self.quality_noise,
+        cross = self.spec.team_array[:, None] != self.spec.team_array[None, :]
+        self.team = team_verdict(self.spec, x, q, usable, slack, gone, self.quality_noise,
                                  self.own_motion)
         found = team_findings(self.spec, self.team)
-        if self.team.spoofed is not None:
-            log.debug("team offset: %s", found[0].text if found else "")
+        self.good |= {t: (fit, self.t_s) for t, fit in self.team.fits.items() if determined(fit)}
+        for t, fit in self.team.fits.items():
+            log.debug("team offset of %s: %.2f m (%s) spread %.3f m threshold %.2f m, %d links, "
+                      "%.0f%% explained, own unexplained %.2f m/s; spoofed: %s; calm cross pairs "
+                      "%d of %d known, their slack median %.2f m max %.2f m",
+                      self.spec.team_names[t], fit.offset_m, ", ".join(
+                          f"{c:.2f}" for c in fit.offset_enu_m), fit.spread_m, fit.threshold_m,
+                      fit.links, 100 * fit.explained, self.team.unexplained_m_s,
+                      self.team.spoofed, int((usable & cross).sum()), int((known & cross).sum()),
+                      float(np.median(slack[known & cross])) if (known & cross).any() else 0.0,
+                      float(slack[known & cross].max()) if (known & cross).any() else 0.0)
         return found
+
+    def _active(self) -> list[Finding]:
+        return [with_offset(f, self.good, self.spec, self.team.own_team, self.t_s)
+                for f in self.book.active.values()]
 
     @property
     def active(self) -> list[Finding]:
-        """The findings in force (raised and not cleared); a team's offset as last fitted."""
+        """The findings in force (raised and not cleared); a team's offset as last determined."""
         with self.lock:
-            return [with_offset(f, self.team, self.spec) for f in self.book.active.values()]
+            return self._active()
 
     def offsets(self) -> dict[str, tuple[float, float, float]]:
         """Own and other vehicles planned shifted back: vehicle -> its team's latest offset."""

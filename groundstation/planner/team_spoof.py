@@ -26,7 +26,7 @@ import numpy as np
 
 from groundstation.believed import TEAM_OFFSET_EVIDENCE, Observed
 from groundstation.model.spec import GameSpec
-from groundstation.model.team_offset import TeamOffset, estimate_team_offset
+from groundstation.model.team_offset import MIN_OFFSET_LINKS, TeamOffset, estimate_team_offset
 from groundstation.planner.alerts import Finding
 from groundstation.protocol.vocab import AlertKind, Vec3
 
@@ -37,22 +37,26 @@ ATTRIBUTE_WINDOW_S = 1.0
 #: ones that moved: sampling the velocity at the scans (4 per mission s) and the planner's
 #: averaging of fixes at rest leave a few cm/s; a drag counterfeit moves at 0.5 m/s.
 UNEXPLAINED_M_S = 0.15
-#: Metres added to the offset's threshold of ``k_sigma`` spreads: the offset of a team that
-#: moves while the tables are up to a report's age behind the fixes (1 m/s x 0.1 s).
-OFFSET_FLOOR_M = 0.1
+#: Metres added to the offset's threshold of ``k_sigma`` spreads: the offset a whole team seems
+#: to have while it moves and the tables lag its fixes (1 m/s x PAIR_LAG_S + WALL_LAG_S x 2).
+OFFSET_FLOOR_M = 0.3
+#: Mission seconds another team's offset is kept without a determined fit.
+OTHER_OFFSET_S = 1.0
 
 
 @dataclass(frozen=True)
 class TeamVerdict:
     """One scan's team-offset picture: the fit of each team (label -> :class:`TeamOffset`),
     the spoofed team's label (None: no significant offset), its offset and whether it is the
-    planner's own team (its vehicles' fixes drift as the offset grows)."""
+    planner's own team (its vehicles' fixes drift as the offset grows); ``own_team`` the
+    label of the planner's team (None: no vehicle reports a velocity)."""
 
     fits: Mapping[int, TeamOffset]
     spoofed: int | None
     offset_enu_m: Vec3
     own: bool
     unexplained_m_s: float
+    own_team: int | None = None
 
 
 class OwnMotion:
@@ -90,9 +94,10 @@ class OwnMotion:
 
 
 def team_verdict(spec: GameSpec, positions_m: np.ndarray, quality: np.ndarray,
-                 usable: np.ndarray, ignore: Sequence[int], noise: float,
+                 usable: np.ndarray, slack_m: np.ndarray, ignore: Sequence[int], noise: float,
                  own_motion: OwnMotion) -> TeamVerdict:
-    """Fit every team's offset (:func:`estimate_team_offset` on the ``usable`` pairs) and
+    """Fit every team's offset (:func:`estimate_team_offset` on the ``usable`` pairs, each
+    weighted down by its ``slack_m``) and
     attribute a significant one: the planner's own team (the team whose vehicles report
     velocities) when its fixes drift along its offset faster than :data:`UNEXPLAINED_M_S`,
     else the other team whose offset is the most significant, else the own team."""
@@ -100,7 +105,8 @@ def team_verdict(spec: GameSpec, positions_m: np.ndarray, quality: np.ndarray,
     labels = [int(t) for t in np.unique(team)]
     fits = {t: estimate_team_offset(positions_m, quality, team, spec.links, noise, t,
                                     fix_noise_m=max(spec.gnss_noise_m, default=0.02),
-                                    floor_m=OFFSET_FLOOR_M, usable=usable, ignore=ignore)
+                                    floor_m=OFFSET_FLOOR_M, usable=usable, ignore=ignore,
+                                    slack_m=slack_m)
             for t in labels} if len(labels) > 1 else {}
     ids = spec.vehicle_ids
     own_ids = [v for v in own_motion.hist]
@@ -114,7 +120,7 @@ def team_verdict(spec: GameSpec, positions_m: np.ndarray, quality: np.ndarray,
         if u is not None and fits[own].offset_m > 0:
             rate = float(u @ o / fits[own].offset_m)
     if not sig:
-        return TeamVerdict(fits, None, (0.0, 0.0, 0.0), False, rate)
+        return TeamVerdict(fits, None, (0.0, 0.0, 0.0), False, rate, own)
     if own in sig and rate > UNEXPLAINED_M_S:
         spoofed = own
     else:
@@ -122,7 +128,7 @@ def team_verdict(spec: GameSpec, positions_m: np.ndarray, quality: np.ndarray,
         spoofed = (max(others, key=lambda t: sig[t].offset_m / sig[t].threshold_m)
                    if others else own)
     return TeamVerdict(fits, spoofed, sig[spoofed].offset_enu_m if spoofed is not None
-                       else (0.0, 0.0, 0.0), spoofed == own, rate)
+                       else (0.0, 0.0, 0.0), spoofed == own, rate, own)
 
 
 def team_findings(spec: GameSpec, verdict: TeamVerdict) -> list[Finding]:
@@ -147,14 +153,27 @@ def team_findings(spec: GameSpec, verdict: TeamVerdict) -> list[Finding]:
                     offset_enu_m=f.offset_enu_m) for v in names]
 
 
-def with_offset(f: Finding, verdict: TeamVerdict, spec: GameSpec) -> Finding:
-    """``f`` (a team finding) carrying the latest fitted offset of its team (the alert keeps
-    the numbers it was raised with; the plan and the setpoints follow the offset as it grows)."""
+def determined(fit: TeamOffset) -> bool:
+    """Whether a fit pins the offset down: enough links and a finite spread."""
+    return fit.links >= MIN_OFFSET_LINKS and bool(np.isfinite(fit.spread_m))
+
+
+def with_offset(f: Finding, good: Mapping[int, tuple[TeamOffset, float]], spec: GameSpec,
+                own_team: int | None, t_s: float) -> Finding:
+    """``f`` (a team finding) carrying the latest determined offset of its team (``good``:
+    team label -> fit and its mission time); the alert keeps the numbers it was raised with,
+    the plan and the setpoints follow the offset as it grows. Another team's offset lapses
+    to zero after :data:`OTHER_OFFSET_S` without a determined fit: its own planner corrects
+    the tracks it publishes once it sees the offset, and a stale shift would count twice."""
     if f.offset_enu_m is None or f.targets[0] not in spec.vehicle_ids:
         return f
     t = int(spec.team_array[spec.vehicle_ids.index(f.targets[0])])
-    fit = verdict.fits.get(t)
-    return f if fit is None or fit.links == 0 else replace(f, offset_enu_m=fit.offset_enu_m)
+    if t not in good:
+        return f
+    fit, at_s = good[t]
+    if t != own_team and t_s - at_s > OTHER_OFFSET_S:
+        return replace(f, offset_enu_m=(0.0, 0.0, 0.0))
+    return replace(f, offset_enu_m=fit.offset_enu_m)
 
 
 def shifted(observed: Mapping[str, Observed], offsets: Mapping[str, Vec3]) -> dict[str, Observed]:
