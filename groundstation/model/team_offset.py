@@ -25,9 +25,9 @@ from groundstation.model.spoof_detection import K_SIGMA, _law_ranges, _link_qual
 #: Fewer sloped cross-team links do not determine (and check) a 3-vector.
 MIN_OFFSET_LINKS = 6
 #: The fitted offset must remove at least this share of the cross-team links' weighted squared
-#: disagreement: a common offset removes nearly all of it (measured: 96-100% under a team's
-#: drag), one liar's links are a few of many (an offset fitted to them removes about their
-#: share and adds disagreement elsewhere), noise about 3 of m links' worth.
+#: disagreement beyond the noise: a common offset removes nearly all of it (measured: 96-100%
+#: under a team's drag), one liar's links are a few of many (an offset fitted to them removes
+#: about their share and adds disagreement elsewhere).
 EXPLAINED_SHARE = 0.9
 
 
@@ -60,10 +60,14 @@ class TeamOffset:
 
     @property
     def explained(self) -> float:
-        """Share of the disagreement the offset removes (0 when there was none)."""
-        if self.misfit_before <= 0.0:
+        """Share of the disagreement beyond the noise (a misfit of one per link expected) that
+        the offset removes beyond what fitting 3 numbers to noise removes (3), in [0, 1]; 0
+        when there was none beyond the noise."""
+        excess = self.misfit_before - self.links
+        if excess <= 0.0:
             return 0.0
-        return float(1.0 - self.misfit_after / self.misfit_before)
+        removed = self.misfit_before - self.misfit_after - 3.0
+        return float(min(max(removed / excess, 0.0), 1.0))
 
     @property
     def significant(self) -> bool:
