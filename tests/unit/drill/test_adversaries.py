@@ -147,3 +147,20 @@ def test_the_prediction_is_simulates_game_of_the_attack_updates_0_to_n():
     assert series[4] < calm.lambda2[3]  # ugv2 removed at update 4
     assert predicted[a]["drop"] == series[3] - min(series[4:7])
     assert predicted[a]["final"] == series[-1] and calm_final == calm.lambda2[-1]
+
+
+def test_a_team_spoof_is_one_spoofer_on_the_targets_team_and_a_spoof_of_each_vehicle():
+    spoof = MISSION.attacks[0]  # gps from update 3, worst
+    argv = adversary_argv(spoof, MISSION, str, [], "s", "team-drag")
+    assert argv[argv.index("--victim") + 1] == "team:worst"  # the worst victim's team
+    assert argv[argv.index("--strategy") + 1] == "drag"
+    named = AttackSpec(AttackKind.GPS, 3, None, IDS.index("ugv2"))
+    argv = adversary_argv(named, MISSION, str, [], "s", "team-hold")
+    assert argv[argv.index("--victim") + 1] == "team:ugv"
+    assert argv[argv.index("--strategy") + 1] == "hold"
+    log = AdversaryLog(IDS, wall=lambda: 0.0)
+    uavs = [v for v in IDS if v.startswith("uav")]
+    log.on_sample("k", report("spoof", "spoof", uavs))
+    assert log.in_force(10.0) == sorted([(AttackKind.GPS, IDS.index(v)) for v in uavs], key=str)
+    log.on_sample("k", report("odd", "spoof", ["uav1", "nobody"]))  # an unknown target: nothing
+    assert len(log.in_force(10.0)) == len(uavs)

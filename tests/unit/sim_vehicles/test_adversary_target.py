@@ -133,3 +133,29 @@ def test_measured_quality_is_noisy_clipped_seeded_and_leaves_unheard_links_unhea
     mid = a[q == 0.5] - 0.5
     assert abs(mid.mean()) < 0.002 and 0.018 < mid.std() < 0.022
     assert np.array_equal(measured_quality(q, 0.0, np.random.default_rng(1)), q)
+
+
+def test_a_team_victim_is_every_vehicle_of_the_team_with_one_common_drag():
+    from sim_vehicles.adversary.spoofer import Spoofer, drag_heading
+    from sim_vehicles.adversary.target import parse_victims
+
+    m = mission(DUMBBELL)
+    assert parse_victims("--victim", "team:ugv", m) == m.vehicle_ids
+    assert parse_victims("--victim", "team:worst", m) is None  # chosen at the start
+    assert parse_victims("--victim", "ugv2", m) == ("ugv2",)
+    with pytest.raises(TargetError, match="no team 'uav'"):
+        parse_victims("--victim", "team:uav", m)
+    with pytest.raises(SimConfigError, match="--victim"):
+        SpooferConfig(mission=m, victim="team:uav")
+    s = Spoofer(SpooferConfig(mission=m, victim="team:ugv", strategy="drag", drag_m_s=0.5,
+                              seed=4))
+    s.targets = m.vehicle_ids
+    s.truth = {v: tuple(p) for v, p in zip(m.vehicle_ids, DUMBBELL, strict=True)}
+    s.capture_enu_m = {v: np.array(p) for v, p in zip(m.vehicle_ids, DUMBBELL, strict=True)}
+    s.since_t_s = 10.0
+    offsets = [s.claim(14.0, v) - np.array(p) for v, p in zip(m.vehicle_ids, DUMBBELL, strict=True)]
+    expected = drag_heading(4) * 0.5 * 4.0  # 4 s at 0.5 m/s along the seeded heading
+    assert all(np.allclose(o, expected) for o in offsets), offsets
+    assert s.choose(np.array(DUMBBELL)) == ("ugv3",)  # a plain victim: the worst one
+    s.config = SpooferConfig(mission=m, victim="team:worst")
+    assert s.choose(np.array(DUMBBELL)) == m.vehicle_ids  # its whole team
