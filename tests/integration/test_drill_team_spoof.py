@@ -1,0 +1,86 @@
+"""A whole team spoofed in a drill: one counterfeit drags every UAV's fix at 0.5 m/s from
+update 3 to the end (``--spoof-strategy team-drag``, the mission naming a UAV as the victim,
+so the spoofer captures ``team:uav``). The team's own ranges stay consistent, the cross-team
+ones do not: the UAV planner fits the common offset, tells from its vehicles' INS that its
+own fixes moved, alerts every UAV, plans them shifted back and sends their setpoints in their
+fix frame; the UGV planner blames none of its robots.
+
+The case study for 12 updates at speedup 2 (secured, as every drill by default): the
+network is still forming when the attack starts (every plan moves robots), and it has time
+to grow after the alert.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from drill_helpers import CASE, Drill, missing_updates
+from proc_helpers import console_script
+
+from groundstation.believed import TEAM_OFFSET_EVIDENCE
+
+pytestmark = [pytest.mark.integration, pytest.mark.drill, pytest.mark.xdist_group("drills")]
+
+UPDATES, SPEEDUP, START = 12, "2", 3
+ATTACK = f"""
+[[attacks]]
+kind = "gps"
+start_update = {START}
+target = "uav3"
+"""
+#: The alert comes once the offset stands out of the ranges of a formation in motion; the
+#: single drag spoof's bound (test_drill_attacks.py). Measured: 3 updates in 4 of 4 runs.
+DETECTED_WITHIN = 4
+#: A calm drill of the same length ends at this fraction of simulate's attack-free game, at
+#: the least: measured 0.858, 0.910, 0.920 over three calm drills (seeds 0-2) of 12 updates
+#: at speedup 2 (the network is still growing fast, so a late plan moves the final value).
+CALM_DRILL_FRACTION = 0.85
+#: What the attacked drill must keep of a calm drill's final TRUE lambda_2.
+KEEP = 0.9
+
+
+@pytest.fixture
+def team_spoofed(tmp_path):
+    mission = tmp_path / "team_spoof.toml"
+    mission.write_text(CASE.read_text() + ATTACK)
+    out = tmp_path / "drill"
+    d = Drill(out, UPDATES, argv=[
+        console_script("groundstation"), "drill", str(mission), "--out", str(out),
+        "--updates", str(UPDATES), "--speedup", SPEEDUP, "--no-team-optimal",
+        "--attack", "mission", "--spoof-strategy", "team-drag"])
+    yield d
+    d.kill()
+
+
+def test_a_whole_team_spoofed_is_alerted_as_a_team_and_planned_around(team_spoofed):
+    d = team_spoofed
+    code, out = d.wait()
+    assert code == 0, out
+    doc = d.results()
+    assert missing_updates(doc) == [], doc["updates"]  # the drill plays every update
+    assert doc["spoof_strategy"] == "team-drag"
+    assert "spoof uav1-uav2-uav3-uav4-uav5-uav6 (drag)" in (
+        d.out / "logs" / "gps-spoofer1.log").read_text()
+    uavs = [v for v in doc["vehicles"] if v.startswith("uav")]
+    rows = doc["attacks"]
+    assert sorted(r["target"] for r in rows) == uavs, rows  # a spoof of each UAV, to the end
+    for r in rows:
+        assert (r["start_update"], r["end_update"]) == (START, None), r
+        assert r["detected_as"] == "spoofing", (r, doc["alerts"])
+        assert START <= r["detected_update"] <= START + DETECTED_WITHIN, (r, doc["alerts"])
+    raised = [a for a in doc["alerts"] if a["active"]]
+    assert all(a["kind"] == "spoofing" and a["target"][0] in uavs for a in raised), raised
+    assert not [a for a in raised if a["team"] == "ugv"], raised  # no UGV blamed
+    assert doc["false_alarms"] == 0, doc["alerts"]
+    team_wide = [a for a in raised if TEAM_OFFSET_EVIDENCE in a["evidence"]]
+    assert {a["target"][0] for a in team_wide} == set(uavs), raised
+    # planned around, not frozen: the UAV planner keeps moving its UAVs after the alert
+    detected = max(r["detected_update"] for r in rows)
+    plans = [json.loads(line) for line in (d.out / "uav" / "plan_uav.jsonl").read_text().splitlines()]
+    after = [p for p in plans if p["k"] > detected]
+    assert after and all(set(p["setpoints"]) == set(uavs) for p in after), after
+    # the network keeps what a calm drill reaches (each row's fraction is of simulate's
+    # attack-free game over the same updates)
+    fraction = rows[0]["final_fraction"]
+    assert fraction >= KEEP * CALM_DRILL_FRACTION, (fraction, doc["final_lambda2"])
