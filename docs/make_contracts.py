@@ -184,7 +184,7 @@ configuration), `noise_tolerance = max(tolerance, 2 noise_floor)` (the tolerance
 `speedup`, `t0_wall` (Unix time of mission time 0: mission t = (Unix t - t0_wall) x speedup,
 fixed once every process announced itself ready), `ready_s` (wall seconds from launch until
 each process was ready), `c2`, `signing`, `c2_loss`, `seed` (of the simulators' noise),
-`spoof_strategy` (hold or drag), `processes` (restarts and exits), `failures`, `events`,
+`spoof_strategy` (its `--spoof-strategy`), `processes` (restarts and exits), `failures`, `events`,
 `interrupted`, `dropped_payloads` (malformed), `refused_payloads` (picture payloads whose
 body claims another key, team or vehicle than their key), and `verdict` (`ok`, `degraded` or
 `failed`) with `verdict_reasons` (one line each, failures first). `failed`: interrupted,

@@ -30,11 +30,12 @@ start_update = {START}
 target = "uav3"
 """
 #: The alert comes once the offset stands out of the ranges of a formation in motion; the
-#: single drag spoof's bound (test_drill_attacks.py). Measured: 3 updates in 4 of 4 runs.
+#: single drag spoof's bound (test_drill_attacks.py). Measured: 3 updates in 3 of 3 runs (seeds 0-2).
 DETECTED_WITHIN = 4
 #: A calm drill of the same length ends at this fraction of simulate's attack-free game, at
 #: the least: measured 0.858, 0.910, 0.920 over three calm drills (seeds 0-2) of 12 updates
-#: at speedup 2 (the network is still growing fast, so a late plan moves the final value).
+#: at speedup 2 (the network is still growing fast, so a late plan moves the final value);
+#: the team-dragged drills ended at 0.976, 1.081, 1.018.
 CALM_DRILL_FRACTION = 0.85
 #: What the attacked drill must keep of a calm drill's final TRUE lambda_2.
 KEEP = 0.9
