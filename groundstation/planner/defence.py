@@ -17,7 +17,6 @@ through its planner), so two rules keep a busy machine from raising false alarms
 from __future__ import annotations
 
 import bisect
-import logging
 import threading
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, replace
@@ -35,23 +34,12 @@ from groundstation.model.silence_detection import (
 )
 from groundstation.model.spec import GameSpec
 from groundstation.model.spoof_detection import MIN_SLOPED_LINKS, detect_spoofing
-from groundstation.model.team_offset import MIN_OFFSET_LINKS, TeamOffset
 from groundstation.planner.alerts import CLEAR_S, CONFIRM_S, Confirmer, Finding
-from groundstation.planner.team_spoof import (
-    OwnMotion,
-    TeamVerdict,
-    determined,
-    shifted,
-    team_findings,
-    team_verdict,
-    with_offset,
-)
+from groundstation.planner.team_spoof import TeamWatch, shifted
 from groundstation.planner.team_spoof import (
     in_fix_frame as in_fix_frame,  # the setpoints' frame, for the planner process
 )
 from groundstation.protocol.vocab import AlertKind, Vec3
-
-log = logging.getLogger(__name__)
 
 #: Mission seconds after which a vehicle's telemetry is too old to judge or to judge by: its
 #: neighbour table no longer matches the others' fixes (a silent simulator is no attack).
@@ -233,8 +221,9 @@ class Motion:
 
     A table is taken as measured when its content last changed (``tau_i``; noisy radios
     change every table). Row i's table is checked against the latest fixes, so the pair
-    (i, j) gets ``slack = d_i + d_j + m_i + m_j``: ``d_w`` how far w moved (as reported)
-    since ``tau_i``, and ``m_w = speed_w * (age_w + lag_s)`` how far it may be from its
+    (i, j) gets ``slack = d_i + d_j + m_i + m_j``: ``d_w`` how far w moved since ``tau_i``
+    (by its reported velocity where it reports one, the planner's own vehicles; else by its
+    fixes), and ``m_w = speed_w * (age_w + lag_s)`` how far it may be from its
     report (``age_w`` how old the report is; ``lag_s`` the delays nobody measured: queues on
     a busy host, the table's own trip). A noisy table unchanged for ``refresh_s`` is not
     being refreshed (a lost datagram, C2 trouble) and is no evidence; an empty table (a
@@ -250,6 +239,22 @@ class Motion:
         self.lock = threading.Lock()
         self.track: dict[str, tuple[list[float], list[np.ndarray]]] = {v: ([], []) for v in ids}
         self.table: dict[str, tuple[dict[str, float], float]] = {}  # content and its arrival
+        self.velocity: dict[str, np.ndarray] = {}  # the latest INS velocity, where reported
+
+    def _moved_to(self, v: str, o: Observed, t_s: float) -> np.ndarray:
+        """Where ``v``'s track goes next: a vehicle that reports its velocity (the planner's
+        own, from its inertial navigation) moved by that velocity since its last sample, not
+        by its fix (a lie that moves the fix fast must not widen its own tolerance); another
+        vehicle by its reported fix."""
+        times, points = self.track[v]
+        vel = o.velocity_enu_m_s
+        if vel is None or not times:
+            self.velocity.pop(v, None)
+            return np.array(o.position_enu_m, dtype=float)
+        now = np.array(vel, dtype=float)
+        before = self.velocity.get(v, now)
+        self.velocity[v] = now
+        return points[-1] + 0.5 * (before + now) * max(t_s - times[-1], 0.0)
 
     def _at(self, v: str, t_s: float) -> np.ndarray:
         """``v``'s report in force at ``t_s`` (the oldest kept if ``t_s`` is older)."""
@@ -273,8 +278,8 @@ class Motion:
                 if o is None:
                     continue
                 seen[i] = True
-                here[i] = o.position_enu_m
                 times, points = self.track[v]
+                here[i] = self._moved_to(v, o, t_s)
                 times.append(t_s)
                 points.append(here[i].copy())
                 drop = bisect.bisect_right(times, t_s - self.keep_s) - 1
@@ -314,25 +319,23 @@ class Watch:
         self.motion = Motion(spec.vehicle_ids, PAIR_LAG_S + lag_s,
                              REFRESH_S + REFRESH_WALL_S * speedup, noisy=quality_noise > 0)
         self.book = Confirmer(CONFIRM_S + lag_s, CLEAR_S + lag_s)
-        self.own_motion = OwnMotion()
-        self.team = TeamVerdict({}, None, (0.0, 0.0, 0.0), False, 0.0)  # the latest scan's
-        self.good: dict[int, tuple[TeamOffset, float]] = {}  # label -> latest determined fit
-        self.t_s = 0.0  # the latest scan's mission time
+        self.teams = TeamWatch(spec, quality_noise)
         self.lock = threading.Lock()
 
     def scan(self, observed: Mapping[str, Observed], t_s: float,
              k: int) -> tuple[list[Finding], list[Finding]]:
         """Scan the observations at mission time ``t_s`` (alerts raised now are for update
         ``k``); returns (newly raised, cleared). A whole team's common offset is fitted first
-        (:mod:`groundstation.planner.team_spoof`) on the calm known pairs; when significant,
+        (:mod:`groundstation.planner.team_spoof`) on the known pairs; when significant,
         the detector judges the spoofed team at its fixes minus the offset, so the honest
         team's robots (whose cross-team links all disagree with the raw fixes) are not blamed."""
         with self.lock:
             known, slack = self.motion.update(observed, t_s)
-            self.own_motion.update(observed, t_s)
-            self.t_s = t_s
             ids = self.spec.vehicle_ids
-            team = self._team_scan(observed, known, slack)
+            gone = [i for i, v in enumerate(ids) if v not in observed
+                    or not observed[v].alive or observed[v].age_s > FRESH_S]
+            team = self.teams.scan(observed, assemble(self.spec, observed).positions_m,
+                                   quality_matrix(self.spec, observed), known, slack, gone, t_s)
             offsets = {f.targets[0]: f.offset_enu_m for f in team}
             offsets |= {f.targets[0]: f.offset_enu_m for f in self._active()
                         if f.offset_enu_m is not None and f.targets[0] not in offsets}
@@ -355,8 +358,7 @@ class Watch:
                     return False
                 i = idx[0]
                 if f.offset_enu_m is not None:  # a team's offset: enough links to fit it
-                    fit = self.team.fits.get(int(self.spec.team_array[i]))
-                    return fit is not None and fit.links >= MIN_OFFSET_LINKS
+                    return self.teams.judged(i)
                 if f.kind is AlertKind.SPOOFING:
                     calm = either[i] & (pair[i] <= JUDGE_SLACK_M)
                     return int(calm.sum()) >= MIN_SLOPED_LINKS
@@ -366,36 +368,8 @@ class Watch:
 
             return self.book.update(ev.findings, t_s, k, judged)
 
-    def _team_scan(self, observed: Mapping[str, Observed], known: np.ndarray,
-                   slack: np.ndarray) -> list[Finding]:
-        """Fit the teams' offsets on the known pairs among fresh, alive vehicles (a pair
-        weighted down by its slack); keep the verdict; its findings."""
-        ids = self.spec.vehicle_ids
-        x = assemble(self.spec, observed).positions_m
-        gone = [i for i, v in enumerate(ids) if v not in observed or not observed[v].alive
-                or observed[v].age_s > FRESH_S]
-        usable = np.asarray(known, dtype=bool)
-        q = np.where(known, quality_matrix(self.spec, observed), 0.0)
-        cross = self.spec.team_array[:, None] != self.spec.team_array[None, :]
-        self.team = team_verdict(self.spec, x, q, usable, slack, gone, self.quality_noise,
-                                 self.own_motion)
-        found = team_findings(self.spec, self.team)
-        self.good |= {t: (fit, self.t_s) for t, fit in self.team.fits.items() if determined(fit)}
-        for t, fit in self.team.fits.items():
-            log.debug("team offset of %s: %.2f m (%s) spread %.3f m threshold %.2f m, %d links, "
-                      "%.0f%% explained, own unexplained %.2f m/s; spoofed: %s; calm cross pairs "
-                      "%d of %d known, their slack median %.2f m max %.2f m",
-                      self.spec.team_names[t], fit.offset_m, ", ".join(
-                          f"{c:.2f}" for c in fit.offset_enu_m), fit.spread_m, fit.threshold_m,
-                      fit.links, 100 * fit.explained, self.team.unexplained_m_s,
-                      self.team.spoofed, int((usable & cross).sum()), int((known & cross).sum()),
-                      float(np.median(slack[known & cross])) if (known & cross).any() else 0.0,
-                      float(slack[known & cross].max()) if (known & cross).any() else 0.0)
-        return found
-
     def _active(self) -> list[Finding]:
-        return [with_offset(f, self.good, self.spec, self.team.own_team, self.t_s)
-                for f in self.book.active.values()]
+        return [self.teams.current(f) for f in self.book.active.values()]
 
     @property
     def active(self) -> list[Finding]:

@@ -18,6 +18,7 @@ with the latest offset, so a growing offset does not drag the bodies away from t
 
 from __future__ import annotations
 
+import logging
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -29,6 +30,8 @@ from groundstation.model.spec import GameSpec
 from groundstation.model.team_offset import MIN_OFFSET_LINKS, TeamOffset, estimate_team_offset
 from groundstation.planner.alerts import Finding
 from groundstation.protocol.vocab import AlertKind, Vec3
+
+log = logging.getLogger(__name__)
 
 #: Mission seconds over which a vehicle's fix displacement is compared with its integrated
 #: reported velocity.
@@ -194,3 +197,50 @@ def in_fix_frame(target_enu_m: Vec3, offset_enu_m: Vec3 | None, sign: float = 1.
         return target_enu_m
     p = np.add(target_enu_m, sign * np.asarray(offset_enu_m, dtype=float))
     return float(p[0]), float(p[1]), float(p[2])
+
+
+def log_verdict(spec: GameSpec, verdict: TeamVerdict) -> None:
+    """One debug line per team's fit (the diagnostics of a scan)."""
+    for t, fit in verdict.fits.items():
+        log.debug("team offset of %s: %.2f m (%s) spread %.3f m threshold %.2f m, %d links, "
+                  "%.0f%% explained, own unexplained %.2f m/s; spoofed: %s",
+                  spec.team_names[t], fit.offset_m, ", ".join(f"{c:.2f}" for c in fit.offset_enu_m),
+                  fit.spread_m, fit.threshold_m, fit.links, 100 * fit.explained,
+                  verdict.unexplained_m_s, verdict.spoofed)
+
+
+class TeamWatch:
+    """A :class:`~groundstation.planner.defence.Watch`'s team offsets, scan after scan: the own
+    vehicles' motion, the latest verdict and each team's latest determined fit. Not
+    thread-safe (the Watch holds its lock)."""
+
+    def __init__(self, spec: GameSpec, quality_noise: float) -> None:
+        self.spec, self.quality_noise = spec, quality_noise
+        self.own_motion = OwnMotion()
+        self.verdict = TeamVerdict({}, None, (0.0, 0.0, 0.0), False, 0.0)
+        self.good: dict[int, tuple[TeamOffset, float]] = {}  # label -> latest determined fit
+        self.t_s = 0.0
+
+    def scan(self, observed: Mapping[str, Observed], positions_m: np.ndarray,
+             quality: np.ndarray, known: np.ndarray, slack_m: np.ndarray,
+             gone: Sequence[int], t_s: float) -> list[Finding]:
+        """Fit the teams' offsets at mission time ``t_s`` (``positions_m`` the fixes,
+        ``quality`` the tables, only the ``known`` pairs, each weighted down by its
+        ``slack_m``, ``gone`` vehicles left out); the findings of a significant one."""
+        self.own_motion.update(observed, t_s)
+        self.t_s = t_s
+        self.verdict = team_verdict(self.spec, positions_m, np.where(known, quality, 0.0),
+                                    np.asarray(known, dtype=bool), slack_m, gone,
+                                    self.quality_noise, self.own_motion)
+        self.good |= {t: (f, t_s) for t, f in self.verdict.fits.items() if determined(f)}
+        log_verdict(self.spec, self.verdict)
+        return team_findings(self.spec, self.verdict)
+
+    def judged(self, vehicle: int) -> bool:
+        """Could the latest scan judge the offset of ``vehicle``'s team (enough links)?"""
+        fit = self.verdict.fits.get(int(self.spec.team_array[vehicle]))
+        return fit is not None and fit.links >= MIN_OFFSET_LINKS
+
+    def current(self, f: Finding) -> Finding:
+        """``f`` with its team's latest offset (:func:`with_offset`)."""
+        return with_offset(f, self.good, self.spec, self.verdict.own_team, self.t_s)
