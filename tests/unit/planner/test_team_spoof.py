@@ -121,3 +121,27 @@ def test_setpoints_go_out_in_the_fix_frame_and_tracks_come_back_from_it():
     assert in_fix_frame(desired, None) == desired
     f = Finding(AlertKind.SPOOFING, ("uav1",), offset_enu_m=offset)
     assert f.key == (AlertKind.SPOOFING, ("uav1",))
+
+
+def test_a_jumping_fix_of_a_vehicle_at_rest_by_its_ins_gets_no_slack(spec):
+    # a fast lie (the fix jumps 1 m while the body, by its INS, stays) must not widen its own
+    # tolerance; without a reported velocity the track follows the fix, as before
+    from groundstation.planner.defence import Motion
+
+    ids = spec.vehicle_ids
+    i, j = ids.index("uav1"), ids.index("ugv1")
+    rng = np.random.default_rng(0)
+    for velocity, expected in [((0.0, 0.0, 0.0), 0.0), (None, 1.0)]:
+        motion = Motion(ids, lag_s=0.0, refresh_s=1.0)
+        obs = observe(spec, 0.0, rng, "uav")
+        obs = {v: Observed(o.position_enu_m, o.neighbours, True, 0.0,
+                           velocity if v == "uav1" else None) for v, o in obs.items()}
+        motion.update(obs, 0.0)
+        stale = dict(obs)  # ugv1's table is the one from t = 0
+        p = obs["uav1"].position_enu_m
+        stale["uav1"] = Observed((p[0] + 1.0, p[1], p[2]), obs["uav1"].neighbours, True, 0.0,
+                                 velocity)
+        _, slack = motion.update(stale, 0.1)
+        # the jump of 1 m as the track's displacement since ugv1's table (and its speed over
+        # the window, times a lag of 0: no margin)
+        assert slack[j, i] == pytest.approx(expected), (velocity, slack[j, i])
