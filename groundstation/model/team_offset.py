@@ -17,7 +17,6 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from groundstation.model.links import LinkModel, pair_params
 from groundstation.model.spoof_detection import K_SIGMA, _law_ranges, _link_quality
@@ -110,6 +109,43 @@ def _cross_ranges(positions_m: np.ndarray, quality: np.ndarray, team_index: np.n
     return i, j, ranges, 1.0 / (sd**2 + 2.0 * fix_noise_m**2 + slack**2 + 1e-12)
 
 
+def _gauss_newton(base: np.ndarray, r: np.ndarray, w: np.ndarray, steps: int = 50) -> np.ndarray:
+    """``argmin_o sum w (||base - o|| - r)^2`` from 0 by Gauss-Newton with step halving (3
+    unknowns: a few milliseconds less than a general solver per scan)."""
+
+    def misfit(o: np.ndarray) -> float:
+        return float((w * (np.linalg.norm(base - o[None, :], axis=1) - r) ** 2).sum())
+
+    o, cost = np.zeros(3), misfit(np.zeros(3))
+    for _ in range(steps):
+        d = base - o[None, :]
+        dist = np.maximum(np.linalg.norm(d, axis=1), 1e-12)
+        jac = -d / dist[:, None]  # d||base - o|| / do
+        res = dist - r
+        try:
+            step = np.linalg.solve((jac * w[:, None]).T @ jac, -(jac * w[:, None]).T @ res)
+        except np.linalg.LinAlgError:
+            break
+        for _ in range(30):  # halve until the misfit does not grow
+            if (new := misfit(o + step)) <= cost:
+                break
+            step = step / 2.0
+        else:
+            break
+        o, cost = o + step, new
+        if float(np.linalg.norm(step)) < 1e-9:
+            break
+    return o
+
+
+def mirrored(f: TeamOffset, team: int) -> TeamOffset:
+    """The offset of the other team of a two-team network relative to ``f``'s: the same fit
+    on the same links, the other way (``-offset``)."""
+    e, n, u = f.offset_enu_m
+    return TeamOffset(int(team), (-e, -n, -u), f.spread_m, f.threshold_m, f.links,
+                      f.misfit_before, f.misfit_after)
+
+
 def estimate_team_offset(
     positions_m: np.ndarray,
     quality: np.ndarray,
@@ -181,16 +217,9 @@ def estimate_team_offset(
     if m < MIN_OFFSET_LINKS:
         return TeamOffset(int(team), (0.0, 0.0, 0.0), float("inf"), float("inf"), m, before,
                           before)
-    sw = np.sqrt(w)
-
-    def residuals(o: np.ndarray) -> np.ndarray:
-        return sw * (np.linalg.norm(base - o[None, :], axis=1) - r)
-
-    sol = least_squares(residuals, np.zeros(3), method="trf", xtol=1e-12, ftol=1e-12,
-                        gtol=1e-12, max_nfev=200)
-    o = sol.x
-    after = float((sol.fun ** 2).sum())
+    o = _gauss_newton(base, r, w)
     d = base - o[None, :]
+    after = float((w * (np.linalg.norm(d, axis=1) - r) ** 2).sum())
     u = d / np.maximum(np.linalg.norm(d, axis=1), 1e-12)[:, None]
     info = (u * w[:, None]).T @ u
     if np.linalg.cond(info) > 1e12:

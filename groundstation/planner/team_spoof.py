@@ -27,7 +27,12 @@ import numpy as np
 
 from groundstation.believed import TEAM_OFFSET_EVIDENCE, Observed
 from groundstation.model.spec import GameSpec
-from groundstation.model.team_offset import MIN_OFFSET_LINKS, TeamOffset, estimate_team_offset
+from groundstation.model.team_offset import (
+    MIN_OFFSET_LINKS,
+    TeamOffset,
+    estimate_team_offset,
+    mirrored,
+)
 from groundstation.planner.alerts import Finding
 from groundstation.protocol.vocab import AlertKind, Vec3
 
@@ -110,7 +115,9 @@ def team_verdict(spec: GameSpec, positions_m: np.ndarray, quality: np.ndarray,
                                     fix_noise_m=max(spec.gnss_noise_m, default=0.02),
                                     floor_m=OFFSET_FLOOR_M, usable=usable, ignore=ignore,
                                     slack_m=slack_m)
-            for t in labels} if len(labels) > 1 else {}
+            for t in labels[:1 if len(labels) == 2 else None]} if len(labels) > 1 else {}
+    if len(labels) == 2:  # two teams: one fit, seen from either side
+        fits[labels[1]] = mirrored(fits[labels[0]], labels[1])
     ids = spec.vehicle_ids
     own_ids = [v for v in own_motion.hist]
     own = next((int(team[ids.index(v)]) for v in own_ids if v in ids), None)
