@@ -341,9 +341,15 @@ class Watch:
                         if f.offset_enu_m is not None and f.targets[0] not in offsets}
             ev = scan(self.spec, shifted(observed, offsets), known, self.detector,
                       self.quality_noise, slack_m=slack)
-            # a robot of a team found offset as a whole is that team's spoof, not its own lie
-            ev = replace(ev, findings=[f for f in ev.findings if f.kind is not AlertKind.SPOOFING
-                                       or f.targets[0] not in offsets] + team)
+            # a robot of a team found offset as a whole is that team's spoof, not its own lie;
+            # a robot found lying (now or still in force) has a fix whose predicted links are
+            # no evidence of jamming (a dragged body loses its links as it leaves its fix)
+            lying = {f.targets[0] for f in [*ev.findings, *self.book.active.values()]
+                     if f.kind is AlertKind.SPOOFING and f.offset_enu_m is None}
+            ev = replace(ev, findings=[
+                f for f in ev.findings
+                if not (f.kind is AlertKind.SPOOFING and f.targets[0] in offsets)
+                and not (f.kind is AlertKind.JAMMING and set(f.targets) & lying)] + team)
 
             pair = np.maximum(slack, slack.T)
             either = ev.known | ev.known.T
