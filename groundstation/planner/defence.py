@@ -219,16 +219,16 @@ class Motion:
     """How far each pair may have moved between a neighbour table and the fixes it is
     checked against, and which tables are being refreshed.
 
-    A table is taken as measured when its content last changed (``tau_i``; noisy radios
-    change every table). Row i's table is checked against the latest fixes, so the pair
-    (i, j) gets ``slack = d_i + d_j + m_i + m_j``: ``d_w`` how far w moved since ``tau_i``
-    (by its reported velocity where it reports one, the planner's own vehicles; else by its
-    fixes), and ``m_w = speed_w * (age_w + lag_s)`` how far it may be from its
-    report (``age_w`` how old the report is; ``lag_s`` the delays nobody measured: queues on
-    a busy host, the table's own trip). A noisy table unchanged for ``refresh_s`` is not
-    being refreshed (a lost datagram, C2 trouble) and is no evidence; an empty table (a
-    robot that hears no one) has no noise to change and counts as taken now; noise-free
-    tables change only with motion and always count (``noisy`` False). Mission seconds.
+    A table is taken as measured when its content last changed (``tau_i``; noisy radios change
+    every table). Row i's table is checked against the latest fixes, so the pair (i, j) gets
+    ``slack = d_i + d_j + m_i + m_j``: ``d_w`` how far w moved since ``tau_i`` (by its fixes,
+    and where it reports a velocity, the planner's own vehicles, the smaller of that and how
+    far its velocity moved it), and ``m_w = speed_w * (age_w + lag_s)`` how far it may be from
+    its report (``age_w`` how old the report is; ``lag_s`` the delays nobody measured: queues
+    on a busy host, the table's own trip). A noisy table unchanged for ``refresh_s`` is not
+    being refreshed (a lost datagram, C2 trouble) and is no evidence; an empty table (a robot
+    that hears no one) has no noise to change and counts as taken now; noise-free tables
+    change only with motion and always count (``noisy`` False). Mission seconds.
     Thread-safe.
     """
 
@@ -242,19 +242,21 @@ class Motion:
         self.velocity: dict[str, np.ndarray] = {}  # the latest INS velocity, where reported
 
     def _moved_to(self, v: str, o: Observed, t_s: float) -> np.ndarray:
-        """Where ``v``'s track goes next: a vehicle that reports its velocity (the planner's
-        own, from its inertial navigation) moved by that velocity since its last sample, not
-        by its fix (a lie that moves the fix fast must not widen its own tolerance); another
-        vehicle by its reported fix."""
+        """``v``'s next track sample, (2, 3): its fix, and where its reported velocity (the
+        planner's own vehicles, from their inertial navigation) moved it since the last
+        sample (without one: its fix again). A pair's slack takes the smaller motion of the
+        two: a lie that moves the fix fast while the body stays, or a body that leaves a fix
+        stuck by the lie, must not widen its own tolerance."""
+        fix = np.array(o.position_enu_m, dtype=float)
         times, points = self.track[v]
         vel = o.velocity_enu_m_s
         if vel is None or not times:
             self.velocity.pop(v, None)
-            return np.array(o.position_enu_m, dtype=float)
+            return np.stack([fix, fix])
         now = np.array(vel, dtype=float)
         before = self.velocity.get(v, now)
         self.velocity[v] = now
-        return points[-1] + 0.5 * (before + now) * max(t_s - times[-1], 0.0)
+        return np.stack([fix, points[-1][1] + 0.5 * (before + now) * max(t_s - times[-1], 0.0)])
 
     def _at(self, v: str, t_s: float) -> np.ndarray:
         """``v``'s report in force at ``t_s`` (the oldest kept if ``t_s`` is older)."""
@@ -271,7 +273,7 @@ class Motion:
         seen = np.zeros(n, dtype=bool)
         tau = np.zeros(n)
         margin = np.zeros(n)
-        here = np.zeros((n, 3))
+        here = np.zeros((n, 2, 3))  # per vehicle: fix, and dead-reckoned by its velocity
         with self.lock:
             for i, v in enumerate(self.ids):
                 o = observed.get(v)
@@ -285,7 +287,8 @@ class Motion:
                 drop = bisect.bisect_right(times, t_s - self.keep_s) - 1
                 if drop > 0:  # keep one sample at or before the window's start
                     del times[:drop], points[:drop]
-                speed = float(np.linalg.norm(here[i] - self._at(v, t_s - SPEED_WINDOW_S)))
+                speed = float(np.linalg.norm(here[i] - self._at(v, t_s - SPEED_WINDOW_S),
+                                             axis=1).min())
                 margin[i] = speed / SPEED_WINDOW_S * (max(o.age_s, 0.0) + self.lag_s)
                 table = dict(o.neighbours)
                 if v not in self.table or self.table[v][0] != table or not table:
@@ -297,7 +300,7 @@ class Motion:
             for w in rows:  # w's reports in force at every row's tau (as _at), at once
                 times, points = self.track[self.ids[w]]
                 at = np.maximum(np.searchsorted(times, tau[rows], side="right") - 1, 0)
-                moved[rows, w] = np.linalg.norm(here[w] - np.asarray(points)[at], axis=1)
+                moved[rows, w] = np.linalg.norm(here[w] - np.asarray(points)[at], axis=2).min(1)
         slack = np.diag(moved)[:, None] + moved + margin[:, None] + margin[None, :]
         slack[~seen, :] = 0.0
         slack[:, ~seen] = 0.0

@@ -125,7 +125,8 @@ def test_setpoints_go_out_in_the_fix_frame_and_tracks_come_back_from_it():
 
 def test_a_jumping_fix_of_a_vehicle_at_rest_by_its_ins_gets_no_slack(spec):
     # a fast lie (the fix jumps 1 m while the body, by its INS, stays) must not widen its own
-    # tolerance; without a reported velocity the track follows the fix, as before
+    # tolerance; without a reported velocity the track follows the fix, as before; and a
+    # body that moves while its fix stays (a hold lie) gets none either (the smaller motion)
     from groundstation.planner.defence import Motion
 
     ids = spec.vehicle_ids
@@ -145,3 +146,11 @@ def test_a_jumping_fix_of_a_vehicle_at_rest_by_its_ins_gets_no_slack(spec):
         # the jump of 1 m as the track's displacement since ugv1's table (and its speed over
         # the window, times a lag of 0: no margin)
         assert slack[j, i] == pytest.approx(expected), (velocity, slack[j, i])
+    motion = Motion(ids, lag_s=0.0, refresh_s=1.0)
+    obs = observe(spec, 0.0, rng, "uav")
+    motion.update(obs, 0.0)
+    moving = dict(obs)
+    moving["uav1"] = Observed(obs["uav1"].position_enu_m, obs["uav1"].neighbours, True, 0.0,
+                              (2.0, 0.0, 0.0))  # 2 m/s by its INS, its fix stuck
+    _, slack = motion.update(moving, 0.5)
+    assert slack[j, i] == 0.0
