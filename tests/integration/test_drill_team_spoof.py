@@ -33,10 +33,9 @@ target = "uav3"
 #: single drag spoof's bound (test_drill_attacks.py). Measured: 3 updates in 3 of 3 runs (seeds 0-2).
 DETECTED_WITHIN = 4
 #: A calm drill of the same length ends at this fraction of simulate's attack-free game, at
-#: the least: measured 0.858, 0.910, 0.920, 0.921, 0.981, 1.024 over six calm drills of 12
-#: updates at speedup 2 (the network is still growing fast, so the timing of the last plans
-#: moves the final value); team-dragged drills ended at 0.832, 0.841, 0.976, 1.018, 1.036,
-#: 1.081.
+#: the least: measured 0.86-1.06 over nine calm drills of 12 updates at speedup 2 (the
+#: network is still growing fast, so the timing of the last plans moves the final value);
+#: team-dragged drills ended at 0.83-1.08 over nine.
 CALM_DRILL_FRACTION = 0.85
 #: What the attacked drill must keep of a calm drill's final TRUE lambda_2.
 KEEP = 0.9
