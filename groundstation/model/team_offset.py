@@ -139,8 +139,24 @@ def _gauss_newton(base: np.ndarray, r: np.ndarray, w: np.ndarray, steps: int = 5
 
 
 def mirrored(f: TeamOffset, team: int) -> TeamOffset:
-    """The offset of the other team of a two-team network relative to ``f``'s: the same fit
-    on the same links, the other way (``-offset``)."""
+    """The offset of the other team of a two-team network relative to ``f``'s team.
+
+    The fit of either team uses the same cross-team links with the same weights, so it is
+    the same fit the other way round.
+
+    Parameters
+    ----------
+    f : TeamOffset
+        The fit of one team of two.
+    team : int
+        Label of the other team.
+
+    Returns
+    -------
+    TeamOffset
+        ``team``'s offset, ``-f.offset_enu_m``, with ``f``'s spread, threshold, links and
+        misfits.
+    """
     e, n, u = f.offset_enu_m
     return TeamOffset(int(team), (-e, -n, -u), f.spread_m, f.threshold_m, f.links,
                       f.misfit_before, f.misfit_after)
