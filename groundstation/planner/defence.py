@@ -184,6 +184,16 @@ def frozen_at(f: Finding, fix_enu_m: Vec3) -> Vec3:
     return fix_enu_m
 
 
+def own_spoofs(findings: Iterable[Finding], observed: Mapping[str, Observed]
+               ) -> tuple[dict[str, Vec3], dict[str, Vec3]]:
+    """Spoofed vehicles among ``findings``: those frozen, at :func:`frozen_at`, and those of a
+    team spoofed as a whole, with their team's offset (their setpoints go out in their fix
+    frame, :func:`~groundstation.planner.team_spoof.in_fix_frame`)."""
+    found = [f for f in findings if f.kind is AlertKind.SPOOFING and f.targets[0] in observed]
+    return ({f.targets[0]: frozen_at(f, observed[f.targets[0]].position_enu_m) for f in found
+             if f.offset_enu_m is None}, {f.targets[0]: f.offset_enu_m for f in found if f.offset_enu_m})
+
+
 def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[Finding],
            fade_weight: float = 0.0) -> View:
     """The :class:`View` to plan on once ``findings`` are accounted for, as the paper plays
@@ -344,9 +354,7 @@ class Watch:
                         if f.offset_enu_m is not None and f.targets[0] not in offsets}
             ev = scan(self.spec, shifted(observed, offsets), known, self.detector,
                       self.quality_noise, slack_m=slack)
-            # a robot of a team found offset as a whole is that team's spoof, not its own lie;
-            # a robot found lying (now or still in force) has a fix whose predicted links are
-            # no evidence of jamming (a dragged body loses its links as it leaves its fix)
+            # a team's offset is no robot's own lie; a liar's fix predicts no jammed link
             lying = {f.targets[0] for f in [*ev.findings, *self.book.active.values()]
                      if f.kind is AlertKind.SPOOFING and f.offset_enu_m is None}
             ev = replace(ev, findings=[
@@ -385,10 +393,6 @@ class Watch:
         """The findings in force (raised and not cleared); a team's offset as last determined."""
         with self.lock:
             return self._active()
-
-    def offsets(self) -> dict[str, tuple[float, float, float]]:
-        """Own and other vehicles planned shifted back: vehicle -> its team's latest offset."""
-        return {f.targets[0]: f.offset_enu_m for f in self.active if f.offset_enu_m is not None}
 
     def raised_for(self, f: Finding, default: int) -> int:
         """The update a cleared ``f`` had been raised for (``default`` if unknown); forgets it."""

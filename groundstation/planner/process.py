@@ -19,12 +19,12 @@ from groundstation.mission import Mission
 from groundstation.model.game import planner_for
 from groundstation.model.silence_detection import silent_weight
 from groundstation.planner.config import PlanConfig
-from groundstation.planner.defence import Watch, defend, detect_attacks, frozen_at, in_fix_frame
+from groundstation.planner.defence import Watch, defend, detect_attacks, in_fix_frame, own_spoofs
 from groundstation.planner.plausible import Bounds, screen_all
 from groundstation.protocol import keys, picture
 from groundstation.protocol.clock import MissionClock
 from groundstation.protocol.payload import encode
-from groundstation.protocol.vocab import AlertKind, Mode
+from groundstation.protocol.vocab import Mode
 from groundstation.transport.team_link import TeamLink, Track
 from groundstation.transport.zenoh_link import subscribe
 
@@ -144,8 +144,7 @@ class PlannerProcess:
             if not alive:
                 lost.append(v)
             age_s = (self.wall() - tr.received_s) * self.clock.speedup
-            obs[v] = Observed(self._estimate(v, tr), dict(tr.neighbours), alive, age_s,
-                              tuple(tr.velocity_enu_m_s))
+            obs[v] = Observed(self._estimate(v, tr), dict(tr.neighbours), alive, age_s, tr.velocity_enu_m_s)
         others, seen = self.picture.snapshot()
         stale = [t.name for t in self.mission.teams if t.name != self.cfg.team
                  and self.wall() - seen.get(t.name, -1e9) > self.cfg.stale_s]
@@ -166,8 +165,7 @@ class PlannerProcess:
             if tr is None:
                 continue
             age = (self.wall() - tr.received_s) * self.clock.speedup
-            where = spoofed[v] if v in spoofed else in_fix_frame(self._estimate(v, tr),
-                                                                  shift.get(v), -1.0)
+            where = spoofed[v] if v in spoofed else in_fix_frame(self._estimate(v, tr), shift.get(v), -1.0)
             msg = picture.PictureTrack(self.cfg.team, v, t_s, where,
                                        dict(tr.neighbours), tr.mode, tr.armed, v not in lost, age)
             self._pub_track[v].put(encode(msg))
@@ -239,10 +237,7 @@ class PlannerProcess:
         raised = [f for f in raised if set(f.targets) & own]
         cleared = [f for f in cleared if set(f.targets) & own]
         with self.lock:
-            self.spoofed = {f.targets[0]: frozen_at(f, obs[f.targets[0]].position_enu_m)
-                            for f in mine if f.kind is AlertKind.SPOOFING and f.targets[0] in obs
-                            and f.offset_enu_m is None}
-            self.shift = {f.targets[0]: f.offset_enu_m for f in mine if f.offset_enu_m}
+            self.spoofed, self.shift = own_spoofs(mine, obs)
             for v in self.spoofed:
                 self.targets.pop(v, None)  # no more setpoints until the fix agrees again
         for f, active in [(f, True) for f in raised] + [(f, False) for f in cleared]:
