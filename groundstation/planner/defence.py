@@ -35,6 +35,10 @@ from groundstation.model.silence_detection import (
 from groundstation.model.spec import GameSpec
 from groundstation.model.spoof_detection import MIN_SLOPED_LINKS, detect_spoofing
 from groundstation.planner.alerts import CLEAR_S, CONFIRM_S, Confirmer, Finding
+from groundstation.planner.team_spoof import TeamWatch, shifted
+from groundstation.planner.team_spoof import (
+    in_fix_frame as in_fix_frame,  # the setpoints' frame, for the planner process
+)
 from groundstation.protocol.vocab import AlertKind, Vec3
 
 #: Mission seconds after which a vehicle's telemetry is too old to judge or to judge by: its
@@ -180,6 +184,16 @@ def frozen_at(f: Finding, fix_enu_m: Vec3) -> Vec3:
     return fix_enu_m
 
 
+def own_spoofs(findings: Iterable[Finding], observed: Mapping[str, Observed]
+               ) -> tuple[dict[str, Vec3], dict[str, Vec3]]:
+    """Spoofed vehicles among ``findings``: those frozen, at :func:`frozen_at`, and those of a
+    team spoofed as a whole, with their team's offset (their setpoints go out in their fix
+    frame, :func:`~groundstation.planner.team_spoof.in_fix_frame`)."""
+    found = [f for f in findings if f.kind is AlertKind.SPOOFING and f.targets[0] in observed]
+    return ({f.targets[0]: frozen_at(f, observed[f.targets[0]].position_enu_m) for f in found
+             if f.offset_enu_m is None}, {f.targets[0]: f.offset_enu_m for f in found if f.offset_enu_m})
+
+
 def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[Finding],
            fade_weight: float = 0.0) -> View:
     """The :class:`View` to plan on once ``findings`` are accounted for, as the paper plays
@@ -187,11 +201,17 @@ def defend(spec: GameSpec, observed: Mapping[str, Observed], findings: Iterable[
     alert's row of :data:`groundstation.attack_kinds.PLAYS`, the effect of the model's
     row), on top of :func:`assemble`'s cut of unheard links (``fade_weight`` as there): a
     spoofed vehicle is frozen, a flooded one removed, a jammed link cut. A finding that
-    carries a good radio estimate of its vehicle places it there (:func:`frozen_at`)."""
+    carries a good radio estimate of its vehicle places it there (:func:`frozen_at`); one
+    that carries its team's common offset places it at its fix minus the offset and leaves
+    it free to move (:mod:`groundstation.planner.team_spoof`)."""
     ids = spec.vehicle_ids
-    obs = dict(observed)
+    findings = list(findings)
+    obs = shifted(observed, {f.targets[0]: f.offset_enu_m for f in findings
+                             if f.offset_enu_m is not None})
     found = []
     for f in findings:
+        if f.offset_enu_m is not None:
+            continue
         play = by_alert(f.kind)
         if play is None or not all(v in ids for v in f.targets):
             continue
@@ -209,15 +229,16 @@ class Motion:
     """How far each pair may have moved between a neighbour table and the fixes it is
     checked against, and which tables are being refreshed.
 
-    A table is taken as measured when its content last changed (``tau_i``; noisy radios
-    change every table). Row i's table is checked against the latest fixes, so the pair
-    (i, j) gets ``slack = d_i + d_j + m_i + m_j``: ``d_w`` how far w moved (as reported)
-    since ``tau_i``, and ``m_w = speed_w * (age_w + lag_s)`` how far it may be from its
-    report (``age_w`` how old the report is; ``lag_s`` the delays nobody measured: queues on
-    a busy host, the table's own trip). A noisy table unchanged for ``refresh_s`` is not
-    being refreshed (a lost datagram, C2 trouble) and is no evidence; an empty table (a
-    robot that hears no one) has no noise to change and counts as taken now; noise-free
-    tables change only with motion and always count (``noisy`` False). Mission seconds.
+    A table is taken as measured when its content last changed (``tau_i``; noisy radios change
+    every table). Row i's table is checked against the latest fixes, so the pair (i, j) gets
+    ``slack = d_i + d_j + m_i + m_j``: ``d_w`` how far w moved since ``tau_i`` (by its fixes,
+    and where it reports a velocity, the planner's own vehicles, the smaller of that and how
+    far its velocity moved it), and ``m_w = speed_w * (age_w + lag_s)`` how far it may be from
+    its report (``age_w`` how old the report is; ``lag_s`` the delays nobody measured: queues
+    on a busy host, the table's own trip). A noisy table unchanged for ``refresh_s`` is not
+    being refreshed (a lost datagram, C2 trouble) and is no evidence; an empty table (a robot
+    that hears no one) has no noise to change and counts as taken now; noise-free tables
+    change only with motion and always count (``noisy`` False). Mission seconds.
     Thread-safe.
     """
 
@@ -228,6 +249,24 @@ class Motion:
         self.lock = threading.Lock()
         self.track: dict[str, tuple[list[float], list[np.ndarray]]] = {v: ([], []) for v in ids}
         self.table: dict[str, tuple[dict[str, float], float]] = {}  # content and its arrival
+        self.velocity: dict[str, np.ndarray] = {}  # the latest INS velocity, where reported
+
+    def _moved_to(self, v: str, o: Observed, t_s: float) -> np.ndarray:
+        """``v``'s next track sample, (2, 3): its fix, and where its reported velocity (the
+        planner's own vehicles, from their inertial navigation) moved it since the last
+        sample (without one: its fix again). A pair's slack takes the smaller motion of the
+        two: a lie that moves the fix fast while the body stays, or a body that leaves a fix
+        stuck by the lie, must not widen its own tolerance."""
+        fix = np.array(o.position_enu_m, dtype=float)
+        times, points = self.track[v]
+        vel = o.velocity_enu_m_s
+        if vel is None or not times:
+            self.velocity.pop(v, None)
+            return np.stack([fix, fix])
+        now = np.array(vel, dtype=float)
+        before = self.velocity.get(v, now)
+        self.velocity[v] = now
+        return np.stack([fix, points[-1][1] + 0.5 * (before + now) * max(t_s - times[-1], 0.0)])
 
     def _at(self, v: str, t_s: float) -> np.ndarray:
         """``v``'s report in force at ``t_s`` (the oldest kept if ``t_s`` is older)."""
@@ -244,21 +283,22 @@ class Motion:
         seen = np.zeros(n, dtype=bool)
         tau = np.zeros(n)
         margin = np.zeros(n)
-        here = np.zeros((n, 3))
+        here = np.zeros((n, 2, 3))  # per vehicle: fix, and dead-reckoned by its velocity
         with self.lock:
             for i, v in enumerate(self.ids):
                 o = observed.get(v)
                 if o is None:
                     continue
                 seen[i] = True
-                here[i] = o.position_enu_m
                 times, points = self.track[v]
+                here[i] = self._moved_to(v, o, t_s)
                 times.append(t_s)
                 points.append(here[i].copy())
                 drop = bisect.bisect_right(times, t_s - self.keep_s) - 1
                 if drop > 0:  # keep one sample at or before the window's start
                     del times[:drop], points[:drop]
-                speed = float(np.linalg.norm(here[i] - self._at(v, t_s - SPEED_WINDOW_S)))
+                speed = float(np.linalg.norm(here[i] - self._at(v, t_s - SPEED_WINDOW_S),
+                                             axis=1).min())
                 margin[i] = speed / SPEED_WINDOW_S * (max(o.age_s, 0.0) + self.lag_s)
                 table = dict(o.neighbours)
                 if v not in self.table or self.table[v][0] != table or not table:
@@ -270,7 +310,7 @@ class Motion:
             for w in rows:  # w's reports in force at every row's tau (as _at), at once
                 times, points = self.track[self.ids[w]]
                 at = np.maximum(np.searchsorted(times, tau[rows], side="right") - 1, 0)
-                moved[rows, w] = np.linalg.norm(here[w] - np.asarray(points)[at], axis=1)
+                moved[rows, w] = np.linalg.norm(here[w] - np.asarray(points)[at], axis=2).min(1)
         slack = np.diag(moved)[:, None] + moved + margin[:, None] + margin[None, :]
         slack[~seen, :] = 0.0
         slack[:, ~seen] = 0.0
@@ -292,17 +332,35 @@ class Watch:
         self.motion = Motion(spec.vehicle_ids, PAIR_LAG_S + lag_s,
                              REFRESH_S + REFRESH_WALL_S * speedup, noisy=quality_noise > 0)
         self.book = Confirmer(CONFIRM_S + lag_s, CLEAR_S + lag_s)
+        self.teams = TeamWatch(spec, quality_noise)
         self.lock = threading.Lock()
 
     def scan(self, observed: Mapping[str, Observed], t_s: float,
              k: int) -> tuple[list[Finding], list[Finding]]:
         """Scan the observations at mission time ``t_s`` (alerts raised now are for update
-        ``k``); returns (newly raised, cleared)."""
+        ``k``); returns (newly raised, cleared). A whole team's common offset is fitted first
+        (:mod:`groundstation.planner.team_spoof`) on the known pairs; when significant,
+        the detector judges the spoofed team at its fixes minus the offset, so the honest
+        team's robots (whose cross-team links all disagree with the raw fixes) are not blamed."""
         with self.lock:
             known, slack = self.motion.update(observed, t_s)
-            ev = scan(self.spec, observed, known, self.detector, self.quality_noise,
-                      slack_m=slack)
             ids = self.spec.vehicle_ids
+            gone = [i for i, v in enumerate(ids) if v not in observed
+                    or not observed[v].alive or observed[v].age_s > FRESH_S]
+            team = self.teams.scan(observed, assemble(self.spec, observed).positions_m,
+                                   quality_matrix(self.spec, observed), known, slack, gone, t_s)
+            offsets = {f.targets[0]: f.offset_enu_m for f in team}
+            offsets |= {f.targets[0]: f.offset_enu_m for f in self._active()
+                        if f.offset_enu_m is not None and f.targets[0] not in offsets}
+            ev = scan(self.spec, shifted(observed, offsets), known, self.detector,
+                      self.quality_noise, slack_m=slack)
+            # a team's offset is no robot's own lie; a liar's fix predicts no jammed link
+            lying = {f.targets[0] for f in [*ev.findings, *self.book.active.values()]
+                     if f.kind is AlertKind.SPOOFING and f.offset_enu_m is None}
+            ev = replace(ev, findings=[
+                f for f in ev.findings
+                if not (f.kind is AlertKind.SPOOFING and f.targets[0] in offsets)
+                and not (f.kind is AlertKind.JAMMING and set(f.targets) & lying)] + team)
 
             pair = np.maximum(slack, slack.T)
             either = ev.known | ev.known.T
@@ -316,6 +374,8 @@ class Watch:
                 if len(idx) != len(f.targets) or not set(idx) <= ev.judged:
                     return False
                 i = idx[0]
+                if f.offset_enu_m is not None:  # a team's offset: enough links to fit it
+                    return self.teams.judged(i)
                 if f.kind is AlertKind.SPOOFING:
                     calm = either[i] & (pair[i] <= JUDGE_SLACK_M)
                     return int(calm.sum()) >= MIN_SLOPED_LINKS
@@ -325,11 +385,14 @@ class Watch:
 
             return self.book.update(ev.findings, t_s, k, judged)
 
+    def _active(self) -> list[Finding]:
+        return [self.teams.current(f) for f in self.book.active.values()]
+
     @property
     def active(self) -> list[Finding]:
-        """The findings in force (raised and not cleared)."""
+        """The findings in force (raised and not cleared); a team's offset as last determined."""
         with self.lock:
-            return list(self.book.active.values())
+            return self._active()
 
     def raised_for(self, f: Finding, default: int) -> int:
         """The update a cleared ``f`` had been raised for (``default`` if unknown); forgets it."""
