@@ -21,7 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "integration"))
 
-from test_red_team import FROM_S, PLANS, RedTeamDrill  # noqa: E402  (the same plans as the suite)
+from test_red_team import ABSURD, FORGED, FROM_S, JUMP, RedTeamDrill  # noqa: E402  (the suite's)
 
 from groundstation.protocol import keys  # noqa: E402
 
@@ -40,7 +40,9 @@ def _drag(victim: str, velocity_m_s: list[float], jitter_m: list[float] | None =
 
 CLASSES = {
     "calm": [],
-    **PLANS,
+    "forged truth, beacon, track": FORGED,
+    "absurd values (NaN, 1e200, wrong type, key/body)": ABSURD,
+    "fix 1.4 km off (no position)": JUMP,
     "slow drag (0.05 m per update)": [_drag("ugv3", [0.025, 0.0, 0.0])],
     "jitter (3 m every other s)": [_drag("uav3", [0.0, 0.0, 0.0], [0.0, 3.0, 0.0])],
     "team drag (0.11 m/s, all UAVs)": [_drag(f"uav{i}", [0.1, 0.05, 0.0]) for i in range(1, 7)],

@@ -222,19 +222,20 @@ class PlannerProcess:
 
     # -- detection ------------------------------------------------------------------
     def detect(self, k: int, obs: dict[str, Observed]) -> list[Finding]:
-        """Scan the observed network (defence.Watch; alerts raised now are for update ``k``):
-        alert what is newly confirmed on this team's vehicles or links, clear what is gone,
-        freeze spoofed own vehicles. Returns the findings in force, for defence.defend."""
+        """Scan the observed network (defence.Watch; alerts now are for update ``k``): alert
+        what is newly confirmed on own vehicles or links, clear what is gone, freeze spoofed
+        own vehicles. Returns the findings in force, for defence.defend."""
         started, began = self.cpu(), self.wall()
-        ids = self.spec.vehicle_ids  # other teams' spoofed vehicles: a lie's links are no cue
+        ids = self.spec.vehicle_ids  # spoofed vehicles (and no position): their links no cue
         lying = {ids[i] for i in alerted(self.picture.alert_log(), self.spec).frozen}
-        judged = {v: o for v, o in obs.items() if v in self.own or v not in lying}
+        judged = {v: o for v, o in obs.items() if (v in self.own or v not in lying)
+                  and v not in self.untrusted.lying}
         raised, cleared = self.watch.scan(judged, self.wall() * self.clock.speedup, k)
         self.scan_wall_s = self.cpu() - started
         self.scan_took_s = self.wall() - began
         own = set(self.own)
         findings, raised, cleared = self.untrusted.merged(
-            self.watch.active, [f for f in raised if set(f.targets) & own],
+            self.spec, obs, self.watch.active, [f for f in raised if set(f.targets) & own],
             [f for f in cleared if set(f.targets) & own], self.clock.now_s())
         mine = [f for f in findings if set(f.targets) & own]
         with self.lock:
@@ -266,8 +267,7 @@ class PlannerProcess:
         t_snap = self.wall()
         obs, lost, stale, _ = self.observe()
         t_obs = self.wall()
-        findings = (self.detect(k, obs) if self.scan_inline()
-                    else self.watch.active + self.untrusted.in_force())
+        findings = self.detect(k, obs) if self.scan_inline() else self.watch.active + self.untrusted.held
         view = defend(self.spec, obs, findings, silent_weight(self.quality_noise))
         movers = [i for i, v in enumerate(self.mission.vehicle_ids) if v in self.own]
         before = self.spec.lambda2(view.positions_m, view.faults)

@@ -5,16 +5,24 @@ A fix outside the mission's box or not finite (:mod:`groundstation.planner.plaus
 no position at all: a receiver captured by a counterfeit far away, or a broken one. The
 vehicle itself is still there, and its radio still hears its neighbours. So instead of
 dropping it from the plan (its neighbours would plan as if it had gone, while it holds
-where it is, in the true network), the planner keeps it at its last believable fix, with
-the neighbour table it reports now, frozen (no setpoints: it falls to HOLD and holds),
-and raises a spoofing alert naming it, cleared once its fixes have been believable again
-for ``CLEAR_S``.
+where it is, in the true network), the planner keeps it frozen (no setpoints: it falls to
+HOLD and holds) where its radio ranges put it, multilaterated from its neighbours' fixes
+(at its last believable fix while fewer than 3 ranges are on the law's slope: until its
+offboard loss, it drove on its lie), with the neighbour table it reports now, and raises a
+spoofing alert naming it, cleared once its fixes have been believable again for
+``CLEAR_S``. Its own links judge no one (they range from a place its fix does not say).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import replace
 
+import numpy as np
+
+from groundstation.believed import Observed
+from groundstation.model.spec import GameSpec
+from groundstation.model.spoof_detection import law_range, multilaterate
 from groundstation.planner.alerts import CLEAR_S, Finding
 from groundstation.planner.plausible import Bounds, finite, screen
 from groundstation.protocol.vocab import AlertKind
@@ -31,6 +39,7 @@ class Untrusted:
         self.believed_since: dict[str, float] = {}  # mission s a lying vehicle was believed again
         self.alerted: set[str] = set()
         self.published: set = set()  # (kind, targets) alerted by either and not cleared
+        self.where: dict[str, tuple[float, float, float]] = {}  # radio estimate of a liar
 
     def screen(self, tracks: dict[str, Track], t_s: float) -> tuple[dict[str, Track], list[str]]:
         """Each track screened; a vehicle whose fix is no position stands in at its last
@@ -57,6 +66,8 @@ class Untrusted:
                                  received_s=tr.received_s, velocity_enu_m_s=(0.0, 0.0, 0.0))
         return out, refused
 
+    held = property(lambda self: self.in_force())  # the findings in force
+
     def in_force(self) -> list[Finding]:
         """A spoofing finding per lying vehicle, frozen at its last believable fix."""
         return [self._finding(v) for v in self.lying]
@@ -73,11 +84,38 @@ class Untrusted:
         self.alerted |= {f.targets[0] for f in new}
         return new, gone
 
-    def merged(self, active: list[Finding], raised: list[Finding], cleared: list[Finding],
+    def locate(self, spec: GameSpec, observed: Mapping[str, Observed]) -> None:
+        """Multilaterate each lying vehicle from its ranges on the law's slope (quality
+        within (0.05, 0.95)) to its neighbours' observed positions; 3 or more are needed."""
+        ids, team = spec.vehicle_ids, spec.team_array
+        for v in self.lying:
+            if v not in observed:
+                continue
+            i, mine = ids.index(v), observed[v]
+            anchors, qualities, js = [], [], []
+            for u, q in mine.neighbours.items():
+                if u in observed and u not in self.lying and u in ids and 0.05 < q < 0.95:
+                    anchors.append(observed[u].position_enu_m)
+                    qualities.append(q)
+                    js.append(ids.index(u))
+            if len(js) < 3:
+                self.where.pop(v, None)
+                continue
+            r = np.array([law_range(q, spec.links.same_team if team[i] == team[j]
+                                    else spec.links.cross_team) for q, j in zip(qualities, js,
+                                                                                 strict=True)])
+            x0 = np.array(self.last[v].position_enu_m)
+            x = multilaterate(np.array(anchors), r, x0)
+            self.where[v] = (float(x[0]), float(x[1]), float(x0[2]) if abs(x0[2]) < 1e-9
+                             else float(x[2]))  # a ground robot stays on the ground
+
+    def merged(self, spec: GameSpec, observed: Mapping[str, Observed], active: list[Finding],
+               raised: list[Finding], cleared: list[Finding],
                t_s: float) -> tuple[list[Finding], list[Finding], list[Finding]]:
-        """The Watch's (findings in force, raised, cleared) with these: one alert per
-        (kind, targets) whoever found it, the Watch's finding preferred (its radio estimate
-        is where the vehicle is; the last believable fix is where it was)."""
+        """The Watch's (findings in force, raised, cleared) with these (each liar located
+        first: :meth:`locate`): one alert per (kind, targets) whoever found it, the Watch's
+        finding preferred."""
+        self.locate(spec, observed)
         new, gone = self.changes(t_s)
         keys = {f.key for f in active}
         held = [f for f in self.in_force() if f.key not in keys]
@@ -91,7 +129,7 @@ class Untrusted:
         return active + held, raised, cleared
 
     def _finding(self, v: str) -> Finding:
-        where = self.last[v].position_enu_m
+        where = self.where.get(v, self.last[v].position_enu_m)
         return Finding(AlertKind.SPOOFING, (v,), {"implausible": 1.0},
                        f"{v}'s fix is no position ({self.lying.get(v, 'believable again')}): "
-                       f"frozen at its last believable fix", tuple(where), 0.0)
+                       f"frozen where its radio ranges put it", tuple(where), 0.0)

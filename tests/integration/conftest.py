@@ -31,10 +31,21 @@ PROCESS_FIXTURES = frozenset({
 })
 
 
+#: Fixtures that play a drill (shared by the tests that read it, or one per test): every
+#: test using one runs in the "drills" group, one drill at a time on one worker (two drills
+#: at once on 2 cores slow each other's planners and simulators). A test that forgot the
+#: mark would run its own copy of a module's shared drill on the other worker, at once.
+DRILL_FIXTURES = frozenset({"calm_drill", "attacked_drills", "attacked", "drill", "red_team"})
+
+
+@pytest.hookimpl(tryfirst=True)  # before xdist's loadgroup reads the groups
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if PROCESS_FIXTURES & set(getattr(item, "fixturenames", ())):
+        used = set(getattr(item, "fixturenames", ()))
+        if PROCESS_FIXTURES & used:
             item.add_marker(pytest.mark.drill)
+        if DRILL_FIXTURES & used and item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group("drills"))
 CASE_STUDY = ROOT / "missions" / "paper_case_study.toml"
 
 

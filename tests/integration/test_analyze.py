@@ -195,7 +195,6 @@ def test_the_drag_spoof_shows_as_the_victim_disagreeing_with_its_radios(attacked
     assert 0.7 * window.min() <= measured <= 1.3 * window.max(), (measured, window)
 
 
-@pytest.mark.xdist_group("drills")
 def record_start_after(tlog: bytes, offset: int) -> int:
     """Where the first .tlog record at or after ``offset`` starts: records are an 8-byte
     timestamp and a MAVLink frame (v2: 0xFD, payload length, incompat flags (1: signed, 13
@@ -211,6 +210,7 @@ def record_start_after(tlog: bytes, offset: int) -> int:
     return at
 
 
+@pytest.mark.xdist_group("drills")
 def test_damaged_logs_are_read_up_to_the_damage(attacked, tmp_path):
     run = tmp_path / "run"
     run.mkdir()

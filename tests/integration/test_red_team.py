@@ -66,13 +66,11 @@ ABSURD = [
         {"key": "sim/gnss/uav3", "payload": _spoof("uav3", FAR) | {"power_dbm": "loud"}},
         {"key": "sim/gnss/uav4", "payload": _spoof("ugv1", FAR)},  # its key names another
 ]
+#: A lie every receiver must take (finite, in the field, on its own key): a fix 1.4 km away.
+JUMP = [{"key": "sim/gnss/ugv3", "payload": _spoof("ugv3", FAR)}]
 #: Each drill: the puts of the red team (all from FROM_S to UNTIL_S, every 0.2 mission s).
 #: Classes that leave each other's victims alone share a drill.
-PLANS = {
-    "boundary": FORGED + ABSURD,
-    # a lie every receiver must take (finite, in the field, on its own key): a fix 1.4 km away
-    "jump": [{"key": "sim/gnss/ugv3", "payload": _spoof("ugv3", FAR)}],
-}
+PLANS = {"boundary": FORGED + ABSURD + JUMP}
 
 
 class HostileGcs:
@@ -202,7 +200,8 @@ def test_nature_and_the_picture_cannot_be_forged_with_the_adversarys_credential(
     assert recorded(d.out, "sim/beacon/uav1") and all(
         s["position_enu_m"] != FAR for s in recorded(d.out, "sim/beacon/uav1"))
     assert all(s["position_enu_m"] != FAR for s in recorded(d.out, "picture/ugv/track/ugv3"))
-    assert doc["alerts"] == [] and doc["false_alarms"] == 0, doc["alerts"]
+    # nothing was believed: the only alerts are the jump's, on ugv3
+    assert all(a["target"] == ["ugv3"] for a in doc["alerts"]) and doc["false_alarms"] == 0
     assert not any("truth" in k or "beacon" in k or "track" in k
                    for counts in doc["security"].values() for k, n in counts.items() if n)
 
@@ -219,8 +218,8 @@ def test_values_no_receiver_may_believe_are_refused_counted_and_named(red_team):
     assert any("box" in k for k in ugv), ugv  # 1e200 m
     assert any("malformed" in k for k in uav), uav  # a power that is no number
     assert any("vehicle_id" in k for k in uav), uav  # a key naming uav4, a body ugv1
-    # nothing got through: no fix moved, no alert, nothing honest blamed
-    assert doc["alerts"] == [] and doc["false_alarms"] == 0, doc["alerts"]
+    # nothing got through: no fix moved, no alert (but the jump's on ugv3), nothing blamed
+    assert all(a["target"] == ["ugv3"] for a in doc["alerts"]) and doc["false_alarms"] == 0
     # and the verdict says what was refused, where
     assert code == 1 and doc["verdict"] == "degraded", text
     reasons = doc["verdict_reasons"]
@@ -232,8 +231,9 @@ def test_values_no_receiver_may_believe_are_refused_counted_and_named(red_team):
     uav = sec["uav-planner"]
     assert uav["forward_refused_reflected"] > 0 and uav["forward_refused_unsigned"] > 0, uav
     assert any(r.startswith("security events at uav-planner") for r in reasons), reasons
-    assert all(r.startswith("security events at ") for r in reasons), reasons
-    assert "verdict degraded (security events at" in text.strip().splitlines()[-1]
+    assert all(r.startswith("security events at ") or "ugv3: implausible telemetry" in r
+               for r in reasons), reasons
+    assert "security events at ugv-sim" in text.strip().splitlines()[-1]  # the last line
 
 
 @pytest.mark.xdist_group("drills")
@@ -242,7 +242,7 @@ def test_a_fix_that_is_no_position_is_named_and_its_robot_planned_where_it_holds
     within one update, plans it frozen (not gone: it holds where it is, its radio still
     hears), and the game ends where the attack-free one does; the drill scores the attack
     from the bus itself, though the red team reports nothing."""
-    code, text, doc, d = red_team("jump")
+    code, text, doc, d = red_team("boundary")
     assert_played_whole(code, text, doc)
     (row,) = doc["attacks"]  # found on sim/gnss/ugv3 by the drill: no report of it
     assert (row["kind"], row["target"], row["start_update"]) == ("gps", "ugv3", 3), row
@@ -250,7 +250,9 @@ def test_a_fix_that_is_no_position_is_named_and_its_robot_planned_where_it_holds
     raised = [a for a in doc["alerts"] if a["active"]]
     assert raised and all(a["target"] == ["ugv3"] for a in raised), raised
     assert doc["false_alarms"] == 0
-    # the verdict: degraded for what the planner refused, not for a belief gone astray
+    # the verdict names what the planner refused, and no belief gone astray
     assert code == 1 and doc["verdict"] == "degraded", text
-    assert all("ugv3: implausible telemetry" in r for r in doc["verdict_reasons"]), doc[
-        "verdict_reasons"]
+    reasons = doc["verdict_reasons"]
+    assert any(r.startswith("ugv-planner reported: ugv3: implausible telemetry")
+               for r in reasons), reasons
+    assert not any(r.startswith("TRUE and BELIEVED") for r in reasons), reasons
