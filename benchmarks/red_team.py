@@ -55,6 +55,7 @@ def victims(plan: list[dict]) -> set[str]:
 
 
 def run(name: str, plan: list[dict], root: Path) -> dict:
+    root.mkdir(parents=True, exist_ok=True)
     d = RedTeamDrill(root / name.split()[0], [dict(x, until_s=40.0) for x in plan])
     try:
         code, _ = d.play() if plan else (d.drill.wait()[0], "")
