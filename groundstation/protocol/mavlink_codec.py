@@ -27,7 +27,7 @@ __all__ = ["C", "MavlinkCodec", "Received", "CodecCounters", "SigningKeyError",
 UNSIGNED_ALLOWED = frozenset({C.MAVLINK_MSG_ID_HEARTBEAT, C.MAVLINK_MSG_ID_RADIO_STATUS})
 #: MAVLink signing timestamps count 10 microsecond units since 2015-01-01T00:00:00Z.
 SIGNING_EPOCH_UNIX_S = 1420070400
-#: A new signed stream may lag our timestamp by a minute at most (MAVLink spec; ``_verify``).
+#: A new signed stream: newer than any stamp accepted, a minute behind ours at most (_verify).
 _NEW_STREAM_LAG = 60 * 100_000
 _SIG_LEN = C.MAVLINK_SIGNATURE_BLOCK_LEN
 
