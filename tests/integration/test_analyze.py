@@ -89,7 +89,11 @@ def attacked(tmp_path_factory):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-    assert proc.returncode == 0, out
+    # the drag spoof of the last updates may leave the victim's team believing another
+    # network than the true one at the end: the verdict then says so (and only that)
+    verdict = json.loads((run / "results.json").read_text())["verdict_reasons"]
+    assert proc.returncode == (1 if verdict else 0), out
+    assert all(r.startswith("TRUE and BELIEVED lambda_2 disagree") for r in verdict), out
     done = analyze(str(run), "--out", str(base / "analysis"), "--csv")
     assert done.returncode == 0, done.stdout + done.stderr
     results = json.loads((run / "results.json").read_text())
