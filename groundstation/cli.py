@@ -161,6 +161,10 @@ def _drill_parser(sub) -> None:
     s.add_argument("--no-signing", action="store_true", help="run the MAVLink team unsigned")
     s.add_argument("--c2-loss", type=float, default=0.0,
                    help="probability that the simulators lose a C2 packet (default 0)")
+    s.add_argument("--estimator", action="store_true",
+                   help="the vehicles navigate on an EKF2-like estimator that rejects a GNSS fix "
+                        "jumping away from their own motion and says so (ESTIMATOR_STATUS, in "
+                        "the UAV planner's tracks); the planners' detection does not use it yet")
     s.add_argument("--seed", type=int, default=0,
                    help="seed of the simulators' GNSS, radio and C2-loss noise; each simulator "
                         "draws its own stream from it (default 0)")

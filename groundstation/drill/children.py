@@ -93,7 +93,8 @@ def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, upda
                *seeds[team.name], *common(team.transport, planner=False)]
         if cfg.c2_loss:
             sim += ["--c2-loss", str(cfg.c2_loss)]
-        sim += ["--report", str(report_path(out, f"{team.name}-sim"))]
+        sim += ["--report", str(report_path(out, f"{team.name}-sim")),
+                *(["--estimator"] if cfg.estimator else [])]
         if cfg.signing and cfg.c2 == "pymavlink":  # a restarted UAV accepts no replay
             sim += ["--signing-state", str(out / "logs" / f"{team.name}-sim.signing.json")]
         children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log",
@@ -118,6 +119,7 @@ def build_children(mission: Mission, cfg: DrillConfig, out: Path, hub: str, upda
                "--report", str(report_path(out, f"{team.name}-sim"))]
         if cfg.c2_loss:
             sim += ["--c2-loss", str(cfg.c2_loss)]
+        sim += ["--estimator"] if cfg.estimator else []
         children.append(Child(f"{team.name}-sim", sim, logs / f"{team.name}-sim.log",
                               ready_key=keys.ready_key(SIM_ROLE[team.transport], team.name),
                               report=report_path(out, f"{team.name}-sim")))

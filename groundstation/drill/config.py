@@ -34,6 +34,7 @@ class DrillConfig:
     c2: str = "pymavlink"  # or "mavsdk" (unsigned: MAVSDK cannot sign)
     signing: bool = True
     c2_loss: float = 0.0
+    estimator: bool = False  # --estimator: the vehicles navigate on an EKF2-like estimator
     restart_planners: bool = True
     team_optimal: bool = True
     live: bool | None = None  # None: when stdout is a terminal
@@ -101,7 +102,8 @@ class DrillConfig:
                    speedup=5.0 if args.speedup is None else args.speedup, updates=args.updates,
                    warmup_s=args.warmup, ready_timeout_s=args.ready_timeout, c2=args.c2,
                    signing=not args.no_signing and args.c2 == "pymavlink",  # MAVSDK cannot sign
-                   c2_loss=args.c2_loss, restart_planners=not args.no_restart,
+                   c2_loss=args.c2_loss, estimator=args.estimator,
+                   restart_planners=not args.no_restart,
                    team_optimal=not args.no_team_optimal, attack=args.attack,
                    attack_start=args.attack_start, attack_duration=args.attack_duration,
                    seed=args.seed, spoof_strategy=args.spoof_strategy, insider=args.insider,

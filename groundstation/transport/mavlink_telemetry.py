@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -20,7 +21,7 @@ MODES = {"OFFBOARD": Mode.OFFBOARD, "TAKEOFF": Mode.TAKEOFF, "LAND": Mode.LAND,
 READ_IDS = frozenset({C.MAVLINK_MSG_ID_HEARTBEAT, C.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
                       C.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, C.MAVLINK_MSG_ID_GPS_RAW_INT,
                       C.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, C.MAVLINK_MSG_ID_COMMAND_ACK,
-                      C.MAVLINK_MSG_ID_STATUSTEXT})
+                      C.MAVLINK_MSG_ID_STATUSTEXT, C.MAVLINK_MSG_ID_ESTIMATOR_STATUS})
 
 
 def track_mode(px4_mode: str | None, armed: bool, landed_state: int) -> Mode:
@@ -40,7 +41,9 @@ class UavTelemetry:
     ``mode`` one of hold/offboard/takeoff/land/landed/other (:func:`track_mode` of the
     HEARTBEAT's PX4 mode ``px4_mode`` and EXTENDED_SYS_STATE's ``landed_state``),
     ``neighbours`` the latest complete neighbour table, ``signed`` whether the latest
-    frame carried a verified signature, ``time_boot_s`` the vehicle's boot clock.
+    frame carried a verified signature, ``time_boot_s`` the vehicle's boot clock,
+    ``gps_glitch`` whether its latest ESTIMATOR_STATUS says the estimator rejects its GNSS
+    fix (``ESTIMATOR_GPS_GLITCH``), ``pos_horiz_ratio`` that fix's innovation test ratio.
     """
 
     vehicle_id: str
@@ -57,6 +60,8 @@ class UavTelemetry:
     signed: bool = False
     time_boot_s: float = 0.0
     heartbeats: int = 0
+    gps_glitch: bool = False
+    pos_horiz_ratio: float = 0.0
 
 
 class TelemetryAssembler:
@@ -106,6 +111,10 @@ class TelemetryAssembler:
         elif name == "EXTENDED_SYS_STATE":
             s = replace(s, landed_state=m.landed_state,
                         mode=track_mode(s.px4_mode, s.armed, m.landed_state))
+        elif name == "ESTIMATOR_STATUS":
+            ratio = float(m.pos_horiz_ratio)
+            s = replace(s, gps_glitch=bool(m.flags & C.ESTIMATOR_GPS_GLITCH),
+                        pos_horiz_ratio=ratio if math.isfinite(ratio) else 0.0)
         elif name == "GPS_RAW_INT":
             s = replace(s, fix_type=m.fix_type, satellites=m.satellites_visible)
         elif name == "NAMED_VALUE_FLOAT":

@@ -131,3 +131,4 @@ def test_a_vehicle_whose_fix_becomes_no_position_stands_in_frozen_and_is_named(p
     proc.observe()
     proc.detect(4, proc.observe()[0])
     assert len([ln for ln in said if "ALERT cleared spoofing uav2" in ln]) == 1, said
+

@@ -82,3 +82,31 @@ def test_track_mode_ready_is_hold_unless_disarmed_on_the_ground():
     assert track_mode("OFFBOARD", True, C.MAV_LANDED_STATE_IN_AIR) == "offboard"
     assert track_mode("MISSION", True, C.MAV_LANDED_STATE_IN_AIR) == "other"
     assert track_mode(None, False, C.MAV_LANDED_STATE_UNDEFINED) == "other"
+
+
+def test_a_vehicle_with_an_estimator_reports_a_rejected_fix_in_estimator_status():
+    """A simulated UAV with an estimator, its receiver captured 30 m off: the fold reads
+    ESTIMATOR_STATUS's GPS_GLITCH and test ratio; without an estimator none is sent."""
+    from sim_vehicles.estimator import EstimatorParams
+    from sim_vehicles.gnss import GnssSignal
+
+    v = SimVehicle("uav2", "uav", (2.0, 0.5, 3.0), KinematicLimits(2.0, 2.0),
+                   GnssReceiver(noise_m=0.02), estimator=EstimatorParams())
+    ep = UavEndpoint(v, 2, mc.MavlinkCodec(2, 1), ORIGIN, MISSION_IDS)
+    asm = TelemetryAssembler(("uav1", "uav2"), MISSION_IDS)
+    t = feed_for(asm, ep, v, 2.5)
+    assert not asm.state("uav2").gps_glitch and asm.state("uav2").pos_horiz_ratio < 1.0
+    gcs, rng = mc.MavlinkCodec(245, 190), np.random.default_rng(1)
+    lie = (GnssSignal("spoofer", -127.0, (2.0, 30.5, 3.0)),)
+    for _ in range(50):  # 2.5 s of a lie: ESTIMATOR_STATUS goes at 1 Hz
+        t += 0.05
+        v.tick(t, 0.05, rng, lie)
+        for f in ep.telemetry(t, t, dict):
+            for r in gcs.parse(f):
+                asm.feed(r)
+    s = asm.state("uav2")
+    assert s.gps_glitch and s.pos_horiz_ratio > 1.0
+    plain_v, plain_ep = make_uav()
+    plain = TelemetryAssembler(("uav1", "uav2"), MISSION_IDS)
+    feed_for(plain, plain_ep, plain_v, 2.5)
+    assert not plain.state("uav2").gps_glitch and plain.state("uav2").pos_horiz_ratio == 0.0
