@@ -6,12 +6,11 @@ running: honest setpoints and beacons that follow are obeyed and heard."""
 from __future__ import annotations
 
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from test_ugv_sim import States, all_seen
+from test_ugv_sim import States, all_seen, until_offboard
 
 from groundstation.mission import load_mission
 from groundstation.model.links import weight, weight_matrix
@@ -81,12 +80,7 @@ def test_forged_setpoints_and_beacons_are_refused_and_the_sim_goes_on(start_sim,
     streamer = threading.Thread(target=stream, daemon=True)
     streamer.start()
     try:
-        deadline = time.monotonic() + 30
-        while states.latest["ugv1"].mode != "offboard":
-            assert time.monotonic() < deadline, states.latest["ugv1"]
-            client.put(cmd, encode(Command("offboard", 0.0)))
-            seen = states.count
-            states.wait(lambda s, seen=seen: s.count > seen, what="a fresh state")
+        until_offboard(client, cmd, states)
         states.wait(lambda s: np.linalg.norm(np.array(s.latest["ugv1"].position_enu_m)
                                              - target) < 0.1, timeout_s=30.0, what="arrival")
         states.wait(lambda s: "uav1" in s.latest["ugv1"].neighbours, what="uav1 heard")

@@ -52,6 +52,18 @@ class States:
             return self
 
 
+def until_offboard(client, cmd_key: str, states: States, vehicle: str = "ugv1",
+                   timeout_s: float = 30.0) -> None:
+    """Ask for OFFBOARD on ``cmd_key`` after each fresh state until ``vehicle`` is in it (it
+    is refused until a setpoint has arrived)."""
+    deadline = time.monotonic() + timeout_s
+    while states.latest[vehicle].mode != "offboard":
+        assert time.monotonic() < deadline, states.latest[vehicle]
+        client.put(cmd_key, encode(Command("offboard", 0.0)))
+        seen = states.count
+        states.wait(lambda s, seen=seen: s.count > seen, what="a fresh state")
+
+
 def all_seen(states: States) -> bool:
     return all(v in states.latest for v in UGV.vehicle_ids)
 
@@ -75,12 +87,7 @@ def test_arm_offboard_setpoint_arrival_then_failsafe_hold(start_sim, zenoh_clien
     streamer.start()
     try:
         # offboard is refused until a setpoint has arrived: asked again until it holds
-        deadline = time.monotonic() + 30
-        while states.latest["ugv1"].mode != "offboard":
-            assert time.monotonic() < deadline, states.latest["ugv1"]
-            client.put(f"{key}/cmd", encode(Command("offboard", 0.0)))
-            seen = states.count
-            states.wait(lambda s, seen=seen: s.count > seen, what="a fresh state")
+        until_offboard(client, f"{key}/cmd", states)
         states.wait(lambda s: s.latest["ugv1"].mode == "offboard" and s.latest["ugv1"].armed,
                     what="armed and offboard")
         states.wait(lambda s: np.linalg.norm(np.array(s.latest["ugv1"].position_enu_m)
