@@ -100,13 +100,16 @@ class Planner:
         if key not in self._cache:
             local = {int(g): i for i, g in enumerate(keep)}
             moving = tuple(local[int(g)] for g in movers)
+            # every same-team pair with at least one mover: a mover must keep clear of a
+            # still robot of its team (frozen, held) as of another mover
+            team = self.team_index[keep]
+            still = set(range(len(keep))) - set(moving)
             sep, sep2 = [], []
             for a, i in enumerate(moving):
-                for j in moving[a + 1:]:
-                    ti, tj = self.team_index[keep[i]], self.team_index[keep[j]]
-                    if ti == tj:
+                for j in (*moving[a + 1:], *sorted(still)):
+                    if team[i] == team[j]:
                         sep.append((min(i, j), max(i, j)))
-                        sep2.append(self.limits.min_separation_m[ti] ** 2)
+                        sep2.append(self.limits.min_separation_m[team[i]] ** 2)
             topo = Topology(len(keep), moving, tuple(sep), tuple(sep2))
             self._cache[key] = BestResponseSdp(topo, edm=self.edm, subspace=self.subspace)
         return self._cache[key]

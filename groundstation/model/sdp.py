@@ -57,7 +57,7 @@ class Topology:
     """What fixes the problem's structure: n active robots, which move, who is separated.
 
     ``moving`` are local indices (0..n-1) of the robots that move; ``separated``
-    are local index pairs (i < j, both moving, same team) with their minimum
+    are local index pairs (i < j, same team, at least one moving) with their minimum
     squared distance ``d`` in ``separation_m2``.
     """
 

@@ -27,7 +27,8 @@ __all__ = ["C", "MavlinkCodec", "Received", "CodecCounters", "SigningKeyError",
 UNSIGNED_ALLOWED = frozenset({C.MAVLINK_MSG_ID_HEARTBEAT, C.MAVLINK_MSG_ID_RADIO_STATUS})
 #: MAVLink signing timestamps count 10 microsecond units since 2015-01-01T00:00:00Z.
 SIGNING_EPOCH_UNIX_S = 1420070400
-#: A new signed stream: newer than any stamp accepted, a minute behind ours at most (_verify).
+#: A new signed stream: newer than any stamp accepted before a restart, a minute behind ours
+#: at most (_verify).
 _NEW_STREAM_LAG = 60 * 100_000
 _SIG_LEN = C.MAVLINK_SIGNATURE_BLOCK_LEN
 
@@ -91,7 +92,7 @@ class CodecCounters:
     rejected_unsigned: int = 0  # unsigned frames a signing endpoint refused (wanted or not)
     rejected_bad_signature: int = 0  # the signature does not verify with our key
     rejected_replayed: int = 0  # a verified stamp at or below its stream's last accepted one
-    rejected_stale_stream: int = 0  # a new stream not newer than what was accepted before
+    rejected_stale_stream: int = 0  # a new stream older than the start's stamps, or a minute
     skipped: int = 0  # signed (or unsigned-allowed) frames of ids nobody here reads (``wanted``)
 
     @property
@@ -122,7 +123,7 @@ class MavlinkCodec:
         when a signing endpoint sees the header's signed flag unset. None: every frame.
     accepted_timestamp : int
         The last signing timestamp accepted before (a restarted vehicle's persisted
-        :attr:`accepted_timestamp`): every new stream must be newer.
+        :attr:`accepted_timestamp`): every stream new to this endpoint must be newer.
     """
 
     def __init__(self, system_id: int, component_id: int, *, key: bytes | None = None,
@@ -144,6 +145,7 @@ class MavlinkCodec:
         self._rx.robust_parsing = True
         self._streams: dict[tuple[int, int, int], int] = {}
         self._accepted_max = max(0, int(accepted_timestamp))
+        self._floor = self._accepted_max
         self.wanted = None if wanted is None else frozenset(wanted)
 
     @property
@@ -246,9 +248,11 @@ class MavlinkCodec:
 
         A known (link id, system, component) stream must carry a stamp above its last
         accepted one. A new stream (one this endpoint has not accepted since it started:
-        a new client, or any after a restart) must be newer than every stamp accepted from
-        any stream (:attr:`accepted_timestamp`), and lag our own stamp by at most a minute:
-        frames recorded off the air cannot be replayed as a stream of their own.
+        a new client, or any after a restart) must be newer than every stamp accepted
+        before the restart (the ``accepted_timestamp`` it was started with), and lag our
+        own stamp by at most a minute (the MAVLink C library's rule). Frames recorded before
+        a restart cannot open a stream; a live client a little behind another stream's
+        stamps (its first frame relayed by a forward) still can.
         """
         if len(buf) < _SIG_LEN + 12:
             return "rejected_bad_signature"
@@ -262,7 +266,7 @@ class MavlinkCodec:
         last = self._streams.get(key)
         if last is not None and stamp <= last:
             return "rejected_replayed"
-        if last is None and (stamp <= self._accepted_max
+        if last is None and (stamp <= self._floor
                              or stamp + _NEW_STREAM_LAG < self._tx.signing.timestamp):
             return "rejected_stale_stream"
         self._streams[key] = stamp

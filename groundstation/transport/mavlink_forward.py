@@ -47,7 +47,7 @@ class ForwardCounters:
     ``refused_reflected``: frames whose source system id is one of the team's vehicles;
     ``refused_bad_signature``: signed frames whose signature does not verify;
     ``refused_replayed``: verified frames whose timestamp is a replay (at or below the
-    last of its stream, or a new stream not newer than every stamp accepted before);
+    last of its stream, or a new stream over a minute behind the forward's stamp);
     ``malformed``: bytes that are no whole frame of the common dialect (or a bad checksum);
     ``unrouted``: verified frames for a system that is not in the team or not heard yet;
     ``unreachable``: ICMP port unreachable reports (nobody listening at the forward);

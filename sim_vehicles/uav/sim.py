@@ -200,7 +200,7 @@ class UavSim(SimProcess):
     def security_counts(self) -> dict[str, int]:
         """The team's refusals, summed over its vehicles: ``unsigned``, ``bad_signature``,
         ``replayed`` (a stamp at or below its stream's last), ``stale_stream`` (a new stream
-        not newer than what was accepted: a replay after a restart, or of another stream),
+        not newer than what was accepted before the start, or over a minute behind),
         ``foreign_sysid`` (commands from a vehicle's system id), ``malformed`` (bad frames and
         ids outside the dialect), plus what :meth:`count` counted."""
         out = dict.fromkeys(("unsigned", "bad_signature", "replayed", "stale_stream",

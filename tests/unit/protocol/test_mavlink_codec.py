@@ -327,18 +327,20 @@ def test_signing_streams_are_kept_per_link_system_and_component():
     assert len(uav.parse(signed_by_pymavlink(1, T_NOW + 201))) == 1
 
 
-def test_a_new_stream_must_be_newer_than_any_stamp_accepted_before():
+def test_a_new_live_stream_a_little_behind_another_is_taken():
     uav = mc.MavlinkCodec(1, 1, key=KEY, timestamp=T_NOW)
     assert len(uav.parse(signed_by_pymavlink(0, T_NOW + 500))) == 1
-    # frames of another stream recorded off the air 4 ms earlier: within the spec's minute of
-    # lag, yet older than what this link has accepted, so no stream of their own
+    # a ground station joining through a forward: its first frame, stamped 4 ms before
+    # the planner's latest, arrives after it; it opens its own stream (the C library's rule:
+    # a minute behind ours at most), and that stream must then grow on its own
     for link_id, sysid, compid in ((3, 255, 190), (0, 250, 190), (0, 255, 1)):
+        assert len(uav.parse(signed_by_pymavlink(link_id, T_NOW + 100, sysid, compid))) == 1
         assert uav.parse(signed_by_pymavlink(link_id, T_NOW + 100, sysid, compid)) == []
-        assert uav.parse(signed_by_pymavlink(link_id, T_NOW + 500, sysid, compid)) == []
-    assert uav.counters.rejected_stale_stream == 6 and uav.counters.rejected == 6
+    assert uav.counters.rejected_replayed == 3 and uav.counters.rejected == 3
     assert uav.accepted_timestamp == T_NOW + 500
-    assert len(uav.parse(signed_by_pymavlink(3, T_NOW + 501))) == 1
-    assert uav.accepted_timestamp == T_NOW + 501
+    # more than a minute behind what this endpoint stamps: no stream of its own
+    assert uav.parse(signed_by_pymavlink(4, T_NOW + 500 - 60 * 100_000 - 1)) == []
+    assert uav.counters.rejected_stale_stream == 1
 
 
 def test_a_restarted_endpoint_given_its_last_accepted_stamp_refuses_replays():

@@ -159,17 +159,25 @@ def test_bad_signatures_and_replays_are_refused(rig):
     assert r.port.counters.refused_replayed == 1
 
 
-def test_a_new_gcs_stream_older_than_what_was_accepted_is_a_replay(rig):
+def test_a_second_ground_station_a_little_behind_the_first_is_relayed(rig):
     r = rig()
-    early = packer(KEY, system_id=250)  # a client's stream, stamped now
-    recorded = disarm(early, 1)  # captured off the air, never delivered
-    late = packer(KEY)
-    late.signing.timestamp = early.signing.timestamp + 100  # 1 ms later
-    fresh = disarm(late, 1)
-    r.send_back(fresh)
-    r.send_back(recorded)  # a stream of its own, but older than the one accepted
-    assert r.delivered == [(1, fresh)]
+    first = packer(KEY)
+    first.signing.timestamp += 100  # 1 ms ahead of the second client's clock
+    second = packer(KEY, system_id=250)
+    ahead, behind = disarm(first, 1), disarm(second, 1)
+    r.send_back(ahead)
+    r.send_back(behind)  # a stream of its own: within the minute MAVLink allows
+    r.send_back(behind)  # and once accepted, the same stamp again is a replay
+    assert r.delivered == [(1, ahead), (1, behind)]
     assert r.port.counters.refused_replayed == 1 and r.port.counters.refused_bad_signature == 0
+
+
+def test_a_new_gcs_stream_a_minute_behind_is_a_replay(rig):
+    r = rig()
+    old = packer(KEY, system_id=250)
+    old.signing.timestamp -= 61 * 100_000  # recorded off the air over a minute ago
+    r.send_back(disarm(old, 1))
+    assert r.delivered == [] and r.port.counters.refused_replayed == 1
 
 
 @pytest.mark.parametrize("source", TEAM)
