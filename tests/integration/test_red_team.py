@@ -8,8 +8,8 @@ game has settled by then), from update 3 to 12. What a user relies on, per class
 - what the ACL or a receiver refuses changes nothing of the game, and what was refused at
   a receiver is counted, by process and reason, and named in the verdict;
 - a lie that gets through is named on the right robot, nothing honest is blamed;
-- TRUE lambda_2 ends at 85% or more of simulate's attack-free equilibrium (one robot stays
-  frozen to the end), and not above it by more than the spread of drills.
+- TRUE lambda_2 ends where simulate's game with the frozen robot ends (one robot stays
+  frozen to the end), and not above the attack-free one, within the spread of drills.
 """
 
 from __future__ import annotations
@@ -22,10 +22,15 @@ import threading
 from pathlib import Path
 
 import pytest
-from drill_helpers import Drill, missing_updates
+from drill_helpers import CASE, Drill, missing_updates
 from mcap.reader import make_reader
 from proc_helpers import wait_until
 from pymavlink.dialects.v20 import common as mavlink2
+
+from groundstation.mission import load_mission
+from groundstation.model.attacks import AttackKind
+from groundstation.model.game import play
+from groundstation.model.schedule import AttackSpec
 
 pytestmark = [pytest.mark.integration, pytest.mark.drill]
 
@@ -173,22 +178,27 @@ def red_team(tmp_path_factory):
             d.stop()
 
 
-#: The drill keeps one robot frozen to the end (the jump's ugv3, where its ranges put it):
-#: its equilibrium is another than the attack-free one, and its TRUE lambda_2 ended at
-#: 0.885-0.97 of simulate's attack-free equilibrium over five runs (0.37-0.63 before a fix
-#: that is no position was planned where the robot is): 0.85 of it is the bar.
-FROZEN_FRACTION = 0.85
+def frozen_equilibrium(victim: str, from_update: int) -> float:
+    """simulate's game of the case study with ``victim`` frozen (GPS-spoofed, planned
+    still) from ``from_update`` to the end: the game such a drill plays."""
+    mission = load_mission(CASE)
+    spec = mission.game_spec().with_attacks(
+        (AttackSpec(AttackKind.GPS, from_update, None, mission.vehicle_ids.index(victim)),))
+    return float(play(spec, updates=UPDATES, with_team_optimal=False).lambda2[-1])
 
 
 def assert_played_whole(code: int, text: str, doc: dict) -> None:
-    """Every update played, no process exited, and the game ends no lower than
-    FROZEN_FRACTION of simulate's attack-free equilibrium, and no higher than it by more
-    than the spread between drills plus 3 GNSS noise floors."""
+    """Every update played, no process exited, and the game ends where simulate's game with
+    the jump's victim frozen from the update it was named ends, and no higher than the
+    attack-free equilibrium: both within the spread between drills plus 3 GNSS noise
+    floors (the frozen robot is held where its ranges put it, one noise floor off)."""
     assert len(doc["updates"]) == UPDATES and not missing_updates(doc), text
     assert doc["failures"] == [] and code in (0, 1), text
     assert all(not p["exits"] for p in doc["processes"]), doc["processes"]
     tol = DRILL_SPREAD + 3 * doc["noise_floor"]
-    assert FROZEN_FRACTION * EQUILIBRIUM <= doc["final_lambda2"] <= (1 + tol) * EQUILIBRIUM, text
+    named = min(a["detected_update"] for a in doc["attacks"])
+    low = (1 - tol) * frozen_equilibrium("ugv3", named)
+    assert low <= doc["final_lambda2"] <= (1 + tol) * EQUILIBRIUM, (low, text)
 
 
 def recorded(out: Path, key: str) -> list[dict]:
@@ -250,7 +260,7 @@ def test_values_no_receiver_may_believe_are_refused_counted_and_named(red_team):
 def test_a_fix_that_is_no_position_is_named_and_its_robot_planned_where_it_holds(red_team):
     """A counterfeit 1.4 km away captures ugv3 from update 3 to the end. Its planner names it
     within one update, plans it frozen (not gone: it holds where it is, its radio still
-    hears), and the game ends at 85% or more of the attack-free one; the drill scores it
+    hears), and the game ends where simulate's game with ugv3 frozen ends; the drill scores it
     from the bus itself, though the red team reports nothing."""
     code, text, doc, d = red_team("boundary")
     assert_played_whole(code, text, doc)
