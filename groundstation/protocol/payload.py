@@ -12,6 +12,7 @@ naming the reason; nothing else is ever raised. A new field means a new version.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Callable, Iterable
@@ -22,6 +23,10 @@ from typing import Any
 VERSION = 1
 #: Larger payloads are refused unread (no valid payload of the default size comes near it).
 MAX_PAYLOAD_BYTES = 65536
+#: Payloads whose decoding (or refusal) a process remembers: a drill's scorer, scene and
+#: recorder receive each sample, and decoding is a pure function of the bytes, so each
+#: sample is parsed and validated once (the decoded objects are frozen; no reader mutates).
+DECODED_MEMO = 8192
 
 
 class PayloadError(ValueError):
@@ -287,11 +292,41 @@ def decode(kind: str | type, data: bytes | bytearray | memoryview) -> Any:
         On anything malformed, and on nothing else.
     """
     spec = spec_of(kind)
-    return _checked(spec, _load(data, spec.kind, spec.max_bytes))
+    if len(data) > spec.max_bytes:
+        raise PayloadError(f"{spec.kind}: payload too large ({len(data)} bytes)")
+    return _remembered(_decode_one, spec.kind, bytes(data))
 
 
 def decode_any(data: bytes | bytearray | memoryview, kinds: Iterable[str | type]) -> Any:
     """Bytes -> a payload of whichever of ``kinds`` its ``"kind"`` names; PayloadError otherwise."""
+    names = tuple(spec_of(k).kind for k in kinds)
+    if len(data) > max(spec_of(k).max_bytes for k in names):
+        raise PayloadError(f"{'/'.join(names)}: payload too large ({len(data)} bytes)")
+    return _remembered(_decode_any, names, bytes(data))
+
+
+def _remembered(fn: Callable[[Any, bytes], Any], kinds: Any, data: bytes) -> Any:
+    obj, error = _memo(fn, kinds, data)
+    if error is not None:
+        raise PayloadError(error)
+    return obj
+
+
+@functools.lru_cache(maxsize=DECODED_MEMO)
+def _memo(fn: Callable[[Any, bytes], Any], kinds: Any, data: bytes) -> tuple[Any, str | None]:
+    """(payload, None) or (None, the PayloadError's message) of ``fn(kinds, data)``."""
+    try:
+        return fn(kinds, data), None
+    except PayloadError as exc:
+        return None, str(exc)
+
+
+def _decode_one(kind: str, data: bytes) -> Any:
+    spec = spec_of(kind)
+    return _checked(spec, _load(data, spec.kind, spec.max_bytes))
+
+
+def _decode_any(kinds: tuple[str, ...], data: bytes) -> Any:
     specs = {s.kind: s for s in (spec_of(k) for k in kinds)}
     doc = _load(data, "/".join(specs), max(s.max_bytes for s in specs.values()))
     kind = doc.get("kind") if isinstance(doc, dict) else None
