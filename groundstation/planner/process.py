@@ -91,8 +91,8 @@ class PlannerProcess:
         self.picture = PictureFeed(wall, ignore_team=cfg.team, box=mission.box())
         self.stop = threading.Event()
         self.reported: set[str] = set()
-        self.implausible = 0  # tracks refused or cleaned; a fix that is no position: untrusted
-        self.untrusted = Untrusted(Bounds.of(mission, cfg.team))
+        self.implausible = 0  # tracks refused or cleaned; a fix no position or a jump: untrusted
+        self.untrusted = Untrusted(Bounds.of(mission, cfg.team), self.team.max_accel_m_s2, self.clock.speedup)
         self._problem_said: dict[str, float] = {}  # problem text, digits masked -> wall s
         self.records: list[dict] = []
         self.history: dict[str, deque] = {v: deque() for v in self.own}

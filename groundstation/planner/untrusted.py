@@ -1,5 +1,5 @@
-"""Own vehicles whose fix no vehicle can have: named as spoofed, planned where they last were
-(no I/O).
+"""Own vehicles whose fix no vehicle can have, or that jumped as no vehicle moves: named as
+spoofed, planned where they are (no I/O).
 
 A fix outside the mission's box or not finite (:mod:`groundstation.planner.plausible`) is
 no position at all: a receiver captured by a counterfeit far away, or a broken one. The
@@ -11,6 +11,16 @@ HOLD and holds) where its radio ranges put it, multilaterated from its neighbour
 offboard loss, it drove on its lie), with the neighbour table it reports now, and raises a
 spoofing alert naming it, cleared once its fixes have been believable again for
 ``CLEAR_S``. Its own links judge no one (they range from a place its fix does not say).
+
+A fix that jumped farther from where the previous fix and the vehicle's inertial velocity
+put it than any motion explains (:data:`JUMP_M` plus what the vehicle's acceleration may
+add between the two) is a counterfeit taking over, or flipping between lies: the vehicle
+is treated the same way at once, without waiting for its ranges to disagree (a lie that
+comes and goes never lasts long enough for them). It is believed again only once its fix
+has agreed with where its radio ranges put it (within :data:`JUMP_M`) for ``CLEAR_S``: the
+lie that stays after a jump is still a lie. A vehicle stamps its fixes on its own clock
+(``Track.extra`` ``time_s``; else the receive times are used) and fixes further apart than
+:data:`JUMP_WINDOW_S` are not compared.
 """
 
 from __future__ import annotations
@@ -28,12 +38,22 @@ from groundstation.planner.plausible import Bounds, finite, screen
 from groundstation.protocol.vocab import AlertKind
 from groundstation.transport.team_link import Track
 
+#: Metres a fix may land from where its predecessor and the inertial velocity put it: GNSS
+#: noise is centimetres, and a vehicle's estimator resets on a jump of this size
+#: (sim_vehicles.vehicle.NAV_RESET_M).
+JUMP_M = 1.0
+#: Mission seconds beyond which two fixes are not compared (the velocity, sampled at both
+#: ends, says too little about the path between).
+JUMP_WINDOW_S = 1.0
 
 class Untrusted:
     """The last believable track of each own vehicle, and which ones lie now."""
 
-    def __init__(self, bounds: Bounds) -> None:
+    def __init__(self, bounds: Bounds, max_accel_m_s2: float = 2.0, speedup: float = 1.0) -> None:
         self.bounds = bounds
+        self.max_accel_m_s2, self.speedup = max_accel_m_s2, speedup
+        self.prev: dict[str, tuple[float, np.ndarray, np.ndarray]] = {}  # time, fix, velocity
+        self.jumped: set[str] = set()  # lying because a fix jumped (released by the ranges)
         self.last: dict[str, Track] = {}
         self.lying: dict[str, str] = {}  # vehicle -> why its fix is no position
         self.believed_since: dict[str, float] = {}  # mission s a lying vehicle was believed again
@@ -51,6 +71,20 @@ class Untrusted:
             if why is not None:
                 refused.append(f"{v}: implausible telemetry {'ignored' if kept is None else 'cleaned'}: "
                                f"{why}")
+            jump = self._jump(v, kept) if kept is not None else None
+            if jump is not None:
+                self.lying[v] = jump
+                self.jumped.add(v)
+                self.believed_since.pop(v, None)
+                refused.append(f"{v}: its fix {jump}")
+            self._note(v, kept)
+            if kept is not None and v in self.jumped:
+                if self._agrees(v, kept):
+                    self.believed_since.setdefault(v, t_s)
+                else:
+                    self.believed_since.pop(v, None)
+                out[v] = self._stand_in(v, kept)
+                continue
             if kept is not None:
                 out[v] = kept
                 self.last[v] = kept
@@ -59,12 +93,52 @@ class Untrusted:
                 continue
             if v in self.last and "position" in (why or ""):
                 self.lying[v] = why or ""
+                self.jumped.discard(v)
                 self.believed_since.pop(v, None)
-                table = {k: float(q) for k, q in tr.neighbours.items()
-                         if k in self.bounds.vehicles and finite((q,)) and 0.0 <= q <= 1.0}
-                out[v] = replace(self.last[v], neighbours=table, mode=tr.mode, armed=tr.armed,
-                                 received_s=tr.received_s, velocity_enu_m_s=(0.0, 0.0, 0.0))
+                out[v] = self._stand_in(v, tr)
         return out, refused
+
+    def _stand_in(self, v: str, tr: Track) -> Track:
+        """``v`` at its last believable fix, with the table, mode and time of ``tr``."""
+        table = {k: float(q) for k, q in tr.neighbours.items()
+                 if k in self.bounds.vehicles and finite((q,)) and 0.0 <= q <= 1.0}
+        return replace(self.last[v], neighbours=table, mode=tr.mode, armed=tr.armed,
+                       received_s=tr.received_s, velocity_enu_m_s=(0.0, 0.0, 0.0))
+
+    def _time_s(self, tr: Track) -> float:
+        t = tr.extra.get("time_s", tr.extra.get("t_s")) if tr.extra else None
+        return float(t) if t is not None and finite((t,)) else tr.received_s * self.speedup
+
+    def _jump(self, v: str, tr: Track) -> str | None:
+        """Why ``tr``'s fix jumped unlike ``v``'s inertial motion since its previous fix, or
+        None (no previous fix of ``v`` within :data:`JUMP_WINDOW_S`, or no jump)."""
+        prev = self.prev.get(v)
+        if prev is None or v not in self.last:
+            return None
+        dt = self._time_s(tr) - prev[0]
+        if not 0.0 < dt <= JUMP_WINDOW_S:
+            return None
+        vel = np.array(tr.velocity_enu_m_s, dtype=float)
+        expected = prev[1] + 0.5 * (prev[2] + vel) * dt
+        off = float(np.linalg.norm(np.array(tr.position_enu_m, dtype=float) - expected))
+        allowed = JUMP_M + 0.5 * self.max_accel_m_s2 * dt**2
+        return (f"jumped {off:.1f} m in {dt:.2f} s unlike its inertial motion "
+                f"(at most {allowed:.1f} m)") if off > allowed else None
+
+    def _note(self, v: str, tr: Track | None) -> None:
+        if tr is None:
+            return
+        t = self._time_s(tr)
+        if v in self.prev and self.prev[v][0] == t:
+            return
+        self.prev[v] = (t, np.array(tr.position_enu_m, dtype=float),
+                        np.array(tr.velocity_enu_m_s, dtype=float))
+
+    def _agrees(self, v: str, tr: Track) -> bool:
+        """Whether ``v``'s fix lies within :data:`JUMP_M` of where its ranges put it."""
+        where = self.where.get(v)
+        return where is not None and float(np.linalg.norm(
+            np.array(tr.position_enu_m, dtype=float) - np.array(where))) <= JUMP_M
 
     held = property(lambda self: self.in_force())  # the findings in force
 
@@ -80,6 +154,9 @@ class Untrusted:
         for v in cleared:
             del self.lying[v], self.believed_since[v]
             self.alerted.discard(v)
+            if v in self.jumped:  # believed again: its fix is where its ranges put it
+                self.jumped.discard(v)
+                self.where.pop(v, None)
         new = [f for f in self.in_force() if f.targets[0] not in self.alerted]
         self.alerted |= {f.targets[0] for f in new}
         return new, gone
@@ -130,6 +207,7 @@ class Untrusted:
 
     def _finding(self, v: str) -> Finding:
         where = self.where.get(v, self.last[v].position_enu_m)
-        return Finding(AlertKind.SPOOFING, (v,), {"implausible": 1.0},
-                       f"{v}'s fix is no position ({self.lying.get(v, 'believable again')}): "
-                       f"frozen where its radio ranges put it", tuple(where), 0.0)
+        why = self.lying.get(v, "believable again")
+        said = f"{v}'s fix {why}" if v in self.jumped else f"{v}'s fix is no position ({why})"
+        return Finding(AlertKind.SPOOFING, (v,), {"jumped" if v in self.jumped else "implausible": 1.0},
+                       f"{said}: frozen where its radio ranges put it", tuple(where), 0.0)

@@ -239,7 +239,8 @@ class MavlinkTeamLink:
                 out[v.vehicle_id] = Track(
                     v.vehicle_id, s.position_enu_m, s.velocity_enu_m_s, dict(s.neighbours),
                     s.mode, s.armed, v.received_s,
-                    {"gps_fix_type": float(s.fix_type), "satellites": float(s.satellites),
+                    {"time_s": s.time_boot_s, "gps_fix_type": float(s.fix_type),
+                     "satellites": float(s.satellites),
                      "gps_glitch": float(s.gps_glitch), "pos_horiz_ratio": s.pos_horiz_ratio})
         return out
 
