@@ -7,9 +7,13 @@ and the neighbour table as NAMED_VALUE_FLOAT) with the project's own codec (Mavl
 unsigned MAVLink 2, as the simulator sends without a key) and ``record_stamp``; then, each
 in a fresh subprocess on one core, times (a) ``read_tlog`` on it and (b) merely iterating
 it with ``mavutil.mavlink_connection(path).recv_match()`` and (c) the whole analysis but
-its files (read, resample at 2 Hz, both lambda_2 series, events, summary), and prints a Markdown table
-(seconds, messages/s, peak RSS, the ratio).
-Run: .venv/bin/python benchmarks/analyze.py [--minutes 60] [--vehicles 12]
+its files (read, resample at 2 Hz, both lambda_2 series, events, summary) and (d)
+``groundstation analyze`` itself, files and figures included, and prints a Markdown table
+(seconds, messages/s, peak RSS, the ratio). ``--tables both`` (the default) does (c) and (d)
+on two logs: one whose neighbour tables follow the link law the analysis is given, and one
+whose radios follow another law (``RADIO_OFF_LAW``), as a real radio's may: there the spoof
+detector flags most robots at every step and multilaterates each.
+Run: .venv/bin/python benchmarks/analyze.py [--minutes 60] [--vehicles 12] [--tables both]
 """
 
 from __future__ import annotations
@@ -72,6 +76,10 @@ def _messages(mid: int, k: int, t_s: float, pos: np.ndarray, vel: np.ndarray,
 
 #: The benchmark's link law (rho1, rho2, alpha): the circle's 12 UAVs hear most of the others.
 LAW = (1.0, 30.0, 5.0)
+#: What the radios of the ``off-law`` log follow instead: a real radio that reaches farther and
+#: fades slower than the law the analysis is given, so every heard link reads as a shorter
+#: range than the fixes say and the spoof detector flags most robots at every step.
+RADIO_OFF_LAW = (1.0, 45.0, 3.0)
 
 
 def _circle(t_s: float, k: int, vehicles: int) -> np.ndarray:
@@ -79,10 +87,12 @@ def _circle(t_s: float, k: int, vehicles: int) -> np.ndarray:
     return np.array([20 * np.cos(phase), 20 * np.sin(phase), 3.0 + 0.1 * k])
 
 
-def _tables(t_s: float, vehicles: int, ids: list[str], tick: int) -> list[dict[str, float]]:
-    """What each UAV's radio measures: the link law at the TRUE distances, plus noise (so
-    the analysis sees an honest network, as a real fleet's logs would show)."""
-    r1, r2, a = LAW
+def _tables(t_s: float, vehicles: int, ids: list[str], tick: int,
+            radio: tuple[float, float, float] = LAW) -> list[dict[str, float]]:
+    """What each UAV's radio measures: the ``radio`` law (default the analysis's) at the TRUE
+    distances, plus noise (with ``LAW``, an honest network, as a real fleet's logs would
+    show)."""
+    r1, r2, a = radio
     rng = np.random.default_rng(tick)
     x = np.array([_circle(t_s, k, vehicles) for k in range(vehicles)])
     out = []
@@ -95,8 +105,9 @@ def _tables(t_s: float, vehicles: int, ids: list[str], tick: int) -> list[dict[s
     return out
 
 
-def write_tlog(path: Path, minutes: float, vehicles: int) -> int:
-    """Write the benchmark tlog; returns the number of messages in it."""
+def write_tlog(path: Path, minutes: float, vehicles: int,
+               radio: tuple[float, float, float] = LAW) -> int:
+    """Write the benchmark tlog (tables from the ``radio`` law); returns its message count."""
     ids = [f"uav{k + 1}" for k in range(vehicles)]
     codecs = [MavlinkCodec(k + 1, 1) for k in range(vehicles)]
     period = {mid: round(1.0 / hz / TICK_S) for mid, hz in DEFAULT_RATES_HZ.items() if hz > 0}
@@ -107,7 +118,7 @@ def write_tlog(path: Path, minutes: float, vehicles: int) -> int:
         for tick in range(ticks):
             t_s = tick * TICK_S
             chunk = []
-            tables = _tables(t_s, vehicles, ids, tick)
+            tables = _tables(t_s, vehicles, ids, tick, radio)
             for k, codec in enumerate(codecs):
                 phase = 2 * np.pi * k / vehicles + 0.05 * t_s
                 pos = _circle(t_s, k, vehicles)
@@ -146,7 +157,18 @@ def _measure(kind: str, path: str) -> None:
         grid = timeline.resample(log, ids, np.zeros(len(ids), dtype=int))
         timeline.lambda2_positions(grid, links)
         timeline.lambda2_measured(grid)
-        n = len(events.events(grid, log, links)) + len(timeline.summary(grid, log))
+        found = events.events(grid, log, links)
+        n = len(found) + len(timeline.summary(grid, log))
+        spoofs = sum(e.kind == "spoof_suspected" for e in found)
+    elif kind == "cli":  # `groundstation analyze` as a user runs it, files and figures included
+        from groundstation.cli import main as cli
+
+        with tempfile.TemporaryDirectory() as out:
+            code = cli(["analyze", path, "--links", "same_team=" + ",".join(map(str, LAW)),
+                        "--out", out])
+        if code:
+            raise SystemExit(f"groundstation analyze exited {code}")
+        n = 0
     else:
         conn = mavutil.mavlink_connection(path, dialect="common")
         n = 0
@@ -154,7 +176,8 @@ def _measure(kind: str, path: str) -> None:
             n += 1
     seconds = time.perf_counter() - t0
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(json.dumps({"seconds": seconds, "items": n, "peak_rss_mb": rss_mb}))
+    print(json.dumps({"seconds": seconds, "items": n, "peak_rss_mb": rss_mb,
+                      "spoof_events": spoofs if kind == "analysis" else None}))
 
 
 def _run(kind: str, path: Path) -> dict:
@@ -167,29 +190,50 @@ def _run(kind: str, path: Path) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+#: The logs ``--tables`` chooses from: (name, radio law, what the row says).
+TABLES = {"law": (LAW, "tables on the law"), "off-law": (RADIO_OFF_LAW, "tables off the law")}
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=60.0)
     ap.add_argument("--vehicles", type=int, default=12)
+    ap.add_argument("--tables", choices=("law", "off-law", "both"), default="both",
+                    help="the neighbour tables of the log(s): following the link law the "
+                         "analysis is given, off it, or one log of each (default)")
     ap.add_argument("--measure", nargs=2, metavar=("KIND", "PATH"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.measure:
         _measure(*args.measure)
         return
+    kinds = list(TABLES) if args.tables == "both" else [args.tables]
+    rows = []
+    readers = None
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "bench.tlog"
-        t0 = time.perf_counter()
-        n = write_tlog(path, args.minutes, args.vehicles)
-        size_mb = path.stat().st_size / 1e6
-        print(f"wrote {n} messages, {size_mb:.1f} MB ({args.vehicles} vehicles, "
-              f"{args.minutes:g} min, unsigned MAVLink 2) in {time.perf_counter() - t0:.0f} s\n")
-        ours, theirs = _run("read_tlog", path), _run("pymavlink", path)
-        whole = _run("analysis", path)
-    print("| reader | seconds | messages/s | peak RSS MB |")
+        for kind in kinds:
+            radio, label = TABLES[kind]
+            path = Path(tmp) / f"bench-{kind}.tlog"
+            t0 = time.perf_counter()
+            n = write_tlog(path, args.minutes, args.vehicles, radio)
+            size_mb = path.stat().st_size / 1e6
+            print(f"{label}: wrote {n} messages, {size_mb:.1f} MB ({args.vehicles} vehicles, "
+                  f"{args.minutes:g} min, unsigned MAVLink 2) in {time.perf_counter() - t0:.0f} s",
+                  flush=True)
+            if readers is None:  # reading does not depend on what the tables say
+                readers = n, _run("read_tlog", path), _run("pymavlink", path)
+            whole = _run("analysis", path)
+            rows.append((f"read + resample + lambda_2 + events, {label} "
+                         f"({whole['spoof_events']} spoof_suspected)", n, whole))
+            rows.append((f"`groundstation analyze` (files and figures too), {label}", n,
+                         _run("cli", path)))
+            path.unlink()
+    n, ours, theirs = readers
+    print("\n| what | seconds | messages/s | peak RSS MB |")
     print("|---|---:|---:|---:|")
-    for name, r in (("read_tlog (ours)", ours), ("pymavlink recv_match loop", theirs),
-                    ("read + resample + lambda_2 + events (the analysis)", whole)):
-        print(f"| {name} | {r['seconds']:.2f} | {n / r['seconds']:,.0f} | {r['peak_rss_mb']:.0f} |")
+    for name, count, r in (("read_tlog (ours)", n, ours),
+                           ("pymavlink recv_match loop", n, theirs), *rows):
+        print(f"| {name} | {r['seconds']:.2f} | {count / r['seconds']:,.0f} | "
+              f"{r['peak_rss_mb']:.0f} |")
     print(f"\nratio pymavlink / read_tlog: {theirs['seconds'] / ours['seconds']:.1f}x "
           f"(pymavlink parsed {theirs['items']} messages of {n})")
 
