@@ -5,13 +5,18 @@ and what the logs say themselves (modes, notes, alerts, the adversary's reports,
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from groundstation.analyze.logdata import Event, Grid, LogData
 from groundstation.analyze.timeline import _fixes, _held, _tables, _weights
 from groundstation.model.links import LinkModel
+from groundstation.model.multilateration import MultilaterationCache
 from groundstation.model.silence_detection import silent_weight
-from groundstation.model.spoof_detection import detect_spoofing
+from groundstation.model.spoof_detection import flag_spoofing, locate
+
+log = logging.getLogger(__name__)
 
 #: Every ``Event.kind`` :func:`events` emits (``note``: a vehicle note of another kind,
 #: e.g. ``signing_rejected``, with that kind in its detail).
@@ -127,15 +132,24 @@ def events(grid: Grid, data: LogData, links: LinkModel, quality_noise: float = 0
     spoof = np.zeros((g, n), dtype=bool)
     verdicts = {}
     x = np.transpose(grid.positions_enu_m, (1, 0, 2))
+    steps, flagged = [], []
     for k in range(g):
         idx = np.nonzero(pres[:, k])[0]
         if idx.size < 4 or not heard[k][np.ix_(idx, idx)].any():
             continue
         sub = np.ix_(idx, idx)
-        for sv in detect_spoofing(x[k, idx], np.nan_to_num(q[k][sub], nan=0.0), team[idx],
-                                  links, quality_noise, slack_m=slack[k][sub]):
+        steps.append((k, idx))
+        flagged.append(flag_spoofing(x[k, idx], np.nan_to_num(q[k][sub], nan=0.0), team[idx],
+                                     links, quality_noise, slack_m=slack[k][sub]))
+    cache = MultilaterationCache()  # every step's flagged robots in one batch, repeats once
+    for (k, idx), found in zip(steps, locate(flagged, cache), strict=True):
+        for sv in found:
             spoof[k, idx[sv.index]] = True
             verdicts[k, int(idx[sv.index])] = sv
+    if cache.solved or cache.refused:
+        log.info("spoof detection: %d flagged robot-steps, %d multilaterated, %d repeats of "
+                 "earlier inputs, %d refused (non-finite or absurd inputs)",
+                 sum(map(len, flagged)), cache.solved, cache.hits, cache.refused)
     for i, v in enumerate(ids):
         for s, e in _runs(isolated[:, i], hold_steps):
             out.append(Event(float(t[s]), "node_isolated", (v,), "hears no one and no one hears"

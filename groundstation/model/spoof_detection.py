@@ -8,14 +8,18 @@ link law is invertible, so a heard link is a range. Indices are rows of the posi
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import logging
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares  # at import: never a stall mid-game
 
 from groundstation.model.links import LinkModel, LinkParams, distance_matrix, pair_params
+from groundstation.model.multilateration import MultilaterationCache
+from groundstation.model.multilateration import multilaterate as multilaterate  # re-exported
 from groundstation.model.silence_detection import _pairs
+
+log = logging.getLogger(__name__)
 
 K_SIGMA = 4.5  # half-width of a consistency interval in standard deviations (tail 7e-6)
 MIN_SLOPED_LINKS = 3  # a robot with fewer heard sloped links is not judged for spoofing
@@ -25,7 +29,6 @@ MIN_DISAGREEING_LINKS = 2  # an honest neighbour of one liar disagrees on one li
 #: 30-60 neighbours, as at 100 + 100, has a few whose fixes lag its table (measured: 2 of
 #: 27-60 in attack-free drills); at 6 + 6 (at most 11 links) the share asks for 2 at most.
 MIN_DISAGREEING_SHARE = 0.2
-_REGULARISATION = 1e-6  # pull towards x0 of an under-determined multilateration
 
 
 def law_range(quality: float, params: LinkParams) -> float:
@@ -95,62 +98,6 @@ def range_interval(
     return lo, hi
 
 
-def multilaterate(
-    anchors_m: np.ndarray,
-    ranges_m: np.ndarray,
-    x0_m: np.ndarray,
-    weights: np.ndarray | None = None,
-) -> np.ndarray:
-    """Weighted least-squares position from ranges to known anchors.
-
-    Minimises ``sum_k w_k (||x - a_k|| - r_k)^2`` from ``x0_m`` (trust-region
-    least squares). With fewer than 3 ranges the point is not determined; a tiny
-    pull towards ``x0_m`` (weight 1e-6 of the mean range weight) is added so the
-    answer is the point satisfying the ranges that lies closest to ``x0_m``: ``x0``
-    moved as little as possible, and ``x0`` itself with no range at all. With 3
-    ranges in 3-D the local solution on ``x0``'s side of the anchors' plane is given.
-
-    Parameters
-    ----------
-    anchors_m : numpy.ndarray
-        (m, 3) anchor positions, metres.
-    ranges_m : numpy.ndarray
-        (m,) measured distances to the anchors, metres.
-    x0_m : numpy.ndarray
-        (3,) starting point (e.g. the reported fix), metres.
-    weights : numpy.ndarray, optional
-        (m,) non-negative weights, typically ``1 / sigma_k^2``; default all 1.
-
-    Returns
-    -------
-    numpy.ndarray
-        (3,) estimated position, metres.
-    """
-    a = np.asarray(anchors_m, dtype=float).reshape(-1, 3)
-    r = np.asarray(ranges_m, dtype=float).reshape(-1)
-    x0 = np.asarray(x0_m, dtype=float).reshape(3)
-    if a.shape[0] != r.shape[0]:
-        raise ValueError(f"{a.shape[0]} anchors but {r.shape[0]} ranges")
-    w = np.ones_like(r) if weights is None else np.asarray(weights, dtype=float).reshape(-1)
-    if w.shape != r.shape or np.any(w < 0):
-        raise ValueError("weights must be (m,) and non-negative")
-    if r.size == 0 or not np.any(w > 0):
-        return x0.copy()
-    sw = np.sqrt(w)
-    pull = np.sqrt(_REGULARISATION * float(w.mean())) if r.size < 3 else 0.0
-
-    def residuals(x: np.ndarray) -> np.ndarray:
-        res = sw * (np.linalg.norm(x[None, :] - a, axis=1) - r)
-        return np.concatenate([res, pull * (x - x0)]) if pull else res
-
-    start = x0.copy()
-    if np.any(np.linalg.norm(a - x0[None, :], axis=1) < 1e-9):  # no gradient on an anchor
-        start = start + 1e-6
-    sol = least_squares(residuals, start, method="trf", x_scale=1.0, xtol=1e-14, ftol=1e-14,
-                        gtol=1e-14, max_nfev=200)
-    return sol.x
-
-
 @dataclass(frozen=True)
 class SpoofVerdict:
     """One robot whose GNSS fix disagrees with its radios.
@@ -161,7 +108,8 @@ class SpoofVerdict:
     ``estimate_enu_m`` is its position multilaterated from the other robots' fixes;
     ``estimate_spread_m`` is its expected error, ``sqrt(trace((J^T W J)^-1))`` of the
     weighted ranges at the estimate (inf with fewer than 3 ranges: then the estimate is
-    the fix moved as little as the ranges allow); ``ranges`` are ``(neighbour,
+    the fix moved as little as the ranges allow; inf too, and the estimate the fix, when
+    its inputs were refused as non-finite or absurd); ``ranges`` are ``(neighbour,
     range_m)`` of the sloped links used for it; ``disagreeing`` the neighbours whose
     link contradicts the fix.
     """
@@ -190,18 +138,6 @@ def default_threshold_m(links: LinkModel, noise: float, fix_noise_m: float) -> f
                  + np.sqrt(2.0) * fix_noise_m)
 
 
-def _spread_m(anchors_m: np.ndarray, weights: np.ndarray, x_m: np.ndarray) -> float:
-    """Expected error of a multilaterated point: ``sqrt(trace((J^T W J)^-1))``."""
-    if anchors_m.shape[0] < 3:
-        return float("inf")
-    d = x_m[None, :] - anchors_m
-    u = d / np.maximum(np.linalg.norm(d, axis=1), 1e-12)[:, None]
-    info = (u * weights[:, None]).T @ u
-    if np.linalg.cond(info) > 1e12:
-        return float("inf")
-    return float(np.sqrt(np.trace(np.linalg.inv(info))))
-
-
 def _link_quality(quality: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Mean heard quality of each pair over both directions (n, n) and how many heard it."""
     q = np.asarray(quality, dtype=float)
@@ -214,7 +150,25 @@ def _link_quality(quality: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mean, count
 
 
-def detect_spoofing(
+@dataclass(frozen=True)
+class Flagged:
+    """A robot :func:`flag_spoofing` found, before :func:`locate` multilaterates it: its
+    ``residual_m`` and ``threshold_m`` (as in :class:`SpoofVerdict`), its fix, and the
+    ``neighbours`` of its sloped links with their fixes (``anchors_enu_m``, (m, 3)), law
+    ranges (``ranges_m``, (m,)) and weights (``range_weights``, (m,), 1 / variance)."""
+
+    index: int
+    residual_m: float
+    threshold_m: float
+    fix_enu_m: np.ndarray
+    neighbours: tuple[int, ...]
+    anchors_enu_m: np.ndarray
+    ranges_m: np.ndarray
+    range_weights: np.ndarray
+    disagreeing: tuple[int, ...]
+
+
+def flag_spoofing(
     positions_m: np.ndarray,
     quality: np.ndarray,
     team_index: np.ndarray,
@@ -225,7 +179,7 @@ def detect_spoofing(
     fix_noise_m: float = 0.02,
     k_sigma: float = K_SIGMA,
     slack_m: np.ndarray | None = None,
-) -> list[SpoofVerdict]:
+) -> list[Flagged]:
     """Robots whose reported fix disagrees with the ranges their radios measure.
 
     Each heard link (the mean of ``Q[i, j]`` and ``Q[j, i]`` where both are heard,
@@ -267,12 +221,14 @@ def detect_spoofing(
 
     Returns
     -------
-    list of SpoofVerdict
-        In the order flagged (largest residual first).
+    list of Flagged
+        In the order flagged (largest residual first); :func:`locate` gives their
+        verdicts (or call :func:`detect_spoofing` for both).
     """
     x = np.asarray(positions_m, dtype=float)
     n = x.shape[0]
-    mean_q, count = _link_quality(quality)
+    q_in = np.asarray(quality, dtype=float)
+    mean_q, count = _link_quality(np.where(np.isfinite(q_in), q_in, 0.0))  # NaN: not heard
     if mean_q.shape != (n, n):
         raise ValueError(f"quality must be ({n}, {n}), got {mean_q.shape}")
     thr = default_threshold_m(links, noise, fix_noise_m) if threshold_m is None else float(threshold_m)
@@ -302,31 +258,88 @@ def detect_spoofing(
     sd = s[on] * (r2[on] - r1[on]) / (a[on] * q[on])
     range_w[io, jo] = range_w[jo, io] = 1.0 / (sd**2 + 2.0 * fix_noise_m**2 + 1e-12)
 
-    active = np.ones(n, dtype=bool)
+    active = np.isfinite(x).all(axis=1)  # a non-finite fix is neither judged nor used
+    if not active.all():
+        log.warning("spoof detection: %d non-finite fixes neither judged nor used",
+                    int((~active).sum()))
     for k in ignore:
         active[int(k)] = False
-    verdicts: list[SpoofVerdict] = []
+    flagged: list[tuple[int, float, np.ndarray, tuple[int, ...]]] = []
+    e2 = np.where(np.isfinite(excess), excess, 0.0) ** 2
+    dis = e2 > 0
+    # per robot, over the active others: sloped links, disagreeing links (both kept as
+    # robots drop out) and the residual (summed afresh, as over the whole matrix)
+    n_sloped = sloped[:, active].sum(axis=1)
+    n_dis = dis[:, active].sum(axis=1)
     while True:
-        use = active[:, None] & active[None, :]
-        n_sloped = (sloped & use).sum(axis=1)
-        disagree = (excess > 0) & use
-        rss = np.sqrt(np.where(use, excess**2, 0.0).sum(axis=1))
+        rss = np.sqrt((e2 * active).sum(axis=1))
         need = np.maximum(MIN_DISAGREEING_LINKS, np.floor(MIN_DISAGREEING_SHARE * n_sloped))
-        ok = active & (n_sloped >= MIN_SLOPED_LINKS) & (disagree.sum(axis=1) >= need)
-        ok &= rss > thr
+        ok = active & (n_sloped >= MIN_SLOPED_LINKS) & (n_dis >= need) & (rss > thr)
         if not ok.any():
-            return verdicts
+            break
         i = int(np.argmax(np.where(ok, rss, -1.0)))
-        nb = np.nonzero(sloped[i] & use[i])[0]
-        est = multilaterate(x[nb], rng[i, nb], x[i], range_w[i, nb])
-        spread = _spread_m(x[nb], range_w[i, nb], est)
-        verdicts.append(SpoofVerdict(
-            index=i,
-            residual_m=float(rss[i]),
-            threshold_m=thr,
-            estimate_enu_m=(float(est[0]), float(est[1]), float(est[2])),
-            estimate_spread_m=spread,
-            ranges=tuple((int(j), float(rng[i, j])) for j in nb),
-            disagreeing=tuple(int(j) for j in np.nonzero(disagree[i])[0]),
-        ))
+        flagged.append((i, float(rss[i]), np.flatnonzero(sloped[i] & active),
+                        tuple(np.flatnonzero(dis[i] & active).tolist())))
         active[i] = False
+        n_sloped -= sloped[:, i]
+        n_dis -= dis[:, i]
+    return [Flagged(index=i, residual_m=residual, threshold_m=thr, fix_enu_m=x[i].copy(),
+                    neighbours=tuple(int(j) for j in nb), anchors_enu_m=x[nb],
+                    ranges_m=rng[i, nb], range_weights=range_w[i, nb], disagreeing=disagreeing)
+            for i, residual, nb, disagreeing in flagged]
+
+
+def locate(flagged: Sequence[Sequence[Flagged]], cache: MultilaterationCache | None = None
+           ) -> list[list[SpoofVerdict]]:
+    """The verdicts of flagged robots, each multilaterated from its sloped links.
+
+    Every robot of every list is solved in one batch
+    (:func:`~groundstation.model.multilateration.multilaterate_batch`): the estimates do
+    not steer who is flagged, so a log's steps can be flagged first and located together.
+
+    Parameters
+    ----------
+    flagged : sequence of sequences of Flagged
+        What :func:`flag_spoofing` returned, for one or more steps.
+    cache : MultilaterationCache, optional
+        Estimates kept by their exact inputs across calls; robots with the same inputs
+        (here or at an earlier call) are solved once. Default: none kept (duplicates
+        within the call are still solved once).
+
+    Returns
+    -------
+    list of lists of SpoofVerdict
+        One list per input list, in the same order.
+    """
+    flat = [f for step in flagged for f in step]
+    found = (cache if cache is not None else MultilaterationCache()).solve(
+        [(f.anchors_enu_m, f.ranges_m, f.fix_enu_m, f.range_weights) for f in flat])
+    verdicts = iter([SpoofVerdict(
+        index=f.index,
+        residual_m=f.residual_m,
+        threshold_m=f.threshold_m,
+        estimate_enu_m=(float(est[0]), float(est[1]), float(est[2])),
+        estimate_spread_m=spread,
+        ranges=tuple(zip(f.neighbours, f.ranges_m.tolist(), strict=True)),
+        disagreeing=f.disagreeing,
+    ) for f, (est, _, spread) in zip(flat, found, strict=True)])
+    return [[next(verdicts) for _ in step] for step in flagged]
+
+
+def detect_spoofing(positions_m: np.ndarray, quality: np.ndarray, team_index: np.ndarray,
+                    links: LinkModel, noise: float, threshold_m: float | None = None,
+                    ignore: Iterable[int] = (), fix_noise_m: float = 0.02,
+                    k_sigma: float = K_SIGMA, slack_m: np.ndarray | None = None,
+                    cache: MultilaterationCache | None = None) -> list[SpoofVerdict]:
+    """Robots whose reported fix disagrees with the ranges their radios measure, each with
+    its position multilaterated from the other robots' fixes: :func:`flag_spoofing`, then
+    :func:`locate` (all of them in one batch; ``cache`` as there). Same parameters.
+
+    Returns
+    -------
+    list of SpoofVerdict
+        In the order flagged (largest residual first).
+    """
+    found = flag_spoofing(positions_m, quality, team_index, links, noise, threshold_m, ignore,
+                          fix_noise_m, k_sigma, slack_m)
+    return locate([found], cache)[0]
