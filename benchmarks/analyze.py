@@ -108,7 +108,7 @@ def _tables(t_s: float, vehicles: int, ids: list[str], tick: int,
 def write_tlog(path: Path, minutes: float, vehicles: int,
                radio: tuple[float, float, float] = LAW) -> int:
     """Write the benchmark tlog (tables from the ``radio`` law); returns its message count."""
-    ids = [f"uav{k + 1}" for k in range(vehicles)]
+    ids = [f"mav{k + 1}" for k in range(vehicles)]  # as analyze names them without a mission
     codecs = [MavlinkCodec(k + 1, 1) for k in range(vehicles)]
     period = {mid: round(1.0 / hz / TICK_S) for mid, hz in DEFAULT_RATES_HZ.items() if hz > 0}
     ticks = int(minutes * 60 / TICK_S)
@@ -151,7 +151,7 @@ def _measure(kind: str, path: str) -> None:
         from groundstation.analyze import events, timeline
         from groundstation.model.links import LinkModel, LinkParams
 
-        log = read_tlog(path, vehicle_of=lambda sid: (f"uav{sid}", "uav") if sid < 250 else None)
+        log = read_tlog(path, vehicle_of=lambda sid: (f"mav{sid}", "mav") if sid < 250 else None)
         ids = sorted(log.vehicles, key=lambda v: int(v[3:]))
         links = LinkModel(LinkParams(*LAW), LinkParams(*LAW))
         grid = timeline.resample(log, ids, np.zeros(len(ids), dtype=int))

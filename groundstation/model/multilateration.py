@@ -59,9 +59,11 @@ def _cost(x: np.ndarray, a: np.ndarray, r: np.ndarray, w: np.ndarray, x0: np.nda
 
 def _model(x: np.ndarray, a: np.ndarray, r: np.ndarray, w: np.ndarray, x0: np.ndarray,
            pull2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Cost (b,), half its gradient (b, 3), half its Hessian (b, 3, 3) (the range residuals'
-    curvature included: Newton near the minimum, where Gauss-Newton alone is linear when the
-    ranges disagree) and the gradient's rounding floor (b,)."""
+    """Cost (b,), half its gradient (b, 3), the Hessian used (b, 3, 3) and the gradient's
+    rounding floor (b,). The Hessian is the exact one (half of it: the range residuals'
+    curvature included) where it is positive definite, so Newton converges quadratically
+    near the minimum, where Gauss-Newton alone is linear when the ranges disagree; else
+    Gauss-Newton's ``J^T W J`` (the path scipy's trust region takes far from it)."""
     diff = x[:, None, :] - a
     d = np.linalg.norm(diff, axis=2)
     dd = np.maximum(d, 1e-300)
@@ -70,8 +72,10 @@ def _model(x: np.ndarray, a: np.ndarray, r: np.ndarray, w: np.ndarray, x0: np.nd
     cost = (w * res**2).sum(axis=1) + pull2 * ((x - x0) ** 2).sum(axis=1)
     grad = np.einsum("bm,bmi->bi", w * res, u) + pull2[:, None] * (x - x0)
     c = w * res / dd  # the curvature of ||x - a||: (I - u u^T) / d
-    hess = (np.einsum("bm,bmi,bmj->bij", w - c, u, u)
-            + (c.sum(axis=1) + pull2)[:, None, None] * np.eye(3))
+    gn = np.einsum("bm,bmi,bmj->bij", w, u, u) + pull2[:, None, None] * np.eye(3)
+    full = gn + np.einsum("bm,bmi,bmj->bij", -c, u, u) + c.sum(axis=1)[:, None, None] * np.eye(3)
+    pd = np.linalg.eigvalsh(full)[:, 0] > 0
+    hess = np.where(pd[:, None, None], full, gn)
     floor = 4.0 * np.finfo(float).eps * (w * (d + np.abs(r))).sum(axis=1)
     return cost, grad, hess, floor
 
@@ -90,8 +94,9 @@ def multilaterate_batch(
     a pull ``REGULARISATION * mean(w_p)`` times ``||x - x0_p||^2`` is added so the answer is
     the point satisfying the ranges that lies closest to ``x0_p`` (``x0_p`` itself with no
     range or no positive weight). With 3 ranges in 3-D the local solution on ``x0``'s side
-    of the anchors' plane is given. Levenberg-Marquardt on the exact gradient and Hessian
-    (Newton's quadratic convergence near the minimum): a point stops once its gradient is
+    of the anchors' plane is given. Levenberg-Marquardt on the exact gradient, and the exact
+    Hessian where it is positive definite (Newton's quadratic convergence near the minimum;
+    Gauss-Newton's elsewhere): a point stops once its gradient is
     at its rounding floor, an accepted step is below ``STEP_TOL`` of its scale, no step
     lowers its cost (at the minimum to rounding), or after ``MAX_ITERATIONS``.
 
