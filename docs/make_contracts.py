@@ -226,20 +226,24 @@ _ANALYSIS_TABLE = _table(("field", "meaning"), [
     ("`schema_version`, `title`, `sources`, `files`", "bookkeeping: the logs read and the "
      "files written"),
     ("`time_base`", "`mission` (mission seconds) or `unix` (the tlogs' Unix seconds)"),
-    ("`rate_hz`, `links_from`", "the grid's rate and where the link law came from"),
+    ("`rate_hz`, `links_from`", "the grid's rate and where the link law came from (null: "
+     "none known)"),
+    ("`skipped`", "null, or without a link law `{why, outputs, event_kinds}`: the one line "
+     "analyze printed, the fields left null and the event kinds not looked for"),
     ("`vehicles`, `teams`", "the vehicles the logs contain (mission order first) and the team "
      "of each"),
     ("`t_s[]`", "the grid times"),
     ("`lambda2_positions[]`, `lambda2_measured[]`, `lambda2_gap[]`", "per grid time: lambda_2 "
      "of the present vehicles from their positions and the link law, from the measured link "
-     "qualities (null where a present vehicle has no table in force), their difference"),
+     "qualities (null where a present vehicle has no table in force), their difference; "
+     "`lambda2_positions` and `lambda2_gap` are null (not lists) without a link law"),
     ("`events[]`", "`{t_s, kind, vehicles, detail}` in time order; kinds below"),
     ("`summary`", "per vehicle: `team`, `first_t_s`, `last_t_s`, `samples`, `time_lost_s`, "
      "`distance_m`, `mean_neighbours`, `has_tables`"),
     ("`plans[]`, `alerts[]`", "the planners' updates (`team`, `k`, `t_s`, `status`, "
      "`lambda2_before`, `lambda2_after`, `solve_ms`, `latency_ms`) and alerts, where logged"),
-    ("`truth`", "null, or for a drill `lambda2_truth[]` (TRUE positions on the same grid) "
-     "and `rms_error_m` per vehicle (truth against its fix)"),
+    ("`truth`", "null, or for a drill `lambda2_truth[]` (TRUE positions on the same grid; "
+     "null without a link law) and `rms_error_m` per vehicle (truth against its fix)"),
     ("`damage[]`", "`{source, offset, skipped_bytes, reason}` per stretch that could not be "
      "read"),
 ])
@@ -251,7 +255,7 @@ def analysis_section() -> str:
 
     kinds = ", ".join(f"`{k}`" for k in EVENT_KINDS)
     return (f"## analysis.json\n\nWritten by `groundstation analyze` "
-            f"(`groundstation/analyze/writers.py`, schema_version 1; "
+            f"(`groundstation/analyze/writers.py`, schema_version 2; "
             f"[analyze.md](analyze.md)). Numbers that are not finite are written as null.\n\n"
             f"{_ANALYSIS_TABLE}\n\nEvent kinds: {kinds}.\n")
 

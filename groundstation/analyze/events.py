@@ -25,6 +25,10 @@ EVENT_KINDS = (
     "spoof_suspected", "spoof_cleared", "mode", "failsafe", "statustext", "armed", "disarmed",
     "note", "alert", "adversary", "damage",
 )
+#: The kinds that need a link law (they compare the links heard with those the law predicts
+#: from the fixes); :func:`events` without one gives the others only.
+LAW_EVENT_KINDS = ("link_lost", "link_back", "node_isolated", "node_back", "spoof_suspected",
+                   "spoof_cleared")
 _NOTE_KINDS = ("failsafe", "statustext", "armed", "disarmed")
 #: Smallest model weight of a link whose silence in both tables is a link_lost event.
 LINK_MIN_WEIGHT = 0.1
@@ -67,7 +71,7 @@ def _in_force(grid: Grid, data: LogData) -> tuple[np.ndarray, np.ndarray]:
     return tf, slack
 
 
-def events(grid: Grid, data: LogData, links: LinkModel, quality_noise: float = 0.02,
+def events(grid: Grid, data: LogData, links: LinkModel | None, quality_noise: float = 0.02,
            hold_steps: int = 2, link_min_weight: float = LINK_MIN_WEIGHT) -> list[Event]:
     """What happened, sorted by time (kinds: :data:`EVENT_KINDS`).
 
@@ -91,8 +95,8 @@ def events(grid: Grid, data: LogData, links: LinkModel, quality_noise: float = 0
         From :func:`resample` of ``data``.
     data : LogData
         The logs (for modes, notes, alerts, adversary reports, damage, fix and table times).
-    links : LinkModel
-        The link law.
+    links : LinkModel or None
+        The link law; None (unknown): no event of :data:`LAW_EVENT_KINDS`.
     quality_noise : float
         Standard deviation of a measured quality.
     hold_steps : int
@@ -107,8 +111,7 @@ def events(grid: Grid, data: LogData, links: LinkModel, quality_noise: float = 0
     """
     if hold_steps < 1:
         raise ValueError(f"hold_steps must be at least 1, got {hold_steps}")
-    ids, team, t, pres = grid.vehicle_ids, np.asarray(grid.team_index), grid.t_s, grid.present
-    n, g = pres.shape
+    ids, t, pres = grid.vehicle_ids, grid.t_s, grid.present
     out: list[Event] = []
     tf, slack = _in_force(grid, data)
     for i, v in enumerate(ids):
@@ -121,6 +124,19 @@ def events(grid: Grid, data: LogData, links: LinkModel, quality_noise: float = 0
             elif last is not None:
                 out.append(Event(float(t[k]), "vehicle_back", (v,),
                                  f"fix again, {tf[i, k] - last:.1f} s after the last"))
+    if links is not None:
+        out += _link_events(grid, links, tf, slack, quality_noise, hold_steps, link_min_weight)
+    out += _log_events(grid, data)
+    order = {k: r for r, k in enumerate(EVENT_KINDS)}
+    return sorted(out, key=lambda ev: (ev.t_s, order[ev.kind], ev.vehicles))
+
+
+def _link_events(grid: Grid, links: LinkModel, tf: np.ndarray, slack: np.ndarray,
+                 quality_noise: float, hold_steps: int, link_min_weight: float) -> list[Event]:
+    """The events that need the link law (:data:`LAW_EVENT_KINDS`), as :func:`events` says."""
+    ids, team, t, pres = grid.vehicle_ids, np.asarray(grid.team_index), grid.t_s, grid.present
+    n, g = pres.shape
+    out: list[Event] = []
     q = grid.quality
     inforce = ~np.isnan(q).all(axis=2)  # (g, n)
     judged = pres.T & inforce
@@ -183,9 +199,7 @@ def events(grid: Grid, data: LogData, links: LinkModel, quality_noise: float = 0
                    if heard[e, i, j] or heard[e, j, i] else
                    f"no longer predicted (model weight {w[e, i, j]:.2f})")
             out.append(Event(float(t[e]), "link_back", pair, why))
-    out += _log_events(grid, data)
-    order = {k: r for r, k in enumerate(EVENT_KINDS)}
-    return sorted(out, key=lambda ev: (ev.t_s, order[ev.kind], ev.vehicles))
+    return out
 
 
 def _one_line(text: str) -> str:

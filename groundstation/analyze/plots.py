@@ -24,16 +24,20 @@ MARKED = {"vehicle_lost": "tab:red", "vehicle_back": "tab:green", "link_lost": "
           "failsafe": "tab:pink", "damage": "grey"}
 
 
-def lambda2_figure(grid: Grid, lam_pos: np.ndarray, lam_meas: np.ndarray,
+def lambda2_figure(grid: Grid, lam_pos: np.ndarray | None, lam_meas: np.ndarray,
                    events: Sequence[Event], path: Path, time_label: str,
-                   lam_truth: np.ndarray | None = None) -> Path:
-    """lambda_2 from positions (and measured, and TRUE where known) with events as lines."""
+                   lam_truth: np.ndarray | None = None) -> Path | None:
+    """lambda_2 from positions (None without a link law), measured and TRUE where known,
+    with events as lines; None (nothing written) when no series has a value."""
+    series = [(lam_pos, dict(color="tab:blue", label="lambda_2 from positions (believed)")),
+              (lam_meas, dict(color="tab:orange", label="lambda_2 from measured links")),
+              (lam_truth, dict(color="black", ls="--", label="lambda_2 TRUE"))]
+    series = [(y, style) for y, style in series if y is not None and np.isfinite(y).any()]
+    if not series:
+        return None
     fig, ax = plt.subplots(figsize=(9, 4.2))
-    ax.plot(grid.t_s, lam_pos, color="tab:blue", label="lambda_2 from positions (believed)")
-    if np.isfinite(lam_meas).any():
-        ax.plot(grid.t_s, lam_meas, color="tab:orange", label="lambda_2 from measured links")
-    if lam_truth is not None and np.isfinite(lam_truth).any():
-        ax.plot(grid.t_s, lam_truth, color="black", ls="--", label="lambda_2 TRUE")
+    for y, style in series:
+        ax.plot(grid.t_s, y, **style)
     seen: set[str] = set()
     for e in events:
         colour = MARKED.get(e.kind)
@@ -61,11 +65,12 @@ def snapshot_times(grid: Grid, count: int = 3) -> list[int]:
     return sorted({int(i) for i in np.linspace(busy[0], busy[-1], count).round()})
 
 
-def map_figure(grid: Grid, links: LinkModel, team_names: Sequence[str], path: Path,
+def map_figure(grid: Grid, links: LinkModel | None, team_names: Sequence[str], path: Path,
                steps: Sequence[int] | None = None) -> Path:
     """Tracks of every vehicle seen from above (colour per team) and, beside, the links at
-    ``steps`` (default :func:`snapshot_times`) shaded by their model weight."""
-    steps = list(snapshot_times(grid) if steps is None else steps)
+    ``steps`` (default :func:`snapshot_times`) shaded by their model weight (the tracks
+    alone without a link law)."""
+    steps = [] if links is None else list(snapshot_times(grid) if steps is None else steps)
     fig, axes = plt.subplots(1, 1 + len(steps), figsize=(4.2 * (1 + len(steps)), 4.2),
                              squeeze=False)
     ax0 = axes[0, 0]

@@ -30,21 +30,33 @@ def markdown(doc: Mapping, figures: Mapping[str, str]) -> str:
     unit = "mission s" if doc["time_base"] == "mission" else "Unix s"
     t = doc["t_s"]
     span = f"{t[0]:.1f} to {t[-1]:.1f} {unit}" if t else "no samples"
+    skipped = doc.get("skipped")
+    law = (f"link law from {doc['links_from']}." if doc.get("links_from") else
+           "no link law.")
     lines += [f"Sources: {', '.join(f'`{s}`' for s in doc['sources'])}.", "",
               f"{len(doc['vehicles'])} vehicles, {span}, resampled at {doc['rate_hz']:g} Hz; "
-              f"link law from {doc['links_from']}.", ""]
-    lo, mean, last = _stats(doc["lambda2_positions"])
-    mlo, mmean, mlast = _stats(doc["lambda2_measured"])
-    lines += ["| lambda_2 | min | mean | last |", "|---|---|---|---|",
-              f"| from positions | {_num(lo)} | {_num(mean)} | {_num(last)} |",
-              f"| from measured links | {_num(mlo)} | {_num(mmean)} | {_num(mlast)} |"]
+              f"{law}", ""]
+    if skipped:
+        kinds = ", ".join(f"`{k}`" for k in skipped["event_kinds"])
+        lines += [f"**Not computed**: {skipped['why']}. Missing: lambda_2 from positions (and "
+                  f"TRUE), and the events {kinds}. The tracks, vehicles lost and back, what "
+                  "the logs tell (modes, notes, failsafes, alerts) and lambda_2 from the "
+                  "measured links (where neighbour tables were logged) are below.", ""]
+    rows = [("from positions", doc["lambda2_positions"]),
+            ("from measured links", doc["lambda2_measured"])]
     truth = doc.get("truth")
-    if truth:
-        tlo, tmean, tlast = _stats(truth["lambda2_truth"])
-        lines.append(f"| TRUE (recorded by the drill) | {_num(tlo)} | {_num(tmean)} | "
-                     f"{_num(tlast)} |")
-    lines.append("")
-    if not any(v["has_tables"] for v in doc["summary"].values()):
+    if truth and truth.get("lambda2_truth") is not None:
+        rows.append(("TRUE (recorded by the drill)", truth["lambda2_truth"]))
+    rows = [(name, _stats(series)) for name, series in rows if series is not None]
+    if not skipped or any(st[0] is not None for _, st in rows):
+        lines += ["| lambda_2 | min | mean | last |", "|---|---|---|---|"]
+        lines += [f"| {name} | {_num(lo)} | {_num(mean)} | {_num(last)} |"
+                  for name, (lo, mean, last) in rows]
+        lines.append("")
+    else:
+        lines += ["No lambda_2 at all: no link law, and no neighbour table to measure it "
+                  "from.", ""]
+    if not any(v["has_tables"] for v in doc["summary"].values()) and not skipped:
         lines += ["No vehicle logged a neighbour table (a stock autopilot does not): "
                   "lambda_2 and the link events come from the positions alone.", ""]
     for title, name in figures.items():

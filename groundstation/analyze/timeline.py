@@ -224,7 +224,7 @@ def _path_m(fixes: np.ndarray, step_m: float = PATH_STEP_M) -> float:
     return total
 
 
-def truth_vs_belief(grid_truth: Grid, grid: Grid, links: LinkModel) -> dict:
+def truth_vs_belief(grid_truth: Grid, grid: Grid, links: LinkModel | None) -> dict:
     """What the vehicles believed against the truth, on the same grid.
 
     Parameters
@@ -233,14 +233,15 @@ def truth_vs_belief(grid_truth: Grid, grid: Grid, links: LinkModel) -> dict:
         :func:`resample` of the TRUE positions (``LogData.truth``), same times as ``grid``.
     grid : Grid
         The reported (believed) positions.
-    links : LinkModel
-        The link law.
+    links : LinkModel or None
+        The link law; None (unknown): no lambda_2.
 
     Returns
     -------
     dict
         ``t_s`` (g,); ``lambda2_truth`` and ``lambda2_belief`` (g,), both over the vehicles
-        present in both grids at that time (NaN with fewer than two); ``rms_error_m`` and
+        present in both grids at that time (NaN with fewer than two; None without a link
+        law); ``rms_error_m`` and
         ``max_error_m``: per vehicle id, the RMS and the largest distance between true and
         believed position over the times both are known (None if never).
     """
@@ -262,7 +263,7 @@ def truth_vs_belief(grid_truth: Grid, grid: Grid, links: LinkModel) -> dict:
         rms[v] = float(np.sqrt(np.mean(e**2))) if e.size else None
         worst[v] = float(e.max()) if e.size else None
     team = grid.team_index
-    return {"t_s": grid.t_s.copy(),
-            "lambda2_truth": _lambda2_series(_weights(truth, team, links), both),
-            "lambda2_belief": _lambda2_series(_weights(grid.positions_enu_m, team, links), both),
-            "rms_error_m": rms, "max_error_m": worst}
+    lam = {"lambda2_truth": None, "lambda2_belief": None} if links is None else {
+        "lambda2_truth": _lambda2_series(_weights(truth, team, links), both),
+        "lambda2_belief": _lambda2_series(_weights(grid.positions_enu_m, team, links), both)}
+    return {"t_s": grid.t_s.copy(), **lam, "rms_error_m": rms, "max_error_m": worst}

@@ -23,7 +23,10 @@ if TYPE_CHECKING:
     from groundstation.analyze.sources import AnalyzeConfig, Sources
     from groundstation.mission import Mission
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+#: What analyze cannot compute without a link law, and why (``analysis.json`` ``skipped``).
+NO_LAW = ("no link law (give a mission, a run folder or --links): lambda_2 from positions "
+          "and the link checks skipped")
 
 
 def _nulls(a: np.ndarray) -> list[float | None]:
@@ -59,12 +62,14 @@ def tables(grid: Grid) -> tuple[pa.Table, pa.Table]:
 
 
 def analyse_and_write(cfg: AnalyzeConfig, src: Sources, mission: Mission | None,
-                      links: LinkModel, data: LogData, out: Path) -> dict:
-    """Resample, compute lambda_2 and the events, and write everything into ``out``."""
+                      links: LinkModel | None, data: LogData, out: Path) -> dict:
+    """Resample, compute lambda_2 and the events, and write everything into ``out``. Without
+    a link law (``links`` None) the tracks, the measured lambda_2 and the events that need
+    no law are computed and ``skipped`` says what was not."""
     out.mkdir(parents=True, exist_ok=True)
     ids, team_names, team_index = vehicle_order(data, mission)
     grid = timeline.resample(data, ids, team_index, cfg.rate_hz, cfg.lost_after_s)
-    lam_pos = timeline.lambda2_positions(grid, links)
+    lam_pos = timeline.lambda2_positions(grid, links) if links is not None else None
     lam_meas = timeline.lambda2_measured(grid)
     noise = cfg.quality_noise
     if noise is None:
@@ -78,19 +83,27 @@ def analyse_and_write(cfg: AnalyzeConfig, src: Sources, mission: Mission | None,
                                   team_index, cfg.rate_hz, cfg.lost_after_s,
                                   t_start=float(grid.t_s[0]), t_end=float(grid.t_s[-1]))
         tvb = timeline.truth_vs_belief(tgrid, grid, links)
-        lam_truth = np.asarray(tvb["lambda2_truth"], dtype=float)
-        truth = {"lambda2_truth": _nulls(lam_truth),
+        lam_truth = (np.asarray(tvb["lambda2_truth"], dtype=float) if links is not None
+                     else None)
+        truth = {"lambda2_truth": _nulls(lam_truth) if lam_truth is not None else None,
                  "rms_error_m": {v: (None if not np.isfinite(x) else float(x))
                                  for v, x in tvb["rms_error_m"].items()}}
+    skipped = None if links is not None else {
+        "why": NO_LAW, "outputs": ["lambda2_positions", "lambda2_gap", "lambda2_truth"],
+        "event_kinds": list(story.LAW_EVENT_KINDS)}
     sources = [str(p) for p in (*src.tlogs, *src.mcaps)]
     doc = {
         "schema_version": SCHEMA_VERSION,
         "title": (src.results or {}).get("mission") or (mission.name if mission else "logs"),
         "sources": sources, "time_base": data.time_base, "rate_hz": cfg.rate_hz,
-        "links_from": "--links" if cfg.links else f"mission {mission.source}",
+        "links_from": ("--links" if cfg.links else f"mission {mission.source}"
+                       if links is not None else None),
+        "skipped": skipped,
         "vehicles": ids, "teams": [team_names[i] for i in team_index],
-        "t_s": _nulls(grid.t_s), "lambda2_positions": _nulls(lam_pos),
-        "lambda2_measured": _nulls(lam_meas), "lambda2_gap": _nulls(lam_pos - lam_meas),
+        "t_s": _nulls(grid.t_s),
+        "lambda2_positions": _nulls(lam_pos) if lam_pos is not None else None,
+        "lambda2_measured": _nulls(lam_meas),
+        "lambda2_gap": _nulls(lam_pos - lam_meas) if lam_pos is not None else None,
         "events": [{"t_s": round(float(e.t_s), 6), "kind": e.kind,
                     "vehicles": list(e.vehicles), "detail": e.detail} for e in events],
         "summary": summary,
@@ -113,10 +126,13 @@ def analyse_and_write(cfg: AnalyzeConfig, src: Sources, mission: Mission | None,
         pacsv.write_csv(link_table, out / "links.csv")
         files |= {"tracks_csv": "tracks.csv", "links_csv": "links.csv"}
     unit = "t (mission s)" if data.time_base == "mission" else "t (Unix s)"
-    figures = {"lambda_2 over time, with the events": log_plots.lambda2_figure(
-        grid, lam_pos, lam_meas, events, out / "lambda2.png", unit, lam_truth).name,
-               "Tracks of both layers and their links": log_plots.map_figure(
-        grid, links, team_names, out / "map.png").name}
+    figures = {}
+    lam = log_plots.lambda2_figure(grid, lam_pos, lam_meas, events, out / "lambda2.png", unit,
+                                   lam_truth)
+    if lam is not None:
+        figures["lambda_2 over time, with the events"] = lam.name
+    title = "Tracks of both layers and their links" if links is not None else "Tracks"
+    figures[title] = log_plots.map_figure(grid, links, team_names, out / "map.png").name
     heat = log_plots.quality_figure(grid, out / "link_quality.png")
     if heat is not None:
         figures["Measured link quality over time"] = heat.name
