@@ -9,7 +9,8 @@ in a fresh subprocess on one core, times (a) ``read_tlog`` on it and (b) merely 
 it with ``mavutil.mavlink_connection(path).recv_match()`` and (c) the whole analysis but
 its files (read, resample at 2 Hz, both lambda_2 series, events, summary) and (d)
 ``groundstation analyze`` itself, files and figures included, and prints a Markdown table
-(seconds, messages/s, peak RSS, the ratio). ``--tables both`` (the default) does (c) and (d)
+(wall and CPU seconds, messages/s, peak RSS, the ratio; on a loaded machine the CPU
+seconds are the comparable ones). ``--tables both`` (the default) does (c) and (d)
 on two logs: one whose neighbour tables follow the link law the analysis is given, and one
 whose radios follow another law (``RADIO_OFF_LAW``), as a real radio's may: there the spoof
 detector flags most robots at every step and multilaterates each.
@@ -144,6 +145,8 @@ def _measure(kind: str, path: str) -> None:
 
     from groundstation.analyze.tlog_read import read_tlog
     t0 = time.perf_counter()
+    start = resource.getrusage(resource.RUSAGE_SELF)
+    cpu0 = start.ru_utime + start.ru_stime  # CPU seconds: what a loaded machine does not inflate
     if kind == "read_tlog":
         log = read_tlog(path)
         n = sum(v.t_s.size + len(v.tables) for v in log.vehicles.values())
@@ -175,8 +178,10 @@ def _measure(kind: str, path: str) -> None:
         while conn.recv_match() is not None:
             n += 1
     seconds = time.perf_counter() - t0
-    rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(json.dumps({"seconds": seconds, "items": n, "peak_rss_mb": rss_mb,
+    use = resource.getrusage(resource.RUSAGE_SELF)
+    rss_mb = use.ru_maxrss / 1024
+    cpu_s = use.ru_utime + use.ru_stime - cpu0
+    print(json.dumps({"seconds": seconds, "cpu_seconds": cpu_s, "items": n, "peak_rss_mb": rss_mb,
                       "spoof_events": spoofs if kind == "analysis" else None}))
 
 
@@ -228,12 +233,12 @@ def main(argv: list[str] | None = None) -> None:
                          _run("cli", path)))
             path.unlink()
     n, ours, theirs = readers
-    print("\n| what | seconds | messages/s | peak RSS MB |")
-    print("|---|---:|---:|---:|")
+    print("\n| what | seconds | CPU seconds | messages/s | peak RSS MB |")
+    print("|---|---:|---:|---:|---:|")
     for name, count, r in (("read_tlog (ours)", n, ours),
                            ("pymavlink recv_match loop", n, theirs), *rows):
-        print(f"| {name} | {r['seconds']:.2f} | {count / r['seconds']:,.0f} | "
-              f"{r['peak_rss_mb']:.0f} |")
+        print(f"| {name} | {r['seconds']:.2f} | {r['cpu_seconds']:.2f} | "
+              f"{count / r['seconds']:,.0f} | {r['peak_rss_mb']:.0f} |")
     print(f"\nratio pymavlink / read_tlog: {theirs['seconds'] / ours['seconds']:.1f}x "
           f"(pymavlink parsed {theirs['items']} messages of {n})")
 
