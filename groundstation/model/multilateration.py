@@ -72,12 +72,19 @@ def _model(x: np.ndarray, a: np.ndarray, r: np.ndarray, w: np.ndarray, x0: np.nd
     cost = (w * res**2).sum(axis=1) + pull2 * ((x - x0) ** 2).sum(axis=1)
     grad = np.einsum("bm,bmi->bi", w * res, u) + pull2[:, None] * (x - x0)
     c = w * res / dd  # the curvature of ||x - a||: (I - u u^T) / d
-    gn = np.einsum("bm,bmi,bmj->bij", w, u, u) + pull2[:, None, None] * np.eye(3)
-    full = gn + np.einsum("bm,bmi,bmj->bij", -c, u, u) + c.sum(axis=1)[:, None, None] * np.eye(3)
-    pd = np.linalg.eigvalsh(full)[:, 0] > 0
-    hess = np.where(pd[:, None, None], full, gn)
+    ut = np.swapaxes(u, 1, 2)
+    gn = ut @ (w[:, :, None] * u) + pull2[:, None, None] * np.eye(3)
+    full = gn - ut @ (c[:, :, None] * u) + c.sum(axis=1)[:, None, None] * np.eye(3)
+    hess = np.where(_positive_definite(full)[:, None, None], full, gn)
     floor = 4.0 * np.finfo(float).eps * (w * (d + np.abs(r))).sum(axis=1)
     return cost, grad, hess, floor
+
+
+def _positive_definite(h: np.ndarray) -> np.ndarray:
+    """Whether each symmetric (b, 3, 3) matrix is positive definite (its leading minors)."""
+    m1 = h[:, 0, 0]
+    m2 = m1 * h[:, 1, 1] - h[:, 0, 1] * h[:, 1, 0]
+    return (m1 > 0) & (m2 > 0) & (np.linalg.det(h) > 0)
 
 
 def multilaterate_batch(

@@ -267,24 +267,26 @@ def flag_spoofing(
     flagged: list[tuple[int, float, np.ndarray, tuple[int, ...]]] = []
     e2 = np.where(np.isfinite(excess), excess, 0.0) ** 2
     dis = e2 > 0
-    # per robot, over the active others: sloped links, disagreeing links (both kept as
-    # robots drop out) and the residual (summed afresh, as over the whole matrix)
+    # per robot, over the active others: sloped links, disagreeing links and squared
+    # residuals, each kept as robots drop out (the sums as over the whole matrix)
     n_sloped = sloped[:, active].sum(axis=1)
     n_dis = dis[:, active].sum(axis=1)
+    e2[:, ~active] = 0.0
     while True:
-        rss = np.sqrt((e2 * active).sum(axis=1))
+        rss = np.sqrt(e2.sum(axis=1))
         need = np.maximum(MIN_DISAGREEING_LINKS, np.floor(MIN_DISAGREEING_SHARE * n_sloped))
         ok = active & (n_sloped >= MIN_SLOPED_LINKS) & (n_dis >= need) & (rss > thr)
         if not ok.any():
             break
         i = int(np.argmax(np.where(ok, rss, -1.0)))
-        flagged.append((i, float(rss[i]), np.flatnonzero(sloped[i] & active),
-                        tuple(np.flatnonzero(dis[i] & active).tolist())))
+        flagged.append((i, float(rss[i]), np.nonzero(sloped[i] & active)[0],
+                        tuple(np.nonzero(dis[i] & active)[0].tolist())))
         active[i] = False
         n_sloped -= sloped[:, i]
         n_dis -= dis[:, i]
+        e2[:, i] = 0.0
     return [Flagged(index=i, residual_m=residual, threshold_m=thr, fix_enu_m=x[i].copy(),
-                    neighbours=tuple(int(j) for j in nb), anchors_enu_m=x[nb],
+                    neighbours=tuple(nb.tolist()), anchors_enu_m=x[nb],
                     ranges_m=rng[i, nb], range_weights=range_w[i, nb], disagreeing=disagreeing)
             for i, residual, nb, disagreeing in flagged]
 
@@ -318,7 +320,7 @@ def locate(flagged: Sequence[Sequence[Flagged]], cache: MultilaterationCache | N
         index=f.index,
         residual_m=f.residual_m,
         threshold_m=f.threshold_m,
-        estimate_enu_m=(float(est[0]), float(est[1]), float(est[2])),
+        estimate_enu_m=tuple(est.tolist()),
         estimate_spread_m=spread,
         ranges=tuple(zip(f.neighbours, f.ranges_m.tolist(), strict=True)),
         disagreeing=f.disagreeing,
