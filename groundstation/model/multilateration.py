@@ -27,7 +27,7 @@ log = logging.getLogger(__name__)
 ABSURD_M = 1e7
 REGULARISATION = 1e-6  # pull towards x0 of an under-determined point, share of the mean weight
 #: A point has converged when an accepted step moves it less than this share of its scale
-#: (``1 + ||x|| + max range``): with double precision the distances themselves are only known
+#: (``1 + max |x0| + max range``): with double precision the distances themselves are only known
 #: to ~1e-16 of it, so smaller steps are rounding.
 STEP_TOL = 1e-12
 MAX_ITERATIONS = 100
@@ -103,9 +103,9 @@ def multilaterate_batch(
     range or no positive weight). With 3 ranges in 3-D the local solution on ``x0``'s side
     of the anchors' plane is given. Levenberg-Marquardt on the exact gradient, and the exact
     Hessian where it is positive definite (Newton's quadratic convergence near the minimum;
-    Gauss-Newton's elsewhere): a point stops once its gradient is
-    at its rounding floor, an accepted step is below ``STEP_TOL`` of its scale, no step
-    lowers its cost (at the minimum to rounding), or after ``MAX_ITERATIONS``.
+    Gauss-Newton's elsewhere): a point stops once its gradient is at its rounding floor, an
+    accepted step is below ``STEP_TOL`` of its scale, no step lowers its cost (at the
+    minimum to rounding), or after ``MAX_ITERATIONS``.
 
     Parameters
     ----------

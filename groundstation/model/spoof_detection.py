@@ -265,7 +265,7 @@ def flag_spoofing(
     for k in ignore:
         active[int(k)] = False
     flagged: list[tuple[int, float, np.ndarray, tuple[int, ...]]] = []
-    e2 = np.where(np.isfinite(excess), excess, 0.0) ** 2
+    e2 = np.where(np.isnan(excess), 0.0, excess) ** 2  # NaN: a non-finite fix, inactive
     dis = e2 > 0
     # per robot, over the active others: sloped links, disagreeing links and squared
     # residuals, each kept as robots drop out (the sums as over the whole matrix)

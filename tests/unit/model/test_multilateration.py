@@ -200,3 +200,20 @@ def test_a_non_finite_fix_or_quality_is_skipped_not_raised():
     found = detect_spoofing(x, q, team, LINKS, 0.02)
     assert found and all(v.index != 3 and 3 not in dict(v.ranges) for v in found)
     assert all(np.isfinite(v.estimate_enu_m).all() for v in found)
+
+
+def test_an_absurd_fix_is_flagged_and_its_estimate_refused_not_raised():
+    rng = np.random.default_rng(8)
+    x, _ = off_law_step(rng)
+    d = np.linalg.norm(x[:, None] - x[None], axis=2)
+    w = np.where(d < 1.0, 1.0, np.where(d <= 30.0, np.exp(-5.0 * (d - 1.0) / 29.0), 0.0))
+    q = np.clip(w, 0.0, 1.0)  # tables on the law: nobody disagrees ...
+    np.fill_diagonal(q, 0.0)
+    team = np.zeros(12, dtype=int)
+    assert detect_spoofing(x, q, team, LINKS, 0.02) == []
+    x[4] = [1e12, 0.0, 0.0]  # ... but one fix a million kilometres off
+    cache = MultilaterationCache()
+    (v,) = locate([flag_spoofing(x, q, team, LINKS, 0.02)], cache)[0]
+    assert v.index == 4 and v.residual_m > 1e12 and np.isinf(v.estimate_spread_m)
+    assert v.estimate_enu_m == (1e12, 0.0, 0.0)  # refused: the fix given back
+    assert cache.refused == 1
