@@ -149,14 +149,19 @@ def _link_events(grid: Grid, links: LinkModel, tf: np.ndarray, slack: np.ndarray
     verdicts = {}
     x = np.transpose(grid.positions_enu_m, (1, 0, 2))
     steps, flagged = [], []
+    last: tuple = ()  # the previous step's inputs and findings: held samples repeat them
     for k in range(g):
         idx = np.nonzero(pres[:, k])[0]
         if idx.size < 4 or not heard[k][np.ix_(idx, idx)].any():
             continue
         sub = np.ix_(idx, idx)
+        inputs = (idx, x[k, idx], np.nan_to_num(q[k][sub], nan=0.0), slack[k][sub])
+        if not (last and all(np.array_equal(a, b) for a, b in zip(inputs, last[0],
+                                                                   strict=True))):
+            last = inputs, flag_spoofing(inputs[1], inputs[2], team[idx], links, quality_noise,
+                                         slack_m=inputs[3])
         steps.append((k, idx))
-        flagged.append(flag_spoofing(x[k, idx], np.nan_to_num(q[k][sub], nan=0.0), team[idx],
-                                     links, quality_noise, slack_m=slack[k][sub]))
+        flagged.append(last[1])
     cache = MultilaterationCache()  # every step's flagged robots in one batch, repeats once
     for (k, idx), found in zip(steps, locate(flagged, cache), strict=True):
         for sv in found:
