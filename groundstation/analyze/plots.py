@@ -37,15 +37,14 @@ def lambda2_figure(grid: Grid, lam_pos: np.ndarray | None, lam_meas: np.ndarray,
         return None
     fig, ax = plt.subplots(figsize=(9, 4.2))
     for y, style in series:
-        ax.plot(grid.t_s, y, **style)
-    seen: set[str] = set()
+        ax.plot(grid.t_s, y, zorder=3, **style)  # above the event lines
+    at: dict[str, list[float]] = {}
     for e in events:
-        colour = MARKED.get(e.kind)
-        if colour is None:
-            continue
-        ax.axvline(e.t_s, color=colour, lw=0.8, alpha=0.7,
-                   label=None if e.kind in seen else e.kind.replace("_", " "))
-        seen.add(e.kind)
+        if e.kind in MARKED:
+            at.setdefault(e.kind, []).append(e.t_s)
+    for kind, times in at.items():  # one collection a kind: an hour may hold 20,000 events
+        ax.vlines(times, 0.0, 1.0, transform=ax.get_xaxis_transform(), colors=MARKED[kind],
+                  lw=0.8, alpha=0.7, zorder=1, label=kind.replace("_", " "))
     ax.set_xlabel(time_label)
     ax.set_ylabel("lambda_2")
     ax.grid(alpha=0.3)
