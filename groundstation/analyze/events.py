@@ -5,13 +5,18 @@ and what the logs say themselves (modes, notes, alerts, the adversary's reports,
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from groundstation.analyze.logdata import Event, Grid, LogData
 from groundstation.analyze.timeline import _fixes, _held, _tables, _weights
 from groundstation.model.links import LinkModel
+from groundstation.model.multilateration import MultilaterationCache
 from groundstation.model.silence_detection import silent_weight
-from groundstation.model.spoof_detection import detect_spoofing
+from groundstation.model.spoof_detection import flag_spoofing, locate
+
+log = logging.getLogger(__name__)
 
 #: Every ``Event.kind`` :func:`events` emits (``note``: a vehicle note of another kind,
 #: e.g. ``signing_rejected``, with that kind in its detail).
@@ -20,6 +25,10 @@ EVENT_KINDS = (
     "spoof_suspected", "spoof_cleared", "mode", "failsafe", "statustext", "armed", "disarmed",
     "note", "alert", "adversary", "damage",
 )
+#: The kinds that need a link law (they compare the links heard with those the law predicts
+#: from the fixes); :func:`events` without one gives the others only.
+LAW_EVENT_KINDS = ("link_lost", "link_back", "node_isolated", "node_back", "spoof_suspected",
+                   "spoof_cleared")
 _NOTE_KINDS = ("failsafe", "statustext", "armed", "disarmed")
 #: Smallest model weight of a link whose silence in both tables is a link_lost event.
 LINK_MIN_WEIGHT = 0.1
@@ -62,7 +71,7 @@ def _in_force(grid: Grid, data: LogData) -> tuple[np.ndarray, np.ndarray]:
     return tf, slack
 
 
-def events(grid: Grid, data: LogData, links: LinkModel, quality_noise: float = 0.02,
+def events(grid: Grid, data: LogData, links: LinkModel | None, quality_noise: float = 0.02,
            hold_steps: int = 2, link_min_weight: float = LINK_MIN_WEIGHT) -> list[Event]:
     """What happened, sorted by time (kinds: :data:`EVENT_KINDS`).
 
@@ -86,8 +95,8 @@ def events(grid: Grid, data: LogData, links: LinkModel, quality_noise: float = 0
         From :func:`resample` of ``data``.
     data : LogData
         The logs (for modes, notes, alerts, adversary reports, damage, fix and table times).
-    links : LinkModel
-        The link law.
+    links : LinkModel or None
+        The link law; None (unknown): no event of :data:`LAW_EVENT_KINDS`.
     quality_noise : float
         Standard deviation of a measured quality.
     hold_steps : int
@@ -102,8 +111,7 @@ def events(grid: Grid, data: LogData, links: LinkModel, quality_noise: float = 0
     """
     if hold_steps < 1:
         raise ValueError(f"hold_steps must be at least 1, got {hold_steps}")
-    ids, team, t, pres = grid.vehicle_ids, np.asarray(grid.team_index), grid.t_s, grid.present
-    n, g = pres.shape
+    ids, t, pres = grid.vehicle_ids, grid.t_s, grid.present
     out: list[Event] = []
     tf, slack = _in_force(grid, data)
     for i, v in enumerate(ids):
@@ -116,6 +124,19 @@ def events(grid: Grid, data: LogData, links: LinkModel, quality_noise: float = 0
             elif last is not None:
                 out.append(Event(float(t[k]), "vehicle_back", (v,),
                                  f"fix again, {tf[i, k] - last:.1f} s after the last"))
+    if links is not None:
+        out += _link_events(grid, links, tf, slack, quality_noise, hold_steps, link_min_weight)
+    out += _log_events(grid, data)
+    order = {k: r for r, k in enumerate(EVENT_KINDS)}
+    return sorted(out, key=lambda ev: (ev.t_s, order[ev.kind], ev.vehicles))
+
+
+def _link_events(grid: Grid, links: LinkModel, tf: np.ndarray, slack: np.ndarray,
+                 quality_noise: float, hold_steps: int, link_min_weight: float) -> list[Event]:
+    """The events that need the link law (:data:`LAW_EVENT_KINDS`), as :func:`events` says."""
+    ids, team, t, pres = grid.vehicle_ids, np.asarray(grid.team_index), grid.t_s, grid.present
+    n, g = pres.shape
+    out: list[Event] = []
     q = grid.quality
     inforce = ~np.isnan(q).all(axis=2)  # (g, n)
     judged = pres.T & inforce
@@ -127,15 +148,29 @@ def events(grid: Grid, data: LogData, links: LinkModel, quality_noise: float = 0
     spoof = np.zeros((g, n), dtype=bool)
     verdicts = {}
     x = np.transpose(grid.positions_enu_m, (1, 0, 2))
+    steps, flagged = [], []
+    last: tuple = ()  # the previous step's inputs and findings: held samples repeat them
     for k in range(g):
         idx = np.nonzero(pres[:, k])[0]
         if idx.size < 4 or not heard[k][np.ix_(idx, idx)].any():
             continue
         sub = np.ix_(idx, idx)
-        for sv in detect_spoofing(x[k, idx], np.nan_to_num(q[k][sub], nan=0.0), team[idx],
-                                  links, quality_noise, slack_m=slack[k][sub]):
+        inputs = (idx, x[k, idx], np.nan_to_num(q[k][sub], nan=0.0), slack[k][sub])
+        if not (last and all(np.array_equal(a, b) for a, b in zip(inputs, last[0],
+                                                                   strict=True))):
+            last = inputs, flag_spoofing(inputs[1], inputs[2], team[idx], links, quality_noise,
+                                         slack_m=inputs[3])
+        steps.append((k, idx))
+        flagged.append(last[1])
+    cache = MultilaterationCache()  # every step's flagged robots in one batch, repeats once
+    for (k, idx), found in zip(steps, locate(flagged, cache), strict=True):
+        for sv in found:
             spoof[k, idx[sv.index]] = True
             verdicts[k, int(idx[sv.index])] = sv
+    if cache.solved or cache.refused:
+        log.info("spoof detection: %d flagged robot-steps, %d multilaterated, %d repeats of "
+                 "earlier inputs, %d refused (non-finite or absurd inputs)",
+                 sum(map(len, flagged)), cache.solved, cache.hits, cache.refused)
     for i, v in enumerate(ids):
         for s, e in _runs(isolated[:, i], hold_steps):
             out.append(Event(float(t[s]), "node_isolated", (v,), "hears no one and no one hears"
@@ -169,9 +204,7 @@ def events(grid: Grid, data: LogData, links: LinkModel, quality_noise: float = 0
                    if heard[e, i, j] or heard[e, j, i] else
                    f"no longer predicted (model weight {w[e, i, j]:.2f})")
             out.append(Event(float(t[e]), "link_back", pair, why))
-    out += _log_events(grid, data)
-    order = {k: r for r, k in enumerate(EVENT_KINDS)}
-    return sorted(out, key=lambda ev: (ev.t_s, order[ev.kind], ev.vehicles))
+    return out
 
 
 def _one_line(text: str) -> str:
