@@ -2,20 +2,25 @@
 
 The SDP of :mod:`groundstation.model.planning` is exact for the linearised problem but
 its cost grows like n^4 (25+25 robots: ~10 s, 50+50: out of memory). This planner
-takes one supergradient step on lambda_2 instead, projects it onto the same limits
-and keeps the SDP path's true-lambda_2 acceptance, so its :class:`Response` means
-the same thing. Cost: one k-d tree, one sparse Laplacian and a few sparse
-eigensolves per attempt (memory linear in the number of links).
+climbs the true lambda_2 instead: projected (bundle) supergradient steps with a
+backtracking line search, each iterate inside the response's limits, each accepted
+only if the true lambda_2 rises, so its :class:`Response` means what the SDP path's
+does. Cost per inner step: one k-d tree, one sparse Laplacian and one sparse
+eigensolve (memory linear in the number of links).
 """
 
 from __future__ import annotations
 
+import functools
+import logging
 from collections.abc import Callable, Iterable
 
 import numpy as np
 from scipy.spatial import cKDTree
+from threadpoolctl import ThreadpoolController
 
 from groundstation.model import planning as _planning
+from groundstation.model.eigen_cluster import bundle_direction, eigen_gradients
 from groundstation.model.faults import NO_FAULTS, Faults
 from groundstation.model.graph import DISCONNECTED
 from groundstation.model.links import LinkModel
@@ -28,61 +33,78 @@ from groundstation.model.sparse_graph import (
     sparse_links,
 )
 from groundstation.model.spec import Limits
+from groundstation.model.step_limits import StepLimits
 from groundstation.model.vocab import UpdateStatus
 
 __all__ = ["FirstOrderPlanner"]
 
-#: Push-apart sweeps of the separation projection before offending robots are reverted.
-_PUSH_SWEEPS = 60
+log = logging.getLogger(__name__)
+
+
+@functools.cache
+def _blas() -> ThreadpoolController:
+    """The process's BLAS libraries (found once)."""
+    return ThreadpoolController()
 
 
 class FirstOrderPlanner:
     """Best responses by projected supergradient ascent on the true lambda_2.
 
-    Direction: for robot i, ``g_i = sum_j w'(d_ij) (u_i - u_j)^2 (x_i - x_j) / d_ij`` with
-    u the unit Fiedler vector. When the lowest non-trivial eigenvalues cluster (within
-    ``cluster_gap`` relative to lambda_2, at most ``cluster_max`` of them) the squared
-    differences are averaged over the cluster's eigenvectors: the gradient of the
-    cluster's mean eigenvalue, which is smooth while the cluster stays apart from the
-    rest of the spectrum (lambda_2 alone is not). Chosen over a max-min QP over the
-    cluster's gradients because it needs no solver and the true-lambda_2 acceptance
-    below already rejects a step that lowers the cluster's minimum.
+    Each response iterates from the start ``x0`` up to ``max_evals`` true-lambda_2
+    evaluations (one sparse eigensolve each):
 
-    Step: each mover moves ``step`` metres along its own supergradient (the maximiser
-    of the linearised lambda_2 over the movers' step balls, as the SDP's trust region
-    is; scaling all by the largest gradient instead reached 4.1 rather than 5.6 on the
-    case study in 20 updates), then the step is projected: each mover's
-    displacement onto its ball of ``step``, its altitude onto its team's band, and
-    same-team pairs closer than the minimum separation (found with a k-d tree) are
-    pushed apart; movers still too close are put back. Accepted if true lambda_2 does
-    not drop, else ``step`` is halved up to ``retries`` times, else positions are kept.
+    * Direction: the proximal bundle step over the ``cluster`` lowest non-trivial
+      eigenvalues (:func:`~groundstation.model.eigen_cluster.bundle_direction`): the
+      Fiedler gradient where lambda_2 is well separated, a direction raising the whole
+      cluster where the eigenvalues are close (lambda_2 alone is not differentiable
+      there). Each eigenvalue's gradient is first made tangent to the limits that are
+      active: no vertical component out of the altitude band, no radial component out of
+      the step ball.
+    * Step: ``d = t g``; the first ``t`` moves the steepest mover ``max_step_m``. The
+      trial ``x + d`` is projected (:class:`~groundstation.model.step_limits.StepLimits`:
+      the ball of ``max_step_m`` around ``x0``, the bands, the separation from every
+      same-team robot, moving or still) and accepted if the true lambda_2 rises; then
+      ``t`` grows by ``grow``, else it shrinks by ``shrink`` (backtracking).
+    * Stop: the evaluations are spent, or the step moves no robot ``min_move_m``.
+
+    So every iterate, and the answer, keeps the limits, and the answer's true lambda_2
+    is never below the start's.
 
     Disconnected network ("connecting"): each mover heads for its nearest robot of
-    another component (stopping at that pair's rho1), accepted if no component splits.
+    another component (stopping at that pair's rho1), accepted if no component splits,
+    the step halved up to ``retries`` times.
 
     Parameters
     ----------
     team_index, links, limits, retries
-        As :class:`~groundstation.model.planning.Planner`'s (a rejected step is halved
-        ``retries`` times before positions are kept).
+        As :class:`~groundstation.model.planning.Planner`'s.
     clock : callable, optional
         Seconds for ``solve_ms`` / ``solver_ms`` (injected; default: the SDP planner's).
-    cluster_gap : float
-        Relative gap under which eigenvalues count as one cluster with lambda_2.
-    cluster_max : int
-        Largest cluster considered.
+    cluster : int
+        Eigenvalues above the trivial one in the bundle (lambda_2 ... lambda_{cluster+1}).
+    max_evals : int
+        True-lambda_2 evaluations per response (the inner budget; deterministic, unlike a
+        time budget, so a game's outcome depends on its inputs alone).
+    grow, shrink : float
+        Factors of ``t`` after an accepted and a rejected trial.
+    min_move_m : float
+        A trial moving no robot this far ends the ascent.
     """
 
     def __init__(self, team_index: np.ndarray, links: LinkModel, limits: Limits,
                  retries: int = 4, clock: Callable[[], float] | None = None,
-                 cluster_gap: float = 1e-3, cluster_max: int = 3) -> None:
+                 cluster: int = 3, max_evals: int = 20, grow: float = 2.0,
+                 shrink: float = 0.3, min_move_m: float = 1e-3) -> None:
         self.team_index = np.asarray(team_index, dtype=int)
         self.links = links
         self.limits = limits
         self.retries = retries
         self.clock = clock if clock is not None else _planning.time.perf_counter
-        self.cluster_gap = cluster_gap
-        self.cluster_max = cluster_max
+        self.cluster = cluster
+        self.max_evals = max_evals
+        self.grow = grow
+        self.shrink = shrink
+        self.min_move_m = min_move_m
         self._warm: np.ndarray | None = None
         self._solver_s = 0.0
 
@@ -91,8 +113,17 @@ class FirstOrderPlanner:
         """Move ``movers`` (global indices) to raise lambda_2, others fixed.
 
         Same contract as :meth:`groundstation.model.planning.Planner.best_response`;
-        ``sdp_alpha`` is NaN and ``solver_ms`` the eigensolver's time.
+        ``sdp_alpha`` is NaN, ``solver_ms`` the eigensolver's time and ``attempts`` the
+        true-lambda_2 evaluations made.
         """
+        # the eigensolves call BLAS on small blocks (ARPACK's Ritz vectors, dense eigh up
+        # to DENSE_MAX_NODES): with the cores shared, a second BLAS thread spins and made
+        # a 2000-node eigensolve 3x slower (70 ms against 23 ms)
+        with _blas().limit(limits=1, user_api="blas"):
+            return self._respond(positions_m, movers, faults)
+
+    def _respond(self, positions_m: np.ndarray, movers: Iterable[int],
+                 faults: Faults) -> Response:
         t_start = self.clock()
         self._solver_s = 0.0
         x = np.array(positions_m, dtype=float)
@@ -111,7 +142,7 @@ class FirstOrderPlanner:
         values = vectors = None
         lam0 = 0.0
         if n_comp == 1 and len(keep) >= 2:
-            values, vectors = self._eigen(net, self.cluster_max + 1)
+            values, vectors = self._eigen(net)
             lam0 = max(float(values[1]), 0.0)
 
         def done(status: UpdateStatus, reason: str, xn: np.ndarray, lam: float,
@@ -122,48 +153,97 @@ class FirstOrderPlanner:
 
         if len(move) == 0 or len(keep) < 2:
             return done(UpdateStatus.FROZEN, "no robot of this player can move", x, lam0, 0)
-        connecting = n_comp > 1 or lam0 < DISCONNECTED
-        ml = local[move]
-        if connecting:
-            unit, reach = self._bridge(x[keep], labels, ml, teams)
-        else:
-            unit, reach = self._ascent(x[keep], net, values, vectors, ml, teams)
-        bands = np.array([self.limits.altitude_m[t] for t in self.team_index[move]], dtype=float)
-        if not np.any(unit):
-            return done(UpdateStatus.KEPT, "zero first-order gradient", x, lam0, 1)
-        reason = ""
-        for attempt in range(self.retries + 1):
-            step = self.limits.max_step_m * 0.5**attempt
-            disp = unit * np.minimum(reach, step)[:, None]
-            xn = self._project(x, move, disp, step, bands, keep)
-            bad = self._violation(x, xn, move, keep)
-            if not bad and not np.any(xn[move] != x[move]):
-                bad = "the limits leave no move"
-            if bad:
-                reason = bad
-                continue
-            new = sparse_links(xn[keep], teams, self.links, cut)
-            if connecting:
-                new_comp = int(components(new).max()) + 1
-                if new_comp > n_comp:
-                    reason = f"a component would split ({n_comp} -> {new_comp} components)"
+        lim = StepLimits.of(self.team_index, self.limits, keep, move)
+        if n_comp > 1 or lam0 < DISCONNECTED:
+            return self._connect(x, lim, labels, n_comp, teams, cut, local, done)
+        xn, lam, evals, first_ok, reason = self._climb(x, lim, teams, cut, local[move],
+                                                       net, values, vectors, lam0)
+        if evals == 0 or lam <= lam0:
+            return done(UpdateStatus.KEPT, reason or "zero first-order gradient", x, lam0, evals)
+        label = UpdateStatus.MOVED if first_ok else UpdateStatus.SHRUNK
+        return done(label, "", xn, lam, evals)
+
+    # -- the ascent ----------------------------------------------------------------------
+
+    def _climb(self, x0: np.ndarray, lim: StepLimits, teams: np.ndarray, cut: list,
+               ml: np.ndarray, net: SparseLinks, values: np.ndarray, vectors: np.ndarray,
+               lam0: float) -> tuple[np.ndarray, float, int, bool, str]:
+        """Line-searched bundle ascent from ``x0``; (positions, lambda_2, evaluations, first
+        trial accepted, last rejection)."""
+        keep, move = lim.keep, lim.move
+        radius = self.limits.max_step_m
+        cur, lam = x0.copy(), lam0
+        t: float | None = None
+        evals, first_ok, reason, tries = 0, False, "", 0
+        while evals < self.max_evals and tries < 4 * self.max_evals:
+            grads = eigen_gradients(cur[keep], net, vectors[:, 1:])[:, ml]
+            self._tangent(grads, cur[move] - x0[move], cur[move, 2], lim.bands_m, radius)
+            flat = grads.reshape(len(grads), -1)
+            gram = flat @ flat.T
+            gaps = values[1:] - values[1]
+            top = float(np.linalg.norm(grads[0], axis=1).max())
+            if not np.isfinite(top) or top <= 0.0:
+                return cur, lam, evals, first_ok, reason or "zero first-order gradient"
+            if t is None:
+                t = radius / top
+            moved_on = False
+            while evals < self.max_evals and tries < 4 * self.max_evals:
+                tries += 1
+                c = bundle_direction(gaps, gram, t)
+                d = t * np.tensordot(c, grads, axes=1)
+                if float(np.linalg.norm(d, axis=1).max()) < self.min_move_m:
+                    return cur, lam, evals, first_ok, reason
+                target = cur.copy()
+                target[move] += d
+                trial = lim.project(x0, cur, target, radius)
+                step = float(np.linalg.norm(trial[move] - cur[move], axis=1).max())
+                bad = lim.violation(x0, trial, radius)
+                if step < self.min_move_m or bad:
+                    reason = bad or "the limits leave no move"
+                    t *= self.shrink
                     continue
-                lam = 0.0 if new_comp > 1 else self._lambda2(new)
-            else:
-                lam = self._lambda2(new)
-                if lam < lam0 - 1e-12:
-                    reason = f"true lambda2 would drop ({lam0:.6g} -> {lam:.6g})"
+                evals += 1
+                new = sparse_links(trial[keep], teams, self.links, cut)
+                if int(components(new).max()) > 0:
+                    reason = "the network would split"
+                    t *= self.shrink
                     continue
-            label = UpdateStatus.CONNECTING if connecting else (
-                UpdateStatus.MOVED if attempt == 0 else UpdateStatus.SHRUNK)
-            return done(label, "", xn, lam, attempt + 1)
-        return done(UpdateStatus.KEPT, reason, x, lam0, self.retries + 1)
+                vals, vecs = self._eigen(new)
+                lam_t = max(float(vals[1]), 0.0)
+                if lam_t > lam:
+                    first_ok = first_ok or evals == 1
+                    cur, lam, net, values, vectors = trial, lam_t, new, vals, vecs
+                    t *= self.grow
+                    moved_on = True
+                    break
+                reason = f"true lambda2 would drop ({lam:.6g} -> {lam_t:.6g})"
+                t *= self.shrink
+            if not moved_on:
+                break
+        log.debug("first-order climb: %d evaluations, lambda2 %.6g -> %.6g", evals, lam0, lam)
+        return cur, lam, evals, first_ok, reason
+
+    @staticmethod
+    def _tangent(grads: np.ndarray, offset: np.ndarray, z: np.ndarray, bands: np.ndarray,
+                 radius: float) -> None:
+        """Remove, in place, each gradient's components that the active limits block."""
+        low = z <= bands[:, 0] + 1e-12
+        high = z >= bands[:, 1] - 1e-12
+        gz = grads[:, :, 2]
+        gz[(low[None, :] & (gz < 0)) | (high[None, :] & (gz > 0))] = 0.0
+        r = np.linalg.norm(offset, axis=1)
+        rim = r >= radius * (1 - 1e-9)
+        if not np.any(rim):
+            return
+        unit = offset[rim] / r[rim, None]
+        out = np.einsum("kmi,mi->km", grads[:, rim], unit)
+        grads[:, rim] -= np.maximum(out, 0.0)[:, :, None] * unit[None]
 
     # -- eigen ---------------------------------------------------------------------------
 
-    def _eigen(self, net: SparseLinks, k: int) -> tuple[np.ndarray, np.ndarray]:
+    def _eigen(self, net: SparseLinks) -> tuple[np.ndarray, np.ndarray]:
         t0 = self.clock()
-        values, vectors = lowest_eigenpairs(laplacian(net), k, self._warm)
+        values, vectors = lowest_eigenpairs(laplacian(net), self.cluster + 1, self._warm)
         self._solver_s += self.clock() - t0
         self._warm = vectors[:, 1].copy()
         return values, vectors
@@ -171,39 +251,36 @@ class FirstOrderPlanner:
     def _lambda2(self, net: SparseLinks) -> float:
         if int(components(net).max()) > 0:
             return 0.0
-        values, _ = self._eigen(net, 2)
-        return max(float(values[1]), 0.0)
+        return max(float(self._eigen(net)[0][1]), 0.0)
 
-    # -- directions ----------------------------------------------------------------------
+    # -- a disconnected network ----------------------------------------------------------
 
-    def _ascent(self, xk: np.ndarray, net: SparseLinks, values: np.ndarray,
-                vectors: np.ndarray, ml: np.ndarray,
-                teams: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Unit supergradient direction of each mover (movers, 3), and its reach (movers,)."""
-        lam = values[1]
-        top = 1 + int(np.sum(values[1:] <= lam + self.cluster_gap * max(lam, DISCONNECTED)))
-        u = vectors[:, 1:top]
-        du2 = np.mean((u[net.i] - u[net.j]) ** 2, axis=1)
-        diff = xk[net.i] - xk[net.j]
-        coef = net.slope_per_m * du2 / np.maximum(net.distance_m, 1e-12)
-        contrib = coef[:, None] * diff
-        g = np.zeros_like(xk)
-        np.add.at(g, net.i, contrib)
-        np.add.at(g, net.j, -contrib)
-        gm = g[ml]
-        bands = np.array([self.limits.altitude_m[t] for t in teams[ml]], dtype=float)
-        z = xk[ml, 2]
-        out_low = (z <= bands[:, 0] + 1e-12) & (gm[:, 2] < 0)
-        out_high = (z >= bands[:, 1] - 1e-12) & (gm[:, 2] > 0)
-        gm[out_low | out_high, 2] = 0.0
-        norms = np.linalg.norm(gm, axis=1)
-        top_norm = float(norms.max())
-        if top_norm <= 0.0 or not np.isfinite(top_norm):
-            return np.zeros_like(gm), np.zeros(len(ml))
-        live = norms > 1e-6 * top_norm
-        unit = np.zeros_like(gm)
-        unit[live] = gm[live] / norms[live, None]
-        return unit, np.full(len(ml), np.inf)
+    def _connect(self, x: np.ndarray, lim: StepLimits, labels: np.ndarray, n_comp: int,
+                 teams: np.ndarray, cut: list, local: np.ndarray, done: Callable) -> Response:
+        keep, move = lim.keep, lim.move
+        unit, reach = self._bridge(x[keep], labels, local[move], teams)
+        if not np.any(unit):
+            return done(UpdateStatus.KEPT, "zero first-order gradient", x, 0.0, 1)
+        reason = ""
+        for attempt in range(self.retries + 1):
+            step = self.limits.max_step_m * 0.5**attempt
+            target = x.copy()
+            target[move] += unit * np.minimum(reach, step)[:, None]
+            xn = lim.project(x, x, target, step)
+            bad = lim.violation(x, xn, step)
+            if not bad and not np.any(xn[move] != x[move]):
+                bad = "the limits leave no move"
+            if bad:
+                reason = bad
+                continue
+            new = sparse_links(xn[keep], teams, self.links, cut)
+            new_comp = int(components(new).max()) + 1
+            if new_comp > n_comp:
+                reason = f"a component would split ({n_comp} -> {new_comp} components)"
+                continue
+            lam = 0.0 if new_comp > 1 else self._lambda2(new)
+            return done(UpdateStatus.CONNECTING, "", xn, lam, attempt + 1)
+        return done(UpdateStatus.KEPT, reason, x, 0.0, self.retries + 1)
 
     def _bridge(self, xk: np.ndarray, labels: np.ndarray, ml: np.ndarray,
                 teams: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -230,87 +307,3 @@ class FirstOrderPlanner:
                 rho1 = same_p.rho1_m if teams[i] == teams[j] else cross_p.rho1_m
                 unit[a], reach[a] = v / d, max(d - rho1, 0.0)
         return unit, reach
-
-    # -- projection and checks -----------------------------------------------------------
-
-    def _close_pairs(self, xn: np.ndarray, keep: np.ndarray,
-                     moving: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Same-team pairs (global indices) closer than their separation, at least one moving.
-
-        Returns the pair columns ``a``, ``b`` and the team's separation per pair.
-        """
-        out_a, out_b, out_s = [], [], []
-        teams = self.team_index[keep]
-        for t in np.unique(teams):
-            sep = float(self.limits.min_separation_m[t])
-            members = keep[teams == t]
-            if sep <= 0 or len(members) < 2:
-                continue
-            pairs = cKDTree(xn[members]).query_pairs(sep, output_type="ndarray")
-            if not len(pairs):
-                continue
-            a, b = members[pairs[:, 0]], members[pairs[:, 1]]
-            d = np.linalg.norm(xn[a] - xn[b], axis=1)
-            hit = (d < sep - 1e-9) & (moving[a] | moving[b])
-            out_a.append(a[hit])
-            out_b.append(b[hit])
-            out_s.append(np.full(int(hit.sum()), sep))
-        if not out_a:
-            return np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0)
-        return np.concatenate(out_a), np.concatenate(out_b), np.concatenate(out_s)
-
-    def _project(self, x: np.ndarray, move: np.ndarray, disp: np.ndarray, step: float,
-                 bands: np.ndarray, keep: np.ndarray) -> np.ndarray:
-        """Apply the displacements, then project onto step balls, bands and separations."""
-        mover = np.zeros(len(x), dtype=bool)
-        mover[move] = True
-
-        def clip(xn: np.ndarray) -> None:
-            d = xn[move] - x[move]
-            norms = np.linalg.norm(d, axis=1)
-            scale = np.where(norms > step, step / np.maximum(norms, 1e-300), 1.0)
-            xn[move] = x[move] + d * scale[:, None]
-            xn[move, 2] = np.clip(xn[move, 2], bands[:, 0], bands[:, 1])
-
-        xn = x.copy()
-        xn[move] = x[move] + disp
-        clip(xn)
-        for _ in range(_PUSH_SWEEPS):
-            a, b, sep = self._close_pairs(xn, keep, mover)
-            if not len(a):
-                return xn
-            v = xn[a] - xn[b]
-            d = np.linalg.norm(v, axis=1)
-            v = np.where(d[:, None] > 1e-12, v / np.maximum(d, 1e-12)[:, None], [1.0, 0.0, 0.0])
-            gap = sep * (1.0 + 1e-4) - d
-            both = mover[a] & mover[b]
-            share_a = np.where(both, 0.5, np.where(mover[a], 1.0, 0.0))
-            share_b = np.where(both, 0.5, np.where(mover[b], 1.0, 0.0))
-            push = np.zeros_like(xn)
-            np.add.at(push, a, (gap * share_a)[:, None] * v)
-            np.add.at(push, b, -(gap * share_b)[:, None] * v)
-            xn[move] += push[move]
-            clip(xn)
-        moved = mover & np.any(xn != x, axis=1)
-        while True:
-            a, b, _ = self._close_pairs(xn, keep, moved)
-            if not len(a):
-                return xn
-            back = np.unique(np.concatenate([a[moved[a]], b[moved[b]]]))
-            xn[back] = x[back]
-            moved[back] = False
-
-    def _violation(self, x: np.ndarray, xn: np.ndarray, move: np.ndarray,
-                   keep: np.ndarray) -> str:
-        """Empty if every limit holds in the true geometry for the robots that moved."""
-        d = np.linalg.norm(xn[move] - x[move], axis=1)
-        if np.any(d > self.limits.max_step_m * (1 + 1e-9)):
-            k = int(np.argmax(d))
-            return f"robot {move[k]} would move {d[k]:.3f} m"
-        moved = np.zeros(len(x), dtype=bool)
-        moved[move[d > 0]] = True
-        a, b, _ = self._close_pairs(xn, keep, moved)
-        if len(a):
-            dd = float(np.linalg.norm(xn[a[0]] - xn[b[0]]))
-            return f"robots {a[0]} and {b[0]} would be {dd:.3f} m apart"
-        return ""

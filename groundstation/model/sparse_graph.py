@@ -13,7 +13,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
-from scipy.sparse.linalg import eigsh
+from scipy.sparse.linalg import LinearOperator, eigsh, splu
 from scipy.spatial import cKDTree
 
 from groundstation.model.links import LinkModel, weight, weight_derivative
@@ -107,12 +107,12 @@ def lowest_eigenpairs(lap: sp.spmatrix, k: int, v0: np.ndarray | None = None,
 
     Dense ``eigh`` up to ``dense_max`` nodes; above, ARPACK in shift-invert mode
     (``eigsh(sigma=-s)``, one sparse LU of ``L + s I`` with ``s`` a 1e-8 fraction of
-    the largest degree). Shift-invert was chosen over LOBPCG because the wanted
-    eigenvalues are the smallest of a badly conditioned matrix (long strips have a
-    tiny lambda_2 next to a much larger lambda_max): inverting maps them to the
-    largest, well separated ones, so ARPACK converges in a few iterations without a
-    preconditioner to tune, and clustered eigenvalues are resolved. ``v0`` (e.g. the
-    previous call's Fiedler vector) warm-starts ARPACK.
+    the largest degree, in a symmetric order without pivoting). Shift-invert was chosen
+    over LOBPCG because the wanted eigenvalues are the smallest of a badly conditioned
+    matrix (long strips have a tiny lambda_2 next to a much larger lambda_max):
+    inverting maps them to the largest, well separated ones, so ARPACK converges in a
+    few iterations without a preconditioner to tune, and clustered eigenvalues are
+    resolved. ``v0`` (e.g. the previous call's Fiedler vector) warm-starts ARPACK.
 
     Parameters
     ----------
@@ -142,7 +142,12 @@ def lowest_eigenpairs(lap: sp.spmatrix, k: int, v0: np.ndarray | None = None,
     start = None
     if v0 is not None and len(v0) == n and np.all(np.isfinite(v0)) and np.any(v0):
         start = v0 + 1.0 / np.sqrt(n)  # keep a component along the trivial eigenvector
-    vals, vecs = eigsh(lap.tocsc(), k=k, sigma=-shift, which="LM", v0=start)
+    # L + s I is symmetric positive definite: a symmetric fill-reducing order and no
+    # pivoting factor it in about half the time of SuperLU's defaults
+    lu = splu((lap + shift * sp.identity(n, format="csr")).tocsc(), permc_spec="MMD_AT_PLUS_A",
+              diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    inverse = LinearOperator((n, n), matvec=lu.solve, dtype=float)
+    vals, vecs = eigsh(lap, k=k, sigma=-shift, which="LM", v0=start, OPinv=inverse)
     order = np.argsort(vals)
     return vals[order], vecs[:, order]
 

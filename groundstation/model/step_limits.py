@@ -1,0 +1,143 @@
+"""The limits every iterate of a first-order best response keeps, in true geometry (pure).
+
+A response starts from ``start`` (the positions when it was asked); each mover may end
+anywhere in its ball of ``radius_m`` around its start, inside its team's altitude band,
+and at least its team's minimum separation from EVERY other robot of its team still in
+the network: movers, and robots that do not move (the other movers' team-mates held
+still, frozen robots). Removed robots are out of the network and constrain nothing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from groundstation.model.spec import Limits
+
+__all__ = ["StepLimits"]
+
+#: Push-apart sweeps of the separation projection before offending robots are put back.
+PUSH_SWEEPS = 60
+
+
+@dataclass(frozen=True)
+class StepLimits:
+    """One response's limits: who moves, who is in the network, the bands.
+
+    ``team_index`` (n,) of every robot, ``keep`` the global indices still in the network,
+    ``move`` the movers (global indices, a subset of ``keep``), ``bands_m`` (movers, 2)
+    their altitude bands.
+    """
+
+    team_index: np.ndarray
+    limits: Limits
+    keep: np.ndarray
+    move: np.ndarray
+    bands_m: np.ndarray
+
+    @classmethod
+    def of(cls, team_index: np.ndarray, limits: Limits, keep: np.ndarray,
+           move: np.ndarray) -> StepLimits:
+        """The limits for movers ``move`` among the robots ``keep``."""
+        team_index = np.asarray(team_index, dtype=int)
+        bands = np.array([limits.altitude_m[t] for t in team_index[move]],
+                         dtype=float).reshape(-1, 2)
+        return cls(team_index, limits, np.asarray(keep, dtype=int), np.asarray(move, dtype=int),
+                   bands)
+
+    def close_pairs(self, xn: np.ndarray,
+                    moving: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Same-team pairs (global indices) closer than their separation, at least one of
+        the two flagged in ``moving`` (n,) bool; the other may be any robot of the team in
+        the network, moving or not.
+
+        Returns the pair columns ``a``, ``b`` and the team's separation per pair.
+        """
+        out_a, out_b, out_s = [], [], []
+        teams = self.team_index[self.keep]
+        for t in np.unique(teams):
+            sep = float(self.limits.min_separation_m[t])
+            members = self.keep[teams == t]
+            if sep <= 0 or len(members) < 2:
+                continue
+            pairs = cKDTree(xn[members]).query_pairs(sep, output_type="ndarray")
+            if not len(pairs):
+                continue
+            a, b = members[pairs[:, 0]], members[pairs[:, 1]]
+            d = np.linalg.norm(xn[a] - xn[b], axis=1)
+            hit = (d < sep - 1e-9) & (moving[a] | moving[b])
+            out_a.append(a[hit])
+            out_b.append(b[hit])
+            out_s.append(np.full(int(hit.sum()), sep))
+        if not out_a:
+            return np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0)
+        return np.concatenate(out_a), np.concatenate(out_b), np.concatenate(out_s)
+
+    def project(self, start: np.ndarray, current: np.ndarray, target: np.ndarray,
+                radius_m: float) -> np.ndarray:
+        """``target`` (n, 3) made feasible: movers onto their ball of ``radius_m`` around
+        ``start`` and their band, same-team pairs too close pushed apart (a still robot
+        does not budge: its mover takes the whole push), and movers still too close put
+        back where they are in ``current`` (a feasible iterate), until none is.
+        """
+        move, bands = self.move, self.bands_m
+        mover = np.zeros(len(start), dtype=bool)
+        mover[move] = True
+
+        def clip(xn: np.ndarray) -> None:
+            d = xn[move] - start[move]
+            norms = np.linalg.norm(d, axis=1)
+            scale = np.where(norms > radius_m, radius_m / np.maximum(norms, 1e-300), 1.0)
+            xn[move] = start[move] + d * scale[:, None]
+            xn[move, 2] = np.clip(xn[move, 2], bands[:, 0], bands[:, 1])
+
+        xn = current.copy()
+        xn[move] = target[move]
+        clip(xn)
+        for _ in range(PUSH_SWEEPS):
+            a, b, sep = self.close_pairs(xn, mover)
+            if not len(a):
+                break
+            v = xn[a] - xn[b]
+            d = np.linalg.norm(v, axis=1)
+            v = np.where(d[:, None] > 1e-12, v / np.maximum(d, 1e-12)[:, None], [1.0, 0.0, 0.0])
+            gap = sep * (1.0 + 1e-4) - d
+            both = mover[a] & mover[b]
+            share_a = np.where(both, 0.5, np.where(mover[a], 1.0, 0.0))
+            share_b = np.where(both, 0.5, np.where(mover[b], 1.0, 0.0))
+            push = np.zeros_like(xn)
+            np.add.at(push, a, (gap * share_a)[:, None] * v)
+            np.add.at(push, b, -(gap * share_b)[:, None] * v)
+            xn[move] += push[move]
+            clip(xn)
+        moved = mover & np.any(xn != current, axis=1)
+        while True:
+            a, b, _ = self.close_pairs(xn, moved)
+            if not len(a):
+                return xn
+            back = np.unique(np.concatenate([a[moved[a]], b[moved[b]]]))
+            xn[back] = current[back]
+            moved[back] = False
+
+    def violation(self, start: np.ndarray, xn: np.ndarray, radius_m: float) -> str:
+        """Empty if ``xn`` keeps every limit for the robots that moved from ``start``, else
+        the first broken one."""
+        move = self.move
+        d = np.linalg.norm(xn[move] - start[move], axis=1)
+        if np.any(d > radius_m * (1 + 1e-9)):
+            k = int(np.argmax(d))
+            return f"robot {move[k]} would move {d[k]:.3f} m"
+        z = xn[move, 2]
+        off = (d > 0) & ((z < self.bands_m[:, 0] - 1e-9) | (z > self.bands_m[:, 1] + 1e-9))
+        if np.any(off):
+            k = int(np.flatnonzero(off)[0])
+            return f"robot {move[k]} would leave its altitude band ({z[k]:.3f} m)"
+        moved = np.zeros(len(start), dtype=bool)
+        moved[move[d > 0]] = True
+        a, b, _ = self.close_pairs(xn, moved)
+        if len(a):
+            dd = float(np.linalg.norm(xn[a[0]] - xn[b[0]]))
+            return f"robots {a[0]} and {b[0]} would be {dd:.3f} m apart"
+        return ""
