@@ -13,20 +13,47 @@ long enough to reach them; a simple, well separated lambda_2 gives the plain gra
 
 from __future__ import annotations
 
-from itertools import combinations
+from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from groundstation.model.sparse_graph import SparseLinks
 
-__all__ = ["bundle_direction", "eigen_gradients"]
+__all__ = ["LinearRows", "bundle_step", "cluster_gradients"]
+
+#: Iterations of the accelerated projected gradient on the step's dual QP, power
+#: iterations for its step size, and rounds of growing the active rows.
+DUAL_ITERATIONS = 60
+POWER_ITERATIONS = 8
+ACTIVE_ROUNDS = 3
+#: At most this many rows in the step's QP (the most violated ones).
+MAX_ROWS = 1500
 
 
-def eigen_gradients(positions_m: np.ndarray, net: SparseLinks, vectors: np.ndarray) -> np.ndarray:
-    """Gradients of the Rayleigh quotients ``u_k^T L(x) u_k`` with respect to the positions.
+@dataclass(frozen=True)
+class LinearRows:
+    """Linear constraints on a step ``D`` (movers, 3) of the movers.
 
-    For eigenvector ``u`` (unit), ``dlambda/dx_i = sum_j w'(d_ij) (u_i - u_j)^2 (x_i - x_j)
-    / d_ij``: the eigenvalue's gradient where it is simple.
+    Row p: ``unit[p] . (D[a[p]] - D[b[p]]) >= need[p]`` with ``a``, ``b`` mover-local
+    indices, -1 for a robot that does not move (its term is 0).
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    unit: np.ndarray
+    need: np.ndarray
+
+
+def cluster_gradients(positions_m: np.ndarray, net: SparseLinks,
+                      vectors: np.ndarray) -> np.ndarray:
+    """Gradients of ``u_k^T L(x) u_l`` with respect to the positions, every k, l.
+
+    ``G_kl[i] = sum_j w'(d_ij) (u_ki - u_kj) (u_li - u_lj) (x_i - x_j) / d_ij``. The
+    diagonal ones are the eigenvalues' gradients where they are simple; with the
+    off-diagonal ones, ``diag(lambda) + [G_kl . D]`` is the cluster's block of
+    ``U^T L(x + D) U`` to first order, whose smallest eigenvalue is lambda_2's
+    first-order model even where the eigenvalues are (nearly) repeated.
 
     Parameters
     ----------
@@ -35,83 +62,184 @@ def eigen_gradients(positions_m: np.ndarray, net: SparseLinks, vectors: np.ndarr
     net : SparseLinks
         The network's links at ``positions_m``.
     vectors : numpy.ndarray
-        (n, K) unit eigenvectors.
+        (n, K) orthonormal eigenvectors.
 
     Returns
     -------
     numpy.ndarray
-        (K, n, 3) gradient of each eigenvalue, 1/m in eigenvalue units.
+        (K, K, n, 3), symmetric in the first two axes, eigenvalue units per metre.
     """
     x = np.asarray(positions_m, dtype=float)
     u = np.asarray(vectors, dtype=float)
     n, k = u.shape
-    du2 = (u[net.i] - u[net.j]) ** 2  # (E, K)
+    du = u[net.i] - u[net.j]  # (E, K)
     coef = net.slope_per_m / np.maximum(net.distance_m, 1e-12)  # (E,)
     diff = x[net.i] - x[net.j]  # (E, 3)
-    out = np.zeros((k, n, 3))
-    for c in range(k):
-        w = coef * du2[:, c]
-        for axis in range(3):
-            f = w * diff[:, axis]
-            out[c, :, axis] = np.bincount(net.i, f, n) - np.bincount(net.j, f, n)
+    out = np.zeros((k, k, n, 3))
+    for p in range(k):
+        for q in range(p, k):
+            w = coef * du[:, p] * du[:, q]
+            for axis in range(3):
+                f = w * diff[:, axis]
+                out[p, q, :, axis] = np.bincount(net.i, f, n) - np.bincount(net.j, f, n)
+            out[q, p] = out[p, q]
     return out
 
 
-def bundle_direction(gaps: np.ndarray, gram: np.ndarray, t: float) -> np.ndarray:
-    """Weights ``c`` (K,) of the proximal bundle step ``d = t sum_k c_k g_k``.
+def bundle_step(grads: np.ndarray, gaps: np.ndarray, t: float,
+                rows: LinearRows | None = None, scale: np.ndarray | None = None,
+                ball: tuple[np.ndarray, float] | None = None) -> np.ndarray:
+    """The proximal bundle step on the cluster's first-order model, ``D`` (movers, 3).
 
-    ``c`` minimises ``t/2 c^T G c + c . gaps`` over the simplex (``G`` the Gram matrix of
-    the gradients ``g_k``, ``gaps`` the eigenvalues' distances above lambda_2): the dual of
-    maximising ``min_k (gaps_k + g_k . d) - |d|^2 / (2 t)``. With one eigenvalue, or gaps
-    large against ``t |g|^2``, ``c = e_1`` (the Fiedler gradient); with a tight cluster
-    it is the least-norm point of the gradients' hull, a direction raising all of them.
+    Maximises ``lambda_min(diag(gaps) + [G_kl . D]) - |D|^2 / (2 t)`` subject to
+    ``rows``: a direction that raises every eigenvalue of the cluster, not only lambda_2's
+    Rayleigh quotient (which a repeated eigenvalue's rotation undoes). Its dual is a QP in
+    ``Y`` (K x K, positive semidefinite, trace 1) and one multiplier ``mu_p >= 0`` per row,
+    ``min t/2 |G*(Y) + A^T mu|^2 + <diag(gaps), Y> - need . mu`` with
+    ``D = t (G*(Y) + A^T mu)``, ``G*(Y) = sum_kl Y_kl G_kl``; solved by accelerated
+    projected gradient (FISTA: eigenvalues of ``Y`` onto the simplex, ``mu`` clipped at 0).
+    A well separated lambda_2 (large gaps against ``t |g|^2``) gives ``Y = e_1 e_1^T``,
+    the plain gradient. Approximate when the iterations stop early: the caller checks the
+    step in true geometry.
 
     Parameters
     ----------
+    grads : numpy.ndarray
+        (K, K, movers, 3) :func:`cluster_gradients` of the movers.
     gaps : numpy.ndarray
-        (K,) ``lambda_{k+1} - lambda_2`` (>= 0, first entry 0).
-    gram : numpy.ndarray
-        (K, K) ``g_k . g_l``.
+        (K,) eigenvalues above lambda_2 (first entry 0).
     t : float
         Step scale (m^2 per eigenvalue unit), > 0.
+    rows : LinearRows, optional
+        Constraints on ``D`` (e.g. first-order separations, the step ball, the bands).
+    scale : numpy.ndarray, optional
+        (movers,) metric: the proximal term is ``sum_i |D_i|^2 / (2 t scale_i^2)``, so
+        mover i's step is ``scale_i^2`` times longer for the same pull (a diagonal
+        preconditioner).
+    ball : (numpy.ndarray, float), optional
+        The movers' offsets (movers, 3) from their balls' centres and the radius: each
+        step is clipped to its ball (before the rows are checked against it).
 
     Returns
     -------
     numpy.ndarray
-        (K,) non-negative weights summing to 1.
+        (movers, 3) step.
     """
+    m = grads.shape[2]
+    w = np.ones(m) if scale is None else np.asarray(scale, dtype=float)
     gaps = np.asarray(gaps, dtype=float)
-    k = len(gaps)
-    q = t * np.asarray(gram, dtype=float)
-    best, best_c = np.inf, np.eye(k)[0]
-    for size in range(1, k + 1):
-        for support in combinations(range(k), size):
-            s = list(support)
-            c = _simplex_face(q[np.ix_(s, s)], gaps[s])
-            if c is None or np.any(c < -1e-12):
-                continue
-            full = np.zeros(k)
-            full[s] = np.maximum(c, 0.0)
-            full /= full.sum()
-            value = 0.5 * full @ q @ full + full @ gaps
-            if value < best:
-                best, best_c = value, full
-    return best_c
+    # eigenvalues the step cannot reach (a gap beyond what the linear model moves either
+    # eigenvalue by) leave the cluster: their weight in Y would be 0
+    size = np.array([float(np.sum((grads[j, j] * w[:, None]) ** 2)) for j in range(len(gaps))])
+    reach = t * (size[0] + size)
+    k = max(1, int(np.sum(gaps <= reach)))
+    if k < len(gaps):
+        order = np.flatnonzero(gaps <= reach)[:k]
+        grads, gaps = grads[np.ix_(order, order)], gaps[order]
+    # in the variable E = D / scale the metric is Euclidean
+    flat = (grads * w[None, None, :, None]).reshape(k * k, m * 3)
+    delta = np.diag(gaps)
+
+    def clipped(d: np.ndarray) -> np.ndarray:
+        if ball is None:
+            return d
+        offset, radius = ball
+        y = offset + d
+        r = np.linalg.norm(y, axis=1)
+        return y * np.minimum(1.0, radius / np.maximum(r, 1e-300))[:, None] - offset
+
+    z = _dual(flat, None, delta.ravel(), t, k)
+    d = clipped(t * (z @ flat).reshape(m, 3) * w[:, None])
+    if rows is None or not len(rows.need):
+        return d
+    # active set: rows the free step breaks or nearly reaches, grown until it keeps them all
+    active = np.zeros(len(rows.need), dtype=bool)
+    for _ in range(ACTIVE_ROUNDS):
+        short = rows.need - _apply(rows, d)
+        span = max(float(np.linalg.norm(d, axis=1).max()), 1e-9)
+        if not np.any(short[~active] > 1e-6 * span):
+            break
+        active |= short > -0.1 * span
+        idx = np.flatnonzero(active)
+        if len(idx) > MAX_ROWS:  # the most violated ones
+            idx = idx[np.argsort(-short[idx])[:MAX_ROWS]]
+        a, b = rows.a[idx], rows.b[idx]
+        ia, ib = np.flatnonzero(a >= 0), np.flatnonzero(b >= 0)
+        # A (rows, 3 movers) of the scaled variable: unit at a's columns, -unit at b's
+        cols = np.concatenate([3 * a[ia][:, None] + np.arange(3), 3 * b[ib][:, None] + np.arange(3)])
+        vals = np.concatenate([rows.unit[idx][ia] * w[a[ia], None],
+                               -rows.unit[idx][ib] * w[b[ib], None]])
+        rr = np.concatenate([np.repeat(ia, 3), np.repeat(ib, 3)])
+        amat = sp.csr_matrix((vals.ravel(), (rr, cols.ravel())), shape=(len(idx), 3 * m))
+        z = _dual(flat, amat, np.concatenate([delta.ravel(), -rows.need[idx]]), t, k)
+        d = clipped(t * (z[:k * k] @ flat + amat.T @ z[k * k:]).reshape(m, 3) * w[:, None])
+    return d
 
 
-def _simplex_face(q: np.ndarray, b: np.ndarray) -> np.ndarray | None:
-    """Minimiser of ``c^T q c / 2 + b . c`` on ``sum c = 1`` (None if not unique)."""
-    m = len(b)
-    if m == 1:
+def _apply(rows: LinearRows, d: np.ndarray) -> np.ndarray:
+    """``unit_p . (D_a - D_b)`` per row (a robot index -1 contributes 0)."""
+    da = np.where(rows.a[:, None] >= 0, d[np.maximum(rows.a, 0)], 0.0)
+    db = np.where(rows.b[:, None] >= 0, d[np.maximum(rows.b, 0)], 0.0)
+    return np.einsum("pi,pi->p", rows.unit, da - db)
+
+
+def _dual(flat: np.ndarray, amat: sp.csr_matrix | None, lin: np.ndarray, t: float,
+          k: int) -> np.ndarray:
+    """FISTA on the step's dual ``min t/2 z^T H z + lin . z`` over ``z = (vec Y, mu)``,
+    ``Y`` in the spectraplex and ``mu >= 0``; ``H = B B^T`` with ``B = [G; A]``, formed
+    once (K^2 + rows square), so each iteration is one small product."""
+    if amat is None:
+        hess = flat @ flat.T
+    else:
+        fa = (amat @ flat.T).T  # (K^2, rows)
+        hess = np.block([[flat @ flat.T, fa], [fa.T, (amat @ amat.T).toarray()]])
+    kk = k * k
+    if k == 1 and amat is None:
         return np.ones(1)
-    kkt = np.zeros((m + 1, m + 1))
-    kkt[:m, :m] = q
-    kkt[:m, m] = kkt[m, :m] = 1.0
-    rhs = np.concatenate([-b, [1.0]])
-    try:
-        sol = np.linalg.solve(kkt, rhs)
-    except np.linalg.LinAlgError:
-        return None
-    if not np.all(np.isfinite(sol)):
-        return None
-    return sol[:m]
+    # Lipschitz constant of the gradient t H z: H's largest eigenvalue by power iteration
+    v = np.ones(len(lin)) / np.sqrt(len(lin))
+    top = 1.0
+    for _ in range(POWER_ITERATIONS):
+        v = hess @ v
+        top = float(np.linalg.norm(v))
+        if top <= 0.0:
+            break
+        v /= top
+    lip = t * max(top, 1e-300) * 1.5
+    z = np.zeros(len(lin))
+    z[0] = 1.0  # Y = e_1 e_1^T: the Fiedler gradient
+    z_prev, z_acc, theta = z.copy(), z.copy(), 1.0
+    for _ in range(DUAL_ITERATIONS):
+        z = z_acc - (t * (hess @ z_acc) + lin) / lip
+        z[:kk] = _spectraplex(z[:kk].reshape(k, k)).ravel()
+        z[kk:] = np.maximum(z[kk:], 0.0)
+        theta_next = (1.0 + np.sqrt(1.0 + 4.0 * theta**2)) / 2.0
+        z_acc = z + (theta - 1.0) / theta_next * (z - z_prev)
+        if np.abs(z - z_prev).max() < 1e-8:
+            break
+        z_prev, theta = z, theta_next
+    return z
+
+
+def _spectraplex(y: np.ndarray) -> np.ndarray:
+    """Projection of a symmetric matrix onto {Y >= 0, trace Y = 1}."""
+    if y.shape == (1, 1):
+        return np.ones((1, 1))
+    if y.shape == (2, 2):  # closed form: eigenvalues mid +- r
+        mid = (y[0, 0] + y[1, 1]) / 2.0
+        r = float(np.hypot((y[0, 0] - y[1, 1]) / 2.0, (y[0, 1] + y[1, 0]) / 2.0))
+        sym = (y + y.T) / 2.0
+        if 2.0 * r >= 1.0:  # rank one: the top eigenvector's projector
+            return (sym - (mid - r) * np.eye(2)) / (2.0 * r)
+        return sym - (mid - 0.5) * np.eye(2)
+    w, v = np.linalg.eigh((y + y.T) / 2.0)
+    return (v * _simplex(w)) @ v.T
+
+
+def _simplex(w: np.ndarray) -> np.ndarray:
+    """Euclidean projection of a vector onto the probability simplex."""
+    s = np.sort(w)[::-1]
+    cum = np.cumsum(s) - 1.0
+    idx = np.arange(1, len(w) + 1)
+    r = idx[s - cum / idx > 0][-1]
+    return np.maximum(w - cum[r - 1] / r, 0.0)

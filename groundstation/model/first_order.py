@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 from threadpoolctl import ThreadpoolController
 
 from groundstation.model import planning as _planning
-from groundstation.model.eigen_cluster import bundle_direction, eigen_gradients
+from groundstation.model.eigen_cluster import bundle_step, cluster_gradients
 from groundstation.model.faults import NO_FAULTS, Faults
 from groundstation.model.graph import DISCONNECTED
 from groundstation.model.links import LinkModel
@@ -33,7 +33,7 @@ from groundstation.model.sparse_graph import (
     sparse_links,
 )
 from groundstation.model.spec import Limits
-from groundstation.model.step_limits import StepLimits
+from groundstation.model.step_limits import Hold, StepLimits
 from groundstation.model.vocab import UpdateStatus
 
 __all__ = ["FirstOrderPlanner"]
@@ -94,7 +94,8 @@ class FirstOrderPlanner:
     def __init__(self, team_index: np.ndarray, links: LinkModel, limits: Limits,
                  retries: int = 4, clock: Callable[[], float] | None = None,
                  cluster: int = 3, max_evals: int = 20, grow: float = 2.0,
-                 shrink: float = 0.3, min_move_m: float = 1e-3) -> None:
+                 shrink: float = 0.3, min_move_m: float = 1e-3,
+                 precondition_max: float = 1e6) -> None:
         self.team_index = np.asarray(team_index, dtype=int)
         self.links = links
         self.limits = limits
@@ -105,6 +106,7 @@ class FirstOrderPlanner:
         self.grow = grow
         self.shrink = shrink
         self.min_move_m = min_move_m
+        self.precondition_max = precondition_max
         self._warm: np.ndarray | None = None
         self._solver_s = 0.0
 
@@ -176,23 +178,29 @@ class FirstOrderPlanner:
         t: float | None = None
         evals, first_ok, reason, tries = 0, False, "", 0
         while evals < self.max_evals and tries < 4 * self.max_evals:
-            grads = eigen_gradients(cur[keep], net, vectors[:, 1:])[:, ml]
+            grads = cluster_gradients(cur[keep], net, vectors[:, 1:])[:, :, ml]
             self._tangent(grads, cur[move] - x0[move], cur[move, 2], lim.bands_m, radius)
-            flat = grads.reshape(len(grads), -1)
-            gram = flat @ flat.T
             gaps = values[1:] - values[1]
-            top = float(np.linalg.norm(grads[0], axis=1).max())
+            top = float(np.linalg.norm(grads[0, 0], axis=1).max())
             if not np.isfinite(top) or top <= 0.0:
                 return cur, lam, evals, first_ok, reason or "zero first-order gradient"
+            # steepest ascent in the movers' own step balls rather than in one Euclidean
+            # ball: a mover's step scaled up by its gradient's weakness (up to
+            # precondition_max), so the ends of a strip move as its middle does
+            weak = np.linalg.norm(grads[0, 0], axis=1) / top
+            scale = np.clip(1.0 / np.sqrt(np.maximum(weak, 1e-300)), 1.0,
+                            np.sqrt(self.precondition_max))
             if t is None:
                 t = radius / top
+            hold = self._hold(net, keep, teams)
             moved_on = False
             while evals < self.max_evals and tries < 4 * self.max_evals:
                 tries += 1
-                c = bundle_direction(gaps, gram, t)
-                d = t * np.tensordot(c, grads, axes=1)
-                if float(np.linalg.norm(d, axis=1).max()) < self.min_move_m:
+                free = t * float(np.linalg.norm(grads, axis=3).max())
+                if free < self.min_move_m:
                     return cur, lam, evals, first_ok, reason
+                rows = lim.linear_rows(x0, cur, min(free, 2.0 * radius), hold)
+                d = bundle_step(grads, gaps, t, rows, scale, (cur[move] - x0[move], radius))
                 target = cur.copy()
                 target[move] += d
                 trial = lim.project(x0, cur, target, radius)
@@ -223,21 +231,32 @@ class FirstOrderPlanner:
         log.debug("first-order climb: %d evaluations, lambda2 %.6g -> %.6g", evals, lam0, lam)
         return cur, lam, evals, first_ok, reason
 
+    def _hold(self, net: SparseLinks, keep: np.ndarray, teams: np.ndarray) -> Hold:
+        """Every link, to be kept inside its law's rho2: beyond it the weight drops to 0 at
+        once, which the gradient cannot see, and a lost link never raises lambda_2."""
+        same = teams[net.i] == teams[net.j]
+        rho2 = np.where(same, self.links.same_team.rho2_m, self.links.cross_team.rho2_m)
+        return Hold(keep[net.i], keep[net.j], rho2 * (1.0 - 1e-3))
+
     @staticmethod
     def _tangent(grads: np.ndarray, offset: np.ndarray, z: np.ndarray, bands: np.ndarray,
                  radius: float) -> None:
-        """Remove, in place, each gradient's components that the active limits block."""
+        """Remove, in place, the gradients' components that an active band or step ball
+        blocks: all vertical ones of a mover held at one altitude, and the outward part of
+        each eigenvalue's gradient for a mover on its band's edge or its ball's rim."""
         low = z <= bands[:, 0] + 1e-12
         high = z >= bands[:, 1] - 1e-12
-        gz = grads[:, :, 2]
-        gz[(low[None, :] & (gz < 0)) | (high[None, :] & (gz > 0))] = 0.0
+        grads[:, :, low & high, 2] = 0.0
         r = np.linalg.norm(offset, axis=1)
         rim = r >= radius * (1 - 1e-9)
-        if not np.any(rim):
-            return
-        unit = offset[rim] / r[rim, None]
-        out = np.einsum("kmi,mi->km", grads[:, rim], unit)
-        grads[:, rim] -= np.maximum(out, 0.0)[:, :, None] * unit[None]
+        unit = offset[rim] / np.maximum(r[rim], 1e-300)[:, None]
+        for j in range(grads.shape[0]):
+            g = grads[j, j]
+            gz = g[:, 2]
+            gz[(low & (gz < 0)) | (high & (gz > 0))] = 0.0
+            if np.any(rim):
+                out = np.einsum("mi,mi->m", g[rim], unit)
+                g[rim] -= np.maximum(out, 0.0)[:, None] * unit
 
     # -- eigen ---------------------------------------------------------------------------
 

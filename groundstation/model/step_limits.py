@@ -14,12 +14,22 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from groundstation.model.eigen_cluster import LinearRows
 from groundstation.model.spec import Limits
 
-__all__ = ["StepLimits"]
+__all__ = ["Hold", "StepLimits"]
 
 #: Push-apart sweeps of the separation projection before offending robots are put back.
 PUSH_SWEEPS = 60
+
+
+@dataclass(frozen=True)
+class Hold:
+    """Pairs (global indices ``a``, ``b``) a step should keep within ``within_m`` (pairs,)."""
+
+    a: np.ndarray
+    b: np.ndarray
+    within_m: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -86,12 +96,16 @@ class StepLimits:
         mover = np.zeros(len(start), dtype=bool)
         mover[move] = True
 
-        def clip(xn: np.ndarray) -> None:
-            d = xn[move] - start[move]
+        def clip_movers(y: np.ndarray) -> np.ndarray:
+            d = y - start[move]
             norms = np.linalg.norm(d, axis=1)
             scale = np.where(norms > radius_m, radius_m / np.maximum(norms, 1e-300), 1.0)
-            xn[move] = start[move] + d * scale[:, None]
-            xn[move, 2] = np.clip(xn[move, 2], bands[:, 0], bands[:, 1])
+            y = start[move] + d * scale[:, None]
+            y[:, 2] = np.clip(y[:, 2], bands[:, 0], bands[:, 1])
+            return y
+
+        def clip(xn: np.ndarray) -> None:
+            xn[move] = clip_movers(xn[move])
 
         xn = current.copy()
         xn[move] = target[move]
@@ -120,6 +134,61 @@ class StepLimits:
             back = np.unique(np.concatenate([a[moved[a]], b[moved[b]]]))
             xn[back] = current[back]
             moved[back] = False
+
+    def linear_rows(self, start: np.ndarray, current: np.ndarray, reach_m: float,
+                    hold: Hold | None = None) -> LinearRows:
+        """The limits to first order around ``current``, for a step of at most ``reach_m``
+        per mover (rows that such a step cannot reach are left out).
+
+        Separation: ``n_ab . (D_a - D_b) >= sep - d_ab`` (``n_ab`` the pair's unit vector):
+        the distance is convex in the positions, so this first-order distance is a lower
+        bound of the true one, and a step keeping the rows keeps the true separation.
+        ``hold`` pairs: ``-n_ab . (D_a - D_b) >= d_ab - within`` (to first order no
+        farther than ``within``). The step ball and the bands are not rows: the
+        projection clips them exactly.
+        """
+        move = self.move
+        local = np.full(len(current), -1)
+        local[move] = np.arange(len(move))
+        mover = local >= 0
+        pa, pb, sep = self._pairs_within(current, mover, 2.0 * reach_m)
+        v = current[pa] - current[pb]
+        dist = np.linalg.norm(v, axis=1)
+        a, b = [local[pa]], [local[pb]]
+        unit = [v / np.maximum(dist, 1e-12)[:, None]]
+        need = [sep * (1.0 + 2e-4) - dist]
+        if hold is not None and len(hold.a):
+            hv = current[hold.a] - current[hold.b]
+            hd = np.linalg.norm(hv, axis=1)
+            near = (hd > hold.within_m - 2.0 * reach_m) & (mover[hold.a] | mover[hold.b])
+            a.append(local[hold.a[near]])
+            b.append(local[hold.b[near]])
+            unit.append(-hv[near] / np.maximum(hd[near], 1e-12)[:, None])
+            need.append(hd[near] - hold.within_m[near])
+        return LinearRows(np.concatenate(a), np.concatenate(b), np.vstack(unit),
+                          np.concatenate(need))
+
+    def _pairs_within(self, xn: np.ndarray, moving: np.ndarray,
+                      margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Same-team pairs (at least one moving) closer than their separation + ``margin``."""
+        out_a, out_b, out_s = [], [], []
+        teams = self.team_index[self.keep]
+        for t in np.unique(teams):
+            sep = float(self.limits.min_separation_m[t])
+            members = self.keep[teams == t]
+            if sep <= 0 or len(members) < 2:
+                continue
+            pairs = cKDTree(xn[members]).query_pairs(sep + margin, output_type="ndarray")
+            if not len(pairs):
+                continue
+            a, b = members[pairs[:, 0]], members[pairs[:, 1]]
+            hit = moving[a] | moving[b]
+            out_a.append(a[hit])
+            out_b.append(b[hit])
+            out_s.append(np.full(int(hit.sum()), sep))
+        if not out_a:
+            return np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0)
+        return np.concatenate(out_a), np.concatenate(out_b), np.concatenate(out_s)
 
     def violation(self, start: np.ndarray, xn: np.ndarray, radius_m: float) -> str:
         """Empty if ``xn`` keeps every limit for the robots that moved from ``start``, else
