@@ -22,11 +22,10 @@ from groundstation.model.sparse_graph import SparseLinks
 
 __all__ = ["LinearRows", "bundle_step", "cluster_gradients"]
 
-#: Iterations of the accelerated projected gradient on the step's dual QP, power
-#: iterations for its step size, and rounds of growing the active rows.
-DUAL_ITERATIONS = 60
-POWER_ITERATIONS = 8
-ACTIVE_ROUNDS = 3
+#: Iterations of the accelerated projected gradient on the step's dual QP, and rounds
+#: of growing its active rows.
+DUAL_ITERATIONS = 30
+ACTIVE_ROUNDS = 2
 #: At most this many rows in the step's QP (the most violated ones).
 MAX_ROWS = 1500
 
@@ -128,17 +127,6 @@ def bundle_step(grads: np.ndarray, gaps: np.ndarray, t: float,
     m = grads.shape[2]
     w = np.ones(m) if scale is None else np.asarray(scale, dtype=float)
     gaps = np.asarray(gaps, dtype=float)
-    # eigenvalues the step cannot reach (a gap beyond what the linear model moves either
-    # eigenvalue by) leave the cluster: their weight in Y would be 0
-    size = np.array([float(np.sum((grads[j, j] * w[:, None]) ** 2)) for j in range(len(gaps))])
-    reach = t * (size[0] + size)
-    k = max(1, int(np.sum(gaps <= reach)))
-    if k < len(gaps):
-        order = np.flatnonzero(gaps <= reach)[:k]
-        grads, gaps = grads[np.ix_(order, order)], gaps[order]
-    # in the variable E = D / scale the metric is Euclidean
-    flat = (grads * w[None, None, :, None]).reshape(k * k, m * 3)
-    delta = np.diag(gaps)
 
     def clipped(d: np.ndarray) -> np.ndarray:
         if ball is None:
@@ -148,6 +136,19 @@ def bundle_step(grads: np.ndarray, gaps: np.ndarray, t: float,
         r = np.linalg.norm(y, axis=1)
         return y * np.minimum(1.0, radius / np.maximum(r, 1e-300))[:, None] - offset
 
+    # eigenvalues that lambda_2's own step cannot reach (a gap beyond the first-order
+    # change of either, or of their coupling) leave the cluster: their weight in Y is 0
+    plain = clipped(t * grads[0, 0] * (w**2)[:, None])
+    change = np.abs(np.einsum("klmi,mi->kl", grads, plain))
+    near = gaps <= change[0, 0] + np.diag(change) + 2.0 * change[0]
+    near[0] = True
+    k = int(near.sum())
+    if k < len(gaps):
+        order = np.flatnonzero(near)
+        grads, gaps = grads[np.ix_(order, order)], gaps[order]
+    # in the variable E = D / scale the metric is Euclidean
+    flat = (grads * w[None, None, :, None]).reshape(k * k, m * 3)
+    delta = np.diag(gaps)
     z = _dual(flat, None, delta.ravel(), t, k)
     d = clipped(t * (z @ flat).reshape(m, 3) * w[:, None])
     if rows is None or not len(rows.need):
@@ -196,16 +197,9 @@ def _dual(flat: np.ndarray, amat: sp.csr_matrix | None, lin: np.ndarray, t: floa
     kk = k * k
     if k == 1 and amat is None:
         return np.ones(1)
-    # Lipschitz constant of the gradient t H z: H's largest eigenvalue by power iteration
-    v = np.ones(len(lin)) / np.sqrt(len(lin))
-    top = 1.0
-    for _ in range(POWER_ITERATIONS):
-        v = hess @ v
-        top = float(np.linalg.norm(v))
-        if top <= 0.0:
-            break
-        v /= top
-    lip = t * max(top, 1e-300) * 1.5
+    # Lipschitz constant of the gradient t H z: H's largest eigenvalue, bounded by its
+    # largest absolute row sum (Gershgorin)
+    lip = t * max(float(np.abs(hess).sum(axis=1).max()), 1e-300)
     z = np.zeros(len(lin))
     z[0] = 1.0  # Y = e_1 e_1^T: the Fiedler gradient
     z_prev, z_acc, theta = z.copy(), z.copy(), 1.0

@@ -40,6 +40,13 @@ __all__ = ["FirstOrderPlanner"]
 
 log = logging.getLogger(__name__)
 
+#: The inner budget by default: true-lambda_2 evaluations per response up to SMALL_NODES
+#: robots in the network, and above (measured on 2 shared cores: 100+100 robots under
+#: 100 ms, 1000+1000 under 1 s, benchmarks/scale.py).
+SMALL_NODES = 500
+SMALL_EVALS = 12
+LARGE_EVALS = 8
+
 
 @functools.cache
 def _blas() -> ThreadpoolController:
@@ -50,19 +57,23 @@ def _blas() -> ThreadpoolController:
 class FirstOrderPlanner:
     """Best responses by projected supergradient ascent on the true lambda_2.
 
-    Each response iterates from the start ``x0`` up to ``max_evals`` true-lambda_2
+    Each response climbs from the start ``x0`` for up to ``max_evals`` true-lambda_2
     evaluations (one sparse eigensolve each):
 
-    * Direction: the proximal bundle step over the ``cluster`` lowest non-trivial
-      eigenvalues (:func:`~groundstation.model.eigen_cluster.bundle_direction`): the
+    * Direction: the proximal bundle step
+      (:func:`~groundstation.model.eigen_cluster.bundle_step`) on the first-order model
+      of the ``cluster`` lowest non-trivial eigenvalues, cross terms included: the
       Fiedler gradient where lambda_2 is well separated, a direction raising the whole
-      cluster where the eigenvalues are close (lambda_2 alone is not differentiable
-      there). Each eigenvalue's gradient is first made tangent to the limits that are
-      active: no vertical component out of the altitude band, no radial component out of
-      the step ball.
-    * Step: ``d = t g``; the first ``t`` moves the steepest mover ``max_step_m``. The
-      trial ``x + d`` is projected (:class:`~groundstation.model.step_limits.StepLimits`:
-      the ball of ``max_step_m`` around ``x0``, the bands, the separation from every
+      cluster where the eigenvalues are close or repeated (lambda_2 alone is not
+      differentiable there). Subject, to first order, to every same-team separation and
+      to keeping each link inside its law's rho2 (beyond it the weight drops to 0 at once,
+      which the gradient cannot see). Each mover's step is scaled by its gradient's
+      weakness (a diagonal preconditioner: steepest ascent in the movers' own step balls,
+      so the ends of a strip move as its middle does), and the outward parts of the
+      gradients of movers on their band's edge or ball's rim are removed.
+    * Step: the scale ``t`` starts where the steepest mover would move ``max_step_m``;
+      the trial is projected (:class:`~groundstation.model.step_limits.StepLimits`: the
+      ball of ``max_step_m`` around ``x0``, the bands, the separation from every
       same-team robot, moving or still) and accepted if the true lambda_2 rises; then
       ``t`` grows by ``grow``, else it shrinks by ``shrink`` (backtracking).
     * Stop: the evaluations are spent, or the step moves no robot ``min_move_m``.
@@ -82,18 +93,21 @@ class FirstOrderPlanner:
         Seconds for ``solve_ms`` / ``solver_ms`` (injected; default: the SDP planner's).
     cluster : int
         Eigenvalues above the trivial one in the bundle (lambda_2 ... lambda_{cluster+1}).
-    max_evals : int
-        True-lambda_2 evaluations per response (the inner budget; deterministic, unlike a
-        time budget, so a game's outcome depends on its inputs alone).
+    max_evals : int, optional
+        True-lambda_2 evaluations per response (the inner budget; default
+        :data:`SMALL_EVALS` up to :data:`SMALL_NODES` robots, :data:`LARGE_EVALS` above).
+        A count, not a time, so that a game's outcome depends on its inputs alone.
     grow, shrink : float
         Factors of ``t`` after an accepted and a rejected trial.
     min_move_m : float
         A trial moving no robot this far ends the ascent.
+    precondition_max : float
+        Largest factor by which the preconditioner lengthens a mover's step.
     """
 
     def __init__(self, team_index: np.ndarray, links: LinkModel, limits: Limits,
                  retries: int = 4, clock: Callable[[], float] | None = None,
-                 cluster: int = 3, max_evals: int = 20, grow: float = 2.0,
+                 cluster: int = 3, max_evals: int | None = None, grow: float = 2.0,
                  shrink: float = 0.3, min_move_m: float = 1e-3,
                  precondition_max: float = 1e6) -> None:
         self.team_index = np.asarray(team_index, dtype=int)
@@ -177,7 +191,9 @@ class FirstOrderPlanner:
         cur, lam = x0.copy(), lam0
         t: float | None = None
         evals, first_ok, reason, tries = 0, False, "", 0
-        while evals < self.max_evals and tries < 4 * self.max_evals:
+        budget = self.max_evals if self.max_evals is not None else (
+            SMALL_EVALS if len(keep) <= SMALL_NODES else LARGE_EVALS)
+        while evals < budget and tries < 4 * budget:
             grads = cluster_gradients(cur[keep], net, vectors[:, 1:])[:, :, ml]
             self._tangent(grads, cur[move] - x0[move], cur[move, 2], lim.bands_m, radius)
             gaps = values[1:] - values[1]
@@ -194,9 +210,10 @@ class FirstOrderPlanner:
                 t = radius / top
             hold = self._hold(net, keep, teams)
             moved_on = False
-            while evals < self.max_evals and tries < 4 * self.max_evals:
+            while evals < budget and tries < 4 * budget:
                 tries += 1
-                free = t * float(np.linalg.norm(grads, axis=3).max())
+                free = t * float((np.linalg.norm(grads, axis=3).max(axis=(0, 1))
+                                  * scale**2).max())
                 if free < self.min_move_m:
                     return cur, lam, evals, first_ok, reason
                 rows = lim.linear_rows(x0, cur, min(free, 2.0 * radius), hold)
@@ -212,11 +229,7 @@ class FirstOrderPlanner:
                     continue
                 evals += 1
                 new = sparse_links(trial[keep], teams, self.links, cut)
-                if int(components(new).max()) > 0:
-                    reason = "the network would split"
-                    t *= self.shrink
-                    continue
-                vals, vecs = self._eigen(new)
+                vals, vecs = self._eigen(new)  # split: lambda_2 ~ 0, below lam
                 lam_t = max(float(vals[1]), 0.0)
                 if lam_t > lam:
                     first_ok = first_ok or evals == 1
