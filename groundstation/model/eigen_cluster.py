@@ -24,7 +24,7 @@ __all__ = ["LinearRows", "bundle_step", "cluster_gradients"]
 
 #: Iterations of the accelerated projected gradient on the step's dual QP, and rounds
 #: of growing its active rows.
-DUAL_ITERATIONS = 30
+DUAL_ITERATIONS = 15
 ACTIVE_ROUNDS = 2
 #: At most this many rows in the step's QP (the most violated ones).
 MAX_ROWS = 1500
