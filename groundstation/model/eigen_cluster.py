@@ -1,14 +1,15 @@
-"""Ascent directions for lambda_2 when the lowest eigenvalues cluster (pure, sparse).
+"""Ascent steps for lambda_2 when the lowest eigenvalues cluster (pure, sparse).
 
 lambda_2 is not differentiable where it is repeated, and where it is nearly repeated its
 gradient is a poor guide: a step along the Fiedler vector's gradient alone raises lambda_2
-until lambda_3 crosses it, then lambda_3 (now the lowest) is what the step lowered. The
-standard remedy for the minimum of a few smooth functions (here the eigenvalues
-``lambda_2 <= ... <= lambda_{K+1}``) is the proximal bundle step: maximise the smallest
-linear model ``lambda_k + g_k . d`` minus ``|d|^2 / (2 t)``. Its dual is a QP over the
-simplex of K weights, solved here exactly by enumerating the supports (K <= 5, so at most
-31 tiny linear systems). Eigenvalues far above lambda_2 get weight 0 unless the step is
-long enough to reach them; a simple, well separated lambda_2 gives the plain gradient.
+until lambda_3 crosses it, and the rotation of a (nearly) repeated pair's eigenvectors can
+undo what either eigenvalue's own gradient predicts. The first-order model that holds
+there is the cluster's block ``diag(lambda) + [G_kl . D]`` of ``U^T L(x + D) U`` (``U``
+the cluster's eigenvectors, :func:`cluster_gradients`), whose smallest eigenvalue is what
+the SDP's LMI sees. :func:`bundle_step` maximises it minus ``|D|^2 / (2 t)`` (the
+proximal bundle step), under linear rows (first-order separations, links kept inside
+rho2): a simple, well separated lambda_2 gives its plain gradient, a cluster a step
+that raises all of it.
 """
 
 from __future__ import annotations
@@ -110,7 +111,7 @@ def bundle_step(grads: np.ndarray, gaps: np.ndarray, t: float,
     t : float
         Step scale (m^2 per eigenvalue unit), > 0.
     rows : LinearRows, optional
-        Constraints on ``D`` (e.g. first-order separations, the step ball, the bands).
+        Constraints on ``D`` (e.g. first-order separations, links kept inside rho2).
     scale : numpy.ndarray, optional
         (movers,) metric: the proximal term is ``sum_i |D_i|^2 / (2 t scale_i^2)``, so
         mover i's step is ``scale_i^2`` times longer for the same pull (a diagonal

@@ -3,8 +3,8 @@
 A response starts from ``start`` (the positions when it was asked); each mover may end
 anywhere in its ball of ``radius_m`` around its start, inside its team's altitude band,
 and at least its team's minimum separation from EVERY other robot of its team still in
-the network: movers, and robots that do not move (the other movers' team-mates held
-still, frozen robots). Removed robots are out of the network and constrain nothing.
+the network: movers, and robots of the team this response does not move (frozen ones
+among them). Removed robots are out of the network and constrain nothing.
 """
 
 from __future__ import annotations

@@ -17,6 +17,7 @@ from groundstation.model.game import play
 from groundstation.model.links import LinkModel, LinkParams
 from groundstation.model.planning import Limits
 from groundstation.model.sparse_graph import laplacian, lowest_eigenpairs, sparse_links
+from groundstation.model.step_limits import StepLimits
 from groundstation.model.vocab import UpdateStatus
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -160,6 +161,22 @@ def test_a_mover_pulled_onto_a_frozen_team_mate_stops_at_the_separation():
     assert r.lambda2_after > r.lambda2_before
     for i, j in ((0, 1), (0, 2), (1, 2)):
         assert np.linalg.norm(xn[i] - xn[j]) >= SEP - 1e-9
+
+
+def test_projection_keeps_a_mover_off_a_still_team_mate():
+    """A target on top of a still robot of the mover's team (pairs with one robot still
+    count): the mover ends at the separation from it, the still robot does not budge."""
+    x = np.array([[0.0, 0.0, 3.0], [1.0, 0.0, 3.0], [0.5, 3.0, 0.0], [1.5, 3.0, 0.0]])
+    teams = np.array([0, 0, 1, 1])
+    lim = StepLimits.of(teams, LIMITS, np.arange(4), np.array([0]))
+    target = x.copy()
+    target[0] = [0.95, 0.0, 3.0]  # 0.05 m from still robot 1
+    xn = lim.project(x, x, target, 1.0)
+    np.testing.assert_array_equal(xn[1:], x[1:])
+    assert np.linalg.norm(xn[0] - xn[1]) >= SEP - 1e-9
+    assert np.linalg.norm(xn[0] - x[0]) <= 1.0 + 1e-9
+    assert lim.violation(x, xn, 1.0) == ""
+    assert lim.violation(x, target, 1.0).startswith("robots 0 and 1")
 
 
 def test_case_study_game_within_one_percent_of_the_sdp_game():
