@@ -28,7 +28,7 @@ __all__ = ["LinearRows", "bundle_step", "cluster_gradients"]
 DUAL_ITERATIONS = 15
 ACTIVE_ROUNDS = 2
 #: At most this many rows in the step's QP (the most violated ones).
-MAX_ROWS = 1500
+MAX_ROWS = 300
 
 
 @dataclass(frozen=True)

@@ -193,7 +193,7 @@ class FirstOrderPlanner:
         evals, first_ok, reason, tries = 0, False, "", 0
         budget = self.max_evals if self.max_evals is not None else (
             SMALL_EVALS if len(keep) <= SMALL_NODES else LARGE_EVALS)
-        while evals < budget and tries < 4 * budget:
+        while evals < budget and tries < 2 * budget:
             grads = cluster_gradients(cur[keep], net, vectors[:, 1:])[:, :, ml]
             self._tangent(grads, cur[move] - x0[move], cur[move, 2], lim.bands_m, radius)
             gaps = values[1:] - values[1]
@@ -210,7 +210,7 @@ class FirstOrderPlanner:
                 t = radius / top
             hold = self._hold(net, keep, teams)
             moved_on = False
-            while evals < budget and tries < 4 * budget:
+            while evals < budget and tries < 2 * budget:
                 tries += 1
                 free = t * float((np.linalg.norm(grads, axis=3).max(axis=(0, 1))
                                   * scale**2).max())

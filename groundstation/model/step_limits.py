@@ -110,12 +110,21 @@ class StepLimits:
         xn = current.copy()
         xn[move] = target[move]
         clip(xn)
+        # candidate pairs once, within a margin; found again only when a mover has been
+        # pushed farther than half of it since
+        margin = 0.25 * float(max(self.limits.min_separation_m))
+        ca, cb, csep = self._pairs_within(xn, mover, margin)
+        anchor = xn.copy()
         for _ in range(PUSH_SWEEPS):
-            a, b, sep = self.close_pairs(xn, mover)
-            if not len(a):
-                break
-            v = xn[a] - xn[b]
+            if float(np.abs(xn - anchor).max(initial=0.0)) > margin / 2:
+                ca, cb, csep = self._pairs_within(xn, mover, margin)
+                anchor = xn.copy()
+            v = xn[ca] - xn[cb]
             d = np.linalg.norm(v, axis=1)
+            hit = d < csep - 1e-9
+            if not np.any(hit):
+                break
+            a, b, sep, v, d = ca[hit], cb[hit], csep[hit], v[hit], d[hit]
             v = np.where(d[:, None] > 1e-12, v / np.maximum(d, 1e-12)[:, None], [1.0, 0.0, 0.0])
             gap = sep * (1.0 + 1e-4) - d
             both = mover[a] & mover[b]
