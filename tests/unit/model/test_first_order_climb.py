@@ -81,12 +81,12 @@ def test_climb_reaches_an_independent_ascent(team, band):
     r = FirstOrderPlanner(teams, LINKS, LIMITS, max_evals=40).best_response(x0, movers)
     got = dense_lambda2(r.positions_m, teams)
     assert r.lambda2_after == pytest.approx(got, rel=1e-9)
-    # Measured here: 0.04536 against 0.04103 (UAVs), 0.03743 against 0.03661 (UGVs), i.e.
-    # 10% and 2.2% above. Two local ascents on a non-smooth function: what moves between
+    # Measured here: 0.04536 against 0.04103 (UAVs), 0.03692 against 0.03661 (UGVs), i.e.
+    # 10.6% and 0.9% above. Two local ascents on a non-smooth function: what moves between
     # CPUs is the rounding of each lambda_2 (~1e-12 relative, BLAS/eigensolver paths) and
-    # through it at most a near-tie accept decision late in either climb, which changes
-    # the end by a fraction of one late step's gain (< 0.5% here). 1% covers that and
-    # stays below the measured margins.
+    # through it, rarely, a near-tie accept decision late in either climb; the last five
+    # accepted steps of this climb gain < 0.03% each, so such a flip moves the end by far
+    # less than 1%. So the climb must end no more than 1% below the reference.
     assert got >= want * (1 - 0.01)
 
 
@@ -183,7 +183,7 @@ def test_case_study_game_within_one_percent_of_the_sdp_game():
     sdp_final = GOLDEN["runs"]["none"]["lambda2"][-1]  # the SDP game, tests/golden
     result = play(replace(CASE, method="first_order"), updates=20, with_team_optimal=False)
     # The first-order game's end moves across CPUs only through rounding (eigenvalues to
-    # ~1e-12, near-tie accept decisions): measured 5.7309 here against 5.699, 0.6% above;
+    # ~1e-12, near-tie accept decisions): measured 5.720 here against 5.699, 0.4% above;
     # 1% is the target itself.
     assert result.lambda2[-1] >= sdp_final * (1 - 0.01)
     assert np.all(np.diff(result.lambda2) >= -1e-12 * result.lambda2[1:])
