@@ -1,0 +1,221 @@
+"""The limits every iterate of a first-order best response keeps, in true geometry (pure).
+
+A response starts from ``start`` (the positions when it was asked); each mover may end
+anywhere in its ball of ``radius_m`` around its start, inside its team's altitude band,
+and at least its team's minimum separation from EVERY other robot of its team still in
+the network: movers, and robots of the team this response does not move (frozen ones
+among them). Removed robots are out of the network and constrain nothing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from groundstation.model.eigen_cluster import LinearRows
+from groundstation.model.spec import Limits
+
+__all__ = ["Hold", "StepLimits"]
+
+#: Push-apart sweeps of the separation projection before offending robots are put back.
+PUSH_SWEEPS = 60
+
+
+@dataclass(frozen=True)
+class Hold:
+    """Pairs (global indices ``a``, ``b``) a step should keep within ``within_m`` (pairs,)."""
+
+    a: np.ndarray
+    b: np.ndarray
+    within_m: np.ndarray
+
+
+@dataclass(frozen=True)
+class StepLimits:
+    """One response's limits: who moves, who is in the network, the bands.
+
+    ``team_index`` (n,) of every robot, ``keep`` the global indices still in the network,
+    ``move`` the movers (global indices, a subset of ``keep``), ``bands_m`` (movers, 2)
+    their altitude bands.
+    """
+
+    team_index: np.ndarray
+    limits: Limits
+    keep: np.ndarray
+    move: np.ndarray
+    bands_m: np.ndarray
+
+    @classmethod
+    def of(cls, team_index: np.ndarray, limits: Limits, keep: np.ndarray,
+           move: np.ndarray) -> StepLimits:
+        """The limits for movers ``move`` among the robots ``keep``."""
+        team_index = np.asarray(team_index, dtype=int)
+        bands = np.array([limits.altitude_m[t] for t in team_index[move]],
+                         dtype=float).reshape(-1, 2)
+        return cls(team_index, limits, np.asarray(keep, dtype=int), np.asarray(move, dtype=int),
+                   bands)
+
+    def close_pairs(self, xn: np.ndarray,
+                    moving: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Same-team pairs (global indices) closer than their separation, at least one of
+        the two flagged in ``moving`` (n,) bool; the other may be any robot of the team in
+        the network, moving or not.
+
+        Returns the pair columns ``a``, ``b`` and the team's separation per pair.
+        """
+        out_a, out_b, out_s = [], [], []
+        teams = self.team_index[self.keep]
+        for t in np.unique(teams):
+            sep = float(self.limits.min_separation_m[t])
+            members = self.keep[teams == t]
+            if sep <= 0 or len(members) < 2:
+                continue
+            pairs = cKDTree(xn[members]).query_pairs(sep, output_type="ndarray")
+            if not len(pairs):
+                continue
+            a, b = members[pairs[:, 0]], members[pairs[:, 1]]
+            d = np.linalg.norm(xn[a] - xn[b], axis=1)
+            hit = (d < sep - 1e-9) & (moving[a] | moving[b])
+            out_a.append(a[hit])
+            out_b.append(b[hit])
+            out_s.append(np.full(int(hit.sum()), sep))
+        if not out_a:
+            return np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0)
+        return np.concatenate(out_a), np.concatenate(out_b), np.concatenate(out_s)
+
+    def project(self, start: np.ndarray, current: np.ndarray, target: np.ndarray,
+                radius_m: float) -> np.ndarray:
+        """``target`` (n, 3) made feasible: movers onto their ball of ``radius_m`` around
+        ``start`` and their band, same-team pairs too close pushed apart (a still robot
+        does not budge: its mover takes the whole push), and movers still too close put
+        back where they are in ``current`` (a feasible iterate), until none is.
+        """
+        move, bands = self.move, self.bands_m
+        mover = np.zeros(len(start), dtype=bool)
+        mover[move] = True
+
+        def clip_movers(y: np.ndarray) -> np.ndarray:
+            d = y - start[move]
+            norms = np.linalg.norm(d, axis=1)
+            scale = np.where(norms > radius_m, radius_m / np.maximum(norms, 1e-300), 1.0)
+            y = start[move] + d * scale[:, None]
+            y[:, 2] = np.clip(y[:, 2], bands[:, 0], bands[:, 1])
+            return y
+
+        def clip(xn: np.ndarray) -> None:
+            xn[move] = clip_movers(xn[move])
+
+        xn = current.copy()
+        xn[move] = target[move]
+        clip(xn)
+        # candidate pairs once, within a margin; found again only when a mover has been
+        # pushed farther than half of it since
+        margin = 0.25 * float(max(self.limits.min_separation_m))
+        ca, cb, csep = self._pairs_within(xn, mover, margin)
+        anchor = xn.copy()
+        for _ in range(PUSH_SWEEPS):
+            if float(np.abs(xn - anchor).max(initial=0.0)) > margin / 2:
+                ca, cb, csep = self._pairs_within(xn, mover, margin)
+                anchor = xn.copy()
+            v = xn[ca] - xn[cb]
+            d = np.linalg.norm(v, axis=1)
+            hit = d < csep - 1e-9
+            if not np.any(hit):
+                break
+            a, b, sep, v, d = ca[hit], cb[hit], csep[hit], v[hit], d[hit]
+            v = np.where(d[:, None] > 1e-12, v / np.maximum(d, 1e-12)[:, None], [1.0, 0.0, 0.0])
+            gap = sep * (1.0 + 1e-4) - d
+            both = mover[a] & mover[b]
+            share_a = np.where(both, 0.5, np.where(mover[a], 1.0, 0.0))
+            share_b = np.where(both, 0.5, np.where(mover[b], 1.0, 0.0))
+            push = np.zeros_like(xn)
+            np.add.at(push, a, (gap * share_a)[:, None] * v)
+            np.add.at(push, b, -(gap * share_b)[:, None] * v)
+            xn[move] += push[move]
+            clip(xn)
+        moved = mover & np.any(xn != current, axis=1)
+        while True:
+            a, b, _ = self.close_pairs(xn, moved)
+            if not len(a):
+                return xn
+            back = np.unique(np.concatenate([a[moved[a]], b[moved[b]]]))
+            xn[back] = current[back]
+            moved[back] = False
+
+    def linear_rows(self, start: np.ndarray, current: np.ndarray, reach_m: float,
+                    hold: Hold | None = None) -> LinearRows:
+        """The limits to first order around ``current``, for a step of at most ``reach_m``
+        per mover (rows that such a step cannot reach are left out).
+
+        Separation: ``n_ab . (D_a - D_b) >= sep - d_ab`` (``n_ab`` the pair's unit vector):
+        the distance is convex in the positions, so this first-order distance is a lower
+        bound of the true one, and a step keeping the rows keeps the true separation.
+        ``hold`` pairs: ``-n_ab . (D_a - D_b) >= d_ab - within`` (to first order no
+        farther than ``within``). The step ball and the bands are not rows: the
+        projection clips them exactly.
+        """
+        move = self.move
+        local = np.full(len(current), -1)
+        local[move] = np.arange(len(move))
+        mover = local >= 0
+        pa, pb, sep = self._pairs_within(current, mover, 2.0 * reach_m)
+        v = current[pa] - current[pb]
+        dist = np.linalg.norm(v, axis=1)
+        a, b = [local[pa]], [local[pb]]
+        unit = [v / np.maximum(dist, 1e-12)[:, None]]
+        need = [sep * (1.0 + 2e-4) - dist]
+        if hold is not None and len(hold.a):
+            hv = current[hold.a] - current[hold.b]
+            hd = np.linalg.norm(hv, axis=1)
+            near = (hd > hold.within_m - 2.0 * reach_m) & (mover[hold.a] | mover[hold.b])
+            a.append(local[hold.a[near]])
+            b.append(local[hold.b[near]])
+            unit.append(-hv[near] / np.maximum(hd[near], 1e-12)[:, None])
+            need.append(hd[near] - hold.within_m[near])
+        return LinearRows(np.concatenate(a), np.concatenate(b), np.vstack(unit),
+                          np.concatenate(need))
+
+    def _pairs_within(self, xn: np.ndarray, moving: np.ndarray,
+                      margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Same-team pairs (at least one moving) closer than their separation + ``margin``."""
+        out_a, out_b, out_s = [], [], []
+        teams = self.team_index[self.keep]
+        for t in np.unique(teams):
+            sep = float(self.limits.min_separation_m[t])
+            members = self.keep[teams == t]
+            if sep <= 0 or len(members) < 2:
+                continue
+            pairs = cKDTree(xn[members]).query_pairs(sep + margin, output_type="ndarray")
+            if not len(pairs):
+                continue
+            a, b = members[pairs[:, 0]], members[pairs[:, 1]]
+            hit = moving[a] | moving[b]
+            out_a.append(a[hit])
+            out_b.append(b[hit])
+            out_s.append(np.full(int(hit.sum()), sep))
+        if not out_a:
+            return np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0)
+        return np.concatenate(out_a), np.concatenate(out_b), np.concatenate(out_s)
+
+    def violation(self, start: np.ndarray, xn: np.ndarray, radius_m: float) -> str:
+        """Empty if ``xn`` keeps every limit for the robots that moved from ``start``, else
+        the first broken one."""
+        move = self.move
+        d = np.linalg.norm(xn[move] - start[move], axis=1)
+        if np.any(d > radius_m * (1 + 1e-9)):
+            k = int(np.argmax(d))
+            return f"robot {move[k]} would move {d[k]:.3f} m"
+        z = xn[move, 2]
+        off = (d > 0) & ((z < self.bands_m[:, 0] - 1e-9) | (z > self.bands_m[:, 1] + 1e-9))
+        if np.any(off):
+            k = int(np.flatnonzero(off)[0])
+            return f"robot {move[k]} would leave its altitude band ({z[k]:.3f} m)"
+        moved = np.zeros(len(start), dtype=bool)
+        moved[move[d > 0]] = True
+        a, b, _ = self.close_pairs(xn, moved)
+        if len(a):
+            dd = float(np.linalg.norm(xn[a[0]] - xn[b[0]]))
+            return f"robots {a[0]} and {b[0]} would be {dd:.3f} m apart"
+        return ""
