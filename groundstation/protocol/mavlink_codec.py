@@ -246,14 +246,10 @@ class MavlinkCodec:
         """Check a signed frame's signature, then its timestamp (replay protection); None
         when it verifies, else the name of the counter of its refusal.
 
-        A known (link id, system, component) stream must carry a stamp above its last
-        accepted one. A new stream (one this endpoint has not accepted since it started:
-        a new client, or any after a restart) must be newer than every stamp accepted
-        before the restart (the ``accepted_timestamp`` it was started with), and lag our
-        own stamp by at most a minute (the MAVLink C library's rule). Frames recorded before
-        a restart cannot open a stream; a live client a little behind another stream's
-        stamps (its first frame relayed by a forward) still can.
-        """
+        A known (link id, system, component) stream's stamp must grow. A new one must be
+        newer than ``accepted_timestamp`` at the start (what was heard before a restart) and
+        at most a minute behind our stamp (the MAVLink C library's rule), so a live client a
+        little behind another stream (its first frame relayed by a forward) is taken."""
         if len(buf) < _SIG_LEN + 12:
             return "rejected_bad_signature"
         digest = hashlib.sha256(self.key + buf[:-6]).digest()[:6]
