@@ -65,25 +65,9 @@ class StepLimits:
 
         Returns the pair columns ``a``, ``b`` and the team's separation per pair.
         """
-        out_a, out_b, out_s = [], [], []
-        teams = self.team_index[self.keep]
-        for t in np.unique(teams):
-            sep = float(self.limits.min_separation_m[t])
-            members = self.keep[teams == t]
-            if sep <= 0 or len(members) < 2:
-                continue
-            pairs = cKDTree(xn[members]).query_pairs(sep, output_type="ndarray")
-            if not len(pairs):
-                continue
-            a, b = members[pairs[:, 0]], members[pairs[:, 1]]
-            d = np.linalg.norm(xn[a] - xn[b], axis=1)
-            hit = (d < sep - 1e-9) & (moving[a] | moving[b])
-            out_a.append(a[hit])
-            out_b.append(b[hit])
-            out_s.append(np.full(int(hit.sum()), sep))
-        if not out_a:
-            return np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0)
-        return np.concatenate(out_a), np.concatenate(out_b), np.concatenate(out_s)
+        a, b, sep = self._pairs_within(xn, moving, 0.0)
+        close = np.linalg.norm(xn[a] - xn[b], axis=1) < sep - 1e-9
+        return a[close], b[close], sep[close]
 
     def project(self, start: np.ndarray, current: np.ndarray, target: np.ndarray,
                 radius_m: float) -> np.ndarray:
