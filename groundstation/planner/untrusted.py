@@ -25,6 +25,7 @@ lie that stays after a jump is still a lie. A vehicle stamps its fixes on its ow
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
 from dataclasses import replace
 
@@ -37,6 +38,8 @@ from groundstation.planner.alerts import CLEAR_S, Finding
 from groundstation.planner.plausible import Bounds, finite, screen
 from groundstation.protocol.vocab import AlertKind
 from groundstation.transport.team_link import Track
+
+log = logging.getLogger(__name__)
 
 #: Metres a fix may land from where its predecessor and the inertial velocity put it: GNSS
 #: noise is centimetres, and a vehicle's estimator resets on a jump of this size
@@ -72,11 +75,12 @@ class Untrusted:
                 refused.append(f"{v}: implausible telemetry {'ignored' if kept is None else 'cleaned'}: "
                                f"{why}")
             jump = self._jump(v, kept) if kept is not None else None
-            if jump is not None:
+            if jump is not None:  # a detection (its alert names it), not a refused value
+                if v not in self.jumped:
+                    log.info("%s: its fix %s", v, jump)
                 self.lying[v] = jump
                 self.jumped.add(v)
                 self.believed_since.pop(v, None)
-                refused.append(f"{v}: its fix {jump}")
             self._note(v, kept)
             if kept is not None and v in self.jumped:
                 if self._agrees(v, kept):
