@@ -90,7 +90,10 @@ def play_mission(task: StudyTask) -> dict:
     planner = _planner(spec0)
     n = task.shape.updates
     base_m = mission.with_attacks(())
-    base: GameResult = play(base_m.game_spec(), planner, n, with_team_optimal=task.team_optimal)
+    # the attacked games begin as the attack-free one: each continues from its first updates
+    base: GameResult = play(base_m.game_spec(), planner, n, with_team_optimal=task.team_optimal,
+                            prefixes_at={s - 1 for s, _ in MODES.values() if 1 < s <= n})
+    prefix = {p.updates: p for p in base.prefixes}
     base_doc = results_dict(base, base_m)
     rows = [_row(task, layout, mission.name, "none", "none", base_doc)]
     opt = base_doc["team_optimal_lambda2"]
@@ -103,7 +106,8 @@ def play_mission(task: StudyTask) -> dict:
             if start > n:
                 continue
             (m,) = scenarios(mission, kind, n, start, duration).values()
-            result = play(m.game_spec(), planner, n, with_team_optimal=False)
+            result = play(m.game_spec(), planner, n, with_team_optimal=False,
+                          start=prefix.get(start - 1))
             doc = results_dict(result, m)
             (a,) = doc["attack_analysis"]
             res = a["resilience"]
