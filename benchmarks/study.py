@@ -69,7 +69,7 @@ def run_study(missions: int, seed: int, workers: int, against: Path | None) -> d
         diff, where = largest_difference(json.loads((against / "study.json").read_text()), doc)
         res["against"] = str(against)
         res["largest_difference"] = diff
-        res["largest_difference_at"] = where
+        res["largest_difference_at"] = where if diff > 0 else None
     return res
 
 
