@@ -374,8 +374,8 @@ class Watch:
                 if len(idx) != len(f.targets) or not set(idx) <= ev.judged:
                     return False
                 i = idx[0]
-                if f.offset_enu_m is not None:  # a team's offset: enough links to fit it
-                    return self.teams.judged(i)
+                if f.offset_enu_m is not None:  # a team's offset: a fit that could see it
+                    return self.teams.judged(i, float(np.linalg.norm(f.offset_enu_m)))
                 if f.kind is AlertKind.SPOOFING:
                     calm = either[i] & (pair[i] <= JUDGE_SLACK_M)
                     return int(calm.sum()) >= MIN_SLOPED_LINKS

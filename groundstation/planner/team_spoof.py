@@ -243,10 +243,13 @@ class TeamWatch:
         log_verdict(self.spec, self.verdict)
         return team_findings(self.spec, self.verdict)
 
-    def judged(self, vehicle: int) -> bool:
-        """Could the latest scan judge the offset of ``vehicle``'s team (enough links)?"""
+    def judged(self, vehicle: int, offset_m: float = 0.0) -> bool:
+        """Could the latest scan have seen an offset of ``offset_m`` of ``vehicle``'s team:
+        enough links, and a threshold below it? A formation in motion widens the fit's
+        spread; a scan that could not see the offset raised must not clear it (the shift
+        would drop and the bodies jump by the offset)."""
         fit = self.verdict.fits.get(int(self.spec.team_array[vehicle]))
-        return fit is not None and fit.links >= MIN_OFFSET_LINKS
+        return fit is not None and fit.links >= MIN_OFFSET_LINKS and fit.threshold_m < offset_m
 
     def current(self, f: Finding) -> Finding:
         """``f`` with its team's latest offset (:func:`with_offset`)."""
