@@ -75,7 +75,13 @@ def test_a_whole_team_spoofed_is_alerted_as_a_team_and_planned_around(team_spoof
     assert not [a for a in raised if a["team"] == "ugv"], raised  # no UGV blamed
     assert doc["false_alarms"] == 0, doc["alerts"]
     team_wide = [a for a in raised if TEAM_OFFSET_EVIDENCE in a["evidence"]]
-    assert {a["target"][0] for a in team_wide} == set(uavs), raised
+    assert team_wide, raised
+    # one alert per robot, whoever found it: a UAV the per-robot detector named before the
+    # team's offset stood out keeps that alert (its plan follows the team's offset all the
+    # same); every other UAV is named by the team-wide alert
+    first_team_s = min(a["t_s"] for a in team_wide)
+    named_before = {a["target"][0] for a in raised if a["t_s"] < first_team_s}
+    assert {a["target"][0] for a in team_wide} | named_before == set(uavs), raised
     # planned around, not frozen: the UAV planner keeps moving its UAVs after the alert
     detected = max(r["detected_update"] for r in rows)
     plans = [json.loads(line) for line in (d.out / "uav" / "plan_uav.jsonl").read_text().splitlines()]
