@@ -5,9 +5,10 @@ ones do not: the UAV planner fits the common offset, tells from its vehicles' IN
 own fixes moved, alerts every UAV, plans them shifted back and sends their setpoints in their
 fix frame; the UGV planner blames none of its robots.
 
-The case study for 12 updates at speedup 2 (secured, as every drill by default): the
-network is still forming when the attack starts (every plan moves robots), and it has time
-to grow after the alert.
+The case study for 16 updates at speedup 2 (secured, as every drill by default): the
+network is still forming when the attack starts (every plan moves robots), and it nearly
+reaches its equilibrium after the alert (at 12 updates it still grows fast, and the final
+value moved with the timing of the last plans: 0.69-1.08 of simulate's over ten runs).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from groundstation.believed import TEAM_OFFSET_EVIDENCE
 
 pytestmark = [pytest.mark.integration, pytest.mark.drill, pytest.mark.xdist_group("drills")]
 
-UPDATES, SPEEDUP, START = 12, "2", 3
+UPDATES, SPEEDUP, START = 16, "2", 3
 ATTACK = f"""
 [[attacks]]
 kind = "gps"
@@ -33,10 +34,10 @@ target = "uav3"
 #: single drag spoof's bound (test_drill_attacks.py). Measured: 3 updates in 3 of 3 runs (seeds 0-2).
 DETECTED_WITHIN = 4
 #: A calm drill of the same length ends at this fraction of simulate's attack-free game, at
-#: the least: measured 0.86-1.06 over nine calm drills of 12 updates at speedup 2 (the
-#: network is still growing fast, so the timing of the last plans moves the final value);
-#: team-dragged drills ended at 0.83-1.08 over nine.
-CALM_DRILL_FRACTION = 0.85
+#: the least: simulate is within 2% of its equilibrium at update 16 (5.584 of 5.699) and
+#: drills end within 3.2% of it (test_drill.py), so 1 - 0.02 - 0.032 rounded down. Measured:
+#: calm drills of 16 updates at speedup 2, seeds 1-3, 1.006-1.020; team-dragged 0.98-1.02.
+CALM_DRILL_FRACTION = 0.95
 #: What the attacked drill must keep of a calm drill's final TRUE lambda_2.
 KEEP = 0.9
 
