@@ -49,6 +49,7 @@ JUMP_M = 1.0
 #: ends, says too little about the path between).
 JUMP_WINDOW_S = 1.0
 
+
 class Untrusted:
     """The last believable track of each own vehicle, and which ones lie now."""
 
