@@ -14,34 +14,19 @@ from groundstation.model.eigen_cluster import bundle_step, cluster_gradients
 from groundstation.model.faults import Faults
 from groundstation.model.first_order import FirstOrderPlanner
 from groundstation.model.game import play
-from groundstation.model.links import LinkModel, LinkParams
-from groundstation.model.planning import Limits
 from groundstation.model.sparse_graph import laplacian, lowest_eigenpairs, sparse_links
 from groundstation.model.step_limits import StepLimits
 from groundstation.model.vocab import UpdateStatus
+from tests.unit.model.test_first_order import LIMITS, LINKS, SEP, hand_laplacian
 
 ROOT = Path(__file__).resolve().parents[3]
 CASE = parse_mission((ROOT / "missions" / "paper_case_study.toml").read_text()).game_spec()
 GOLDEN = json.loads((ROOT / "tests" / "golden" / "case_study_attack_all.json").read_text())
-LINKS = LinkModel(LinkParams(1.0, 3.0, 5.0), LinkParams(1.5, 5.0, 4.0))
-LIMITS = Limits((0.6325, 0.6325), ((2.0, 4.0), (0.0, 0.0)), 1.0)
-SEP = 0.6325
 
 
 def dense_lambda2(x, teams):
-    """lambda_2 with the link law written out here and numpy's dense spectrum."""
-    n = len(x)
-    a = np.zeros((n, n))
-    for i in range(n):
-        for j in range(n):
-            if i != j:
-                p = LINKS.same_team if teams[i] == teams[j] else LINKS.cross_team
-                d = np.linalg.norm(x[i] - x[j])
-                if d < p.rho1_m:
-                    a[i, j] = 1.0
-                elif d <= p.rho2_m:
-                    a[i, j] = np.exp(-p.alpha * (d - p.rho1_m) / (p.rho2_m - p.rho1_m))
-    return np.linalg.eigvalsh(np.diag(a.sum(axis=1)) - a)[1]
+    """lambda_2 of the link law written out in test_first_order.py (numpy's dense spectrum)."""
+    return np.linalg.eigvalsh(hand_laplacian(x, teams))[1]
 
 
 def reference_ascent(x0, teams, movers, band, steps=300):
