@@ -1,8 +1,8 @@
 """The red team: secured drills of the case study attacked by an adversary the project did
 not write (red_team.py: zenoh and JSON only, joining with the adversary's bundle alone).
 
-Each class of attack is played once, in a drill of 20 updates at speedup 5 (the calm
-game has settled by then), from update 3 to 12. What a user relies on, per class:
+Each class of attack is played once, in a drill of 24 updates at speedup 5 (the game with
+a frozen robot has settled by then), from update 3 to 12. What a user relies on, per class:
 
 - the drill plays every update and no process dies;
 - what the ACL or a receiver refuses changes nothing of the game, and what was refused at
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import socket
+import statistics
 import subprocess
 import sys
 import threading
@@ -35,7 +36,13 @@ from groundstation.model.schedule import AttackSpec
 pytestmark = [pytest.mark.integration, pytest.mark.drill]
 
 HERE = Path(__file__).resolve().parent
-UPDATES, SPEEDUP = 20, "5"
+#: 24 updates: simulate's game with ugv3 frozen settles by update 20, and a drill under the
+#: attack climbs up to 4 updates behind it on a loaded host (measured with a core busy).
+UPDATES, SPEEDUP = 24, "5"
+#: The game is judged by the median of its last 5 updates: near its equilibrium a drill's
+#: best responses still move it by up to 4% for an update or two (its robots' GNSS noise and
+#: the frozen robot's ranged position), which the median leaves out and a stall does not.
+JUDGED = 5
 #: The attack window on the mission clock: updates 3-12 of the case study's 2 s slots.
 FROM_S, UNTIL_S = 4.0, 24.0
 #: simulate's attack-free equilibrium of the case study (tests/golden) and how far drills
@@ -188,17 +195,19 @@ def frozen_equilibrium(victim: str, from_update: int) -> float:
 
 
 def assert_played_whole(code: int, text: str, doc: dict) -> None:
-    """Every update played, no process exited, and the game ends where simulate's game with
-    the jump's victim frozen from the update it was named ends, and no higher than the
-    attack-free equilibrium: both within the spread between drills plus 3 GNSS noise
-    floors (the frozen robot is held where its ranges put it, one noise floor off)."""
+    """Every update played, no process exited, and the game ends (the median of its last
+    ``JUDGED`` updates) where simulate's game with the jump's victim frozen from the update
+    it was named ends, and no higher than the attack-free equilibrium: both within the
+    spread between drills plus 3 GNSS noise floors (the frozen robot is held where its
+    ranges put it, one noise floor off)."""
     assert len(doc["updates"]) == UPDATES and not missing_updates(doc), text
     assert doc["failures"] == [] and code in (0, 1), text
     assert all(not p["exits"] for p in doc["processes"]), doc["processes"]
     tol = DRILL_SPREAD + 3 * doc["noise_floor"]
     named = min(a["detected_update"] for a in doc["attacks"])
     low = (1 - tol) * frozen_equilibrium("ugv3", named)
-    assert low <= doc["final_lambda2"] <= (1 + tol) * EQUILIBRIUM, (low, text)
+    ended = statistics.median(u["lambda2"] for u in doc["updates"][-JUDGED:])
+    assert low <= ended <= (1 + tol) * EQUILIBRIUM, (low, ended, text)
 
 
 def recorded(out: Path, key: str) -> list[dict]:
