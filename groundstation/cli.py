@@ -205,14 +205,18 @@ def main(argv: list[str] | None = None) -> int:
             return run(SimulateConfig.from_args(args))
         if args.command == "plan":
             from groundstation.planner.config import PlanConfig
+
+            cfg = PlanConfig.from_args(args)  # bad flags before the solver's imports (~1 s)
             from groundstation.planner.main import run as plan_run
 
-            return plan_run(PlanConfig.from_args(args))
+            return plan_run(cfg)
         if args.command == "drill":
             from groundstation.drill.config import DrillConfig
+
+            drill_cfg = DrillConfig.from_args(args)
             from groundstation.drill.run import run as drill_run
 
-            return drill_run(DrillConfig.from_args(args))
+            return drill_run(drill_cfg)
         if args.command == "analyze":
             from groundstation.analyze.run import main as analyze_main
 

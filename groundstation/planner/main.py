@@ -10,7 +10,6 @@ from dataclasses import replace
 
 from groundstation.mission import Mission, TeamConfig, load_mission
 from groundstation.planner.config import PlanConfig, PlanConfigError
-from groundstation.planner.process import PlannerProcess
 from groundstation.planner.security_counts import write_security_counts
 from groundstation.protocol.clock import PENDING_T0_LEAD_S, MissionClock
 from groundstation.recording import TlogTap
@@ -53,6 +52,8 @@ def run(cfg: PlanConfig) -> int:
     clock = MissionClock(cfg.speedup, time.time() + PENDING_T0_LEAD_S
                          if cfg.t0_from_drill else cfg.t0_wall)
     spec = c2_spec(mission, team, cfg, clock)  # reads the key: a bad key file is bad input
+    from groundstation.planner.process import PlannerProcess  # the solver: after bad input
+
     if cfg.out_dir:
         cfg.out_dir.mkdir(parents=True, exist_ok=True)
     tlogs = TlogTap(cfg.out_dir, team.vehicle_ids) if cfg.out_dir and kind.taps_raw else None

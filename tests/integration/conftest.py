@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[2]
 #: ``drill`` (``make test-fast`` leaves it out). Tests that start such processes inline
 #: carry the mark themselves.
 PROCESS_FIXTURES = frozenset({
-    "start_sim", "uav_sim", "calm_drill", "attacked_drills",
+    "start_sim", "uav_sim", "calm_drill", "attack_sequence",
     "drill", "attacked", "started", "procs", "start_planner",
 })
 
@@ -35,7 +35,7 @@ PROCESS_FIXTURES = frozenset({
 #: test using one runs in the "drills" group, one drill at a time on one worker (two drills
 #: at once on 2 cores slow each other's planners and simulators). A test that forgot the
 #: mark would run its own copy of a module's shared drill on the other worker, at once.
-DRILL_FIXTURES = frozenset({"calm_drill", "attacked_drills", "attacked", "drill", "red_team"})
+DRILL_FIXTURES = frozenset({"calm_drill", "attack_sequence", "attacked", "drill", "red_team"})
 
 
 @pytest.hookimpl(tryfirst=True)  # before xdist's loadgroup reads the groups
@@ -199,25 +199,20 @@ def calm_drill(tmp_path_factory) -> PlayedDrill:
 
 
 @pytest.fixture(scope="session")
-def attacked_drills(tmp_path_factory):
-    """``played(kind)``: the drill under a worst-case attack of ``kind`` (jam, dos), run
-    once for every test that reads it; all stopped at the end of the session."""
-    from drill_helpers import ATTACK_DURATION, ATTACK_SPEEDUP, ATTACK_START, ATTACK_UPDATES, Drill
+def attack_sequence(tmp_path_factory) -> PlayedDrill:
+    """The drill of :data:`drill_helpers.SEQUENCE`: jamming, flooding, then a drag spoof to
+    the end (``--spoof-strategy drag``), each worst-case, played once for every test that
+    reads it and stopped at the end of the session."""
+    from drill_helpers import CASE, SEQUENCE_SPEEDUP, SEQUENCE_UPDATES, Drill, sequence_mission
 
-    runs: dict[str, PlayedDrill] = {}
-    started = []
-
-    def played(kind: str) -> PlayedDrill:
-        if kind not in runs:
-            d = Drill(tmp_path_factory.mktemp(kind) / kind, ATTACK_UPDATES, "--speedup",
-                      ATTACK_SPEEDUP, "--attack", kind, "--attack-start", str(ATTACK_START),
-                      "--attack-duration", str(ATTACK_DURATION))
-            started.append(d)
-            runs[kind] = _played(d)
-        return runs[kind]
-
+    base = tmp_path_factory.mktemp("sequence")
+    mission = base / "attacked.toml"
+    mission.write_text(sequence_mission(CASE.read_text()))
+    d = Drill(base / "run", SEQUENCE_UPDATES, argv=[
+        console_script("groundstation"), "drill", str(mission), "--out", str(base / "run"),
+        "--updates", str(SEQUENCE_UPDATES), "--speedup", SEQUENCE_SPEEDUP, "--no-team-optimal",
+        "--spoof-strategy", "drag"])
     try:
-        yield played
+        yield _played(d)
     finally:
-        for d in started:
-            d.kill()
+        d.kill()

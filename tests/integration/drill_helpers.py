@@ -19,9 +19,30 @@ ROOT = Path(__file__).resolve().parents[2]
 CASE = ROOT / "missions" / "paper_case_study.toml"
 SPEEDUP = "10"  # the default; tests that need slower clocks pass --speedup
 NO_PLAN = "no plan received"  # the status results.json gives an update nobody played
-#: The attacked drills (conftest.attacked_drills): the case study for 8 updates at speedup 2
-#: with one worst-case attack from update 4 for 3 updates (test_drill_attacks.py says why).
-ATTACK_UPDATES, ATTACK_SPEEDUP, ATTACK_START, ATTACK_DURATION = 8, "2", 4, 3
+#: The attack sequence (conftest.attack_sequence), read by the tests of the planners'
+#: detection, of analyze and of the adversary's credentials: the case study at speedup 5
+#: with three worst-case attacks one after another once the network has formed (every
+#: update before 8 is calm): a jammed link for 3 updates, a flooded robot for 3, then a
+#: drag spoof to the end, 7 updates, so that its alert stands while the victim's team plans
+#: twice more after a detection within 4 updates. (kind, start update, updates; 0: to the end)
+SEQUENCE = (("jam", 8, 3), ("dos", 12, 3), ("gps", 16, 0))
+SEQUENCE_UPDATES, SEQUENCE_SPEEDUP = 22, "5"
+
+
+def sequence_mission(base: str) -> str:
+    """The case study's mission text with :data:`SEQUENCE` as its ``[[attacks]]``."""
+    rows = [f'\n[[attacks]]\nkind = "{kind}"\nstart_update = {start}\n'
+            + (f"duration_updates = {n}\n" if n else "") + 'target = "worst"\n'
+            for kind, start, n in SEQUENCE]
+    return base + "".join(rows)
+
+
+def sequence_row(doc: dict, kind: str) -> dict:
+    """The attack row of ``kind`` in a drill of :data:`SEQUENCE`, checked against its window."""
+    (row,) = [a for a in doc["attacks"] if a["kind"] == kind]
+    _, start, n = next(a for a in SEQUENCE if a[0] == kind)
+    assert (row["start_update"], row["end_update"]) == (start, start + n - 1 if n else None), row
+    return row
 
 
 def demo_command(out: Path) -> list[str]:

@@ -1,8 +1,8 @@
 """`groundstation analyze` as an operator runs it the morning after: on a drill's run folder
 with a jammed link, a flooded robot and a drag spoof, on damaged logs, and on bad input.
 
-One attacked drill (16 updates at speedup 5, the case study with three attacks once the
-network has formed) is played for the module; its adversary processes report on
+One attacked drill (conftest.attack_sequence: the case study with three attacks once the
+network has formed, shared with the detection tests) is read; its adversary processes report on
 ``sim/adversary/*``, which drill.mcap records: the events of the analysis are compared
 with those reports, an independent record of what happened and when.
 """
@@ -10,14 +10,13 @@ with those reports, an independent record of what happened and when.
 from __future__ import annotations
 
 import json
-import os
-import signal
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from drill_helpers import SEQUENCE, SEQUENCE_SPEEDUP, SEQUENCE_UPDATES
 from proc_helpers import console_script
 
 from groundstation.analyze.events import EVENT_KINDS
@@ -28,27 +27,8 @@ pytestmark = pytest.mark.integration
 
 ROOT = Path(__file__).resolve().parents[2]
 CASE = ROOT / "missions" / "paper_case_study.toml"
-SPEEDUP = 5.0
-UPDATES = 16
-ATTACKS = """
-[[attacks]]
-kind = "jam"
-start_update = 8
-duration_updates = 2
-target = "worst"
-
-[[attacks]]
-kind = "dos"
-start_update = 11
-duration_updates = 2
-target = "worst"
-
-[[attacks]]
-kind = "gps"
-start_update = 14
-duration_updates = 3
-target = "worst"
-"""
+SPEEDUP = float(SEQUENCE_SPEEDUP)
+UPDATES = SEQUENCE_UPDATES
 STEP_S = 0.5  # the default 2 Hz grid
 #: A UAV sends its neighbour table twice per wall second: up to 2.5 mission s at speedup 5.
 UAV_TABLE_S = 0.5 * SPEEDUP
@@ -72,28 +52,15 @@ def analyze(*argv: str, timeout: float = 120) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture(scope="module")
-def attacked(tmp_path_factory):
-    """The drill's run folder and its analysis (both made once)."""
+def attacked(attack_sequence, tmp_path_factory):
+    """The attack sequence's run folder (conftest.attack_sequence) and its analysis."""
     base = tmp_path_factory.mktemp("analyze")
-    mission = base / "attacked.toml"
-    mission.write_text(CASE.read_text() + ATTACKS)
-    run = base / "run"
-    proc = subprocess.Popen(
-        [console_script("groundstation"), "drill", str(mission), "--out", str(run),
-         "--updates", str(UPDATES), "--speedup", str(SPEEDUP),
-         "--no-team-optimal", "--spoof-strategy", "drag"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
-    try:
-        out, _ = proc.communicate(timeout=240)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+    run = attack_sequence.out
     # the drag spoof of the last updates may leave the victim's team believing another
     # network than the true one at the end: the verdict then says so (and only that)
     verdict = json.loads((run / "results.json").read_text())["verdict_reasons"]
-    assert proc.returncode == (1 if verdict else 0), out
-    assert all(r.startswith("TRUE and BELIEVED lambda_2 disagree") for r in verdict), out
+    assert attack_sequence.code == (1 if verdict else 0), attack_sequence.text
+    assert all(r.startswith("TRUE and BELIEVED lambda_2 disagree") for r in verdict), verdict
     done = analyze(str(run), "--out", str(base / "analysis"), "--csv")
     assert done.returncode == 0, done.stdout + done.stderr
     results = json.loads((run / "results.json").read_text())
@@ -161,7 +128,8 @@ def test_the_jammed_link_and_the_flooded_robot_are_events_when_the_adversary_str
     lost = first(doc, "link_lost", jam, t_jam - STEP_S)
     assert lost is not None and lost - t_jam <= lag_s(jam), (t_jam, doc["events"])
     back = first(doc, "link_back", jam, lost)
-    assert back is not None and back - lost >= 1.5 * 2.0, (lost, back)  # jammed 2 updates
+    jammed = next(n for kind, _, n in SEQUENCE if kind == "jam")  # updates
+    assert back is not None and back - lost >= (jammed - 0.5) * 2.0, (lost, back)
     dos = attack(res, "dos")["target"]
     t_dos = started(doc, [dos])
     iso = first(doc, "node_isolated", [dos], t_dos - STEP_S)

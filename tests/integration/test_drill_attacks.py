@@ -1,13 +1,14 @@
 """Drills under attack: the adversary as processes, caught by the planners, scored against truth.
 
-Each drill is the case study for 8 updates at speedup 2 (the adversary reacts to a plan
-within a fraction of a mission second even on a busy host) with one worst-case attack while
-the network is still forming, so that every plan moves robots: jamming and flooding from
-update 4 for 3 updates (conftest.attacked_drills: the flooded drill is read by
-test_zenoh_security.py too); the hold spoof from update 3 for 5, so that the victim's team
-plans it twice (a hold spoof is seen only once the lie and the body have parted by more
-than the radio noise resolves, about 0.55 m: one plan may move the victim less); the drag
-spoof from update 3 to the end, so that its alert stands until the drill ends.
+Jamming, flooding and a drag spoof are read from the attack sequence (conftest.attack_sequence,
+drill_helpers.SEQUENCE: the case study at speedup 5, each worst-case once the network has
+formed, 3 updates of jamming, 3 of flooding, the drag from update 16 to the end; analyze's
+tests and the credential test read the same run). The hold spoof plays its own drill: the
+case study for 8 updates at speedup 2 (the spoofer reacts to a plan within a fraction of a
+mission second even on a busy host) with the insider's spoofer from update 3 for 5, so that
+the victim's team plans it twice while the network is still forming (a hold spoof is seen
+only once the lie and the body have parted by more than the radio noise resolves, about
+0.55 m: one plan may move the victim less).
 """
 
 from __future__ import annotations
@@ -16,22 +17,14 @@ import json
 
 import numpy as np
 import pytest
-from drill_helpers import (
-    ATTACK_DURATION,
-    ATTACK_SPEEDUP,
-    ATTACK_START,
-    ATTACK_UPDATES,
-    Drill,
-    descendants_alive,
-)
+from drill_helpers import SEQUENCE, Drill, descendants_alive, sequence_row
 from drill_oracle import case_study
 
 #: Drills run one at a time (one xdist worker): each is five or six processes on 2 cores.
 pytestmark = [pytest.mark.integration, pytest.mark.drill, pytest.mark.xdist_group("drills")]
 
 CASE = case_study()
-SPEEDUP = ATTACK_SPEEDUP
-START, DURATION, UPDATES = ATTACK_START, ATTACK_DURATION, ATTACK_UPDATES
+SPEEDUP, UPDATES = "2", 8  # the hold spoof's own drill
 ALERT = {"gps": "spoofing", "jam": "jamming", "dos": "flooding"}
 #: How far a frozen (hold-spoofed) body may creep while the spoofer catches up with a plan.
 FROZEN_M = 0.5
@@ -47,7 +40,7 @@ MIN_SLOPED = 3
 def attacked(tmp_path):
     started: list[Drill] = []
 
-    def start(kind: str, start: int = START, duration: int = DURATION, *extra: str) -> Drill:
+    def start(kind: str, start: int, duration: int, *extra: str) -> Drill:
         d = Drill(tmp_path / kind, UPDATES, "--speedup", SPEEDUP, "--attack", kind,
                   "--attack-start", str(start), "--attack-duration", str(duration), *extra)
         started.append(d)
@@ -58,7 +51,7 @@ def attacked(tmp_path):
         d.kill()
 
 
-def played(doc: dict, start: int = START, duration: int = DURATION) -> dict:
+def played(doc: dict, start: int, duration: int) -> dict:
     """The one attack row; ``duration`` 0: until the end (no end update)."""
     (row,) = doc["attacks"]
     end = start + duration - 1 if duration else None
@@ -66,35 +59,50 @@ def played(doc: dict, start: int = START, duration: int = DURATION) -> dict:
     return row
 
 
+def in_force(k: int) -> list[tuple[str, int, int]]:
+    """The attacks of the sequence in force at update ``k``."""
+    return [(kind, start, n) for kind, start, n in SEQUENCE if start <= k and (not n or k < start + n)]
+
+
+def assert_verdict_names_only_the_drag(code: int, doc: dict) -> None:
+    """The sequence ends under a drag spoof: its body is dragged on while its team plans it
+    where the radios put it at the alert, so whether TRUE and BELIEVED have parted by the
+    end depends on how far the drag took it (the rule: tests/unit/drill/test_verdict.py);
+    the verdict may say that, and nothing else, and the exit code follows it."""
+    reasons = doc["verdict_reasons"]
+    assert all(r.startswith("TRUE and BELIEVED lambda_2 disagree") for r in reasons), reasons
+    assert code == (0 if doc["verdict"] == "ok" else 1) and doc["verdict"] in ("ok", "degraded")
+
+
 @pytest.mark.parametrize("kind", ["jam", "dos"])
 def test_jamming_and_flooding_are_played_detected_and_counted_as_simulate_counts_them(
-        attacked_drills, kind):
-    d = attacked_drills(kind)
-    code, out = d.code, d.text
-    assert code == 0, out
-    assert descendants_alive(d.out) == []
+        attack_sequence, kind):
+    d = attack_sequence
     doc = d.results()
-    row = played(doc)
+    assert_verdict_names_only_the_drag(d.code, doc)
+    assert descendants_alive(d.out) == []
+    row = sequence_row(doc, kind)
+    start, duration = row["start_update"], row["end_update"] - row["start_update"] + 1
     # the planners saw it from their radios alone while it lasted (on an idle machine within
-    # 1-2 updates of its start: benchmarks/drill_attacks.py; here two drills share 2 cores)
+    # 1-2 updates of its start: benchmarks/drill_attacks.py)
     assert row["detected_as"] == ALERT[kind], doc["alerts"]
-    assert START <= row["detected_update"] <= START + DURATION, doc["alerts"]
+    assert start <= row["detected_update"] <= start + duration, doc["alerts"]
     assert doc["false_alarms"] == 0, doc["alerts"]
-    assert "ALERT " in out and ALERT[kind] in out
-    target = row["target"]
+    assert "ALERT " in d.text and ALERT[kind] in d.text
+    rows = {a["kind"]: a for a in doc["attacks"]}
     for u in doc["updates"]:
-        in_force = START <= u["k"] < START + DURATION
-        assert (u["attack"] == {"kind": kind, "target": target}) == in_force, u["attack"]
+        now = in_force(u["k"])
+        assert u["attacks"] == [{"kind": a, "target": rows[a]["target"]} for a, _, _ in now], u
         x = np.array(u["positions"])
         # TRUE lambda_2 counts what the adversary really did, like simulate: a jammed link
         # weighs nothing, a flooded robot is not in the network (independent oracle)
-        cut = (tuple(target),) if kind == "jam" and in_force else ()
-        removed = (target,) if kind == "dos" and in_force else ()
+        cut = (tuple(rows["jam"]["target"]),) if any(a == "jam" for a, _, _ in now) else ()
+        removed = (rows["dos"]["target"],) if any(a == "dos" for a, _, _ in now) else ()
         assert u["lambda2"] == pytest.approx(CASE.lambda2(x, removed=removed, cut=cut), rel=1e-6)
     # simulate's prediction of the same attack, and the drill against simulate's calm game
     assert row["predicted"]["final"] > 0 and 0.0 < row["final_fraction"] < 1.5, row
-    (analysis,) = doc["attack_analysis"]
-    assert analysis["kind"] == kind and analysis["target"] == target
+    (analysis,) = [a for a in doc["attack_analysis"] if a["kind"] == kind]
+    assert analysis["target"] == row["target"]
 
 
 def test_a_hold_spoof_freezes_its_victim_and_is_caught_from_the_radios(attacked):
@@ -155,26 +163,19 @@ def test_a_hold_spoof_freezes_its_victim_and_is_caught_from_the_radios(attacked)
     json.dumps(doc)  # the document stays JSON
 
 
-def test_a_drag_spoof_is_caught_and_its_victim_frozen(attacked):
+def test_a_drag_spoof_is_caught_and_its_victim_frozen(attack_sequence):
     """The counterfeit walks away from the truth at 0.5 m/s and the victim's controller keeps
     its false fix on the plan: the body is dragged while the operator sees it in place,
     until the radios disagree by more than the noise resolves (about a second); from the
     alert on, its planner sends it nothing (it is frozen where the radios put it)."""
-    start = 3
-    d = attacked("gps", start, 0, "--spoof-strategy", "drag")  # 0: until the drill ends
-    code, out = d.wait()
+    d = attack_sequence
     doc = d.results()
-    # the body is dragged on to the end while its team plans it where the radios put it at
-    # the alert: whether TRUE and BELIEVED have parted by the end depends on how far the drag
-    # took it (the rule: tests/unit/drill/test_verdict.py); the verdict may say that, and
-    # nothing else, and the exit code follows it
-    reasons = doc["verdict_reasons"]
-    assert all(r.startswith("TRUE and BELIEVED lambda_2 disagree") for r in reasons), reasons
-    assert code == (0 if doc["verdict"] == "ok" else 1) and doc["verdict"] in ("ok", "degraded")
-    row = played(doc, start, 0)
-    victim = row["target"]
+    assert_verdict_names_only_the_drag(d.code, doc)
+    row = sequence_row(doc, "gps")
+    start, victim = row["start_update"], row["target"]
     assert doc["spoof_strategy"] == "drag"
-    assert f"spoof {victim} (drag)" in (d.out / "logs" / "gps-spoofer1.log").read_text()
+    (log,) = (d.out / "logs").glob("gps-spoofer*.log")
+    assert f"spoof {victim} (drag)" in log.read_text()
     assert row["detected_as"] == "spoofing", doc["alerts"]
     # caught within what the window of a 4-update spoof allows (benchmarks: 1-2 updates)
     assert start <= row["detected_update"] <= start + 4, doc["alerts"]
@@ -184,8 +185,9 @@ def test_a_drag_spoof_is_caught_and_its_victim_frozen(attacked):
     assert doc["false_alarms"] == 0, doc["alerts"]
     # the spoof lasts to the end, so the alert does too, and every plan of the victim's
     # team after it leaves the victim out; its team plays every other update, and the
-    # drill's last update (8) comes after the latest detection allowed (7)
-    assert not [a for a in doc["alerts"] if a["target"] == [victim] and not a["active"]]
+    # drill's last update comes 2 after the latest detection allowed
+    assert not [a for a in doc["alerts"] if a["target"] == [victim] and not a["active"]
+                and a["kind"] == "spoofing"]
     team = victim.rstrip("0123456789")
     plans = [json.loads(line) for line in
              (d.out / team / f"plan_{team}.jsonl").read_text().splitlines()]

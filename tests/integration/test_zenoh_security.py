@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from drill_helpers import ATTACK_DURATION, ATTACK_START
+from drill_helpers import sequence_row
 from mcap.reader import make_reader
 from proc_helpers import wait_until
 from test_ugv_sim import CASE_STUDY, UGV, States
@@ -234,19 +234,16 @@ def test_a_secured_drill_runs_over_tls_by_default(calm_drill):
 
 
 @pytest.mark.xdist_group("drills")
-def test_the_jammer_still_floods_through_sim_with_security_on(attacked_drills):
-    run = attacked_drills("dos")
+def test_the_jammer_still_floods_through_sim_with_security_on(attack_sequence):
+    run = attack_sequence
     out, doc = run.out, run.results()
-    # exit 0: the verdict judges the drill (missed plans, exits, restarts, stale pictures,
-    # lost vehicles, problems reported), never the attack it played; an attack that made the
-    # drill exit 1 would be a drill that failed to play it
-    assert run.code == 0, run.text
-    assert doc["verdict"] == "ok", doc["verdict_reasons"]
-    (row,) = doc["attacks"]
-    assert (row["start_update"], row["end_update"]) == (
-        ATTACK_START, ATTACK_START + ATTACK_DURATION - 1), row
+    # the verdict judges the drill (missed plans, exits, restarts, stale pictures, lost
+    # vehicles, problems reported), never the attacks it played: the flooding leaves it ok
+    # (the sequence's last attack, a drag spoof, may part TRUE and BELIEVED by the end)
+    assert all(r.startswith("TRUE and BELIEVED") for r in doc["verdict_reasons"]), run.text
+    row = sequence_row(doc, "dos")
     procs = {p["name"]: p["argv"] for p in json.loads((out / "processes.json").read_text())}
-    (jammer,) = [a for n, a in procs.items() if "jammer" in n]
+    (jammer,) = [a for n, a in procs.items() if n.startswith("dos-jammer")]
     assert jammer[jammer.index("--zenoh-connect") + 1].startswith("tls/")
     bundle = Path(jammer[jammer.index("--security") + 1])
     assert bundle.name == "adversary"  # the adversary is handed its own bundle only
