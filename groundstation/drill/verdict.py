@@ -83,10 +83,15 @@ def belief_divergence(truth: Sequence[float], believed: Sequence[float | None],
     median = excess[mid] if len(excess) % 2 else (excess[mid - 1] + excess[mid]) / 2
     if median <= 0:
         return None
-    t, b, apart, allowed = last[-1]
+    # the last update, or where it agrees (a network gone to 0 is 0 for TRUE and BELIEVED
+    # alike) the one that carries the median
+    k = len(last) - 1 if last[-1][2] > last[-1][3] else min(
+        range(len(last)), key=lambda i: abs(last[i][2] - last[i][3] - median))
+    t, b, apart, allowed = last[k]
     return (f"TRUE and BELIEVED lambda_2 disagree at the end: believed {b:.4f}, true {t:.4f} "
-            f"({apart:.1%} apart, {allowed:.1%} allowed: {DIVERGENCE_FLOORS:g} noise floors "
-            f"and TRUE's move over the update)")
+            + (f"{len(last) - 1 - k} updates before the last " if k < len(last) - 1 else "")
+            + f"({apart:.1%} apart, {allowed:.1%} allowed: {DIVERGENCE_FLOORS:g} noise floors "
+            "and TRUE's move over the update)")
 
 
 def security_reasons(events: Mapping[str, Mapping[str, int]]) -> list[str]:

@@ -35,6 +35,7 @@ from groundstation.model.silence_detection import (
 from groundstation.model.spec import GameSpec
 from groundstation.model.spoof_detection import MIN_SLOPED_LINKS, detect_spoofing
 from groundstation.planner.alerts import CLEAR_S, CONFIRM_S, Confirmer, Finding
+from groundstation.planner.drift_watch import DriftWatch
 from groundstation.planner.team_spoof import TeamWatch, shifted
 from groundstation.planner.team_spoof import (
     in_fix_frame as in_fix_frame,  # the setpoints' frame, for the planner process
@@ -333,6 +334,7 @@ class Watch:
                              REFRESH_S + REFRESH_WALL_S * speedup, noisy=quality_noise > 0)
         self.book = Confirmer(CONFIRM_S + lag_s, CLEAR_S + lag_s)
         self.teams = TeamWatch(spec, quality_noise)
+        self.drift = DriftWatch(spec, quality_noise)
         self.lock = threading.Lock()
 
     def scan(self, observed: Mapping[str, Observed], t_s: float,
@@ -354,6 +356,10 @@ class Watch:
                         if f.offset_enu_m is not None and f.targets[0] not in offsets}
             ev = scan(self.spec, shifted(observed, offsets), known, self.detector,
                       self.quality_noise, slack_m=slack)
+            found = {f.targets[0] for f in ev.findings if f.kind is AlertKind.SPOOFING}
+            ev.findings.extend(self.drift.scan(  # a lie too slow for one scan, accumulated
+                observed, ev.positions_m, quality_matrix(self.spec, observed), ev.known, slack,
+                set(range(len(ids))) - ev.judged, skip=found | set(offsets)))
             # a team's offset is no robot's own lie; a liar's fix predicts no jammed link
             lying = {f.targets[0] for f in [*ev.findings, *self.book.active.values()]
                      if f.kind is AlertKind.SPOOFING and f.offset_enu_m is None}

@@ -99,8 +99,12 @@ def test_jamming_and_flooding_are_played_detected_and_counted_as_simulate_counts
         cut = (tuple(rows["jam"]["target"]),) if any(a == "jam" for a, _, _ in now) else ()
         removed = (rows["dos"]["target"],) if any(a == "dos" for a, _, _ in now) else ()
         assert u["lambda2"] == pytest.approx(CASE.lambda2(x, removed=removed, cut=cut), rel=1e-6)
-    # simulate's prediction of the same attack, and the drill against simulate's calm game
-    assert row["predicted"]["final"] > 0 and 0.0 < row["final_fraction"] < 1.5, row
+    # simulate's prediction of the same attack, played over every update; the drill against
+    # simulate's calm game (the sequence ends under the drag, which may take its victim out
+    # of range: 0 is a true value then)
+    assert row["predicted"]["final"] > 0, row
+    assert len(row["predicted"]["lambda2"]) == len(doc["updates"]) + 1, row
+    assert 0.0 <= row["final_fraction"] < 1.5, row
     (analysis,) = [a for a in doc["attack_analysis"] if a["kind"] == kind]
     assert analysis["target"] == row["target"]
 

@@ -92,3 +92,12 @@ def test_an_honest_robot_blamed_and_every_security_event_are_reasons():
                          "security events at drill: refused payloads 2",
                          "security events at uav-planner: reflected 1")
     assert judge(security={"drill": {"refused_payloads": 0}}).verdict == OK
+
+
+def test_a_divergence_that_ended_with_both_at_zero_names_an_update_that_disagrees():
+    # the victim dragged out of range: TRUE falls to 0 while the planners still believe a
+    # network, then both are 0; the median of the last three still disagrees
+    truth = [5.5, 2.2, 0.66, 0.25, 0.02, 0.0]
+    believed = [5.5, 5.0, 4.0, 3.0, 0.5, 0.0]
+    why = belief_divergence(truth, believed, FLOOR)
+    assert why is not None and "believed 3.0000, true 0.2500 2 updates before the last" in why, why
