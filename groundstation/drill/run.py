@@ -190,8 +190,8 @@ class Drill:
             finally:
                 if live:
                     live.stop()
-            # planners finish on their own after the last update
-            deadline = time.monotonic() + 10.0
+            # planners finish on their own after the last update (not after Ctrl-C: stopped)
+            deadline = time.monotonic() + (0.0 if self.stop.is_set() else 10.0)
             while time.monotonic() < deadline and any(
                     c.poll() is None for c in children if c.name.endswith("planner")):
                 time.sleep(0.1)
