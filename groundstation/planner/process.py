@@ -93,6 +93,7 @@ class PlannerProcess:
         self.reported: set[str] = set()
         self.implausible = 0  # tracks refused or cleaned; a fix no position or a jump: untrusted
         self.untrusted = Untrusted(Bounds.of(mission, cfg.team), self.team.max_accel_m_s2, self.clock.speedup)
+        self.raised_at: dict[tuple, int] = {}  # alert key -> the update it was raised for
         self._problem_said: dict[str, float] = {}  # problem text, digits masked -> wall s
         self.records: list[dict] = []
         self.history: dict[str, deque] = {v: deque() for v in self.own}
@@ -248,7 +249,10 @@ class PlannerProcess:
 
     def _alert(self, k: int, f: Finding, active: bool) -> None:
         what = "-".join(f.targets)
-        since = k if active else self.watch.raised_for(f, default=k)
+        if active:
+            self.raised_at[f.key] = since = k
+        else:  # whoever found it (the Watch forgets its own record either way)
+            since = self.raised_at.pop(f.key, self.watch.raised_for(f, default=k))
         text = f.text if active else f"{f.kind} of {what} no longer detected (raised at k={since})"
         evidence = dict(f.evidence) if active else {"raised_update": float(since)}
         msg = picture.Alert(self.cfg.team, self.clock.now_s(), k, f.kind, f.targets, active,

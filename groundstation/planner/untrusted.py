@@ -18,7 +18,11 @@ add between the two) is a counterfeit taking over, or flipping between lies: the
 is treated the same way at once, without waiting for its ranges to disagree (a lie that
 comes and goes never lasts long enough for them). It is believed again only once its fix
 has agreed with where its radio ranges put it (within :data:`JUMP_M`) for ``CLEAR_S``: the
-lie that stays after a jump is still a lie. A vehicle stamps its fixes on its own clock
+lie that stays after a jump is still a lie. A vehicle whose own estimator rejects its fix (a
+PX4-like vehicle's ESTIMATOR_STATUS ``ESTIMATOR_GPS_GLITCH``: its innovation gate, or its
+receiver's spoofing flag) is treated the same way, and is not believed again while the
+flag stands: it navigates on dead reckoning, and resets to the lie once its estimator gives
+up rejecting it. A vehicle stamps its fixes on its own clock
 (``Track.extra`` ``time_s``; else the receive times are used) and fixes further apart than
 :data:`JUMP_WINDOW_S` are not compared.
 """
@@ -75,7 +79,7 @@ class Untrusted:
             if why is not None:
                 refused.append(f"{v}: implausible telemetry {'ignored' if kept is None else 'cleaned'}: "
                                f"{why}")
-            jump = self._jump(v, kept) if kept is not None else None
+            jump = (self._jump(v, kept) or self._rejected(kept)) if kept is not None else None
             if jump is not None:  # a detection (its alert names it), not a refused value
                 if v not in self.jumped:
                     log.info("%s: its fix %s", v, jump)
@@ -84,7 +88,7 @@ class Untrusted:
                 self.believed_since.pop(v, None)
             self._note(v, kept)
             if kept is not None and v in self.jumped:
-                if self._agrees(v, kept):
+                if self._agrees(v, kept) and self._rejected(kept) is None:
                     self.believed_since.setdefault(v, t_s)
                 else:
                     self.believed_since.pop(v, None)
@@ -129,6 +133,17 @@ class Untrusted:
         allowed = JUMP_M + 0.5 * self.max_accel_m_s2 * dt**2
         return (f"jumped {off:.1f} m in {dt:.2f} s unlike its inertial motion "
                 f"(at most {allowed:.1f} m)") if off > allowed else None
+
+    @staticmethod
+    def _rejected(tr: Track) -> str | None:
+        """Why the vehicle's own estimator rejects its GNSS fix (MAVLink ESTIMATOR_STATUS
+        with ``ESTIMATOR_GPS_GLITCH``: its innovation gate, or its receiver's spoofing flag),
+        or None; a vehicle that sends no estimator status says nothing either way."""
+        extra = tr.extra or {}
+        if extra.get("gps_glitch", 0.0) < 0.5:
+            return None
+        ratio = extra.get("pos_horiz_ratio", 0.0)
+        return f"is rejected by its own estimator (GPS glitch, innovation test ratio {ratio:.1f})"
 
     def _note(self, v: str, tr: Track | None) -> None:
         if tr is None:

@@ -37,9 +37,9 @@ def body(t_s: float) -> tuple[np.ndarray, np.ndarray]:
     return np.array(START["uav1"]) + [x, 0.0, 0.0], np.array([v[-1], 0.0, 0.0])
 
 
-def track(fix, velocity, t_s: float, world: dict) -> Track:
+def track(fix, velocity, t_s: float, world: dict, extra: dict | None = None) -> Track:
     return Track("uav1", tuple(fix), tuple(velocity), law("uav1", world), "offboard", True,
-                 1000.0 + t_s, {"time_s": t_s})
+                 1000.0 + t_s, {"time_s": t_s} | (extra or {}))
 
 
 def observed(t_s: float, tracks: dict[str, Track], world: dict) -> dict[str, Observed]:
@@ -48,13 +48,14 @@ def observed(t_s: float, tracks: dict[str, Track], world: dict) -> dict[str, Obs
     return obs
 
 
-def fly(u: Untrusted, times, lie) -> list[tuple[float, bool, Track]]:
-    """Screen uav1 at ``times`` with its fix = body + ``lie(t)``; (t, lying, what is planned)."""
+def fly(u: Untrusted, times, lie, extra=lambda t: {}) -> list[tuple[float, bool, Track]]:
+    """Screen uav1 at ``times`` with its fix = body + ``lie(t)`` and ``extra(t)`` (what its
+    ESTIMATOR_STATUS says); (t, lying, what is planned)."""
     out = []
     for t in times:
         p, v = body(t)
         world = dict(OTHERS, uav1=tuple(p))
-        tracks, _ = u.screen({"uav1": track(p + lie(t), v, t, world)}, t)
+        tracks, _ = u.screen({"uav1": track(p + lie(t), v, t, world, extra(t))}, t)
         u.merged(SPEC, observed(t, tracks, world), [], [], [], t)
         out.append((t, "uav1" in u.lying, tracks["uav1"]))
     return out
@@ -102,3 +103,25 @@ def test_fixes_too_far_apart_are_not_compared():
     gap = JUMP_WINDOW_S * 1.5
     rows = fly(u, [0.0, gap], lambda t: np.array([0.0, 3.0 * JUMP_M, 0.0]) * (t > 0))
     assert not any(lying for _, lying, _ in rows)
+
+
+def test_a_fix_its_own_estimator_rejects_is_named_at_once_and_believed_only_after_the_flag():
+    """A PX4-like vehicle whose innovation gate rejects its GNSS (ESTIMATOR_GPS_GLITCH) reports
+    its dead-reckoned position, which agrees with its ranges: it is still named and frozen,
+    because its estimator resets to the lie once it gives up rejecting it; believed again
+    CLEAR_S after the flag drops."""
+    u = Untrusted(BOUNDS, ACCEL)
+    flag_until = 3.0
+    glitch = lambda t: ({"gps_glitch": 1.0, "pos_horiz_ratio": 4.2}  # noqa: E731
+                        if 1.0 <= t < flag_until else {"gps_glitch": 0.0, "pos_horiz_ratio": 0.3})
+    rows = fly(u, np.arange(0.0, flag_until + CLEAR_S + 1.0, DT), lambda t: np.zeros(3), glitch)
+    assert next(t for t, lying, _ in rows if lying) == pytest.approx(1.0)
+    assert all(lying for t, lying, _ in rows if 1.0 <= t < flag_until + CLEAR_S)
+    assert not rows[-1][1]
+    u2 = Untrusted(BOUNDS, ACCEL)
+    fly(u2, [0.0, DT], lambda t: np.zeros(3), lambda t: {"gps_glitch": float(t > 0), "pos_horiz_ratio": 4.2})
+    (finding,) = u2.in_force()
+    assert "rejected by its own estimator" in finding.text and "4.2" in finding.text
+    # a vehicle that sends no estimator status (no --estimator) says nothing either way
+    u3 = Untrusted(BOUNDS, ACCEL)
+    assert not any(lying for _, lying, _ in fly(u3, np.arange(0.0, 2.0, DT), lambda t: np.zeros(3)))
