@@ -39,12 +39,15 @@ from groundstation.protocol.vocab import AlertKind, Vec3
 log = logging.getLogger(__name__)
 
 #: Mission seconds over which a vehicle's fix displacement is compared with its integrated
-#: reported velocity.
-ATTRIBUTE_WINDOW_S = 1.0
+#: reported velocity: long enough for the GNSS noise at both ends (2 cm) to count for under
+#: 1 cm/s.
+ATTRIBUTE_WINDOW_S = 3.0
 #: Mean unexplained fix speed (m/s, along the offset) above which a team's own fixes are the
-#: ones that moved: sampling the velocity at the scans (4 per mission s) and the planner's
-#: averaging of fixes at rest leave a few cm/s; a drag counterfeit moves at 0.5 m/s.
-UNEXPLAINED_M_S = 0.15
+#: ones that moved: sampling the velocity at the scans (4 per mission s) and the noise of the
+#: fixes leave about 1 cm/s over the window; a drag counterfeit moves at 0.1-0.5 m/s (at 0.15
+#: m/s and a 1 s window, a team dragged at 0.11 m/s blamed the other team, kept its setpoints
+#: out of its fix frame, and its bodies were dragged apart: 59-61% of the calm drill).
+UNEXPLAINED_M_S = 0.06
 #: Metres added to the offset's threshold of ``k_sigma`` spreads: the offset a whole team seems
 #: to have while it moves and the tables lag its fixes (1 m/s x PAIR_LAG_S + WALL_LAG_S x 2).
 OFFSET_FLOOR_M = 0.3
