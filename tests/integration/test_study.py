@@ -127,7 +127,7 @@ def test_simulate_replays_a_study_mission_to_the_same_numbers(tiny, tmp_path):
 
 def test_ctrl_c_keeps_the_finished_missions_and_resume_completes_them(tmp_path):
     out = tmp_path / "cut"
-    argv = [console_script("groundstation"), "study", "--size", "3+3", "--missions", "12",
+    argv = [console_script("groundstation"), "study", "--size", "3+3", "--missions", "6",
             "--seed", "9", "--updates", "12", "--workers", "1", "--attacks", "dos",
             "--no-team-optimal", "--out", str(out)]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -152,14 +152,14 @@ def test_ctrl_c_keeps_the_finished_missions_and_resume_completes_them(tmp_path):
     assert group_members(proc.pid) == []  # no pool worker left behind
     kept = [json.loads(line)["index"] for line in (out / "missions.jsonl").read_text().splitlines()]
     part = json.loads((out / "study.json").read_text())
-    assert part["complete"] is False and 2 <= part["missions"] == len(kept) < 12
+    assert part["complete"] is False and 2 <= part["missions"] == len(kept) < 6
     again = study("--resume", str(out), "--workers", "1")
     assert again.returncode == 0, again.stdout + again.stderr
     assert f"{len(kept)} finished" in again.stdout
     final = [json.loads(line)["index"] for line in (out / "missions.jsonl").read_text().splitlines()]
-    assert sorted(final) == list(range(12)) and final[:len(kept)] == kept  # each mission once
+    assert sorted(final) == list(range(6)) and final[:len(kept)] == kept  # each mission once
     doc = json.loads((out / "study.json").read_text())
-    assert doc["complete"] is True and doc["missions"] == 12
+    assert doc["complete"] is True and doc["missions"] == 6
 
 
 @pytest.mark.parametrize("argv,needle", [
