@@ -35,6 +35,8 @@ def _table(header: tuple[str, ...], rows: list[tuple[str, ...]]) -> str:
 #: Who publishes and who subscribes each payload kind (its key comes from the registry).
 _ROLES = {
     "state": ("the Zenoh team's simulator (10 Hz)", "that team's planner"),
+    "estimator": ("the Zenoh team's simulator, for vehicles with an estimator (2 Hz)",
+                  "that team's planner"),
     "setpoint": ("the planner", "the simulator"),
     "cmd": ("the planner", "the simulator"),
     "truth": ("every simulator", "the drill's scorer only"),

@@ -10,10 +10,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from groundstation.protocol import keys
-from groundstation.protocol.checks import Refusals, screened
+from groundstation.protocol.checks import MAX_RATIO, Refusals, screened
 from groundstation.protocol.geodesy import enu_to_geodetic
 from groundstation.protocol.payload import encode
-from groundstation.protocol.swarm import Command, Setpoint, VehicleState
+from groundstation.protocol.swarm import Command, EstimatorReport, Setpoint, VehicleState
 from groundstation.protocol.vocab import CommandKind, Mode
 from groundstation.transport.zenoh_link import subscribe
 from sim_vehicles.config import SimArgumentParser, SimConfig, add_common_flags, check_finite
@@ -23,6 +23,8 @@ from sim_vehicles.vehicle import SimVehicle, vec3
 PROG = "sim-vehicles ugv"
 #: Upper bound of queued, unprocessed C2 samples (beyond it they are dropped, counted).
 C2_INBOX_MAX = 20000
+#: Mission Hz of each vehicle's estimator report (PX4 streams ESTIMATOR_STATUS at 1-2 Hz).
+ESTIMATOR_RATE_HZ = 2.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -85,6 +87,8 @@ class UgvSim(SimProcess):
         self._lock = threading.Lock()
         self._declared: list[Any] = []
         self._pubs: dict[str, Any] = {}
+        self._estimator_pubs: dict[str, Any] = {}
+        self._next_estimator_t = -float("inf")
 
     @property
     def tick_wall_s(self) -> float:
@@ -96,8 +100,11 @@ class UgvSim(SimProcess):
     def open_c2(self) -> None:
         s, team = self.session, self.config.team
         self._pubs = {v: s.declare_publisher(keys.state_key(team, v)) for v in self.vehicles}
+        self._estimator_pubs = {v: s.declare_publisher(keys.estimator_key(team, v))
+                                for v, vehicle in self.vehicles.items()
+                                if vehicle.estimator is not None}
         self._declared = [
-            *self._pubs.values(),
+            *self._pubs.values(), *self._estimator_pubs.values(),
             subscribe(s, keys.team_channel(team, keys.SETPOINT), self._enqueue),
             subscribe(s, keys.team_channel(team, keys.CMD), self._enqueue),
             *(s.liveliness().declare_token(keys.vehicle_key(team, v)) for v in self.vehicles)]
@@ -158,7 +165,22 @@ class UgvSim(SimProcess):
             self.bus.neighbours(vehicle.vehicle_id, t_s), Mode(vehicle.mode),
             vehicle.armed, self.dropped_total)
 
+    def estimator_report(self, vehicle: SimVehicle, t_s: float) -> EstimatorReport | None:
+        """What ``vehicle``'s estimator says of its fix (None without an estimator)."""
+        st = vehicle.estimator_status()
+        if st is None:
+            return None
+        return EstimatorReport(vehicle.vehicle_id, vehicle.team, float(t_s), vehicle.gps_glitch(),
+                               min(st.pos_horiz_ratio, MAX_RATIO), min(st.pos_vert_ratio, MAX_RATIO),
+                               min(st.pos_horiz_accuracy_m, MAX_RATIO))
+
     def on_tick(self, t_s: float, wall_s: float) -> None:
+        if self._estimator_pubs and t_s >= self._next_estimator_t:
+            self._next_estimator_t = max(self._next_estimator_t + 1.0 / ESTIMATOR_RATE_HZ, t_s)
+            for vid, pub in self._estimator_pubs.items():
+                report = self.estimator_report(self.vehicles[vid], t_s)
+                if report is not None and self.c2.keep_out([vid]):
+                    pub.put(encode(report, validate=False))
         if t_s < self._next_state_t:
             return
         self._next_state_t = max(self._next_state_t + 1.0 / self.config.state_rate_hz, t_s)

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from groundstation.protocol.vocab import Mode
+from sim_vehicles import gnss
 from sim_vehicles.estimator import Estimator, EstimatorParams, EstimatorStatus
 from sim_vehicles.gnss import SKY, GnssFix, GnssReceiver, GnssSignal
 from sim_vehicles.kinematics import KinematicLimits, position_controller, step
@@ -92,6 +93,12 @@ class SimVehicle:
     def estimator_status(self) -> EstimatorStatus | None:
         """The estimator's report on its GNSS aiding (None: navigating on the raw fix)."""
         return self.estimator.status() if self.estimator is not None else None
+
+    def gps_glitch(self) -> bool:
+        """MAVLink's ``ESTIMATOR_GPS_GLITCH``: the estimator rejects the fix, or the receiver
+        flags a counterfeit (False without an estimator: nothing reports it)."""
+        s = self.estimator_status()
+        return s is not None and (s.gnss_rejected or self.fix.spoofing_state == gnss.STATE_DETECTED)
 
     def _flatten(self, p: np.ndarray) -> np.ndarray:
         p = np.array(p, dtype=float).reshape(3)

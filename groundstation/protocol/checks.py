@@ -25,7 +25,7 @@ from groundstation.protocol import keys
 from groundstation.protocol.payload import PayloadError, decode, decode_any
 from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord, speaks_for
 from groundstation.protocol.sim import AdversaryReport, Beacon, GnssSpoof, Jam, Truth
-from groundstation.protocol.swarm import Command, Setpoint, VehicleState
+from groundstation.protocol.swarm import Command, EstimatorReport, Setpoint, VehicleState
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +42,9 @@ POWER_DBM = (-200.0, 30.0)
 MAX_JAM_ENTRIES = 10_000
 #: The largest believable horizontal dilution of precision (receivers say 99.99 for none).
 MAX_HDOP = 1000.0
+#: An innovation test ratio or accuracy (m) beyond this is no estimator's (MAVLink's are
+#: floats; the UAV simulator clips its own at 1e6).
+MAX_RATIO = 1e6
 #: Largest believable GNSS altitude above (or below) the ellipsoid, metres.
 MAX_ALT_M = 100_000.0
 #: MAVLink GPS_FIX_TYPE values (0 no GPS .. 8 PPP).
@@ -243,6 +246,15 @@ def check(key: str, msg: Any, box: Box = WORLD) -> str | None:
     """
     if isinstance(msg, VehicleState):
         return _first(_state(key, msg, box))
+    if isinstance(msg, EstimatorReport):
+        return _first([
+            (key == keys.estimator_key(msg.team, msg.vehicle_id),
+             "estimator.vehicle_id or team disagrees with the key"),
+            (of_team(msg.vehicle_id, msg.team), "estimator.team is not the vehicle's"),
+            (_time(msg.t_s), "estimator.t_s out of range"),
+            (all(_real(x) and 0.0 <= x <= MAX_RATIO for x in (
+                msg.pos_horiz_ratio, msg.pos_vert_ratio, msg.pos_horiz_accuracy_m)),
+             "estimator ratio or accuracy outside [0, 1e6]")])
     if isinstance(msg, Setpoint):
         parsed = keys.parse_vehicle_key(key)
         return _first([(parsed is not None and parsed[2] == keys.SETPOINT,

@@ -26,7 +26,7 @@ RECORDED = (f"{SWARM}/**", f"{PICTURE}/**", f"{SIM}/**")
 ALL_PICTURE = f"{PICTURE}/**"
 
 # -- swarm/**: a Zenoh team's C2 --------------------------------------------------------
-STATE, SETPOINT, CMD = "state", "setpoint", "cmd"
+STATE, SETPOINT, CMD, ESTIMATOR = "state", "setpoint", "cmd", "estimator"
 
 
 def vehicle_key(team: str, vehicle_id: str) -> str:
@@ -37,6 +37,12 @@ def vehicle_key(team: str, vehicle_id: str) -> str:
 def state_key(team: str, vehicle_id: str) -> str:
     """``swarm/<team>/<vehicle>/state``: telemetry (:class:`~groundstation.protocol.swarm.VehicleState`)."""
     return f"{vehicle_key(team, vehicle_id)}/{STATE}"
+
+
+def estimator_key(team: str, vehicle_id: str) -> str:
+    """``swarm/<team>/<vehicle>/estimator``: what its own estimator says of its GNSS fix
+    (:class:`~groundstation.protocol.swarm.EstimatorReport`)."""
+    return f"{vehicle_key(team, vehicle_id)}/{ESTIMATOR}"
 
 
 def setpoint_key(team: str, vehicle_id: str) -> str:
@@ -55,7 +61,8 @@ def team_vehicles(team: str) -> str:
 
 
 def team_channel(team: str, channel: str) -> str:
-    """``swarm/<team>/*/<channel>``: one channel (state, setpoint, cmd) of every vehicle."""
+    """``swarm/<team>/*/<channel>``: one channel (state, estimator, setpoint, cmd) of every
+    vehicle."""
     return f"{SWARM}/{team}/*/{channel}"
 
 

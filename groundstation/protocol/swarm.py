@@ -41,6 +41,28 @@ class VehicleState:
 
 
 @dataclass(frozen=True)
+class EstimatorReport:
+    """What a vehicle's own estimator says of its GNSS fix
+    (``swarm/<team>/<vehicle>/estimator``, 2 Hz mission, only from a vehicle with one): the
+    fields of MAVLink's ESTIMATOR_STATUS a UAV sends. ``gps_glitch`` its
+    ``ESTIMATOR_GPS_GLITCH`` flag (the innovation gate rejects the fix, or the receiver flags
+    a counterfeit), ``pos_horiz_ratio`` / ``pos_vert_ratio`` the fix's innovation test ratios
+    (above 1: outside the gate), ``pos_horiz_accuracy_m`` the estimate's 1-sigma accuracy.
+    A kind of its own, as in MAVLink, so that a receiver that does not read it is unchanged.
+    """
+
+    vehicle_id: str
+    team: str
+    t_s: float
+    gps_glitch: bool
+    pos_horiz_ratio: float
+    pos_vert_ratio: float
+    pos_horiz_accuracy_m: float
+
+    KIND = "estimator"
+
+
+@dataclass(frozen=True)
 class Setpoint:
     """Position setpoint, ENU metres (``swarm/<team>/<id>/setpoint``); ``t_s`` sender's
     mission time. The vehicle judges freshness by its own receipt time."""
@@ -66,6 +88,10 @@ register(VehicleState, {
     "lon_deg": NUM, "alt_m": NUM, "velocity_enu_m_s": VEC3, "fix_type": INT, "satellites": INT,
     "hdop": NUM, "neighbours": NEIGHBOURS, "mode": one_of(Mode), "armed": BOOL, "dropped": INT},
     key=keys.state_key("<team>", "<vehicle>"))
+register(EstimatorReport, {
+    "vehicle_id": STR, "team": STR, "t_s": NUM, "gps_glitch": BOOL, "pos_horiz_ratio": NUM,
+    "pos_vert_ratio": NUM, "pos_horiz_accuracy_m": NUM},
+    key=keys.estimator_key("<team>", "<vehicle>"))
 register(Setpoint, {"position_enu_m": VEC3, "t_s": NUM}, key=keys.setpoint_key("<team>", "<vehicle>"))
 register(Command, {"command": one_of(CommandKind), "t_s": NUM},
          key=keys.cmd_key("<team>", "<vehicle>"))

@@ -100,7 +100,8 @@ def puts(role: str, scope: Scope = ANY) -> tuple[str, ...]:
     if role == "uav-planner":
         return tuple(f"{keys.PICTURE}/{t}/**" for t in teams)
     if role in ("ugv-sim", "uav-sim"):
-        state = tuple(keys.team_channel(t, keys.STATE) for t in teams) if role == "ugv-sim" else ()
+        state = tuple(keys.team_channel(t, c) for t in teams for c in (keys.STATE, keys.ESTIMATOR)
+                      ) if role == "ugv-sim" else ()
         return (*state, *(keys.sim_key(c, v) for c in (keys.TRUTH, keys.BEACON) for v in hosted))
     if role in ("adversary", "insider"):
         return (keys.sim_channel(keys.GNSS), keys.sim_channel(keys.JAM),
@@ -114,7 +115,8 @@ def reads(role: str, scope: Scope = ANY) -> tuple[str, ...]:
     """What ``role`` may read (its subscriptions are accepted, and samples sent to it, on these)."""
     teams = scope.team_names(role)
     if role == "ugv-planner":
-        return (*(keys.team_channel(t, keys.STATE) for t in teams), _PICTURE, _CLOCK)
+        return (*(keys.team_channel(t, c) for t in teams for c in (keys.STATE, keys.ESTIMATOR)),
+                _PICTURE, _CLOCK)
     if role == "uav-planner":
         return (_PICTURE, _CLOCK)
     if role == "ugv-sim":

@@ -12,7 +12,7 @@ import zenoh
 from groundstation.protocol import keys
 from groundstation.protocol.checks import WORLD, Box, Refusals, screened
 from groundstation.protocol.payload import encode
-from groundstation.protocol.swarm import Command, Setpoint, VehicleState
+from groundstation.protocol.swarm import Command, EstimatorReport, Setpoint, VehicleState
 from groundstation.protocol.vocab import CommandKind, Vec3
 from groundstation.transport.c2 import C2Error, C2Spec, register_link
 from groundstation.transport.team_link import Track
@@ -76,6 +76,7 @@ class ZenohTeamLink:
         self.refusals = Refusals(f"{team} team link")
         self._lock = threading.Lock()
         self._tracks: dict[str, Track] = {}
+        self._estimator: dict[str, dict[str, float]] = {}  # what each one's estimator said last
         self._last_setpoint: dict[str, Vec3] = {}
         self._alive: set[str] = set()
         self._ever_alive: set[str] = set()
@@ -115,6 +116,8 @@ class ZenohTeamLink:
                 express=True)
         self._subs.append(subscribe(self.session, keys.team_channel(self.team, keys.STATE),
                                     self._on_state, on_error=self._on_callback_error))
+        self._subs.append(subscribe(self.session, keys.team_channel(self.team, keys.ESTIMATOR),
+                                    self._on_estimator, on_error=self._on_callback_error))
         self._subs.append(self.session.liveliness().declare_subscriber(
             keys.team_vehicles(self.team), self._on_liveliness, history=True))
 
@@ -142,6 +145,24 @@ class ZenohTeamLink:
 
     # --- receiving ----------------------------------------------------------------------
 
+    def _on_estimator(self, key: str, payload: bytes) -> None:
+        parsed = keys.parse_vehicle_key(key)
+        vid = parsed[1] if parsed else key
+        if vid not in self.vehicles:
+            with self._lock:
+                self._ignored[key] += 1
+            return
+        e, why, detail = screened(EstimatorReport, key, payload, self.box)
+        if why is not None:
+            self.refusals.refuse(key, why, detail)
+            with self._lock:
+                self._dropped[vid] += 1
+                self._last_error[vid] = detail
+            return
+        with self._lock:
+            self._estimator[vid] = {"gps_glitch": float(e.gps_glitch),
+                                    "pos_horiz_ratio": e.pos_horiz_ratio}
+
     def _on_state(self, key: str, payload: bytes) -> None:
         received_s = self._clock()
         parsed = keys.parse_vehicle_key(key)
@@ -160,6 +181,8 @@ class ZenohTeamLink:
         extra = {"t_s": s.t_s, "lat_deg": s.lat_deg, "lon_deg": s.lon_deg, "alt_m": s.alt_m,
                  "fix_type": float(s.fix_type), "satellites": float(s.satellites),
                  "hdop": s.hdop, "dropped": float(s.dropped)}
+        with self._lock:
+            extra |= self._estimator.get(vid, {})  # as a UAV's ESTIMATOR_STATUS rides its track
         track = Track(vid, s.position_enu_m, s.velocity_enu_m_s, dict(s.neighbours), s.mode,
                       s.armed, received_s, extra)
         with self._lock:

@@ -11,7 +11,6 @@ import numpy as np
 from groundstation.protocol import mavlink_codec as mc
 from groundstation.protocol import mavlink_neighbours as nb
 from groundstation.protocol.mavlink_codec import C
-from sim_vehicles import gnss
 from sim_vehicles.vehicle import Mode, SimVehicle
 
 #: SYS_STATUS sensors present and enabled: what the simulator models. The IMU, compass and
@@ -70,7 +69,7 @@ def estimator_status(v: SimVehicle, t_s: float) -> list[Any]:
     if s is None:
         return []
     flags = ESTIMATOR_OK
-    if s.gnss_rejected or v.fix.spoofing_state == gnss.STATE_DETECTED:
+    if v.gps_glitch():
         flags |= C.ESTIMATOR_GPS_GLITCH
     return [C.MAVLink_estimator_status_message(
         int(t_s * 1e6), flags, 0.0, min(s.pos_horiz_ratio, 1e6), min(s.pos_vert_ratio, 1e6),

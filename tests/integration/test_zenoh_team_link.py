@@ -165,3 +165,44 @@ def test_the_zenoh_kind_is_built_from_the_spec_and_stamps_its_mission_time():
     finally:
         sub.undeclare()
         session.close()
+
+
+def test_a_ugv_estimator_report_rides_its_track_as_a_uavs_estimator_status_does(start_sim,
+                                                                                zenoh_client):
+    """With --estimator each UGV reports what its estimator says of its fix on
+    swarm/ugv/<id>/estimator; the planner's link carries it on the vehicle's track (the extra
+    ``gps_glitch`` and ``pos_horiz_ratio`` a UAV's ESTIMATOR_STATUS gives), and a counterfeit
+    the receiver flags raises the glitch of its victim alone."""
+    from groundstation.protocol.payload import encode
+    from groundstation.protocol.sim import GnssSpoof
+
+    sim = start_sim("ugv", CASE_STUDY, "--speedup", "5", "--estimator")
+    session = zenoh_client(sim.locators)
+    link = ZenohTeamLink(session, "ugv", UGV.vehicle_ids)
+    link.start()
+    try:
+        tracks = wait_until(lambda: len(link.tracks()) == 6 and all(
+            "gps_glitch" in t.extra for t in link.tracks().values()) and link.tracks(), 10,
+            "6 tracks with their estimator's word")
+        assert all(t.extra["gps_glitch"] == 0.0 and t.extra["pos_horiz_ratio"] >= 0.0
+                   for t in tracks.values()), {v: t.extra for v, t in tracks.items()}
+        session.put("sim/gnss/ugv3", encode(GnssSpoof("ugv3", "spoofer", -100.0, (20.0, -5.0, 0.0))))
+        flagged = wait_until(lambda: link.tracks()["ugv3"].extra["gps_glitch"] == 1.0
+                             and link.tracks(), 10, "ugv3's glitch")
+        assert all(t.extra["gps_glitch"] == 0.0 for v, t in flagged.items() if v != "ugv3")
+        assert link.refusals == {}
+    finally:
+        link.close()
+
+
+def test_a_ugv_without_an_estimator_says_nothing_of_its_fix(start_sim, zenoh_client):
+    sim = start_sim("ugv", CASE_STUDY, "--speedup", "5")
+    session = zenoh_client(sim.locators)
+    link = ZenohTeamLink(session, "ugv", UGV.vehicle_ids)
+    link.start()
+    try:
+        tracks = wait_until(lambda: len(link.tracks()) == 6 and link.tracks(), 10, "6 tracks")
+        time.sleep(1.0)  # 2 estimator periods at speedup 5, had there been an estimator
+        assert not any("gps_glitch" in t.extra for t in link.tracks().values()), tracks
+    finally:
+        link.close()

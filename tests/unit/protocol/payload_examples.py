@@ -3,7 +3,7 @@
 from groundstation.protocol.drill import DrillClock
 from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord
 from groundstation.protocol.sim import AdversaryReport, Beacon, GnssSpoof, Jam, Truth
-from groundstation.protocol.swarm import Command, Setpoint, VehicleState
+from groundstation.protocol.swarm import Command, EstimatorReport, Setpoint, VehicleState
 
 STATE = VehicleState("ugv1", "ugv", 12.5, (1.0, 3.5, 0.0), 47.39777, 8.5456, 488.0,
                      (0.1, -0.2, 0.0), 6, 16, 0.6, {"ugv2": 0.4, "uav1": 1.0}, "offboard",
@@ -29,6 +29,7 @@ EXAMPLES = [
           "uav2's fix is 1.1 m from where 3 radio ranges put it: frozen"),
     Alert("ugv", 20.0, 10, "jamming", ("uav1", "ugv4"), False, {}, "link uav1-ugv4 heard again"),
     TRACK,
+    EstimatorReport("ugv3", "ugv", 12.5, True, 4.2, 0.3, 0.35),
     PLAN,
     PlanRecord("uav", 1, 0.0, 0.0, 0.1, None, "connecting", "closing gaps", 1.0, 0.5, 2.0, {},
                (), ("ugv",)),

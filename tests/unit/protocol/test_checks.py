@@ -17,7 +17,7 @@ from groundstation.protocol.drill import DrillClock
 from groundstation.protocol.payload import PayloadError, decode
 from groundstation.protocol.picture import Alert, PictureTrack, PlanRecord
 from groundstation.protocol.sim import AdversaryReport, Beacon, GnssSpoof, Jam, Truth
-from groundstation.protocol.swarm import Command, Setpoint, VehicleState
+from groundstation.protocol.swarm import Command, EstimatorReport, Setpoint, VehicleState
 
 MISSION = load_mission(Path(__file__).resolve().parents[3] / "missions" / "paper_case_study.toml")
 BOX = MISSION.box()
@@ -27,6 +27,8 @@ def key_of(msg) -> str:
     """The key an honest sender puts ``msg`` on."""
     if isinstance(msg, VehicleState):
         return keys.state_key(msg.team, msg.vehicle_id)
+    if isinstance(msg, EstimatorReport):
+        return keys.estimator_key(msg.team, msg.vehicle_id)
     if isinstance(msg, Setpoint):
         return keys.setpoint_key("ugv", "ugv1")
     if isinstance(msg, Command):
@@ -150,6 +152,10 @@ def test_a_quality_out_of_range_or_a_wrong_type_never_decodes(msg, field, value)
      "setpoint on a key that is no setpoint key"),
     (keys.setpoint_key("ugv", "ugv1"), Command("arm", 0.0), "cmd on a key that is no cmd key"),
     (keys.sim_key(keys.BEACON, "x"), Jam(), "jam key names no jammer"),
+    (keys.estimator_key("ugv", "ugv1"), EstimatorReport("ugv3", "ugv", 1.0, True, 4.2, 0.3, 0.4),
+     "estimator.vehicle_id or team disagrees with the key"),
+    (keys.estimator_key("uav", "ugv3"), EstimatorReport("ugv3", "uav", 1.0, True, 4.2, 0.3, 0.4),
+     "estimator.team is not the vehicle's"),
 ])
 def test_a_body_that_speaks_for_another_key_is_refused(key, msg, reason):
     assert check(key, msg, BOX) == reason
@@ -162,6 +168,17 @@ def test_a_lie_that_moves_is_believed_inside_the_box_and_refused_once_it_leaves(
     said = [check(key, Beacon("uav1", "uav", float(i), (x0 + 1_000.0 * i, 0.0, 3.0)), BOX)
             for i in range(6)]
     assert said == [None] * 4 + ["beacon.position_enu_m outside the mission box"] * 2
+
+
+@pytest.mark.parametrize("ratios", [(-1.0, 0.3, 0.4), (4.2, 2e6, 0.4), (4.2, 0.3, 1e200)])
+def test_an_estimator_report_no_estimator_sends_is_refused(ratios):
+    key = keys.estimator_key("ugv", "ugv3")
+    assert check(key, EstimatorReport("ugv3", "ugv", 1.0, False, *ratios), BOX) == (
+        "estimator ratio or accuracy outside [0, 1e6]")
+    assert verdict(EstimatorReport("ugv3", "ugv", 1.0, False, 0.1, 0.1, 0.1), key,
+                   b'{"v": 1, "kind": "estimator", "vehicle_id": "ugv3", "team": "ugv", "t_s": 1.0, '
+                   b'"gps_glitch": 1, "pos_horiz_ratio": NaN, "pos_vert_ratio": 0.1, '
+                   b'"pos_horiz_accuracy_m": 0.1}') == "malformed"
 
 
 def test_an_unknown_payload_is_refused():

@@ -27,8 +27,8 @@ def test_round_trip(obj):
 
 def test_every_kind_has_an_example():
     assert {type(o) for o in EXAMPLES} == {s.cls for s in all_payloads().values()}
-    assert KINDS == ["adversary", "alert", "beacon", "clock", "cmd", "gnss", "jam", "plan", "setpoint",
-                     "state", "track", "truth"]
+    assert KINDS == ["adversary", "alert", "beacon", "clock", "cmd", "estimator", "gnss", "jam",
+                     "plan", "setpoint", "state", "track", "truth"]
 
 
 def doc_of(obj):
