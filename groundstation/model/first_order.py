@@ -26,8 +26,10 @@ from groundstation.model.graph import DISCONNECTED
 from groundstation.model.links import LinkModel
 from groundstation.model.planning import Response
 from groundstation.model.sparse_graph import (
+    DENSE_MAX_NODES,
     SparseLinks,
     components,
+    dense_laplacian,
     laplacian,
     lowest_eigenpairs,
     sparse_links,
@@ -46,6 +48,9 @@ log = logging.getLogger(__name__)
 SMALL_NODES = 500
 SMALL_EVALS = 12
 LARGE_EVALS = 8
+#: Same-team pairs are found once per response, within their separation plus this many
+#: step bounds at the start (enough for every look-up of the ascent).
+PAIR_SLACK_STEPS = 6.0
 
 
 @functools.cache
@@ -169,7 +174,10 @@ class FirstOrderPlanner:
 
         if len(move) == 0 or len(keep) < 2:
             return done(UpdateStatus.FROZEN, "no robot of this player can move", x, lam0, 0)
-        lim = StepLimits.of(self.team_index, self.limits, keep, move)
+        # same-team pairs found once: every iterate stays within max_step_m of x, and the
+        # linear rows look up to 2 x 2 max_step_m beyond the separation
+        lim = StepLimits.of(self.team_index, self.limits, keep, move).near(
+            x, PAIR_SLACK_STEPS * self.limits.max_step_m)
         if n_comp > 1 or lam0 < DISCONNECTED:
             return self._connect(x, lim, labels, n_comp, teams, cut, local, done)
         xn, lam, evals, first_ok, reason = self._climb(x, lim, teams, cut, local[move],
@@ -275,7 +283,8 @@ class FirstOrderPlanner:
 
     def _eigen(self, net: SparseLinks) -> tuple[np.ndarray, np.ndarray]:
         t0 = self.clock()
-        values, vectors = lowest_eigenpairs(laplacian(net), self.cluster + 1, self._warm)
+        lap = dense_laplacian(net) if net.n <= DENSE_MAX_NODES else laplacian(net)
+        values, vectors = lowest_eigenpairs(lap, self.cluster + 1, self._warm)
         self._solver_s += self.clock() - t0
         self._warm = vectors[:, 1].copy()
         return values, vectors

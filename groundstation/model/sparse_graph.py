@@ -18,9 +18,10 @@ from scipy.spatial import cKDTree
 
 from groundstation.model.links import LinkModel, weight, weight_derivative
 
-#: Up to this many nodes the eigenpairs come from dense ``eigh`` (faster than ARPACK there;
-#: measured on 2 shared cores, ARPACK was already faster and steadier at 200 nodes).
-DENSE_MAX_NODES = 120
+#: Up to this many nodes the eigenpairs come from dense ``eigh`` (faster than ARPACK there:
+#: measured on 2 shared cores with one BLAS thread, 4 eigenpairs at 200 nodes took 1.5 ms
+#: dense against 2.6 ms ARPACK, even at 300, ARPACK ahead at 400).
+DENSE_MAX_NODES = 250
 
 
 @dataclass(frozen=True)
@@ -93,6 +94,16 @@ def laplacian(net: SparseLinks) -> sp.csr_matrix:
     return sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
 
 
+def dense_laplacian(net: SparseLinks) -> np.ndarray:
+    """Weighted Laplacian ``D - A`` (n, n) as a dense array (for small networks)."""
+    n = net.n
+    flat = (np.bincount(net.i * n + net.j, net.weight, n * n)
+            + np.bincount(net.j * n + net.i, net.weight, n * n))
+    lap = -flat.reshape(n, n)
+    lap[np.diag_indices(n)] = flat.reshape(n, n).sum(axis=1)
+    return lap
+
+
 def components(net: SparseLinks) -> np.ndarray:
     """Connected-component label (n,) of each node over the links of positive weight."""
     live = net.weight > 0
@@ -101,7 +112,7 @@ def components(net: SparseLinks) -> np.ndarray:
     return connected_components(adj, directed=False)[1]
 
 
-def lowest_eigenpairs(lap: sp.spmatrix, k: int, v0: np.ndarray | None = None,
+def lowest_eigenpairs(lap: sp.spmatrix | np.ndarray, k: int, v0: np.ndarray | None = None,
                       dense_max: int = DENSE_MAX_NODES) -> tuple[np.ndarray, np.ndarray]:
     """The ``k`` smallest eigenvalues (ascending) and unit eigenvectors of a Laplacian.
 
@@ -116,8 +127,8 @@ def lowest_eigenpairs(lap: sp.spmatrix, k: int, v0: np.ndarray | None = None,
 
     Parameters
     ----------
-    lap : scipy.sparse.spmatrix
-        (n, n) symmetric Laplacian, n >= 2.
+    lap : scipy.sparse.spmatrix or numpy.ndarray
+        (n, n) symmetric Laplacian, n >= 2 (dense only up to ``dense_max`` nodes).
     k : int
         How many eigenpairs (clipped to n - 1 on the sparse path, to n on the dense one).
     v0 : numpy.ndarray, optional
@@ -135,7 +146,8 @@ def lowest_eigenpairs(lap: sp.spmatrix, k: int, v0: np.ndarray | None = None,
     n = lap.shape[0]
     if n <= dense_max:
         k = min(k, n)
-        vals, vecs = scipy.linalg.eigh(lap.toarray(), subset_by_index=[0, k - 1])
+        full = lap if isinstance(lap, np.ndarray) else lap.toarray()
+        vals, vecs = scipy.linalg.eigh(full, subset_by_index=[0, k - 1])
         return vals, vecs
     k = min(k, n - 1)
     shift = 1e-8 * max(float(lap.diagonal().max()), 1e-300)

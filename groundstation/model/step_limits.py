@@ -9,7 +9,7 @@ among them). Removed robots are out of the network and constrain nothing.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 from groundstation.model.eigen_cluster import LinearRows
 from groundstation.model.spec import Limits
 
-__all__ = ["Hold", "StepLimits"]
+__all__ = ["Hold", "SamePairs", "StepLimits"]
 
 #: Push-apart sweeps of the separation projection before offending robots are put back.
 PUSH_SWEEPS = 60
@@ -33,12 +33,30 @@ class Hold:
 
 
 @dataclass(frozen=True)
+class SamePairs:
+    """Same-team pairs (global indices ``a`` < ``b``, at least one a mover, sorted) closer
+    than their separation ``sep_m`` plus ``slack_m`` at the positions ``origin_m`` (n, 3).
+
+    Found once per response with a k-d tree: while every robot stays within ``e`` of its
+    origin, every pair closer than ``sep + margin`` is among them if
+    ``margin + 2 e <= slack_m``, so the limits only filter these by distance.
+    """
+
+    origin_m: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    sep_m: np.ndarray
+    slack_m: float
+
+
+@dataclass(frozen=True)
 class StepLimits:
     """One response's limits: who moves, who is in the network, the bands.
 
     ``team_index`` (n,) of every robot, ``keep`` the global indices still in the network,
     ``move`` the movers (global indices, a subset of ``keep``), ``bands_m`` (movers, 2)
-    their altitude bands.
+    their altitude bands; ``pairs`` the same-team pairs near the response's start
+    (:meth:`near`), if found.
     """
 
     team_index: np.ndarray
@@ -46,6 +64,7 @@ class StepLimits:
     keep: np.ndarray
     move: np.ndarray
     bands_m: np.ndarray
+    pairs: SamePairs | None = None
 
     @classmethod
     def of(cls, team_index: np.ndarray, limits: Limits, keep: np.ndarray,
@@ -56,6 +75,22 @@ class StepLimits:
                          dtype=float).reshape(-1, 2)
         return cls(team_index, limits, np.asarray(keep, dtype=int), np.asarray(move, dtype=int),
                    bands)
+
+    def near(self, start: np.ndarray, slack_m: float) -> StepLimits:
+        """These limits with the same-team pairs (at least one a mover) closer than their
+        separation plus ``slack_m`` at ``start`` (n, 3) found once (:class:`SamePairs`).
+
+        Later look-ups near ``start`` filter these pairs instead of building k-d trees; one
+        farther from ``start`` than the slack allows builds them again (same pairs).
+        """
+        moving = np.zeros(len(start), dtype=bool)
+        moving[self.move] = True
+        a, b, sep = self._tree_pairs(start, moving, slack_m)
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        order = np.lexsort((hi, lo))
+        origin = np.array(start, dtype=float)
+        return replace(self, pairs=SamePairs(origin, lo[order], hi[order], sep[order],
+                                             float(slack_m)))
 
     def close_pairs(self, xn: np.ndarray,
                     moving: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -114,9 +149,9 @@ class StepLimits:
             both = mover[a] & mover[b]
             share_a = np.where(both, 0.5, np.where(mover[a], 1.0, 0.0))
             share_b = np.where(both, 0.5, np.where(mover[b], 1.0, 0.0))
-            push = np.zeros_like(xn)
-            np.add.at(push, a, (gap * share_a)[:, None] * v)
-            np.add.at(push, b, -(gap * share_b)[:, None] * v)
+            push_a, push_b = (gap * share_a)[:, None] * v, (gap * share_b)[:, None] * v
+            push = np.column_stack([np.bincount(a, push_a[:, k], len(xn))
+                                    - np.bincount(b, push_b[:, k], len(xn)) for k in range(3)])
             xn[move] += push[move]
             clip(xn)
         moved = mover & np.any(xn != current, axis=1)
@@ -163,13 +198,32 @@ class StepLimits:
 
     def _pairs_within(self, xn: np.ndarray, moving: np.ndarray,
                       margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Same-team pairs (at least one moving) closer than their separation + ``margin``."""
+        """Same-team pairs (at least one moving) closer than their separation + ``margin``:
+        filtered from :attr:`pairs` where they are sure to hold them all, else from k-d
+        trees."""
+        c = self.pairs
+        if c is not None and len(xn) == len(c.origin_m):
+            keep = self.keep
+            drift = float(np.sqrt(np.max(np.sum((xn[keep] - c.origin_m[keep]) ** 2, axis=1),
+                                         initial=0.0)))
+            mover = np.zeros(len(xn), dtype=bool)
+            mover[self.move] = True
+            if margin + 2.0 * drift <= c.slack_m and not np.any(moving & ~mover):
+                hit = moving[c.a] | moving[c.b]
+                a, b, sep = c.a[hit], c.b[hit], c.sep_m[hit]
+                near = np.linalg.norm(xn[a] - xn[b], axis=1) <= sep + margin
+                return a[near], b[near], sep[near]
+        return self._tree_pairs(xn, moving, margin)
+
+    def _tree_pairs(self, xn: np.ndarray, moving: np.ndarray,
+                    margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_pairs_within` from one k-d tree per team with a robot ``moving``."""
         out_a, out_b, out_s = [], [], []
         teams = self.team_index[self.keep]
         for t in np.unique(teams):
             sep = float(self.limits.min_separation_m[t])
             members = self.keep[teams == t]
-            if sep <= 0 or len(members) < 2:
+            if sep <= 0 or len(members) < 2 or not np.any(moving[members]):
                 continue
             pairs = cKDTree(xn[members]).query_pairs(sep + margin, output_type="ndarray")
             if not len(pairs):
