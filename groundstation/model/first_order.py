@@ -11,15 +11,14 @@ eigensolve (memory linear in the number of links).
 
 from __future__ import annotations
 
-import functools
 import logging
 from collections.abc import Callable, Iterable
 
 import numpy as np
 from scipy.spatial import cKDTree
-from threadpoolctl import ThreadpoolController
 
 from groundstation.model import planning as _planning
+from groundstation.model.blas import one_blas_thread
 from groundstation.model.eigen_cluster import bundle_step, cluster_gradients
 from groundstation.model.faults import NO_FAULTS, Faults
 from groundstation.model.graph import DISCONNECTED
@@ -51,12 +50,6 @@ LARGE_EVALS = 8
 #: Same-team pairs are found once per response, within their separation plus this many
 #: step bounds at the start (enough for every look-up of the ascent).
 PAIR_SLACK_STEPS = 6.0
-
-
-@functools.cache
-def _blas() -> ThreadpoolController:
-    """The process's BLAS libraries (found once)."""
-    return ThreadpoolController()
 
 
 class FirstOrderPlanner:
@@ -140,7 +133,7 @@ class FirstOrderPlanner:
         # the eigensolves call BLAS on small blocks (ARPACK's Ritz vectors, dense eigh up
         # to DENSE_MAX_NODES): with the cores shared, a second BLAS thread spins and made
         # a 2000-node eigensolve 3x slower (70 ms against 23 ms)
-        with _blas().limit(limits=1, user_api="blas"):
+        with one_blas_thread():
             return self._respond(positions_m, movers, faults)
 
     def _respond(self, positions_m: np.ndarray, movers: Iterable[int],

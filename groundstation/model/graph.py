@@ -6,6 +6,8 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from groundstation.model.blas import one_blas_thread
+
 #: lambda_2 below this counts as disconnected (relative gains are measured against it at least).
 DISCONNECTED = 1e-9
 
@@ -58,7 +60,8 @@ def fiedler(lap: np.ndarray) -> tuple[float, np.ndarray]:
     n = lap.shape[0]
     if n < 2:
         return 0.0, np.zeros(n)
-    vals, vecs = np.linalg.eigh(np.asarray(lap, dtype=float))
+    with one_blas_thread():  # a second thread only spins at these sizes (blas.py)
+        vals, vecs = np.linalg.eigh(np.asarray(lap, dtype=float))
     return max(float(vals[1]), 0.0), vecs[:, 1]
 
 
