@@ -114,51 +114,64 @@ class StepLimits:
         move, bands = self.move, self.bands_m
         mover = np.zeros(len(start), dtype=bool)
         mover[move] = True
+        centre, lo, hi = start[move], bands[:, 0], bands[:, 1]
 
         def clip_movers(y: np.ndarray) -> np.ndarray:
-            d = y - start[move]
+            d = y - centre
             norms = np.linalg.norm(d, axis=1)
             scale = np.where(norms > radius_m, radius_m / np.maximum(norms, 1e-300), 1.0)
-            y = start[move] + d * scale[:, None]
-            y[:, 2] = np.clip(y[:, 2], bands[:, 0], bands[:, 1])
+            y = centre + d * scale[:, None]
+            y[:, 2] = np.clip(y[:, 2], lo, hi)
             return y
 
-        def clip(xn: np.ndarray) -> None:
-            xn[move] = clip_movers(xn[move])
-
         xn = current.copy()
-        xn[move] = target[move]
-        clip(xn)
-        # candidate pairs once, within a margin; found again only when a mover has been
+        ym = clip_movers(target[move])
+        xn[move] = ym
+        # every pair that can come closer than its separation: the movers stay in their
+        # balls, so it is within sep + 2 radius_m with the movers at start (found once)
+        n = len(xn)
+        centres = current.copy()
+        centres[move] = start[move]
+        wa, wb, wsep = self._pairs_within(centres, mover, 2.0 * radius_m)
+        both = mover[wa] & mover[wb]
+        wsa = np.where(both, 0.5, np.where(mover[wa], 1.0, 0.0))
+        wsb = np.where(both, 0.5, np.where(mover[wb], 1.0, 0.0))
+        # the sweeps look at those within a margin, found again only when a mover has been
         # pushed farther than half of it since
         margin = 0.25 * float(max(self.limits.min_separation_m))
-        ca, cb, csep = self._pairs_within(xn, mover, margin)
-        anchor = xn.copy()
+
+        def candidates() -> tuple:
+            near = np.linalg.norm(xn[wa] - xn[wb], axis=1) <= wsep + margin
+            return wa[near], wb[near], wsep[near], wsa[near], wsb[near], ym.copy()
+
+        ca, cb, csep, sa, sb, anchor = candidates()
+        axes = np.arange(3)
         for _ in range(PUSH_SWEEPS):
-            if float(np.abs(xn - anchor).max(initial=0.0)) > margin / 2:
-                ca, cb, csep = self._pairs_within(xn, mover, margin)
-                anchor = xn.copy()
+            if float(np.abs(ym - anchor).max(initial=0.0)) > margin / 2:
+                ca, cb, csep, sa, sb, anchor = candidates()
             v = xn[ca] - xn[cb]
             d = np.linalg.norm(v, axis=1)
-            hit = d < csep - 1e-9
-            if not np.any(hit):
+            hit = np.flatnonzero(d < csep - 1e-9)
+            if not len(hit):
                 break
-            a, b, sep, v, d = ca[hit], cb[hit], csep[hit], v[hit], d[hit]
+            a, b, v, d = ca[hit], cb[hit], v[hit], d[hit]
             v = np.where(d[:, None] > 1e-12, v / np.maximum(d, 1e-12)[:, None], [1.0, 0.0, 0.0])
-            gap = sep * (1.0 + 1e-4) - d
-            both = mover[a] & mover[b]
-            share_a = np.where(both, 0.5, np.where(mover[a], 1.0, 0.0))
-            share_b = np.where(both, 0.5, np.where(mover[b], 1.0, 0.0))
-            push_a, push_b = (gap * share_a)[:, None] * v, (gap * share_b)[:, None] * v
-            push = np.column_stack([np.bincount(a, push_a[:, k], len(xn))
-                                    - np.bincount(b, push_b[:, k], len(xn)) for k in range(3)])
-            xn[move] += push[move]
-            clip(xn)
+            gap = csep[hit] * (1.0 + 1e-4) - d
+            # flat index 3 robot + axis: one scatter per end for the three axes
+            push = (np.bincount((3 * a[:, None] + axes).ravel(),
+                                ((gap * sa[hit])[:, None] * v).ravel(), 3 * n)
+                    - np.bincount((3 * b[:, None] + axes).ravel(),
+                                  ((gap * sb[hit])[:, None] * v).ravel(), 3 * n))
+            ym = clip_movers(ym + push.reshape(n, 3)[move])
+            xn[move] = ym
         moved = mover & np.any(xn != current, axis=1)
         while True:
-            a, b, _ = self.close_pairs(xn, moved)
-            if not len(a):
+            live = moved[wa] | moved[wb]
+            a, b = wa[live], wb[live]
+            close = np.linalg.norm(xn[a] - xn[b], axis=1) < wsep[live] - 1e-9
+            if not np.any(close):
                 return xn
+            a, b = a[close], b[close]
             back = np.unique(np.concatenate([a[moved[a]], b[moved[b]]]))
             xn[back] = current[back]
             moved[back] = False
