@@ -180,9 +180,8 @@ def bundle_step(grads: np.ndarray, gaps: np.ndarray, t: float,
 
 def _apply(rows: LinearRows, d: np.ndarray) -> np.ndarray:
     """``unit_p . (D_a - D_b)`` per row (a robot index -1 contributes 0)."""
-    da = np.where(rows.a[:, None] >= 0, d[np.maximum(rows.a, 0)], 0.0)
-    db = np.where(rows.b[:, None] >= 0, d[np.maximum(rows.b, 0)], 0.0)
-    return np.einsum("pi,pi->p", rows.unit, da - db)
+    padded = np.vstack([d, np.zeros((1, 3))])  # index -1: the zero row
+    return np.einsum("pi,pi->p", rows.unit, padded[rows.a] - padded[rows.b])
 
 
 def _dual(flat: np.ndarray, amat: sp.csr_matrix | None, lin: np.ndarray, t: float,
@@ -190,12 +189,16 @@ def _dual(flat: np.ndarray, amat: sp.csr_matrix | None, lin: np.ndarray, t: floa
     """FISTA on the step's dual ``min t/2 z^T H z + lin . z`` over ``z = (vec Y, mu)``,
     ``Y`` in the spectraplex and ``mu >= 0``; ``H = B B^T`` with ``B = [G; A]``, formed
     once (K^2 + rows square), so each iteration is one small product."""
+    kk = k * k
     if amat is None:
         hess = flat @ flat.T
     else:
-        fa = (amat @ flat.T).T  # (K^2, rows)
-        hess = np.block([[flat @ flat.T, fa], [fa.T, (amat @ amat.T).toarray()]])
-    kk = k * k
+        hess = np.empty((len(lin), len(lin)))
+        hess[:kk, :kk] = flat @ flat.T
+        fa = amat @ flat.T  # (rows, K^2)
+        hess[kk:, :kk] = fa
+        hess[:kk, kk:] = fa.T
+        hess[kk:, kk:] = (amat @ amat.T).toarray()
     if k == 1 and amat is None:
         return np.ones(1)
     # Lipschitz constant of the gradient t H z: H's largest eigenvalue, bounded by its
