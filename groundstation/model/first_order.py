@@ -31,6 +31,7 @@ from groundstation.model.sparse_graph import (
     dense_laplacian,
     laplacian,
     lowest_eigenpairs,
+    pairs_within,
     sparse_links,
 )
 from groundstation.model.spec import Limits
@@ -194,6 +195,10 @@ class FirstOrderPlanner:
         evals, first_ok, reason, tries = 0, False, "", 0
         budget = self.max_evals if self.max_evals is not None else (
             SMALL_EVALS if len(keep) <= SMALL_NODES else LARGE_EVALS)
+        # every pair that can link at an iterate, found once: the movers stay within
+        # radius of x0, the others do not move
+        reach = max(self.links.same_team.rho2_m, self.links.cross_team.rho2_m)
+        candidates = pairs_within(x0[keep], reach + 2.0 * radius)
         while evals < budget and tries < 2 * budget:
             grads = cluster_gradients(cur[keep], net, vectors[:, 1:])[:, :, ml]
             self._tangent(grads, cur[move] - x0[move], cur[move, 2], lim.bands_m, radius)
@@ -229,7 +234,7 @@ class FirstOrderPlanner:
                     t *= self.shrink
                     continue
                 evals += 1
-                new = sparse_links(trial[keep], teams, self.links, cut)
+                new = sparse_links(trial[keep], teams, self.links, cut, candidates)
                 vals, vecs = self._eigen(new)  # split: lambda_2 ~ 0, below lam
                 lam_t = max(float(vals[1]), 0.0)
                 if lam_t > lam:

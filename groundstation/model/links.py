@@ -81,6 +81,30 @@ def weight_derivative(distance_m: np.ndarray | float, params: LinkParams) -> np.
     return _law(distance_m, params.rho1_m, params.rho2_m, params.alpha)[1]
 
 
+def pair_law(distance_m: np.ndarray, same_team: np.ndarray,
+             model: LinkModel) -> tuple[np.ndarray, np.ndarray]:
+    """Weights and slopes ``dw/dd`` of a list of pairs in one pass of the law.
+
+    Parameters
+    ----------
+    distance_m : numpy.ndarray
+        (pairs,) distances in metres.
+    same_team : numpy.ndarray
+        (pairs,) True for a pair inside one team (``model.same_team``'s law), else the
+        cross-team law.
+    model : LinkModel
+        The two laws.
+
+    Returns
+    -------
+    weight, slope : numpy.ndarray
+        (pairs,) each, as :func:`weight` and :func:`weight_derivative`.
+    """
+    a, b = model.same_team, model.cross_team
+    return _law(distance_m, np.where(same_team, a.rho1_m, b.rho1_m),
+                np.where(same_team, a.rho2_m, b.rho2_m), np.where(same_team, a.alpha, b.alpha))
+
+
 def pair_params(team_index: np.ndarray, model: LinkModel) -> tuple[np.ndarray, ...]:
     """Per-pair ``(rho1, rho2, alpha)`` matrices, each (n, n), from team membership."""
     t = np.asarray(team_index)

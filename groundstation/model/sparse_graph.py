@@ -16,7 +16,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import LinearOperator, eigsh, splu
 from scipy.spatial import cKDTree
 
-from groundstation.model.links import LinkModel, weight, weight_derivative
+from groundstation.model.links import LinkModel, pair_law
 
 #: Up to this many nodes the eigenpairs come from dense ``eigh`` (faster than ARPACK there:
 #: measured on 2 shared cores with one BLAS thread, 4 eigenpairs at 200 nodes took 1.5 ms
@@ -41,7 +41,8 @@ class SparseLinks:
 
 
 def sparse_links(positions_m: np.ndarray, team_index: np.ndarray, links: LinkModel,
-                 cut_links: Iterable[tuple[int, int]] = ()) -> SparseLinks:
+                 cut_links: Iterable[tuple[int, int]] = (),
+                 candidates: np.ndarray | None = None) -> SparseLinks:
     """Weights and slopes of every pair within reach.
 
     Parameters
@@ -54,6 +55,11 @@ def sparse_links(positions_m: np.ndarray, team_index: np.ndarray, links: LinkMod
         Same-team and cross-team link laws.
     cut_links : iterable of (int, int)
         Pairs (node indices) forced to weight and slope 0.
+    candidates : numpy.ndarray, optional
+        (pairs, 2) node pairs ``i < j`` holding every pair within the laws' largest rho2
+        (e.g. :func:`pairs_within` at positions no node has moved farther than ``e``
+        from, with a reach larger by ``2 e``): filtered by distance instead of building
+        a k-d tree.
 
     Returns
     -------
@@ -64,17 +70,17 @@ def sparse_links(positions_m: np.ndarray, team_index: np.ndarray, links: LinkMod
     t = np.asarray(team_index, dtype=int)
     n = len(x)
     reach = max(links.same_team.rho2_m, links.cross_team.rho2_m)
-    if n < 2:
-        pairs = np.zeros((0, 2), dtype=int)
+    if candidates is not None:
+        # contiguous columns: gathers through strided index arrays are ~3x slower
+        i, j = np.ascontiguousarray(candidates[:, 0]), np.ascontiguousarray(candidates[:, 1])
+        d = np.linalg.norm(x[i] - x[j], axis=1)
+        near = d <= reach
+        i, j, d = i[near], j[near], d[near]
     else:
-        pairs = cKDTree(x).query_pairs(reach, output_type="ndarray").astype(int)
-    i, j = pairs[:, 0], pairs[:, 1]
-    d = np.linalg.norm(x[i] - x[j], axis=1)
-    same = t[i] == t[j]
-    w, s = np.zeros(len(d)), np.zeros(len(d))
-    for mask, params in ((same, links.same_team), (~same, links.cross_team)):
-        w[mask] = weight(d[mask], params)
-        s[mask] = weight_derivative(d[mask], params)
+        pairs = pairs_within(x, reach)
+        i, j = np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1])
+        d = np.linalg.norm(x[i] - x[j], axis=1)
+    w, s = pair_law(d, t[i] == t[j], links)
     cut = np.array([(min(a, b), max(a, b)) for a, b in cut_links], dtype=int).reshape(-1, 2)
     if len(cut) and len(d):
         lo, hi = np.minimum(i, j), np.maximum(i, j)
@@ -82,6 +88,14 @@ def sparse_links(positions_m: np.ndarray, team_index: np.ndarray, links: LinkMod
         w[hit], s[hit] = 0.0, 0.0
     live = (w != 0.0) | (s != 0.0)
     return SparseLinks(n, i[live], j[live], d[live], w[live], s[live])
+
+
+def pairs_within(positions_m: np.ndarray, reach_m: float) -> np.ndarray:
+    """(pairs, 2) node pairs ``i < j`` at most ``reach_m`` apart (one k-d tree)."""
+    x = np.asarray(positions_m, dtype=float)
+    if len(x) < 2:
+        return np.zeros((0, 2), dtype=int)
+    return cKDTree(x).query_pairs(reach_m, output_type="ndarray").astype(int)
 
 
 def laplacian(net: SparseLinks) -> sp.csr_matrix:
