@@ -49,8 +49,9 @@ SMALL_NODES = 500
 SMALL_EVALS = 12
 LARGE_EVALS = 8
 #: Same-team pairs are found once per response, within their separation plus this many
-#: step bounds at the start (enough for every look-up of the ascent).
-PAIR_SLACK_STEPS = 6.0
+#: step bounds at the start: the linear rows look 2 x 2 steps beyond the separation from
+#: iterates up to one step (and rounding) from the start, so every look-up filters them.
+PAIR_SLACK_STEPS = 6.5
 
 
 class FirstOrderPlanner:
@@ -214,7 +215,7 @@ class FirstOrderPlanner:
                             np.sqrt(self.precondition_max))
             if t is None:
                 t = radius / top
-            hold = self._hold(net, keep, teams)
+            near = lim.rows_near(x0, cur, 2.0 * radius, self._hold(net, keep, teams))
             moved_on = False
             while evals < budget and tries < 2 * budget:
                 tries += 1
@@ -222,7 +223,7 @@ class FirstOrderPlanner:
                                   * scale**2).max())
                 if free < self.min_move_m:
                     return cur, lam, evals, first_ok, reason
-                rows = lim.linear_rows(x0, cur, min(free, 2.0 * radius), hold)
+                rows = near.within(min(free, 2.0 * radius))
                 d = bundle_step(grads, gaps, t, rows, scale, (cur[move] - x0[move], radius))
                 target = cur.copy()
                 target[move] += d

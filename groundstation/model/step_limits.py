@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 from groundstation.model.eigen_cluster import LinearRows
 from groundstation.model.spec import Limits
 
-__all__ = ["Hold", "SamePairs", "StepLimits"]
+__all__ = ["Hold", "NearRows", "SamePairs", "StepLimits"]
 
 #: Push-apart sweeps of the separation projection before offending robots are put back.
 PUSH_SWEEPS = 60
@@ -47,6 +47,35 @@ class SamePairs:
     b: np.ndarray
     sep_m: np.ndarray
     slack_m: float
+
+
+@dataclass(frozen=True)
+class NearRows:
+    """The first-order rows around one iterate for a range of reaches (mover-local ``a``,
+    ``b``, -1 for a robot that does not move): same-team pairs with their unit vectors,
+    distances and separations, and the held pairs with theirs and their ``within_m``."""
+
+    sep_a: np.ndarray
+    sep_b: np.ndarray
+    sep_unit: np.ndarray
+    sep_dist_m: np.ndarray
+    sep_m: np.ndarray
+    hold_a: np.ndarray
+    hold_b: np.ndarray
+    hold_unit: np.ndarray
+    hold_dist_m: np.ndarray
+    within_m: np.ndarray
+
+    def within(self, reach_m: float) -> LinearRows:
+        """The rows a step of at most ``reach_m`` per mover can reach
+        (:meth:`StepLimits.linear_rows`)."""
+        s = self.sep_dist_m <= self.sep_m + 2.0 * reach_m
+        h = self.hold_dist_m > self.within_m - 2.0 * reach_m
+        return LinearRows(np.concatenate([self.sep_a[s], self.hold_a[h]]),
+                          np.concatenate([self.sep_b[s], self.hold_b[h]]),
+                          np.vstack([self.sep_unit[s], self.hold_unit[h]]),
+                          np.concatenate([self.sep_m[s] * (1.0 + 2e-4) - self.sep_dist_m[s],
+                                          self.hold_dist_m[h] - self.within_m[h]]))
 
 
 @dataclass(frozen=True)
@@ -188,26 +217,29 @@ class StepLimits:
         farther than ``within``). The step ball and the bands are not rows: the
         projection clips them exactly.
         """
+        return self.rows_near(start, current, reach_m, hold).within(reach_m)
+
+    def rows_near(self, start: np.ndarray, current: np.ndarray, reach_max_m: float,
+                  hold: Hold | None = None) -> NearRows:
+        """The rows of :meth:`linear_rows` for every reach up to ``reach_max_m`` at once
+        (a line search's steps around one iterate): :meth:`NearRows.within` picks them."""
         move = self.move
         local = np.full(len(current), -1)
         local[move] = np.arange(len(move))
         mover = local >= 0
-        pa, pb, sep = self._pairs_within(current, mover, 2.0 * reach_m)
+        pa, pb, sep = self._pairs_within(current, mover, 2.0 * reach_max_m)
         v = current[pa] - current[pb]
         dist = np.linalg.norm(v, axis=1)
-        a, b = [local[pa]], [local[pb]]
-        unit = [v / np.maximum(dist, 1e-12)[:, None]]
-        need = [sep * (1.0 + 2e-4) - dist]
         if hold is not None and len(hold.a):
-            hv = current[hold.a] - current[hold.b]
-            hd = np.linalg.norm(hv, axis=1)
-            near = (hd > hold.within_m - 2.0 * reach_m) & (mover[hold.a] | mover[hold.b])
-            a.append(local[hold.a[near]])
-            b.append(local[hold.b[near]])
-            unit.append(-hv[near] / np.maximum(hd[near], 1e-12)[:, None])
-            need.append(hd[near] - hold.within_m[near])
-        return LinearRows(np.concatenate(a), np.concatenate(b), np.vstack(unit),
-                          np.concatenate(need))
+            live = mover[hold.a] | mover[hold.b]
+            ha, hb, within = hold.a[live], hold.b[live], hold.within_m[live]
+        else:
+            ha = hb = np.zeros(0, dtype=int)
+            within = np.zeros(0)
+        hv = current[ha] - current[hb]
+        hd = np.linalg.norm(hv, axis=1)
+        return NearRows(local[pa], local[pb], v / np.maximum(dist, 1e-12)[:, None], dist, sep,
+                        local[ha], local[hb], -hv / np.maximum(hd, 1e-12)[:, None], hd, within)
 
     def _pairs_within(self, xn: np.ndarray, moving: np.ndarray,
                       margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
