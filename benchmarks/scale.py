@@ -13,6 +13,7 @@ ascent written here (dense, up to 40 inner steps, an adaptive step, a step accep
 if the true lambda_2 rises): lambda_2 after 10 and 20 updates and the median ms per
 response.
 Run: .venv/bin/python benchmarks/scale.py [time|games|both] [--sizes 6 12 25 100 1000]
+[--methods first_order sdp naive]
 """
 
 from __future__ import annotations
@@ -182,7 +183,7 @@ def time_table(sizes: list[int], repeats: int, sdp_repeats: int) -> None:
                   flush=True)
 
 
-def games_table(sizes: list[int], updates: int) -> None:
+def games_table(sizes: list[int], updates: int, only: list[str] | None = None) -> None:
     print("| start | robots | method | lambda2 start | after 10 | after 20 | median ms per "
           "response |")
     print("|---|---|---|---|---|---|---|")
@@ -195,7 +196,7 @@ def games_table(sizes: list[int], updates: int) -> None:
             methods.append("sdp")
         if n >= NAIVE_GAME_MIN_PER_TEAM:
             methods.append("naive")
-        for method in methods:
+        for method in [m for m in methods if only is None or m in only]:
             if spec is not None:
                 game = replace(spec, method="sdp" if method == "sdp" else "first_order",
                                updates=updates)
@@ -219,11 +220,14 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--sdp-repeats", type=int, default=3)
     ap.add_argument("--updates", type=int, default=20)
+    ap.add_argument("--methods", nargs="+", default=None,
+                    choices=("first_order", "sdp", "naive"),
+                    help="games: only these methods (default: all that apply)")
     args = ap.parse_args()
     if args.what in ("time", "both"):
         time_table(args.sizes or [6, 12, 25, 100, 1000], args.repeats, args.sdp_repeats)
     if args.what in ("games", "both"):
-        games_table(args.sizes or [12, 100], args.updates)
+        games_table(args.sizes or [12, 100], args.updates, args.methods)
 
 
 if __name__ == "__main__":

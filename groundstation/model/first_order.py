@@ -48,6 +48,10 @@ log = logging.getLogger(__name__)
 SMALL_NODES = 500
 SMALL_EVALS = 12
 LARGE_EVALS = 8
+#: A trial whose Ritz bound on lambda_2 (the current cluster's eigenvectors at the trial's
+#: links) is below the current lambda_2 by more than this fraction is rejected without an
+#: eigensolve (its true lambda_2 is below the bound; the margin covers rounding).
+RITZ_MARGIN = 1e-9
 #: Same-team pairs are found once per response, within their separation plus this many
 #: step bounds at the start: the linear rows look 2 x 2 steps beyond the separation from
 #: iterates up to one step (and rounding) from the start, so every look-up filters them.
@@ -236,6 +240,11 @@ class FirstOrderPlanner:
                     continue
                 evals += 1
                 new = sparse_links(trial[keep], teams, self.links, cut, candidates)
+                bound = self._ritz_bound(new, vectors[:, 1:])
+                if bound < lam * (1.0 - RITZ_MARGIN):  # lambda_2 <= bound: no eigensolve
+                    reason = f"true lambda2 would drop ({lam:.6g} -> at most {bound:.6g})"
+                    t *= self.shrink
+                    continue
                 vals, vecs = self._eigen(new)  # split: lambda_2 ~ 0, below lam
                 lam_t = max(float(vals[1]), 0.0)
                 if lam_t > lam:
@@ -287,6 +296,15 @@ class FirstOrderPlanner:
         self._solver_s += self.clock() - t0
         self._warm = vectors[:, 1].copy()
         return values, vectors
+
+    @staticmethod
+    def _ritz_bound(net: SparseLinks, basis: np.ndarray) -> float:
+        """An upper bound of lambda_2 of ``net``: the smallest eigenvalue of ``U^T L U``
+        for ``basis`` ``U`` (n, K) orthonormal and orthogonal to the ones (Courant-Fischer:
+        lambda_2 is the least Rayleigh quotient over vectors orthogonal to the ones)."""
+        du = basis[net.i] - basis[net.j]
+        block = (du * net.weight[:, None]).T @ du
+        return float(np.linalg.eigvalsh(block)[0])
 
     def _lambda2(self, net: SparseLinks) -> float:
         if int(components(net).max()) > 0:
