@@ -5,8 +5,11 @@ its cost grows like n^4 (25+25 robots: ~10 s, 50+50: out of memory). This planne
 climbs the true lambda_2 instead: projected (bundle) supergradient steps with a
 backtracking line search, each iterate inside the response's limits, each accepted
 only if the true lambda_2 rises, so its :class:`Response` means what the SDP path's
-does. Cost per inner step: one k-d tree, one sparse Laplacian and one sparse
-eigensolve (memory linear in the number of links).
+does. Pairs are found once per response (k-d trees at the start: the same-team pairs
+of the limits, the candidate links) and filtered by distance after; per inner step one
+sparse Laplacian and at most one eigensolve (dense up to
+:data:`~groundstation.model.sparse_graph.DENSE_MAX_NODES` nodes, none for a trial whose
+Ritz bound already puts lambda_2 below the current value); memory linear in the links.
 """
 
 from __future__ import annotations

@@ -121,3 +121,25 @@ def test_pair_law_is_both_laws():
     for mask, params in ((same, LINKS.same_team), (~same, LINKS.cross_team)):
         np.testing.assert_array_equal(w[mask], weight(d[mask], params))
         np.testing.assert_array_equal(s[mask], weight_derivative(d[mask], params))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_ritz_bound_is_above_lambda2(seed):
+    """The bound that rejects a trial without an eigensolve: for any orthonormal basis
+    orthogonal to the ones it is at least the trial's lambda_2 (numpy's dense spectrum),
+    and with the trial's own lowest eigenvectors it is lambda_2."""
+    from groundstation.model.first_order import FirstOrderPlanner
+    from groundstation.model.sparse_graph import laplacian
+
+    rng = np.random.default_rng(seed)
+    x, teams = layout(rng, 20, 1.5)
+    trial = x + rng.uniform(-0.5, 0.5, x.shape)
+    net = sparse_links(trial, teams, LINKS)
+    full = laplacian(net).toarray()
+    vals, vecs = np.linalg.eigh(full)
+    ones = np.ones((len(x), 1)) / np.sqrt(len(x))
+    raw = rng.normal(size=(len(x), 3))
+    basis = np.linalg.qr(raw - ones @ (ones.T @ raw))[0]
+    assert FirstOrderPlanner._ritz_bound(net, basis) >= vals[1] - 1e-12
+    own = FirstOrderPlanner._ritz_bound(net, vecs[:, 1:4])
+    assert own == pytest.approx(vals[1], rel=1e-9)
