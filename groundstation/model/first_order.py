@@ -5,31 +5,36 @@ its cost grows like n^4 (25+25 robots: ~10 s, 50+50: out of memory). This planne
 climbs the true lambda_2 instead: projected (bundle) supergradient steps with a
 backtracking line search, each iterate inside the response's limits, each accepted
 only if the true lambda_2 rises, so its :class:`Response` means what the SDP path's
-does. Cost per inner step: one k-d tree, one sparse Laplacian and one sparse
-eigensolve (memory linear in the number of links).
+does. Pairs are found once per response (k-d trees at the start: the same-team pairs
+of the limits, the candidate links) and filtered by distance after; per inner step one
+sparse Laplacian and at most one eigensolve (dense up to
+:data:`~groundstation.model.sparse_graph.DENSE_MAX_NODES` nodes, none for a trial whose
+Ritz bound already puts lambda_2 below the current value); memory linear in the links.
 """
 
 from __future__ import annotations
 
-import functools
 import logging
 from collections.abc import Callable, Iterable
 
 import numpy as np
 from scipy.spatial import cKDTree
-from threadpoolctl import ThreadpoolController
 
 from groundstation.model import planning as _planning
+from groundstation.model.blas import one_blas_thread
 from groundstation.model.eigen_cluster import bundle_step, cluster_gradients
 from groundstation.model.faults import NO_FAULTS, Faults
 from groundstation.model.graph import DISCONNECTED
 from groundstation.model.links import LinkModel
 from groundstation.model.planning import Response
 from groundstation.model.sparse_graph import (
+    DENSE_MAX_NODES,
     SparseLinks,
     components,
+    dense_laplacian,
     laplacian,
     lowest_eigenpairs,
+    pairs_within,
     sparse_links,
 )
 from groundstation.model.spec import Limits
@@ -46,12 +51,14 @@ log = logging.getLogger(__name__)
 SMALL_NODES = 500
 SMALL_EVALS = 12
 LARGE_EVALS = 8
-
-
-@functools.cache
-def _blas() -> ThreadpoolController:
-    """The process's BLAS libraries (found once)."""
-    return ThreadpoolController()
+#: A trial whose Ritz bound on lambda_2 (the current cluster's eigenvectors at the trial's
+#: links) is below the current lambda_2 by more than this fraction is rejected without an
+#: eigensolve (its true lambda_2 is below the bound; the margin covers rounding).
+RITZ_MARGIN = 1e-9
+#: Same-team pairs are found once per response, within their separation plus this many
+#: step bounds at the start: the linear rows look 2 x 2 steps beyond the separation from
+#: iterates up to one step (and rounding) from the start, so every look-up filters them.
+PAIR_SLACK_STEPS = 6.5
 
 
 class FirstOrderPlanner:
@@ -135,7 +142,7 @@ class FirstOrderPlanner:
         # the eigensolves call BLAS on small blocks (ARPACK's Ritz vectors, dense eigh up
         # to DENSE_MAX_NODES): with the cores shared, a second BLAS thread spins and made
         # a 2000-node eigensolve 3x slower (70 ms against 23 ms)
-        with _blas().limit(limits=1, user_api="blas"):
+        with one_blas_thread():
             return self._respond(positions_m, movers, faults)
 
     def _respond(self, positions_m: np.ndarray, movers: Iterable[int],
@@ -169,7 +176,10 @@ class FirstOrderPlanner:
 
         if len(move) == 0 or len(keep) < 2:
             return done(UpdateStatus.FROZEN, "no robot of this player can move", x, lam0, 0)
-        lim = StepLimits.of(self.team_index, self.limits, keep, move)
+        # same-team pairs found once: every iterate stays within max_step_m of x, and the
+        # linear rows look up to 2 x 2 max_step_m beyond the separation
+        lim = StepLimits.of(self.team_index, self.limits, keep, move).near(
+            x, PAIR_SLACK_STEPS * self.limits.max_step_m)
         if n_comp > 1 or lam0 < DISCONNECTED:
             return self._connect(x, lim, labels, n_comp, teams, cut, local, done)
         xn, lam, evals, first_ok, reason = self._climb(x, lim, teams, cut, local[move],
@@ -193,6 +203,10 @@ class FirstOrderPlanner:
         evals, first_ok, reason, tries = 0, False, "", 0
         budget = self.max_evals if self.max_evals is not None else (
             SMALL_EVALS if len(keep) <= SMALL_NODES else LARGE_EVALS)
+        # every pair that can link at an iterate, found once: the movers stay within
+        # radius of x0, the others do not move
+        reach = max(self.links.same_team.rho2_m, self.links.cross_team.rho2_m)
+        candidates = pairs_within(x0[keep], reach + 2.0 * radius)
         while evals < budget and tries < 2 * budget:
             grads = cluster_gradients(cur[keep], net, vectors[:, 1:])[:, :, ml]
             self._tangent(grads, cur[move] - x0[move], cur[move, 2], lim.bands_m, radius)
@@ -208,7 +222,7 @@ class FirstOrderPlanner:
                             np.sqrt(self.precondition_max))
             if t is None:
                 t = radius / top
-            hold = self._hold(net, keep, teams)
+            near = lim.rows_near(x0, cur, 2.0 * radius, self._hold(net, keep, teams))
             moved_on = False
             while evals < budget and tries < 2 * budget:
                 tries += 1
@@ -216,7 +230,7 @@ class FirstOrderPlanner:
                                   * scale**2).max())
                 if free < self.min_move_m:
                     return cur, lam, evals, first_ok, reason
-                rows = lim.linear_rows(x0, cur, min(free, 2.0 * radius), hold)
+                rows = near.within(min(free, 2.0 * radius))
                 d = bundle_step(grads, gaps, t, rows, scale, (cur[move] - x0[move], radius))
                 target = cur.copy()
                 target[move] += d
@@ -228,7 +242,12 @@ class FirstOrderPlanner:
                     t *= self.shrink
                     continue
                 evals += 1
-                new = sparse_links(trial[keep], teams, self.links, cut)
+                new = sparse_links(trial[keep], teams, self.links, cut, candidates)
+                bound = self._ritz_bound(new, vectors[:, 1:])
+                if bound < lam * (1.0 - RITZ_MARGIN):  # lambda_2 <= bound: no eigensolve
+                    reason = f"true lambda2 would drop ({lam:.6g} -> at most {bound:.6g})"
+                    t *= self.shrink
+                    continue
                 vals, vecs = self._eigen(new)  # split: lambda_2 ~ 0, below lam
                 lam_t = max(float(vals[1]), 0.0)
                 if lam_t > lam:
@@ -275,10 +294,20 @@ class FirstOrderPlanner:
 
     def _eigen(self, net: SparseLinks) -> tuple[np.ndarray, np.ndarray]:
         t0 = self.clock()
-        values, vectors = lowest_eigenpairs(laplacian(net), self.cluster + 1, self._warm)
+        lap = dense_laplacian(net) if net.n <= DENSE_MAX_NODES else laplacian(net)
+        values, vectors = lowest_eigenpairs(lap, self.cluster + 1, self._warm)
         self._solver_s += self.clock() - t0
         self._warm = vectors[:, 1].copy()
         return values, vectors
+
+    @staticmethod
+    def _ritz_bound(net: SparseLinks, basis: np.ndarray) -> float:
+        """An upper bound of lambda_2 of ``net``: the smallest eigenvalue of ``U^T L U``
+        for ``basis`` ``U`` (n, K) orthonormal and orthogonal to the ones (Courant-Fischer:
+        lambda_2 is the least Rayleigh quotient over vectors orthogonal to the ones)."""
+        du = basis[net.i] - basis[net.j]
+        block = (du * net.weight[:, None]).T @ du
+        return float(np.linalg.eigvalsh(block)[0])
 
     def _lambda2(self, net: SparseLinks) -> float:
         if int(components(net).max()) > 0:

@@ -16,11 +16,12 @@ from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import LinearOperator, eigsh, splu
 from scipy.spatial import cKDTree
 
-from groundstation.model.links import LinkModel, weight, weight_derivative
+from groundstation.model.links import LinkModel, pair_law
 
-#: Up to this many nodes the eigenpairs come from dense ``eigh`` (faster than ARPACK there;
-#: measured on 2 shared cores, ARPACK was already faster and steadier at 200 nodes).
-DENSE_MAX_NODES = 120
+#: Up to this many nodes the eigenpairs come from dense ``eigh`` (faster than ARPACK there:
+#: measured on 2 shared cores with one BLAS thread, 4 eigenpairs at 200 nodes took 1.5 ms
+#: dense against 2.6 ms ARPACK, even at 300, ARPACK ahead at 400).
+DENSE_MAX_NODES = 250
 
 
 @dataclass(frozen=True)
@@ -40,7 +41,8 @@ class SparseLinks:
 
 
 def sparse_links(positions_m: np.ndarray, team_index: np.ndarray, links: LinkModel,
-                 cut_links: Iterable[tuple[int, int]] = ()) -> SparseLinks:
+                 cut_links: Iterable[tuple[int, int]] = (),
+                 candidates: np.ndarray | None = None) -> SparseLinks:
     """Weights and slopes of every pair within reach.
 
     Parameters
@@ -53,6 +55,11 @@ def sparse_links(positions_m: np.ndarray, team_index: np.ndarray, links: LinkMod
         Same-team and cross-team link laws.
     cut_links : iterable of (int, int)
         Pairs (node indices) forced to weight and slope 0.
+    candidates : numpy.ndarray, optional
+        (pairs, 2) node pairs ``i < j`` holding every pair within the laws' largest rho2
+        (e.g. :func:`pairs_within` at positions no node has moved farther than ``e``
+        from, with a reach larger by ``2 e``): filtered by distance instead of building
+        a k-d tree.
 
     Returns
     -------
@@ -63,17 +70,17 @@ def sparse_links(positions_m: np.ndarray, team_index: np.ndarray, links: LinkMod
     t = np.asarray(team_index, dtype=int)
     n = len(x)
     reach = max(links.same_team.rho2_m, links.cross_team.rho2_m)
-    if n < 2:
-        pairs = np.zeros((0, 2), dtype=int)
+    if candidates is not None:
+        # contiguous columns: gathers through strided index arrays are ~3x slower
+        i, j = np.ascontiguousarray(candidates[:, 0]), np.ascontiguousarray(candidates[:, 1])
+        d = np.linalg.norm(x[i] - x[j], axis=1)
+        near = d <= reach
+        i, j, d = i[near], j[near], d[near]
     else:
-        pairs = cKDTree(x).query_pairs(reach, output_type="ndarray").astype(int)
-    i, j = pairs[:, 0], pairs[:, 1]
-    d = np.linalg.norm(x[i] - x[j], axis=1)
-    same = t[i] == t[j]
-    w, s = np.zeros(len(d)), np.zeros(len(d))
-    for mask, params in ((same, links.same_team), (~same, links.cross_team)):
-        w[mask] = weight(d[mask], params)
-        s[mask] = weight_derivative(d[mask], params)
+        pairs = pairs_within(x, reach)
+        i, j = np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1])
+        d = np.linalg.norm(x[i] - x[j], axis=1)
+    w, s = pair_law(d, t[i] == t[j], links)
     cut = np.array([(min(a, b), max(a, b)) for a, b in cut_links], dtype=int).reshape(-1, 2)
     if len(cut) and len(d):
         lo, hi = np.minimum(i, j), np.maximum(i, j)
@@ -81,6 +88,14 @@ def sparse_links(positions_m: np.ndarray, team_index: np.ndarray, links: LinkMod
         w[hit], s[hit] = 0.0, 0.0
     live = (w != 0.0) | (s != 0.0)
     return SparseLinks(n, i[live], j[live], d[live], w[live], s[live])
+
+
+def pairs_within(positions_m: np.ndarray, reach_m: float) -> np.ndarray:
+    """(pairs, 2) node pairs ``i < j`` at most ``reach_m`` apart (one k-d tree)."""
+    x = np.asarray(positions_m, dtype=float)
+    if len(x) < 2:
+        return np.zeros((0, 2), dtype=int)
+    return cKDTree(x).query_pairs(reach_m, output_type="ndarray").astype(int)
 
 
 def laplacian(net: SparseLinks) -> sp.csr_matrix:
@@ -93,6 +108,16 @@ def laplacian(net: SparseLinks) -> sp.csr_matrix:
     return sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
 
 
+def dense_laplacian(net: SparseLinks) -> np.ndarray:
+    """Weighted Laplacian ``D - A`` (n, n) as a dense array (for small networks)."""
+    n = net.n
+    flat = (np.bincount(net.i * n + net.j, net.weight, n * n)
+            + np.bincount(net.j * n + net.i, net.weight, n * n))
+    lap = -flat.reshape(n, n)
+    lap[np.diag_indices(n)] = flat.reshape(n, n).sum(axis=1)
+    return lap
+
+
 def components(net: SparseLinks) -> np.ndarray:
     """Connected-component label (n,) of each node over the links of positive weight."""
     live = net.weight > 0
@@ -101,7 +126,7 @@ def components(net: SparseLinks) -> np.ndarray:
     return connected_components(adj, directed=False)[1]
 
 
-def lowest_eigenpairs(lap: sp.spmatrix, k: int, v0: np.ndarray | None = None,
+def lowest_eigenpairs(lap: sp.spmatrix | np.ndarray, k: int, v0: np.ndarray | None = None,
                       dense_max: int = DENSE_MAX_NODES) -> tuple[np.ndarray, np.ndarray]:
     """The ``k`` smallest eigenvalues (ascending) and unit eigenvectors of a Laplacian.
 
@@ -116,8 +141,8 @@ def lowest_eigenpairs(lap: sp.spmatrix, k: int, v0: np.ndarray | None = None,
 
     Parameters
     ----------
-    lap : scipy.sparse.spmatrix
-        (n, n) symmetric Laplacian, n >= 2.
+    lap : scipy.sparse.spmatrix or numpy.ndarray
+        (n, n) symmetric Laplacian, n >= 2 (dense only up to ``dense_max`` nodes).
     k : int
         How many eigenpairs (clipped to n - 1 on the sparse path, to n on the dense one).
     v0 : numpy.ndarray, optional
@@ -135,7 +160,8 @@ def lowest_eigenpairs(lap: sp.spmatrix, k: int, v0: np.ndarray | None = None,
     n = lap.shape[0]
     if n <= dense_max:
         k = min(k, n)
-        vals, vecs = scipy.linalg.eigh(lap.toarray(), subset_by_index=[0, k - 1])
+        full = lap if isinstance(lap, np.ndarray) else lap.toarray()
+        vals, vecs = scipy.linalg.eigh(full, subset_by_index=[0, k - 1])
         return vals, vecs
     k = min(k, n - 1)
     shift = 1e-8 * max(float(lap.diagonal().max()), 1e-300)
