@@ -191,29 +191,33 @@ class DriftCusum:
         """
         n = self.sums.size
         use = np.ones(n, dtype=bool) if ignore is None else ~np.asarray(ignore, dtype=bool)
-        z_all = np.where(np.isfinite(z2), z2, np.nan)
-        peeled = self.alarmed & use  # an alarmed robot lends no link to the others
+        alarmed = self.alarmed & use
+        anchors = use & ~alarmed  # an alarmed robot lends no link to the others
+        has = np.isfinite(z2) & anchors[None, :]
+        z = np.where(has, z2, 0.0)
+        total, count = z.sum(axis=1), has.sum(axis=1)  # per robot, over the anchors left
         mean = np.full(n, np.nan)
         links = np.zeros(n, dtype=int)
+        ok = use & (count >= self.min_links)
+        mean[ok], links[ok] = total[ok] / count[ok], count[ok]  # the alarmed: final here
+        peeled = alarmed.copy()
         first = None  # robots in excess before any is peeled
-        while True:  # the worst robot in excess lends no link to the others either
-            z = np.where((use & ~peeled)[None, :], z_all, np.nan)
-            count = np.isfinite(z).sum(axis=1)
-            with np.errstate(invalid="ignore"):
-                m = np.nansum(z, axis=1) / np.maximum(count, 1)
+        for _ in range(n):  # the worst robot in excess lends no link to the others either
             now = use & ~peeled & (count >= self.min_links)
-            mean[now], links[now] = m[now], count[now]
-            mean[use & ~peeled & ~now] = np.nan
+            m = np.where(now, total / np.maximum(count, 1), -np.inf)
             over = now & (m - 1.0 > self.k)
             first = over if first is None else first
             if not over.any():
                 break
             worst = int(np.argmax(np.where(over, m, -np.inf)))
+            mean[worst], links[worst] = m[worst], count[worst]
             peeled[worst] = True
-        for i in np.flatnonzero(self.alarmed & use):  # the alarmed: judged on the rest
-            row = z_all[i][use & ~self.alarmed]
-            c = int(np.isfinite(row).sum())
-            mean[i], links[i] = (float(np.nanmean(row)), c) if c >= self.min_links else (np.nan, c)
+            total -= z[:, worst]  # its links leave every other robot's mean
+            count -= has[:, worst]
+        rest = use & ~peeled
+        mean[rest] = np.where(count[rest] >= self.min_links,
+                              total[rest] / np.maximum(count[rest], 1), np.nan)
+        links[rest] = count[rest]
         judged = use & (links >= self.min_links) & np.isfinite(mean)
         crowded = bool(first.sum() > CROWD_SHARE * judged.sum()
                        and (peeled & ~self.alarmed).sum() >= 2)
