@@ -104,6 +104,10 @@ class FirstOrderPlanner:
         True-lambda_2 evaluations per response (the inner budget; default
         :data:`SMALL_EVALS` up to :data:`SMALL_NODES` robots, :data:`LARGE_EVALS` above).
         A count, not a time, so that a game's outcome depends on its inputs alone.
+    wall_budget_s : float, optional
+        Seconds after which a response stops climbing and returns the best accepted iterate
+        (an anytime bound for a planner on a clock: a plan after its slot is no plan; a
+        drill's outcome depends on timing anyway). None (default): the count alone.
     grow, shrink : float
         Factors of ``t`` after an accepted and a rejected trial.
     min_move_m : float
@@ -116,7 +120,7 @@ class FirstOrderPlanner:
                  retries: int = 4, clock: Callable[[], float] | None = None,
                  cluster: int = 3, max_evals: int | None = None, grow: float = 2.0,
                  shrink: float = 0.3, min_move_m: float = 1e-3,
-                 precondition_max: float = 1e6) -> None:
+                 precondition_max: float = 1e6, wall_budget_s: float | None = None) -> None:
         self.team_index = np.asarray(team_index, dtype=int)
         self.links = links
         self.limits = limits
@@ -128,6 +132,8 @@ class FirstOrderPlanner:
         self.shrink = shrink
         self.min_move_m = min_move_m
         self.precondition_max = precondition_max
+        self.wall_budget_s = wall_budget_s
+        self._until = float("inf")  # clock() time at which the current response stops climbing
         self._warm: np.ndarray | None = None
         self._solver_s = 0.0
 
@@ -148,6 +154,7 @@ class FirstOrderPlanner:
     def _respond(self, positions_m: np.ndarray, movers: Iterable[int],
                  faults: Faults) -> Response:
         t_start = self.clock()
+        self._until = t_start + self.wall_budget_s if self.wall_budget_s else float("inf")
         self._solver_s = 0.0
         x = np.array(positions_m, dtype=float)
         n = len(x)
@@ -207,7 +214,7 @@ class FirstOrderPlanner:
         # radius of x0, the others do not move
         reach = max(self.links.same_team.rho2_m, self.links.cross_team.rho2_m)
         candidates = pairs_within(x0[keep], reach + 2.0 * radius)
-        while evals < budget and tries < 2 * budget:
+        while evals < budget and tries < 2 * budget and self.clock() < self._until:
             grads = cluster_gradients(cur[keep], net, vectors[:, 1:])[:, :, ml]
             self._tangent(grads, cur[move] - x0[move], cur[move, 2], lim.bands_m, radius)
             gaps = values[1:] - values[1]
@@ -224,7 +231,7 @@ class FirstOrderPlanner:
                 t = radius / top
             near = lim.rows_near(x0, cur, 2.0 * radius, self._hold(net, keep, teams))
             moved_on = False
-            while evals < budget and tries < 2 * budget:
+            while evals < budget and tries < 2 * budget and self.clock() < self._until:
                 tries += 1
                 free = t * float((np.linalg.norm(grads, axis=3).max(axis=(0, 1))
                                   * scale**2).max())
@@ -261,6 +268,8 @@ class FirstOrderPlanner:
             if not moved_on:
                 break
         log.debug("first-order climb: %d evaluations, lambda2 %.6g -> %.6g", evals, lam0, lam)
+        if evals == 0 and self.clock() >= self._until:
+            reason = f"its time budget ({self.wall_budget_s:.3g} s) ran out before a trial"
         return cur, lam, evals, first_ok, reason
 
     def _hold(self, net: SparseLinks, keep: np.ndarray, teams: np.ndarray) -> Hold:

@@ -35,6 +35,9 @@ if TYPE_CHECKING:
     from groundstation.transport.drill_link import DrillLink
 
 log = logging.getLogger(__name__)
+#: Share of a slot's wall time a first-order response may climb for (it returns its best
+#: iterate then): the rest is for the view before it and the setpoints after, on a busy host.
+PLAN_BUDGET_SHARE = 0.3
 
 STREAM_HZ = 5.0  # setpoints and picture, per mission second
 #: Re-engage (arm, OFFBOARD) a vehicle out of OFFBOARD this often, mission s (<= 0.5 wall s).
@@ -85,6 +88,8 @@ class PlannerProcess:
         self.own = self.team.vehicle_ids
         self.spec = mission.game_spec()
         self.planner = planner_for(self.spec)
+        if hasattr(self.planner, "wall_budget_s"):  # first order: a plan within its slot
+            self.planner.wall_budget_s = PLAN_BUDGET_SHARE * mission.game.slot_s / self.clock.speedup
         self.watch = Watch(self.spec, self.detector, self.quality_noise, self.clock.speedup)
         self.targets: dict[str, tuple[float, float, float]] = {}
         self.lock = threading.Lock()
