@@ -251,7 +251,9 @@ def test_a_spoofed_uav_is_frozen_re_estimated_and_alerted_until_its_fix_agrees(f
     f.proc.play_update(3)
     assert len(f.alerts()) == 1
     # the spoofer stops: the fix agrees with the radios (the rest filter forgets the lie)
-    f.scans({}, 5, n=12)
+    # (12 s: the drift CUSUM forgets a lie within a few agreeing tables, and the finding
+    # clears CLEAR_S after the last scan that saw it)
+    f.scans({}, 5, n=24)
     rec = f.proc.play_update(5)
     assert sorted(rec["setpoints"]) == ["uav1", "uav2", "uav3"]
     both = wait_until(lambda: len(f.alerts()) == 2 and f.alerts(), 20, "the clearance")
