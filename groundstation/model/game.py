@@ -127,13 +127,16 @@ class GameResult:
         return np.array([u.lambda2 for u in self.updates])
 
 
-def planner_for(spec: GameSpec) -> Planner | FirstOrderPlanner:
+def planner_for(spec: GameSpec, wall_budget_s: float | None = None) -> Planner | FirstOrderPlanner:
     """The game's planner: the SDP :class:`Planner` (with the game's SDP options) or the
-    :class:`FirstOrderPlanner`, as ``spec.planner_method`` says, with its laws and limits."""
+    :class:`FirstOrderPlanner`, as ``spec.planner_method`` says, with its laws and limits;
+    ``wall_budget_s`` the first-order response's wall budget (a planner on a clock; the SDP
+    has none: one solve)."""
     if spec.planner_method == "first_order":  # its scipy.sparse imports only when used
         from groundstation.model.first_order import FirstOrderPlanner
 
-        return FirstOrderPlanner(spec.team_array, spec.links, spec.limits, spec.retries)
+        return FirstOrderPlanner(spec.team_array, spec.links, spec.limits, spec.retries,
+                                 wall_budget_s=wall_budget_s)
     return Planner(spec.team_array, spec.links, spec.limits, spec.retries, spec.edm_condition,
                    subspace=spec.lmi_subspace)
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
+from groundstation.protocol import picture
 from groundstation.protocol.vocab import AlertKind, Vec3
 
 #: Mission seconds a finding must be seen in every scan before it is raised, and not seen
@@ -92,3 +93,13 @@ class Confirmer:
                 del self.active[key], self.absent[key]
                 cleared.append(f)
         return raised, cleared
+
+
+def alert_message(team: str, t_s: float, k: int, f: Finding, active: bool,
+                  since: int) -> picture.Alert:
+    """The ``Alert`` payload of ``f`` raised (``active``) or cleared at update ``k``: a
+    clearance names the update it was raised for (``since``) instead of the evidence."""
+    text = f.text if active else (f"{f.kind} of {'-'.join(f.targets)} no longer detected "
+                                  f"(raised at k={since})")
+    evidence = dict(f.evidence) if active else {"raised_update": float(since)}
+    return picture.Alert(team, t_s, k, f.kind, f.targets, active, evidence, text)

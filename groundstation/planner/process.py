@@ -18,6 +18,7 @@ from groundstation.believed import Observed, PictureFeed, alerted
 from groundstation.mission import Mission
 from groundstation.model.game import planner_for
 from groundstation.model.silence_detection import silent_weight
+from groundstation.planner.alerts import alert_message
 from groundstation.planner.config import PlanConfig
 from groundstation.planner.defence import Watch, defend, detect_attacks, in_fix_frame, own_spoofs
 from groundstation.planner.plausible import Bounds
@@ -35,10 +36,8 @@ if TYPE_CHECKING:
     from groundstation.transport.drill_link import DrillLink
 
 log = logging.getLogger(__name__)
-#: Share of a slot's wall time a first-order response may climb for (it returns its best
-#: iterate then): the rest is for the view before it and the setpoints after, on a busy host.
+#: Share of a slot's wall time a first-order response may climb for (then: its best iterate).
 PLAN_BUDGET_SHARE = 0.3
-
 STREAM_HZ = 5.0  # setpoints and picture, per mission second
 #: Re-engage (arm, OFFBOARD) a vehicle out of OFFBOARD this often, mission s (<= 0.5 wall s).
 ENGAGE_S = 0.5
@@ -46,15 +45,13 @@ ENGAGE_S = 0.5
 #: FILTER_S mission s (chasing 2 cm RTK noise moves the game to another equilibrium).
 REST_M_S = 0.05
 FILTER_S = 1.5
-#: Scans for attacks between the slots, per mission second, and at most per wall second; at
-#: most SCAN_MAX_SHARE of wall time goes to them by their CPU cost (a 100 + 100 scan costs
-#: ~25 ms): they must not starve the setpoint stream and the slot's plan.
+#: Scans for attacks between the slots, per mission second and at most per wall second; at
+#: most SCAN_MAX_SHARE of wall time by their CPU cost: the stream and the plan come first.
 SCAN_HZ = 4.0
 SCAN_MAX_WALL_HZ = 20.0
 SCAN_MAX_SHARE = 0.25
 #: A slot's plan scans its own snapshot only while a scan is this cheap (CPU s; 6 + 6: 1.3 ms,
-#: 25 + 25: 3.5 ms); a dearer one (100 + 100: 50-350 ms of wall time) defends against the
-#: streamer's latest scan instead.
+#: 25 + 25: 3.5 ms); a dearer one defends against the streamer's latest scan instead.
 INLINE_SCAN_MAX_S = 0.01
 #: A problem whose text only counts up is said again at most this often (wall s).
 PROBLEM_REPEAT_S = 10.0
@@ -87,9 +84,7 @@ class PlannerProcess:
         self.team = mission.team(cfg.team)
         self.own = self.team.vehicle_ids
         self.spec = mission.game_spec()
-        self.planner = planner_for(self.spec)
-        if hasattr(self.planner, "wall_budget_s"):  # first order: a plan within its slot
-            self.planner.wall_budget_s = PLAN_BUDGET_SHARE * mission.game.slot_s / self.clock.speedup
+        self.planner = planner_for(self.spec, PLAN_BUDGET_SHARE * mission.game.slot_s / self.clock.speedup)
         self.watch = Watch(self.spec, self.detector, self.quality_noise, self.clock.speedup)
         self.targets: dict[str, tuple[float, float, float]] = {}
         self.lock = threading.Lock()
@@ -254,18 +249,14 @@ class PlannerProcess:
 
     def _alert(self, k: int, f: Finding, active: bool) -> None:
         what = "-".join(f.targets)
-        if active:
-            self.raised_at[f.key] = since = k
-        else:  # whoever found it (the Watch forgets its own record either way)
-            since = self.raised_at.pop(f.key, self.watch.raised_for(f, default=k))
-        text = f.text if active else f"{f.kind} of {what} no longer detected (raised at k={since})"
-        evidence = dict(f.evidence) if active else {"raised_update": float(since)}
-        msg = picture.Alert(self.cfg.team, self.clock.now_s(), k, f.kind, f.targets, active,
-                            evidence, text)
+        # a clearance names the update it was raised for, whoever found it (the Watch forgets)
+        since = k if active else self.raised_at.pop(f.key, self.watch.raised_for(f, default=k))
+        self.raised_at.update({f.key: k} if active else {})
+        msg = alert_message(self.cfg.team, self.clock.now_s(), k, f, active, since)
         self._pub_alert.put(encode(msg))
-        numbers = " ".join(f"{n}={x:.3g}" for n, x in sorted(evidence.items()))
+        numbers = " ".join(f"{n}={x:.3g}" for n, x in sorted(msg.evidence.items()))
         self.say(f"t={msg.t_s:.1f} s k={k:>3} {self.cfg.team} ALERT "
-                 f"{'raised' if active else 'cleared'} {f.kind} {what}: {text} [{numbers}]")
+                 f"{'raised' if active else 'cleared'} {f.kind} {what}: {msg.text} [{numbers}]")
         if self.cfg.out_dir:
             with open(self.cfg.out_dir / f"alerts_{self.cfg.team}.jsonl", "a") as fh:
                 fh.write(encode(msg).decode() + "\n")

@@ -6,6 +6,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import zenoh
 
@@ -145,39 +146,38 @@ class ZenohTeamLink:
 
     # --- receiving ----------------------------------------------------------------------
 
-    def _on_estimator(self, key: str, payload: bytes) -> None:
+    def _believed(self, kind: type, key: str, payload: bytes) -> tuple[str, Any] | None:
+        """``(vehicle, payload)`` of a sample of one of the team's vehicles that decodes and
+        is believed; else None, the sample counted (ignored, or refused and dropped)."""
         parsed = keys.parse_vehicle_key(key)
         vid = parsed[1] if parsed else key
         if vid not in self.vehicles:
             with self._lock:
                 self._ignored[key] += 1
-            return
-        e, why, detail = screened(EstimatorReport, key, payload, self.box)
+            return None
+        msg, why, detail = screened(kind, key, payload, self.box)
         if why is not None:
             self.refusals.refuse(key, why, detail)
             with self._lock:
                 self._dropped[vid] += 1
                 self._last_error[vid] = detail
-            return
-        with self._lock:
-            self._estimator[vid] = {"gps_glitch": float(e.gps_glitch),
-                                    "pos_horiz_ratio": e.pos_horiz_ratio}
+            return None
+        return vid, msg
+
+    def _on_estimator(self, key: str, payload: bytes) -> None:
+        got = self._believed(EstimatorReport, key, payload)
+        if got is not None:
+            vid, e = got
+            with self._lock:
+                self._estimator[vid] = {"gps_glitch": float(e.gps_glitch),
+                                        "pos_horiz_ratio": e.pos_horiz_ratio}
 
     def _on_state(self, key: str, payload: bytes) -> None:
         received_s = self._clock()
-        parsed = keys.parse_vehicle_key(key)
-        vid = parsed[1] if parsed else key
-        if vid not in self.vehicles:
-            with self._lock:
-                self._ignored[key] += 1
+        got = self._believed(VehicleState, key, payload)
+        if got is None:
             return
-        s, why, detail = screened(VehicleState, key, payload, self.box)
-        if why is not None:
-            self.refusals.refuse(key, why, detail)
-            with self._lock:
-                self._dropped[vid] += 1
-                self._last_error[vid] = detail
-            return
+        vid, s = got
         extra = {"t_s": s.t_s, "lat_deg": s.lat_deg, "lon_deg": s.lon_deg, "alt_m": s.alt_m,
                  "fix_type": float(s.fix_type), "satellites": float(s.satellites),
                  "hdop": s.hdop, "dropped": float(s.dropped)}
