@@ -52,6 +52,10 @@ def expected_links(
     return up
 
 
+#: Share of a robot's predicted links silent from which it is going quiet, not jammed.
+QUIET_SHARE = 0.5
+
+
 def detect_jamming(
     positions_m: np.ndarray,
     quality: np.ndarray,
@@ -67,7 +71,10 @@ def detect_jamming(
     deviations of 0.02 quality noise above "not heard") and for which ``Q[i, j]``
     and ``Q[j, i]`` are both 0. A weak edge link that fades out is not jamming.
     Pass flooded and spoofed robots in ``ignore``: a flooded robot silences all its
-    links, and a spoofed fix predicts links that are not there.
+    links, and a spoofed fix predicts links that are not there. A robot with at least 2
+    and at least :data:`QUIET_SHARE` of its predicted links silent is going quiet (a flood
+    while the tables fade, before :func:`detect_flooding` sees it silent both ways): its
+    links are not judged either. A jammer silences one link, the others of both ends heard.
 
     Parameters
     ----------
@@ -94,6 +101,8 @@ def detect_jamming(
     up = expected_links(positions_m, team_index, links, min_weight, slack_m)
     silent = (q <= 0.0) & (q.T <= 0.0)
     skip = set(int(k) for k in ignore)
+    quiet = (up & silent).sum(axis=1)  # a robot going quiet: flooded (or its radio down)
+    skip |= set(np.flatnonzero((quiet >= 2) & (quiet >= QUIET_SHARE * up.sum(axis=1))).tolist())
     return [(int(i), int(j)) for i, j in zip(*np.nonzero(np.triu(up & silent, 1)), strict=True)
             if int(i) not in skip and int(j) not in skip]
 

@@ -360,11 +360,30 @@ def test_a_weak_edge_link_unheard_or_a_link_heard_one_way_is_not_jammed():
     assert detect_jamming(LINE, q, LINE_TEAMS, LINKS) == []
 
 
-def test_links_of_an_ignored_robot_are_not_judged():
+def test_links_of_an_ignored_robot_or_of_one_going_quiet_are_not_judged():
     q = line_tables()
     q[1, :] = q[:, 1] = 0.0  # robot 1 flooded: its links to 0 and 3 are silent
-    assert detect_jamming(LINE, q, LINE_TEAMS, LINKS) == [(0, 1), (1, 3)]
     assert detect_jamming(LINE, q, LINE_TEAMS, LINKS, ignore=[1]) == []
+    assert detect_jamming(LINE, q, LINE_TEAMS, LINKS) == []  # both its predicted links: quiet
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_robot_losing_most_of_its_links_is_going_quiet_one_lost_link_is_jammed(seed):
+    """While a flood's tables fade, a robot has lost most of its links but still hears one:
+    not a jammed link (a jammer silences one link, both ends hear their others)."""
+    x, w, _ = field(seed)
+    up = expected_links(x, TEAMS, LINKS)
+    i = int(np.argmax(up.sum(axis=1)))
+    nb = np.flatnonzero(up[i])
+    assert len(nb) >= 4, nb  # the best-linked robot of the field
+    q = w.copy()
+    for j in nb[:-1]:  # all but one of its predicted links silent, both ways
+        q[i, j] = q[j, i] = 0.0
+    assert not [p for p in detect_jamming(x, q, TEAMS, LINKS) if i in p]
+    q = w.copy()
+    j = int(nb[0])
+    q[i, j] = q[j, i] = 0.0  # one link cut
+    assert (min(i, j), max(i, j)) in detect_jamming(x, q, TEAMS, LINKS)
 
 
 def test_a_live_robot_silent_both_ways_with_predicted_links_is_flooded():
