@@ -43,10 +43,16 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
+from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import CLARABEL
 
 from groundstation.model.spec import EDM_MODES, edm_mode
 
 SOLVER = cp.CLARABEL
+#: Clarabel's statuses as cvxpy names them (cvxpy's own map for this solver).
+CLARABEL_STATUS = dict(CLARABEL.STATUS_MAP)
+#: Clarabel settings for every solve (none: its defaults); tests/golden/measure_spread.py
+#: varies the tolerances here.
+SOLVER_OPTIONS: dict = {}
 __all__ = ["EDM_MODES", "REDUCED_NEIGHBOURS", "SOLVER", "BestResponseSdp", "Topology"]
 #: Neighbours of each mover in the reduced EDM condition (its cones are k x k).
 REDUCED_NEIGHBOURS = 6
@@ -244,11 +250,11 @@ class BestResponseSdp:
                 if local[g] >= 0:
                     sel[c, slot, local[g]] = 1.0
         ga, gb = members[:, self.slot_a].ravel(), members[:, self.slot_b].ravel()
-        self.sel.value = sel.reshape(m * (k + 1), m)
-        self.c_diff.value = x[ga] - x[gb]
-        self.c_z.value = np.sum((x[ga] - x[gb]) ** 2, axis=1)
-        self.c_low.value = np.array([self.sep_m2.get((min(a, b), max(a, b)), 0.0)
-                                     for a, b in zip(ga, gb, strict=True)])
+        _put(self.sel, sel.reshape(m * (k + 1), m))
+        _put(self.c_diff, x[ga] - x[gb])
+        _put(self.c_z, np.sum((x[ga] - x[gb]) ** 2, axis=1))
+        _put(self.c_low, np.array([self.sep_m2.get((min(a, b), max(a, b)), 0.0)
+                                     for a, b in zip(ga, gb, strict=True)]))
 
     def forget(self) -> None:
         """Drop the solver cvxpy keeps for warm updates (the next solve builds a new one)."""
@@ -293,34 +299,71 @@ class BestResponseSdp:
             vals, vecs = np.linalg.eigh(_sym(lap))
             b = vecs[:, 1:self.k + 1]
             be = b[self.pair_i] - b[self.pair_j]  # (pm, k): B^T a_e per pair
-            self.blocks.value = np.einsum("pi,pj->jip", be, be).reshape(self.k * self.k, -1)
-            self.base.value = np.diag(vals[1:self.k + 1])
+            _put(self.blocks, np.einsum("pi,pj->jip", be, be).reshape(self.k * self.k, -1))
+            _put(self.base, np.diag(vals[1:self.k + 1]))
         else:
-            self.base.value = _sym(lap) + self.shift
+            _put(self.base, _sym(lap) + self.shift)
         dvec = x[self.pair_i] - x[self.pair_j]
         dist = np.linalg.norm(dvec, axis=1)
         unit = np.divide(dvec, dist[:, None], out=np.zeros_like(dvec), where=dist[:, None] > 0)
-        self.grad.value = slopes[self.pair_i, self.pair_j][:, None] * unit
-        self.diff.value = dvec
-        self.z_pairs.value = dist**2
+        _put(self.grad, slopes[self.pair_i, self.pair_j][:, None] * unit)
+        _put(self.diff, dvec)
+        _put(self.z_pairs, dist**2)
         if len(self.rest_i):
-            self.z_rest.value = np.sum((x[self.rest_i] - x[self.rest_j]) ** 2, axis=1)
+            _put(self.z_rest, np.sum((x[self.rest_i] - x[self.rest_j]) ** 2, axis=1))
         if self.edm == "reduced":
             self._set_neighbourhoods(x)
-        self.step.value = np.asarray(step_m, dtype=float)
-        self.z_low.value = np.minimum(np.asarray(dz_low_m, dtype=float), 0.0)
-        self.z_high.value = np.maximum(np.asarray(dz_high_m, dtype=float), 0.0)
+        _put(self.step, np.asarray(step_m, dtype=float))
+        _put(self.z_low, np.minimum(np.asarray(dz_low_m, dtype=float), 0.0))
+        _put(self.z_high, np.maximum(np.asarray(dz_high_m, dtype=float), 0.0))
         try:
             with warnings.catch_warnings():  # an inaccurate solution is reported by status
                 warnings.simplefilter("ignore", UserWarning)
-                self.problem.solve(solver=SOLVER)
+                raw = self._solve_compiled()
         except cp.error.SolverError:
             return "solver_error", None, float("nan"), 0.0
-        stats = self.problem.solver_stats
-        solver_s = float(stats.solve_time or 0.0) if stats is not None else 0.0
-        if self.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.D.value is None:
-            return str(self.problem.status), None, float("nan"), solver_s
-        return str(self.problem.status), np.array(self.D.value), float(self.alpha.value), solver_s
+        status = CLARABEL_STATUS.get(str(raw.status), cp.SOLVER_ERROR)
+        self.iterations = int(raw.iterations)
+        solver_s = float(raw.solve_time or 0.0)
+        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or raw.x is None:
+            return status, None, float("nan"), solver_s
+        x = np.asarray(raw.x)
+        d0, a0 = self._columns
+        disp = x[d0:d0 + self.D.size].reshape(self.D.shape, order="F")
+        return status, disp.copy(), float(x[a0]), solver_s
+
+    def _solve_compiled(self):
+        """Clarabel's raw answer for the Parameters' current values.
+
+        What ``Problem.solve`` does on a compiled DPP problem (the same data, the same
+        solver object updated in place, so the same answer bit for bit), without the
+        work this planner does not use: the cache key, and unpacking every variable and
+        every constraint's dual (a third of cvxpy's time per solve).
+        """
+        problem = self.problem
+        if problem._cache.param_prog is None:  # the first solve compiles
+            problem.get_problem_data(SOLVER)
+            cols = problem._cache.param_prog.var_id_to_col
+            self._columns = (cols[self.D.id], cols[self.alpha.id])
+        chain = problem._cache.solving_chain
+        for reduction in chain.reductions:
+            reduction.update_parameters(problem)
+        data, _ = chain.solver.apply(problem._cache.param_prog)
+        return chain.solve_via_data(problem, data, warm_start=True,
+                                    solver_opts=dict(SOLVER_OPTIONS))
+
+
+def _put(param: cp.Parameter, value) -> None:
+    """Set a Parameter the solver reads: cvxpy's setter checks every attribute by
+    projecting the value (a fifth of its time per solve); the values here are computed by
+    :meth:`BestResponseSdp.solve`, so the shape, finiteness and sign are checked alone."""
+    value = np.asarray(value, dtype=float)
+    if value.shape != param.shape or not np.all(np.isfinite(value)):
+        raise ValueError(f"parameter {param.name()}: shape {value.shape} (expected "
+                         f"{param.shape}) or values not finite")
+    if param.is_nonneg() and np.any(value < 0):
+        raise ValueError(f"parameter {param.name()} must be non-negative")
+    param.save_value(value)
 
 
 def _sym(a: np.ndarray) -> np.ndarray:

@@ -11,7 +11,11 @@ tests/golden/README.md). So:
 * ``status`` is exact, except that "kept" and "moved"/"shrunk" may stand for each other
   where both updates gained less than the game's own tolerance (updates the game itself
   counts as bringing nothing: at the equilibrium a near-zero step is accepted on one
-  machine and rejected on another);
+  machine and rejected on another), and "moved" and "shrunk" (a full step or a halved
+  one) may stand for each other from the update where the measured spread of lambda_2
+  passes that tolerance (update 11 on: the post-check's verdict on the full step is no
+  longer fixed by the game there; measured: updates 13, 14 and 16 flip under Clarabel's
+  looser tolerance);
 * ``converged_at`` is exactly what the equilibrium rule gives on the played series, and
   one the rule can give on a series within the lambda_2 tolerance of the golden one.
 """
@@ -30,12 +34,12 @@ SAFETY = 10.0
 #: per update k = 1..20, the worst |d lambda_2| / lambda_2 at update k or earlier over the
 #: legitimate variations of measure_spread.py and all four runs, rounded up (README.md)
 SPREAD_LAMBDA2_REL = (9.4e-07, 1.4e-05, 2.4e-05, 2.4e-05, 2.4e-05, 2.4e-05, 2.7e-05, 2.7e-05,
-                      4.2e-05, 8.1e-04, 2.2e-03, 6.0e-03, 1.2e-02, 1.2e-02, 1.2e-02, 1.2e-02,
-                      1.2e-02, 1.2e-02, 1.2e-02, 1.2e-02)
+                      4.2e-05, 8.1e-04, 2.2e-03, 6.0e-03, 7.4e-02, 7.4e-02, 7.4e-02, 7.4e-02,
+                      7.4e-02, 7.4e-02, 7.4e-02, 7.4e-02)
 #: the same for max |d position| over all robots, in metres
 SPREAD_POSITION_M = (6.2e-05, 1.9e-04, 1.9e-04, 1.9e-04, 1.9e-04, 1.9e-04, 1.9e-04, 4.1e-04,
-                     3.2e-03, 1.0e-02, 1.2e-02, 3.9e-02, 4.5e-02, 5.7e-02, 1.4e-01, 1.4e-01,
-                     3.2e-01, 3.2e-01, 4.1e-01, 4.1e-01)
+                     3.2e-03, 1.0e-02, 1.2e-02, 3.9e-02, 5.7e-01, 7.8e-01, 7.9e-01, 7.9e-01,
+                     7.9e-01, 7.9e-01, 7.9e-01, 7.9e-01)
 #: statuses that are the same accept test's outcome (the step's true lambda_2 rose, or not)
 _ACCEPTED, _KEPT = {"moved", "shrunk"}, "kept"
 
@@ -98,10 +102,13 @@ def rises(run: dict) -> np.ndarray:
     return (np.asarray(run["lambda2"]) - before) / np.maximum(before, 1e-9)
 
 
-def _status_ok(got: str, want: str, got_rise: float, want_rise: float, tau: float) -> bool:
+def _status_ok(got: str, want: str, got_rise: float, want_rise: float, tau: float,
+               k: int) -> bool:
     if got == want:
         return True
     pair = {got, want}
+    if pair == _ACCEPTED:  # full step or halved: open once lambda_2's spread passes tau
+        return _spread(SPREAD_LAMBDA2_REL, np.array([k]))[0] >= tau
     return _KEPT in pair and bool(pair & _ACCEPTED) and max(got_rise, want_rise) < tau
 
 
@@ -131,7 +138,7 @@ def mismatches(got: dict, want: dict, runs: tuple[str, ...] = RUNS,
         out += [f"{run} update {i}: status {a!r} != {b!r}"
                 for i, (a, b, ra, rb) in enumerate(zip(g["status"], w["status"], rises(g), rises(w),
                                                        strict=True), 1)
-                if not _status_ok(a, b, ra, rb, tau)]
+                if not _status_ok(a, b, ra, rb, tau, i)]
         rule = converged([bool(m > 0) or s == "connecting" for m, s in
                           zip(gains(g, tau), g["status"], strict=True)], rounds)
         if g["converged_at"] != rule:

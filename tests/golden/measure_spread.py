@@ -7,7 +7,7 @@ It plays the golden command (``simulate missions/paper_case_study.toml --attack 
 * starts moved by up to 1e-9 m (three seeds): the rounding of another machine, injected
   at the start, where the game has the most updates to amplify it;
 * Clarabel with tighter and looser tolerances than its default (1e-8) the project uses;
-  set here by wrapping ``cvxpy.Problem.solve``, the model is not touched;
+  set in ``groundstation.model.sdp.SOLVER_OPTIONS``, the model is not touched;
 * OpenBLAS (numpy's and scipy's, which Clarabel calls for its SDP cones) on 1 and 2
   threads, and on the kernels of older x86-64 CPUs (``OPENBLAS_CORETYPE``), and numpy's
   SIMD loops without AVX-512 (``NPY_DISABLE_CPU_FEATURES``): another CPU's paths here;
@@ -78,16 +78,9 @@ def child(name: str, out: Path) -> None:
     """Play variant ``name`` and write its golden fields to ``out``/essentials.json."""
     v = {"reference": {}, **VARIANTS, **CHANGED}[name]
     if v.get("solver"):
-        import cvxpy as cp
+        from groundstation.model import sdp
 
-        solve = cp.Problem.solve
-
-        def with_settings(self, *args, **kwargs):
-            if kwargs.get("solver") == cp.CLARABEL:
-                kwargs = {**v["solver"], **kwargs}
-            return solve(self, *args, **kwargs)
-
-        cp.Problem.solve = with_settings
+        sdp.SOLVER_OPTIONS.update(v["solver"])
     mission = MISSION
     if v.get("nudge_m") or v.get("game") or v.get("teams") or v.get("links"):
         mission = write_variant(MISSION, out / "mission.toml", nudge_m=v.get("nudge_m", 0.0),

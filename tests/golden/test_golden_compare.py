@@ -33,9 +33,13 @@ def test_kept_for_shrunk_only_where_the_update_gained_less_than_the_game_toleran
     assert mismatches(edited("none", status=statuses("none", 19, "kept")), GOLD) == []
     assert mismatches(edited("none", status=statuses("none", 13, "kept")), GOLD) == [
         "none update 13: status 'kept' != 'moved'"]
-    # moved against shrunk is another accept test's outcome: exact everywhere
-    assert mismatches(edited("none", status=statuses("none", 19, "moved")), GOLD) == [
-        "none update 19: status 'moved' != 'shrunk'"]
+    # moved against shrunk (a full step against a halved one): exact while lambda_2's
+    # spread is under the game's tolerance (through update 10), open from update 11
+    assert GOLD["none"]["status"][8] == "moved"
+    assert SPREAD_LAMBDA2_REL[9] < 1e-3 <= SPREAD_LAMBDA2_REL[10]
+    assert mismatches(edited("none", status=statuses("none", 9, "shrunk")), GOLD) == [
+        "none update 9: status 'shrunk' != 'moved'"]
+    assert mismatches(edited("none", status=statuses("none", 19, "moved")), GOLD) == []
 
 
 def test_an_attack_on_another_target_fails():

@@ -44,7 +44,27 @@ def test_solver_is_clarabel():
     w, s = weights_and_slopes(x, np.array([0, 0, 1, 1]), LINKS)
     status, d, alpha, solver_s = sdp.solve(x, w, s, np.ones(2), -np.ones(2), np.ones(2))
     assert status == cp.OPTIMAL and d.shape == (2, 3) and solver_s > 0
-    assert sdp.problem.solver_stats.solver_name == cp.CLARABEL
+    assert type(sdp.problem._solver_cache[cp.CLARABEL]).__name__ == "DefaultSolver"
+    assert sdp.iterations > 0
+    # the answer is what cvxpy's own first solve of the same problem gives, bit for bit (the
+    # same data to the same solver; a solver updated in place answers within its tolerance)
+    again = BestResponseSdp(topo)
+    again.solve(x, w, s, np.ones(2), -np.ones(2), np.ones(2))  # sets the Parameters
+    again.forget()
+    again.problem.solve(solver=cp.CLARABEL)
+    np.testing.assert_array_equal(d, again.D.value)
+    assert alpha == again.alpha.value and again.problem.solver_stats.solver_name == cp.CLARABEL
+
+
+def test_a_parameter_value_that_is_not_finite_is_refused():
+    topo = Topology(4, (0, 1), ((0, 1),), (0.4,))
+    sdp = BestResponseSdp(topo)
+    x = np.array([[0, 0, 3.0], [1.5, 0, 3.0], [0, 2, 0.0], [np.nan, 2, 0.0]])
+    w, s = weights_and_slopes(np.nan_to_num(x), np.array([0, 0, 1, 1]), LINKS)
+    with pytest.raises(ValueError, match="not finite"):
+        sdp.solve(x, w, s, np.ones(2), -np.ones(2), np.ones(2))
+    with pytest.raises(ValueError, match="non-negative"):
+        sdp.solve(np.nan_to_num(x), w, s, -np.ones(2), -np.ones(2), np.ones(2))
 
 
 def test_best_response_improves_the_true_lambda2(lambda2_of):
@@ -188,7 +208,7 @@ def test_solver_failure_keeps_positions(monkeypatch):
     def broken(*a, **k):
         raise cp.error.SolverError("numerical trouble")
 
-    monkeypatch.setattr(sdp.problem, "solve", broken)
+    monkeypatch.setattr(sdp, "_solve_compiled", broken)
     r = p.best_response(START, [0, 1, 2])
     assert r.status is UpdateStatus.KEPT and "solver_error" in r.reason
     np.testing.assert_array_equal(r.positions_m, START)
