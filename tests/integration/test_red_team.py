@@ -37,8 +37,11 @@ pytestmark = [pytest.mark.integration, pytest.mark.drill]
 HERE = Path(__file__).resolve().parent
 #: 24 updates: simulate's game with ugv3 frozen settles by update 20, and a drill under the
 #: attack climbs behind it on a loaded host: 4 updates with a core busy, 5-6 in a whole
-#: suite on a slow host (4.63 at update 19, 5.46 and 5.50 at 22 and 24).
-UPDATES, SPEEDUP = 24, "5"
+#: suite on a slow host (4.63 at update 19, 5.46 and 5.50 at 22 and 24). Speedup 3 (slots
+#: of 0.67 s): at 5 a whole suite on a slower host made the planners' solves outlast their
+#: 0.4 s slots (up to 475 ms), plans overlapped and TRUE lambda_2 fell from 4.76 to 3.46
+#: at updates 20-22 (best of the last 5: 4.92 against a bar of 5.32).
+UPDATES, SPEEDUP = 24, "3"
 #: The game is judged by the best of its last 5 updates: near its equilibrium a drill's
 #: best responses still move it by up to 4% for an update or two (its robots' GNSS noise and
 #: the frozen robot's ranged position), and a late drill reaches the level only in its last
