@@ -1,8 +1,9 @@
-"""Attack detectors from telemetry: range inversion, multilateration, spoof/jam/flood verdicts.
+"""Attack detectors from telemetry: range inversion, multilateration, spoofing verdicts
+(jamming and flooding: test_silence_detection.py).
 
-Truth is written out here without the code under test: the link law by hand, neighbour
-tables drawn as ``clip(w + N(0, noise), 0, 1)`` with links beyond rho2 unheard (as the
-simulators measure them), fixes with GNSS noise per axis.
+Truth is written out without the code under test (detection_truth.py: the link law by
+hand, neighbour tables drawn as ``clip(w + N(0, noise), 0, 1)`` with links beyond rho2
+unheard, as the simulators measure them), fixes with GNSS noise per axis.
 """
 
 import math
@@ -11,73 +12,25 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from detection_truth import (
+    CROSS,
+    EXAMPLES,
+    GNSS_M,
+    LINKS,
+    NOISE,
+    SAME,
+    TEAMS,
+    connected,
+    field,
+    law,
+    neighbour_tables,
+    true_weights,
+)
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from groundstation.model.links import LinkModel, LinkParams, weight
-from groundstation.model.silence_detection import detect_flooding, detect_jamming, expected_links
+from groundstation.model.links import LinkParams, weight
 from groundstation.model.spoof_detection import detect_spoofing, law_range, multilaterate, range_interval
-
-SAME = LinkParams(1.0, 3.0, 5.0)  # missions/paper_case_study.toml
-CROSS = LinkParams(1.5, 5.0, 4.0)
-LINKS = LinkModel(SAME, CROSS)
-NOISE = 0.02
-GNSS_M = 0.02
-TEAMS = np.array([0] * 6 + [1] * 6)
-EXAMPLES = 200  # valid examples per hypothesis test; each a whole 12-robot network
-
-
-def law(d, p):
-    if d < p.rho1_m:
-        return 1.0
-    if d <= p.rho2_m:
-        return math.exp(-p.alpha * (d - p.rho1_m) / (p.rho2_m - p.rho1_m))
-    return 0.0
-
-
-def true_weights(x, teams):
-    n = len(x)
-    w = np.zeros((n, n))
-    for i in range(n):
-        for j in range(n):
-            if i != j:
-                w[i, j] = law(math.dist(x[i], x[j]), SAME if teams[i] == teams[j] else CROSS)
-    return w
-
-
-def neighbour_tables(w, rng, noise=NOISE):
-    q = np.clip(w + rng.normal(0.0, noise, w.shape), 0.0, 1.0)
-    q[w == 0.0] = 0.0
-    np.fill_diagonal(q, 0.0)
-    return q
-
-
-def connected(w):
-    seen, todo = {0}, [0]
-    while todo:
-        i = todo.pop()
-        for j in np.nonzero(w[i] > 0)[0]:
-            if int(j) not in seen:
-                seen.add(int(j))
-                todo.append(int(j))
-    return len(seen) == len(w)
-
-
-def field(seed):
-    """6 UAVs (z 2-4 m) over 6 UGVs (z 0), each placed near an earlier robot, 0.6325 m apart."""
-    rng = np.random.default_rng(seed)
-    x = [np.array([0.0, 0.0, 3.0])]
-    while len(x) < 12:
-        uav = len(x) < 6
-        base = x[rng.integers(len(x))]
-        p = base + rng.uniform(-2.5, 2.5, 3)
-        p[2] = rng.uniform(2.0, 4.0) if uav else 0.0
-        if all(math.dist(p, o) >= 0.6325 for o in x):
-            x.append(p)
-    x = np.array(x)
-    w = true_weights(x, TEAMS)
-    return x, w, rng
-
 
 # --- range inversion ---------------------------------------------------------------
 
@@ -331,77 +284,3 @@ def test_a_silenced_link_is_no_evidence_of_spoofing():
     q[strongest] = q[strongest[::-1]] = 0.0  # jammed: neither end hears
     q[4, :] = q[:, 4] = 0.0  # flooded
     assert detect_spoofing(fixes, q, TEAMS, LINKS, NOISE) == []
-
-
-# --- jamming and flooding ------------------------------------------------------------
-
-#   0 ---1.5 m--- 1          same team: w(1.5) = 0.29 (clearly up)
-#   |                        0-2 same team at 2.9 m: w = 0.0087 (an edge link)
-#   2 (2.9 m from 0)         3 a UGV 1.2 m under 1: w = 1
-LINE = np.array([[0.0, 0.0, 3.0], [1.5, 0.0, 3.0], [0.0, 2.9, 3.0], [1.5, 0.0, 1.8]])
-LINE_TEAMS = np.array([0, 0, 0, 1])
-
-
-def line_tables():
-    w = true_weights(LINE, LINE_TEAMS)
-    return w.copy()  # noise-free tables: every in-range link heard at its weight
-
-
-def test_a_clearly_up_link_that_neither_end_hears_is_jammed():
-    q = line_tables()
-    q[0, 1] = q[1, 0] = 0.0
-    assert detect_jamming(LINE, q, LINE_TEAMS, LINKS) == [(0, 1)]
-
-
-def test_a_weak_edge_link_unheard_or_a_link_heard_one_way_is_not_jammed():
-    q = line_tables()
-    q[0, 2] = q[2, 0] = 0.0  # w = 0.009 < 0.1: fading, not jamming
-    q[1, 3] = 0.0  # 1 no longer hears 3, but 3 still hears 1
-    assert detect_jamming(LINE, q, LINE_TEAMS, LINKS) == []
-
-
-def test_links_of_an_ignored_robot_or_of_one_going_quiet_are_not_judged():
-    q = line_tables()
-    q[1, :] = q[:, 1] = 0.0  # robot 1 flooded: its links to 0 and 3 are silent
-    assert detect_jamming(LINE, q, LINE_TEAMS, LINKS, ignore=[1]) == []
-    assert detect_jamming(LINE, q, LINE_TEAMS, LINKS) == []  # both its predicted links: quiet
-
-
-@pytest.mark.parametrize("seed", range(5))
-def test_a_robot_losing_most_of_its_links_is_going_quiet_one_lost_link_is_jammed(seed):
-    """While a flood's tables fade, a robot has lost most of its links but still hears one:
-    not a jammed link (a jammer silences one link, both ends hear their others)."""
-    x, w, _ = field(seed)
-    up = expected_links(x, TEAMS, LINKS)
-    i = int(np.argmax(up.sum(axis=1)))
-    nb = np.flatnonzero(up[i])
-    assert len(nb) >= 4, nb  # the best-linked robot of the field
-    q = w.copy()
-    for j in nb[:-1]:  # all but one of its predicted links silent, both ways
-        q[i, j] = q[j, i] = 0.0
-    assert not [p for p in detect_jamming(x, q, TEAMS, LINKS) if i in p]
-    q = w.copy()
-    j = int(nb[0])
-    q[i, j] = q[j, i] = 0.0  # one link cut
-    assert (min(i, j), max(i, j)) in detect_jamming(x, q, TEAMS, LINKS)
-
-
-def test_a_live_robot_silent_both_ways_with_predicted_links_is_flooded():
-    q = line_tables()
-    q[1, :] = q[:, 1] = 0.0
-    up = expected_links(LINE, LINE_TEAMS, LINKS)
-    assert up[0, 1] and up[1, 3] and not up[0, 2]
-    assert detect_flooding(q, np.ones(4, bool), up) == [1]
-    assert detect_flooding(q, np.array([True, False, True, True]), up) == []  # C2 gone: lost
-
-
-def test_silence_one_way_or_without_predicted_links_is_not_flooding():
-    q = line_tables()
-    q[1, :] = 0.0  # 1 hears no one, but 0 and 3 still hear it
-    up = expected_links(LINE, LINE_TEAMS, LINKS)
-    assert detect_flooding(q, np.ones(4, bool), up) == []
-    far = np.vstack([LINE, [[30.0, 0.0, 3.0]]])  # robot 4 out of everyone's range
-    q5 = np.zeros((5, 5))
-    q5[:4, :4] = line_tables()
-    up5 = expected_links(far, np.append(LINE_TEAMS, 0), LINKS)
-    assert detect_flooding(q5, np.ones(5, bool), up5) == []
