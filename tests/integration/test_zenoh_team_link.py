@@ -7,6 +7,7 @@ import re
 import signal
 import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -33,12 +34,21 @@ def wait_until(predicate, timeout_s: float, what: str):
         time.sleep(0.02)
 
 
-def test_setpoints_and_engage_drive_a_ugv_then_sim_death_is_a_problem(start_sim, zenoh_client):
-    sim = start_sim("ugv", CASE_STUDY, "--speedup", "5")
+@contextmanager
+def ugv_link(start_sim, zenoh_client, *flags: str):
+    """A real ``sim-vehicles ugv`` of the case study (speedup 5, ``flags``), a session to it
+    and a started ZenohTeamLink of its team: ``(sim, session, link)``; the link closed after."""
+    sim = start_sim("ugv", CASE_STUDY, "--speedup", "5", *flags)
     session = zenoh_client(sim.locators)
     link = ZenohTeamLink(session, "ugv", UGV.vehicle_ids)
     link.start()
     try:
+        yield sim, session, link
+    finally:
+        link.close()
+
+def test_setpoints_and_engage_drive_a_ugv_then_sim_death_is_a_problem(start_sim, zenoh_client):
+    with ugv_link(start_sim, zenoh_client) as (sim, _, link):
         link.start()  # idempotent
         tracks = wait_until(lambda: len(link.tracks()) == 6 and link.tracks(), 10, "6 tracks")
         assert wait_until(lambda: link.alive() == set(UGV.vehicle_ids), 5, "6 tokens")
@@ -105,9 +115,7 @@ def test_setpoints_and_engage_drive_a_ugv_then_sim_death_is_a_problem(start_sim,
         wait_until(lambda: "ugv3: liveliness token gone (simulator or vehicle down)"
                    in link.problems(), 15, "liveliness problem")
         assert link.alive() == set()
-    finally:
-        link.close()
-        link.close()  # safe twice
+    link.close()  # safe twice (ugv_link closed it)
     link.send_setpoint("ugv1", (0.0, 0.0, 0.0))  # after close: counted, not raised
     assert any("link not started or closed" in p for p in link.problems())
 
@@ -176,11 +184,7 @@ def test_a_ugv_estimator_report_rides_its_track_as_a_uavs_estimator_status_does(
     from groundstation.protocol.payload import encode
     from groundstation.protocol.sim import GnssSpoof
 
-    sim = start_sim("ugv", CASE_STUDY, "--speedup", "5", "--estimator")
-    session = zenoh_client(sim.locators)
-    link = ZenohTeamLink(session, "ugv", UGV.vehicle_ids)
-    link.start()
-    try:
+    with ugv_link(start_sim, zenoh_client, "--estimator") as (_, session, link):
         tracks = wait_until(lambda: len(link.tracks()) == 6 and all(
             "gps_glitch" in t.extra for t in link.tracks().values()) and link.tracks(), 10,
             "6 tracks with their estimator's word")
@@ -191,18 +195,10 @@ def test_a_ugv_estimator_report_rides_its_track_as_a_uavs_estimator_status_does(
                              and link.tracks(), 10, "ugv3's glitch")
         assert all(t.extra["gps_glitch"] == 0.0 for v, t in flagged.items() if v != "ugv3")
         assert link.refusals == {}
-    finally:
-        link.close()
 
 
 def test_a_ugv_without_an_estimator_says_nothing_of_its_fix(start_sim, zenoh_client):
-    sim = start_sim("ugv", CASE_STUDY, "--speedup", "5")
-    session = zenoh_client(sim.locators)
-    link = ZenohTeamLink(session, "ugv", UGV.vehicle_ids)
-    link.start()
-    try:
+    with ugv_link(start_sim, zenoh_client) as (_, _, link):
         tracks = wait_until(lambda: len(link.tracks()) == 6 and link.tracks(), 10, "6 tracks")
         time.sleep(1.0)  # 2 estimator periods at speedup 5, had there been an estimator
         assert not any("gps_glitch" in t.extra for t in link.tracks().values()), tracks
-    finally:
-        link.close()
