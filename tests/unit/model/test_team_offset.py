@@ -2,8 +2,7 @@
 
 The reference is written out here without the code under test: a two-layer formation (UAVs
 2.5 m above UGVs in two rows: ranges to one straight row would not tell a shift across it
-from a turn about it), the link law by hand, neighbour tables drawn
-as ``clip(w + N(0, noise), 0, 1)`` with links beyond rho2 unheard, fixes with GNSS noise per
+from a turn about it), the link law and the neighbour tables of detection_truth.py, fixes with GNSS noise per
 axis, and the counterfeit's offset added to every fix of the UAV team.
 """
 
@@ -11,40 +10,20 @@ import math
 
 import numpy as np
 import pytest
+from detection_truth import CROSS, GNSS_M, LINKS, NOISE, TEAMS, neighbour_tables, true_weights
 
-from groundstation.model.links import LinkModel, LinkParams
 from groundstation.model.spoof_detection import detect_spoofing
 from groundstation.model.team_offset import estimate_team_offset
 
-SAME = LinkParams(1.0, 3.0, 5.0)  # missions/paper_case_study.toml
-CROSS = LinkParams(1.5, 5.0, 4.0)
-LINKS = LinkModel(SAME, CROSS)
-NOISE = 0.02
-GNSS_M = 0.02
-TEAMS = np.array([0] * 6 + [1] * 6)
 UAV = [[2.0 * i, 0.6 * (i % 2), 2.5] for i in range(6)]
 UGV = [[2.0 * i + 1.0, 2.0 * (i % 2) - 0.4, 0.0] for i in range(6)]
 TRUTH = np.array(UAV + UGV)
 SEEDS = range(20)
 
 
-def law(d, p):
-    if d < p.rho1_m:
-        return 1.0
-    if d <= p.rho2_m:
-        return math.exp(-p.alpha * (d - p.rho1_m) / (p.rho2_m - p.rho1_m))
-    return 0.0
-
-
 def tables(x, rng):
-    n = len(x)
-    w = np.array([[0.0 if i == j else law(math.dist(x[i], x[j]),
-                                          SAME if TEAMS[i] == TEAMS[j] else CROSS)
-                   for j in range(n)] for i in range(n)])
-    q = np.clip(w + rng.normal(0.0, NOISE, w.shape), 0.0, 1.0)
-    q[w == 0.0] = 0.0
-    np.fill_diagonal(q, 0.0)
-    return w, q
+    w = true_weights(x, TEAMS)
+    return w, neighbour_tables(w, rng)
 
 
 def fixes(rng, offset=(0.0, 0.0, 0.0), liar=None, lie=(0.0, 0.0, 0.0)):
