@@ -20,13 +20,15 @@ CASE = ROOT / "missions" / "paper_case_study.toml"
 SPEEDUP = "10"  # the default; tests that need slower clocks pass --speedup
 NO_PLAN = "no plan received"  # the status results.json gives an update nobody played
 #: The attack sequence (conftest.attack_sequence), read by the tests of the planners'
-#: detection, of analyze and of the adversary's credentials: the case study at speedup 5
-#: with three worst-case attacks one after another once the network has formed (every
-#: update before 8 is calm): a jammed link for 3 updates, a flooded robot for 3, then a
-#: drag spoof to the end, 7 updates, so that its alert stands while the victim's team plans
-#: twice more after a detection within 4 updates. (kind, start update, updates; 0: to the end)
+#: detection, of analyze and of the adversary's credentials: the case study with three
+#: worst-case attacks one after another once the network has formed (every update before 8
+#: is calm): a jammed link for 3 updates, a flooded robot for 3, then a drag spoof to the
+#: end, 7 updates, so that its alert stands while the victim's team plans twice more after a
+#: detection within 4 updates. (kind, start update, updates; 0: to the end.) Speedup 3: at 5,
+#: a whole suite on a slow host made the 6+6 solves take 200-770 ms of 0.4 s slots and the
+#: drag went unseen while the network fell apart.
 SEQUENCE = (("jam", 8, 3), ("dos", 12, 3), ("gps", 16, 0))
-SEQUENCE_UPDATES, SEQUENCE_SPEEDUP = 22, "5"
+SEQUENCE_UPDATES, SEQUENCE_SPEEDUP = 22, "3"
 
 
 def sequence_mission(base: str) -> str:

@@ -30,7 +30,7 @@ CASE = ROOT / "missions" / "paper_case_study.toml"
 SPEEDUP = float(SEQUENCE_SPEEDUP)
 UPDATES = SEQUENCE_UPDATES
 STEP_S = 0.5  # the default 2 Hz grid
-#: A UAV sends its neighbour table twice per wall second: up to 2.5 mission s at speedup 5.
+#: A UAV sends its neighbour table twice per wall second: up to 0.5 x speedup mission s.
 UAV_TABLE_S = 0.5 * SPEEDUP
 #: A UGV's table rides on its state, 10 Hz mission.
 UGV_TABLE_S = 0.1

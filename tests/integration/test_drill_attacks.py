@@ -1,7 +1,7 @@
 """Drills under attack: the adversary as processes, caught by the planners, scored against truth.
 
 Jamming, flooding and a drag spoof are read from the attack sequence (conftest.attack_sequence,
-drill_helpers.SEQUENCE: the case study at speedup 5, each worst-case once the network has
+drill_helpers.SEQUENCE: the case study at speedup 3, each worst-case once the network has
 formed, 3 updates of jamming, 3 of flooding, the drag from update 16 to the end; analyze's
 tests and the credential test read the same run). The hold spoof plays its own drill: the
 case study for 8 updates at speedup 2 (the spoofer reacts to a plan within a fraction of a

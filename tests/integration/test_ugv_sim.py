@@ -90,8 +90,15 @@ def test_arm_offboard_setpoint_arrival_then_failsafe_hold(start_sim, zenoh_clien
         until_offboard(client, f"{key}/cmd", states)
         states.wait(lambda s: s.latest["ugv1"].mode == "offboard" and s.latest["ugv1"].armed,
                     what="armed and offboard")
-        states.wait(lambda s: np.linalg.norm(np.array(s.latest["ugv1"].position_enu_m)
-                                             - target) < 0.1, what="arrival")
+        deadline = time.monotonic() + 30.0
+        while np.linalg.norm(np.array(states.latest["ugv1"].position_enu_m) - target) >= 0.1:
+            assert time.monotonic() < deadline, states.latest["ugv1"]
+            # a stream stalled past the 1 mission s timeout on a loaded host trips the
+            # failsafe: engaged again, as a planner does
+            if states.latest["ugv1"].mode == "hold":
+                until_offboard(client, f"{key}/cmd", states)
+            seen = states.count
+            states.wait(lambda s, seen=seen: s.count > seen, what="a fresh state")
         state = states.latest["ugv1"]
         assert state.position_enu_m[2] == 0.0
         assert state.fix_type == 6 and state.satellites > 0
