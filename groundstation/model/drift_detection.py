@@ -133,16 +133,6 @@ def normalised_residuals(positions_m: np.ndarray, quality: np.ndarray, team_inde
         var = 2.0 * fix_noise_m**2 + (pair[i, j] / SLACK_SIGMAS) ** 2
         z2[i, j] = np.maximum(dist[i, j] - most, 0.0) ** 2 / var
     return z2, rng, w
-    q, s, r1, r2, a = (m[i, j] for m in (mean_q, sigma, rho1, rho2, alpha))
-    r = _law_ranges(q, r1, r2, a)
-    sd = s * (r2 - r1) / (a * q)  # the range's sigma through the law's slope at q
-    slack = np.zeros((n, n)) if slack_m is None else np.asarray(slack_m, dtype=float)
-    pair = np.maximum(slack, slack.T)[i, j]
-    var = sd**2 + 2.0 * fix_noise_m**2 + (pair / SLACK_SIGMAS) ** 2
-    d = distance_matrix(x)[i, j]
-    z2[i, j] = (d - r) ** 2 / var
-    rng[i, j], w[i, j] = r, 1.0 / var
-    return z2, rng, w
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,12 @@ from groundstation.protocol.vocab import AlertKind
 
 log = logging.getLogger(__name__)
 
+#: An alarmed robot is named only if its ranges put it this many expected errors of their
+#: estimate away from its fix: a sum raised by its neighbours' lies (a liar whose links
+#: count for both ends) or by stale tables on a loaded host leaves its fix where its ranges
+#: are (measured: an honest neighbour of a held robot alarmed 0.08 m from them).
+CONFIRM_SPREADS = 2.0
+
 
 def _spread_m(estimate: np.ndarray, anchors: np.ndarray, weights: np.ndarray) -> float:
     """``sqrt(trace((J^T W J)^-1))`` of the ranges at ``estimate``: its expected error (inf
@@ -73,20 +79,25 @@ class DriftWatch:
             table = dict(o.neighbours)
             fresh[i] = self.tables.get(v) != table
             self.tables[v] = table
-        state = self.cusum.step(z2, fresh, ignore)
-        out = []
         skip = set(skip)
-        for i in np.flatnonzero(self.cusum.alarmed & ~ignore):
+        liars = np.array([v in skip for v in ids], dtype=bool)
+        # a robot another detector found lying lends no link, as an alarmed one does: its
+        # false fix would put its honest neighbours in excess
+        state = self.cusum.step(z2, fresh, ignore | liars)
+        out = []
+        for i in np.flatnonzero(self.cusum.alarmed & ~ignore & ~liars):
             v = ids[i]
-            if v in skip or v not in observed:
+            if v not in observed:
                 continue
-            nb = np.flatnonzero((weights[i] > 0) & ~ignore & ~self.cusum.alarmed)  # ranged
+            nb = np.flatnonzero((weights[i] > 0) & ~ignore & ~liars & ~self.cusum.alarmed)
             fix = np.asarray(positions_m[i], dtype=float)
             est, spread = fix, float("inf")
             if nb.size >= 3:
                 est = multilaterate(positions_m[nb], ranges[i, nb], fix, weights[i, nb])
                 spread = _spread_m(est, positions_m[nb], weights[i, nb])
             err = float(np.linalg.norm(fix - est))
+            if np.isfinite(spread) and err <= CONFIRM_SPREADS * spread:
+                continue  # its ranges put it where its fix is: the excess was not its lie
             ev = {"drift_cusum": float(state.cusum[i]), "drift_threshold": self.cusum.h,
                   "ranges": float(nb.size), "fix_error_m": err}
             if np.isfinite(state.mean_z2[i]):
