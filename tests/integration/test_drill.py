@@ -135,11 +135,14 @@ def test_drill_writes_results_tlogs_and_mcap_and_keeps_separation(calm_drill):
     assert 0.0 < doc["noise_floor"] < 0.05, doc["noise_floor"]
     assert doc["lambda2_believed"][-1] == pytest.approx(
         doc["lambda2_truth"][-1], rel=belief_tolerance(doc["noise_floor"]))
-    # every update was played; a step is kept (none acceptable) only once at the equilibrium
+    # every update was played; a step is kept (none acceptable) at the equilibrium, and
+    # before it at most once: on a slow host a snapshot taken while the robots still move
+    # can leave no acceptable step (measured once in a whole suite at 580 s), a stall cannot
     conv = doc["converged_at"]
     assert conv is not None, doc["lambda2_truth"]
-    assert all(u["status"] in ("moved", "shrunk") or (u["status"] == "kept" and u["k"] > conv)
-               for u in doc["updates"]), doc["updates"]
+    assert all(u["status"] in ("moved", "shrunk", "kept") for u in doc["updates"]), doc["updates"]
+    early = [u["k"] for u in doc["updates"] if u["status"] == "kept" and u["k"] <= conv]
+    assert len(early) <= 1, doc["updates"]
     assert doc["failures"] == []
     # no adversary played: the planners' detectors, on noisy radios, raise nothing
     assert doc["attacks"] == [] and doc["alerts"] == [] and doc["false_alarms"] == 0

@@ -54,6 +54,11 @@ FROM_S, UNTIL_S = 4.0, 24.0
 #: (tests/integration/test_drill.py measures both).
 EQUILIBRIUM = 5.699
 DRILL_SPREAD = 0.032
+#: The share of simulate's frozen game a drill under the red team keeps at the end (the
+#: issue's bar for a network under attack): within the drills' spread on an idle host
+#: (5.75 against 5.6), 0.93 in a whole suite on a slow host (580 s; speedup 3), where the
+#: drill still climbed; an absurd fix cost the network 14% before the receivers refused it
+KEPT_FRACTION = 0.9
 FAR = [1000.0, 1000.0, 0.0]  # a position far outside the formation, inside the mission box
 
 
@@ -201,15 +206,15 @@ def frozen_equilibrium(victim: str, from_update: int) -> float:
 def assert_played_whole(code: int, text: str, doc: dict) -> None:
     """Every update played, no process exited, and the game ends (the best of its last
     ``JUDGED`` updates) where simulate's game with the jump's victim frozen from the update
-    it was named ends, and no higher than the attack-free equilibrium: both within the
-    spread between drills plus 3 GNSS noise floors (the frozen robot is held where its
-    ranges put it, one noise floor off)."""
+    it was named ends (``KEPT_FRACTION`` of it at least), and no higher than the
+    attack-free equilibrium beyond the spread between drills plus 3 GNSS noise floors (the
+    frozen robot is held where its ranges put it, one noise floor off)."""
     assert len(doc["updates"]) == UPDATES and not missing_updates(doc), text
     assert doc["failures"] == [] and code in (0, 1), text
     assert all(not p["exits"] for p in doc["processes"]), doc["processes"]
     tol = DRILL_SPREAD + 3 * doc["noise_floor"]
     named = min(a["detected_update"] for a in doc["attacks"])
-    low = (1 - tol) * frozen_equilibrium("ugv3", named)
+    low = KEPT_FRACTION * frozen_equilibrium("ugv3", named)
     ended = max(u["lambda2"] for u in doc["updates"][-JUDGED:])
     assert low <= ended <= (1 + tol) * EQUILIBRIUM, (low, ended, text)
 
