@@ -285,7 +285,8 @@ class BestResponseSdp:
         Returns
         -------
         status : str
-            cvxpy's status, or "solver_error".
+            cvxpy's status, "solver_error", or "invalid input (...)" for a value that is
+            not finite or a negative step bound.
         displacement : numpy.ndarray or None
             (m, 3) displacements when a solution was found.
         alpha : float
@@ -293,6 +294,29 @@ class BestResponseSdp:
         solver_s : float
             The solver's own time in seconds.
         """
+        try:
+            self._set_parameters(positions_m, weights, slopes, step_m, dz_low_m, dz_high_m)
+        except ValueError as exc:  # not finite, or a negative step: no question to ask
+            return f"invalid input ({exc})", None, float("nan"), 0.0
+        try:
+            with warnings.catch_warnings():  # an inaccurate solution is reported by status
+                warnings.simplefilter("ignore", UserWarning)
+                raw = self._solve_compiled()
+        except cp.error.SolverError:
+            return "solver_error", None, float("nan"), 0.0
+        status = CLARABEL_STATUS.get(str(raw.status), cp.SOLVER_ERROR)
+        self.iterations = int(raw.iterations)
+        solver_s = float(raw.solve_time or 0.0)
+        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or raw.x is None:
+            return status, None, float("nan"), solver_s
+        x = np.asarray(raw.x)
+        d0, a0 = self._columns
+        disp = x[d0:d0 + self.D.size].reshape(self.D.shape, order="F")
+        return status, disp.copy(), float(x[a0]), solver_s
+
+
+    def _set_parameters(self, positions_m, weights, slopes, step_m, dz_low_m, dz_high_m) -> None:
+        """The Parameters of :meth:`solve`'s question (ValueError if one is not finite)."""
         x = np.asarray(positions_m, dtype=float)
         lap = np.diag(weights.sum(axis=1)) - weights
         if self.k:
@@ -316,21 +340,6 @@ class BestResponseSdp:
         _put(self.step, np.asarray(step_m, dtype=float))
         _put(self.z_low, np.minimum(np.asarray(dz_low_m, dtype=float), 0.0))
         _put(self.z_high, np.maximum(np.asarray(dz_high_m, dtype=float), 0.0))
-        try:
-            with warnings.catch_warnings():  # an inaccurate solution is reported by status
-                warnings.simplefilter("ignore", UserWarning)
-                raw = self._solve_compiled()
-        except cp.error.SolverError:
-            return "solver_error", None, float("nan"), 0.0
-        status = CLARABEL_STATUS.get(str(raw.status), cp.SOLVER_ERROR)
-        self.iterations = int(raw.iterations)
-        solver_s = float(raw.solve_time or 0.0)
-        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or raw.x is None:
-            return status, None, float("nan"), solver_s
-        x = np.asarray(raw.x)
-        d0, a0 = self._columns
-        disp = x[d0:d0 + self.D.size].reshape(self.D.shape, order="F")
-        return status, disp.copy(), float(x[a0]), solver_s
 
     def _solve_compiled(self):
         """Clarabel's raw answer for the Parameters' current values.

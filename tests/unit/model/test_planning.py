@@ -61,10 +61,11 @@ def test_a_parameter_value_that_is_not_finite_is_refused():
     sdp = BestResponseSdp(topo)
     x = np.array([[0, 0, 3.0], [1.5, 0, 3.0], [0, 2, 0.0], [np.nan, 2, 0.0]])
     w, s = weights_and_slopes(np.nan_to_num(x), np.array([0, 0, 1, 1]), LINKS)
-    with pytest.raises(ValueError, match="not finite"):
-        sdp.solve(x, w, s, np.ones(2), -np.ones(2), np.ones(2))
-    with pytest.raises(ValueError, match="non-negative"):
-        sdp.solve(np.nan_to_num(x), w, s, -np.ones(2), -np.ones(2), np.ones(2))
+    status, d, alpha, _ = sdp.solve(x, w, s, np.ones(2), -np.ones(2), np.ones(2))
+    assert status.startswith("invalid input") and "not finite" in status and d is None
+    status, d, _, _ = sdp.solve(np.nan_to_num(x), w, s, -np.ones(2), -np.ones(2), np.ones(2))
+    assert "non-negative" in status and d is None
+    assert sdp.solve(np.nan_to_num(x), w, s, np.ones(2), -np.ones(2), np.ones(2))[0] == cp.OPTIMAL
 
 
 def test_best_response_improves_the_true_lambda2(lambda2_of):
